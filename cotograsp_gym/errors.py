@@ -1,0 +1,67 @@
+"""Errors raised by cotograsp-gym.
+
+Every lookup error names the bad value, lists the valid choices and, where one is close,
+suggests it, so that a typo in a benchmark config is fixed from the message alone.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+
+class CoToGraspError(Exception):
+    """Base class of all cotograsp-gym errors."""
+
+
+def _choices_message(kind: str, value: object, choices: Iterable[str]) -> str:
+    valid = sorted(str(c) for c in choices)
+    message = f"unknown {kind} {value!r}; valid {kind}s: {', '.join(valid)}"
+    close = difflib.get_close_matches(str(value), valid, n=1)
+    if close:
+        message += f" (did you mean {close[0]!r}?)"
+    return message
+
+
+class UnknownNameError(CoToGraspError, KeyError):
+    """A name that is not among the registered ones.
+
+    Subclasses KeyError so ``except KeyError`` keeps working, but prints its message
+    plainly (KeyError's own ``str`` would quote it).
+    """
+
+    kind = "name"
+
+    def __init__(self, value: object, choices: Iterable[str]):
+        self.value = value
+        self.choices = tuple(sorted(str(c) for c in choices))
+        super().__init__(_choices_message(self.kind, value, self.choices))
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+class UnknownHandError(UnknownNameError):
+    """A hand id that has no folder under ``hands/``."""
+
+    kind = "hand"
+
+
+class UnknownTopologyError(UnknownNameError):
+    """A contact-topology id outside the taxonomy or outside one hand's library."""
+
+    kind = "topology"
+
+
+class UnknownFeixTypeError(UnknownNameError):
+    """A Feix grasp type number outside 1..33."""
+
+    kind = "Feix type"
+
+
+class HandDataError(CoToGraspError):
+    """A hand folder whose data contradicts itself or its MJCF."""
+
+
+class AssetNotFoundError(CoToGraspError, FileNotFoundError):
+    """A packaged asset or an installed upstream model file is missing."""

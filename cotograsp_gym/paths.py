@@ -1,0 +1,43 @@
+"""The only place that locates packaged assets and installed upstream model files.
+
+Assets are found through the installed packages (``importlib``), never relative to the
+working directory and never through environment variables.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+from cotograsp_gym.errors import AssetNotFoundError
+
+
+def package_dir(package: str) -> Path:
+    """Directory of an installed package, found without importing it.
+
+    Not importing matters for gymnasium_robotics, whose import prints to stdout.
+    """
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        raise AssetNotFoundError(
+            f"package {package!r} is not installed; install cotograsp-gym with its dependencies"
+        )
+    return Path(next(iter(spec.submodule_search_locations)))
+
+
+def data_dir() -> Path:
+    """``cotograsp_gym/data``: the taxonomy tables."""
+    return Path(__file__).resolve().parent / "data"
+
+
+def hands_dir() -> Path:
+    """The ``hands`` package folder: one sub-folder per hand."""
+    return package_dir("hands")
+
+
+def gymnasium_robotics_hand_dir() -> Path:
+    """Folder of the Shadow hand MJCF shipped inside gymnasium-robotics."""
+    folder = package_dir("gymnasium_robotics") / "envs" / "assets" / "hand"
+    if not (folder / "reach.xml").is_file():
+        raise AssetNotFoundError(f"gymnasium-robotics has no Shadow hand model at {folder}")
+    return folder

@@ -1,0 +1,1 @@
+"""Grasp planners (the planner protocol and registry arrive with the benchmark harness)."""
