@@ -1,6 +1,8 @@
 """cotograsp-gym: contact-topology-conditioned dexterous grasping in MuJoCo.
 
-Importing this package has no side effects: public names are resolved lazily (PEP 562), so
+Importing this package registers ``CoToGrasp-v0`` with Gymnasium (a name and an entry-point
+string; nothing else is loaded) and has no other side effect: public names resolve lazily
+(PEP 562), so
 ``python -m cotograsp_gym.hands`` does not import its module twice, and torch is never
 imported here (only :mod:`cotograsp_gym.kinematics` needs it).
 """
@@ -23,12 +25,30 @@ _EXPORTS = {
     "Handprint": "cotograsp_gym.handprint",
     "load_handprint": "cotograsp_gym.handprint",
     "Topology": "cotograsp_gym.taxonomy",
+    "Grasp": "cotograsp_gym.grasp",
+    "GraspBatch": "cotograsp_gym.grasp",
+    "GraspCodec": "cotograsp_gym.grasp",
+    "CoToGraspEnv": "cotograsp_gym.envs.cotograsp_env",
+    "ObjectSpec": "cotograsp_gym.objects",
+    "get_object": "cotograsp_gym.objects",
+    "classify": "cotograsp_gym.topology",
     "get_topology": "cotograsp_gym.taxonomy",
     "topologies": "cotograsp_gym.taxonomy",
     "topology_ids": "cotograsp_gym.taxonomy",
 }
 
 __all__ = sorted(_EXPORTS)
+
+
+def _register_envs() -> None:
+    """Register ``CoToGrasp-v0`` with Gymnasium (an entry-point string: nothing is loaded)."""
+    from gymnasium.envs.registration import register, registry
+
+    if "CoToGrasp-v0" not in registry:
+        register(id="CoToGrasp-v0", entry_point="cotograsp_gym.envs.cotograsp_env:CoToGraspEnv")
+
+
+_register_envs()
 
 
 def __getattr__(name: str) -> Any:

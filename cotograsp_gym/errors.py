@@ -7,6 +7,7 @@ suggests it, so that a typo in a benchmark config is fixed from the message alon
 from __future__ import annotations
 
 import difflib
+import re
 from collections.abc import Iterable
 
 
@@ -14,10 +15,19 @@ class CoToGraspError(Exception):
     """Base class of all cotograsp-gym errors."""
 
 
+def _natural_key(text: str) -> list:
+    """Sort key that orders m2 before m10."""
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", text)]
+
+
 def _choices_message(kind: str, value: object, choices: Iterable[str]) -> str:
-    valid = sorted(str(c) for c in choices)
-    message = f"unknown {kind} {value!r}; valid {kind}s: {', '.join(valid)}"
+    valid = sorted((str(c) for c in choices), key=_natural_key)
+    message = f"unknown {kind} {value!r}; valid choices: {', '.join(valid)}"
     close = difflib.get_close_matches(str(value), valid, n=1)
+    if not close:  # "cann" against "primitives/can": compare the last path component too
+        tails = {c.rsplit("/", 1)[-1]: c for c in valid}
+        tail_match = difflib.get_close_matches(str(value).rsplit("/", 1)[-1], list(tails), n=1)
+        close = [tails[tail_match[0]]] if tail_match else []
     if close:
         message += f" (did you mean {close[0]!r}?)"
     return message
@@ -34,7 +44,7 @@ class UnknownNameError(CoToGraspError, KeyError):
 
     def __init__(self, value: object, choices: Iterable[str]):
         self.value = value
-        self.choices = tuple(sorted(str(c) for c in choices))
+        self.choices = tuple(sorted((str(c) for c in choices), key=_natural_key))
         super().__init__(_choices_message(self.kind, value, self.choices))
 
     def __str__(self) -> str:
@@ -51,6 +61,12 @@ class UnknownTopologyError(UnknownNameError):
     """A contact-topology id outside the taxonomy or outside one hand's library."""
 
     kind = "topology"
+
+
+class UnknownObjectError(UnknownNameError):
+    """An object id or object-set name that is not registered."""
+
+    kind = "object"
 
 
 class UnknownFeixTypeError(UnknownNameError):

@@ -313,8 +313,8 @@ class GraspCodec:
     - ``a[9:]``: joints, Q = centre + a * half_range of the hand's limits (a = -1 is the
       lower limit, +1 the upper one).
 
-    ``extent_m`` is the object's bounding radius (or largest half-extent) in metres, the
-    ``extent`` entry of the env's observation. With ``translation_scale=None`` (default) the
+    ``extent_m`` is the object's bounding radius in metres: the norm of the (3,) half-extent
+    in the env's observation (``np.linalg.norm(obs["extent"])``). With ``translation_scale=None`` (default) the
     scale is 1 + hand_reach_m / extent_m, so the cube reaches extent_m + hand_reach_m
     (0.12 m by default) along every axis: the palm can go from the object's centre to
     where the straight fingers just touch its bounding sphere, whatever the object's size

@@ -104,6 +104,8 @@ class HandSpec:
         palmar_filters: one filter per body group selecting the palmar side.
         library: topology id -> sorted zone indices (the hand's templates).
         library_index: topology id -> per-hand class index 0..len(library)-1.
+        closing_direction: (n_joints,) +1 / -1 where increasing / decreasing the angle closes
+            the hand onto an object, 0 for joints the squeeze rule leaves alone.
     """
 
     id: str
@@ -123,6 +125,7 @@ class HandSpec:
     library: Mapping[str, tuple[int, ...]]
     library_index: Mapping[str, int]
     model_edits: Mapping[str, Any]
+    closing_direction: NDArray[np.float64]
 
     # ----------------------------------------------------------------------------- model
 
@@ -254,6 +257,19 @@ class HandSpec:
     @property
     def joint_upper_rad(self) -> NDArray[np.float64]:
         return self.joint_limits_rad[:, 1]
+
+    @cached_property
+    def actuator_kp(self) -> NDArray[np.float64]:
+        """(n_joints,) position-actuator stiffness (N m / rad) of each joint, joint order."""
+        model = self.standalone_model
+        kp = np.full(self.n_joints, np.nan)
+        for a in range(model.nu):
+            if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT):
+                kp[int(model.actuator_trnid[a, 0])] = model.actuator_gainprm[a, 0]
+        if np.any(np.isnan(kp)):
+            missing = [self.joint_names[j] for j in np.flatnonzero(np.isnan(kp))]
+            raise HandDataError(f"hand {self.id}: joints without a position actuator: {missing}")
+        return kp
 
     @cached_property
     def collision_geoms(self) -> tuple[int, ...]:
@@ -419,6 +435,11 @@ def load_hand(hand_id: str) -> HandSpec:
             raise HandDataError(
                 f"hand {hand_id}: pose {pose_name} must list exactly the joints of [joints] order"
             )
+    closing = meta.get("squeeze", {}).get("closing_direction", {})
+    if set(closing) != set(joint_names) or not set(closing.values()) <= {-1, 0, 1}:
+        raise HandDataError(
+            f"hand {hand_id}: [squeeze.closing_direction] must give -1, 0 or 1 for every joint"
+        )
     return HandSpec(
         id=hand_id,
         name=hand["name"],
@@ -437,6 +458,7 @@ def load_hand(hand_id: str) -> HandSpec:
         library=MappingProxyType(library),
         library_index=MappingProxyType(library_index),
         model_edits=MappingProxyType(meta.get("model_edits", {})),
+        closing_direction=np.array([closing[j] for j in joint_names], dtype=np.float64),
     )
 
 

@@ -107,3 +107,112 @@ def hand_actuator_joint_index(model: mujoco.MjModel, hand: HandSpec) -> np.ndarr
             raise ValueError(f"actuator {model.actuator(a).name} does not drive a joint")
         index.append(joint_ids.index(int(model.actuator_trnid[a, 0])))
     return np.array(index)
+
+
+@dataclass(frozen=True)
+class ContactMaterial:
+    """Contact parameters applied to every hand and object geom of a grasp scene.
+
+    Attributes:
+        friction: (sliding, torsional, rolling) coefficients.
+        condim: contact dimensionality (4 = sliding + torsional friction).
+        hand_solref / hand_solimp: solver parameters of the hand geoms (None keeps the MJCF's).
+    """
+
+    friction: tuple[float, float, float]
+    condim: int
+    hand_solref: tuple[float, float] | None = None
+    hand_solimp: tuple[float, float, float] | None = None
+
+
+@dataclass(eq=False)
+class GraspScene:
+    """A compiled hand + object scene and the indices the shake test and contacts need.
+
+    Attributes:
+        model: compiled model (object at the origin, palm on the mocap weld).
+        object_body: body id of the object.
+        object_qpos: qpos address of the object's free joint (pos 3 + quat 4).
+        object_dof: dof address of the object's free joint.
+        palm_qpos: qpos address of the palm's free joint.
+        hand_qpos: (n_joints,) qpos addresses of the hand joints, joint order.
+        actuator_joint: (nu,) hand joint index driven by each actuator.
+        hand_geoms: (G,) hand collision geom ids; object_geoms: (K,) object geom ids.
+        hand_bodies: (n_bodies,) body ids of the handprint bodies (Handprint.body_names order).
+    """
+
+    hand: HandSpec
+    object_id: str
+    model: mujoco.MjModel
+    object_body: int
+    object_qpos: int
+    object_dof: int
+    palm_qpos: int
+    hand_qpos: np.ndarray
+    actuator_joint: np.ndarray
+    hand_geoms: np.ndarray
+    object_geoms: np.ndarray
+    hand_bodies: np.ndarray
+
+
+OBJECT_BODY = "object"
+
+
+def build_grasp_scene(
+    hand: HandSpec,
+    obj,
+    physics: PhysicsOptions,
+    material: ContactMaterial,
+    object_mass_kg: float,
+) -> GraspScene:
+    """Compile a hand on its mocap weld plus a free object at the origin (gravity off).
+
+    Args:
+        hand: the hand.
+        obj: an :class:`cotograsp_gym.objects.ObjectSpec`.
+        physics: simulator options.
+        material: contact parameters for all hand and object geoms.
+        object_mass_kg: object mass (uniform density over its pieces).
+    """
+    from cotograsp_gym.objects import add_object_body
+
+    spec = hand_scene_spec(hand, physics)
+    add_object_body(spec, obj, OBJECT_BODY, object_mass_kg)
+    for geom in spec.geoms:
+        if not (geom.contype or geom.conaffinity):
+            continue
+        geom.friction = list(material.friction)
+        geom.condim = material.condim
+        if geom.name.startswith(hand.prefix):
+            if material.hand_solref is not None:
+                geom.solref = list(material.hand_solref)
+            if material.hand_solimp is not None:
+                geom.solimp = list(material.hand_solimp) + list(geom.solimp)[3:]
+    for pair in spec.pairs:  # hand-hand pairs of the MJCF get the same material
+        pair.friction = list(material.friction) + [material.friction[1], material.friction[2]]
+    model = spec.compile()
+    body = model.body(OBJECT_BODY).id
+    joint = model.body_jntadr[body]
+    palm_joint = model.joint(hand.model_name("palm_free")).id
+    from cotograsp_gym.handprint import hand_body_names
+
+    collision = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    geom_names = [model.geom(g).name for g in range(model.ngeom)]
+    hand_geoms = np.array(
+        [g for g in range(model.ngeom) if collision[g] and geom_names[g].startswith(hand.prefix)]
+    )
+    object_geoms = np.flatnonzero(model.geom_bodyid == body)
+    return GraspScene(
+        hand=hand,
+        object_id=obj.id,
+        model=model,
+        object_body=int(body),
+        object_qpos=int(model.jnt_qposadr[joint]),
+        object_dof=int(model.jnt_dofadr[joint]),
+        palm_qpos=int(model.jnt_qposadr[palm_joint]),
+        hand_qpos=hand_joint_qpos_addresses(model, hand),
+        actuator_joint=hand_actuator_joint_index(model, hand),
+        hand_geoms=hand_geoms,
+        object_geoms=object_geoms,
+        hand_bodies=np.array([model.body(hand.model_name(n)).id for n in hand_body_names(hand)]),
+    )

@@ -1,0 +1,166 @@
+"""Hand-object contacts at a simulator state, as sets of Gonzalez zones.
+
+Two modes:
+
+- **geometric** (the one scoring uses, as the reference does, reference 8.1): dense
+  handprint points within ``contact_distance_m`` (5 mm, reference contact_threshold) of the
+  object surface, or inside it, give the achieved zones. The ``aligned`` variant replaces the
+  distance by the aligned distance D = exp(gamma (1 - cos)) |d| (gamma = 2, reference 4.2),
+  with cos the cosine between the hand normal and the inward object normal, so a point
+  whose surface faces away from the object does not count.
+- **mujoco**: MuJoCo's own hand-object contacts, each mapped to the zone of the nearest dense
+  handprint point of the touching body (for checking the geometric mode).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from cotograsp_gym.handprint import Handprint
+from cotograsp_gym.objects import ObjectSpec
+from cotograsp_gym.scene import GraspScene
+
+CONTACT_DISTANCE_M = 0.005  # reference contact_threshold (topology_compliance.py), 5 mm
+ALIGNED_GAMMA = 2.0  # reference aligned distance gamma (custom_bps.py), paper eq. (1)
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """How achieved zones are read off a state.
+
+    Attributes:
+        contact_distance_m: a handprint point within this distance of the surface touches.
+        mode: "distance" (plain signed distance) or "aligned" (aligned distance).
+        aligned_gamma: gamma of the aligned distance.
+    """
+
+    contact_distance_m: float = CONTACT_DISTANCE_M
+    mode: Literal["distance", "aligned"] = "distance"
+    aligned_gamma: float = ALIGNED_GAMMA
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.contact_distance_m) and self.contact_distance_m > 0):
+            raise ValueError(f"contact_distance_m must be > 0, got {self.contact_distance_m!r}")
+        if self.mode not in ("distance", "aligned"):
+            raise ValueError(f"mode must be 'distance' or 'aligned', got {self.mode!r}")
+
+
+def handprint_in_object_frame(
+    scene: GraspScene, data: mujoco.MjData, handprint: Handprint
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Posed handprint points and normals in the object frame at ``data``'s kinematics.
+
+    Returns:
+        points (N, 3) and normals (N, 3).
+    """
+    rotation = data.xmat[scene.hand_bodies].reshape(-1, 3, 3)[handprint.body_index]
+    position = data.xpos[scene.hand_bodies][handprint.body_index]
+    points = np.einsum("nij,nj->ni", rotation, handprint.points_body_m) + position
+    normals = np.einsum("nij,nj->ni", rotation, handprint.normals_body)
+    object_rotation = data.xmat[scene.object_body].reshape(3, 3)
+    object_position = data.xpos[scene.object_body]
+    return (points - object_position) @ object_rotation, normals @ object_rotation
+
+
+def geometric_zones(
+    scene: GraspScene,
+    data: mujoco.MjData,
+    obj: ObjectSpec,
+    handprint: Handprint,
+    config: ContactConfig = ContactConfig(),
+) -> frozenset[int]:
+    """Zones whose handprint points touch the object at ``data`` (kinematics must be current)."""
+    points, normals = handprint_in_object_frame(scene, data, handprint)
+    # Only points near the object's bounding box can touch: skip the rest cheaply.
+    reach = obj.half_extent_m + config.contact_distance_m * (
+        np.exp(2.0 * config.aligned_gamma) if config.mode == "aligned" else 1.0
+    )
+    near = np.all(np.abs(points) <= reach, axis=1)
+    if not near.any():
+        return frozenset()
+    distance = obj.signed_distance_m(points[near])
+    if config.mode == "aligned":
+        object_normals = obj.surface_normals_at(points[near])
+        cosine = -np.sum(normals[near] * object_normals, axis=1)
+        distance = np.exp(config.aligned_gamma * (1.0 - cosine)) * np.abs(distance)
+    touching = distance <= config.contact_distance_m
+    zones = handprint.zone[near][touching]
+    return frozenset(int(z) for z in np.unique(zones) if z > 0)
+
+
+def mujoco_contact_zones(
+    scene: GraspScene, data: mujoco.MjData, handprint: Handprint
+) -> frozenset[int]:
+    """Zones of MuJoCo's hand-object contacts at ``data`` (after mj_forward or a step).
+
+    Each contact point is expressed in the touching hand body's frame and takes the zone of
+    the nearest dense handprint point on that body (0 if the body has none).
+    """
+    hand_geoms, object_geoms = set(scene.hand_geoms.tolist()), set(scene.object_geoms.tolist())
+    body_of_point = scene.hand_bodies[handprint.body_index]
+    zones = set()
+    for c in range(data.ncon):
+        contact = data.contact[c]
+        pair = {int(contact.geom1), int(contact.geom2)}
+        hand_side = pair & hand_geoms
+        if not hand_side or not pair & object_geoms or contact.dist > 0.0:
+            continue
+        body = int(scene.model.geom_bodyid[hand_side.pop()])
+        on_body = np.flatnonzero(body_of_point == body)
+        if len(on_body) == 0:
+            continue
+        local = data.xmat[body].reshape(3, 3).T @ (contact.pos - data.xpos[body])
+        nearest = on_body[np.argmin(np.sum((handprint.points_body_m[on_body] - local) ** 2, axis=1))]
+        if handprint.zone[nearest] > 0:
+            zones.add(int(handprint.zone[nearest]))
+    return frozenset(zones)
+
+
+def hand_object_penetration_m(scene: GraspScene, data: mujoco.MjData) -> float:
+    """Deepest hand-object penetration among MuJoCo's contacts at ``data`` (0 if none)."""
+    hand_geoms, object_geoms = set(scene.hand_geoms.tolist()), set(scene.object_geoms.tolist())
+    depth = 0.0
+    for c in range(data.ncon):
+        contact = data.contact[c]
+        g1, g2 = int(contact.geom1), int(contact.geom2)
+        if (g1 in hand_geoms and g2 in object_geoms) or (g2 in hand_geoms and g1 in object_geoms):
+            depth = max(depth, -float(contact.dist))
+    return depth
+
+
+def max_hand_object_force_n(scene: GraspScene, data: mujoco.MjData) -> float:
+    """Largest hand-object contact force magnitude at ``data`` (after mj_forward)."""
+    hand_geoms, object_geoms = set(scene.hand_geoms.tolist()), set(scene.object_geoms.tolist())
+    force = np.zeros(6)
+    largest = 0.0
+    for c in range(data.ncon):
+        contact = data.contact[c]
+        g1, g2 = int(contact.geom1), int(contact.geom2)
+        if (g1 in hand_geoms and g2 in object_geoms) or (g2 in hand_geoms and g1 in object_geoms):
+            mujoco.mj_contactForce(scene.model, data, c, force)
+            largest = max(largest, float(np.linalg.norm(force[:3])))
+    return largest
+
+
+def held_zones(per_direction: list[frozenset[int]], min_share: float = 0.5) -> frozenset[int]:
+    """Post-physics zones: those touching at the end of at least ``min_share`` of the directions.
+
+    The reference shakes one trajectory and reads the contacts at its end (reference 8.1);
+    our six directions run in parallel from the same settled state, so the "end of the
+    shake" is six states. A zone counts if it touches in at least half of them (a majority,
+    so one direction that pulls a finger away does not erase it, and one that pushes a
+    finger on does not add it).
+    """
+    if not per_direction:
+        return frozenset()
+    counts: dict[int, int] = {}
+    for zones in per_direction:
+        for zone in zones:
+            counts[zone] = counts.get(zone, 0) + 1
+    needed = min_share * len(per_direction)
+    return frozenset(z for z, n in counts.items() if n >= needed)

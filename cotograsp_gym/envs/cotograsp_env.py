@@ -1,0 +1,448 @@
+"""``CoToGrasp-v0``: score one grasp of a requested contact topology on an object."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+from numpy.typing import NDArray
+
+from cotograsp_gym.contacts import (
+    ContactConfig,
+    geometric_zones,
+    held_zones,
+    mujoco_contact_zones,
+)
+from cotograsp_gym.errors import UnknownTopologyError
+from cotograsp_gym.grasp import Grasp, GraspCodec
+from cotograsp_gym.handprint import load_handprint
+from cotograsp_gym.hands import HandSpec, load_hand
+from cotograsp_gym.objects import ObjectSpec, UnknownObjectError, resolve_objects
+from cotograsp_gym.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
+from cotograsp_gym.squeeze import SqueezeRule
+from cotograsp_gym.taxonomy import get_topology
+from cotograsp_gym.topology import TopologyConfig, classify, tversky
+
+OBSERVED_POINTS = 2048  # object surface points per observation (issue 4: 2048 served)
+POINT_BOUND_M = 1.0  # observation bound on object-frame coordinates (objects are <= 25 cm)
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the reward terms (each term is reported in ``info`` as ``reward_<name>``).
+
+    Attributes:
+        success: times 1 if the shake test passed.
+        topology: times the Tversky score of the held zones against the requested template,
+            counted only for a successful grasp (a dropped object has no topology).
+        match: times 1 if the grasp succeeded and was classified as the requested topology.
+        penetration: times -min(penetration / max_initial_penetration, 1) at the planned grasp.
+    """
+
+    success: float = 1.0  # ours: SR and TC weigh equally in the paper's tables
+    topology: float = 1.0
+    match: float = 1.0
+    penetration: float = 0.1  # ours: a mild shaping term, 10 % of a success
+
+    @classmethod
+    def from_mapping(cls, weights: Mapping[str, float] | None) -> RewardWeights:
+        if weights is None:
+            return cls()
+        valid = set(cls.__dataclass_fields__)
+        bad = sorted(set(weights) - valid)
+        if bad:
+            raise ValueError(f"unknown reward weights {bad}; valid: {sorted(valid)}")
+        values = {k: float(v) for k, v in weights.items()}
+        for name, value in values.items():
+            if not np.isfinite(value):
+                raise ValueError(f"reward weight {name} must be finite, got {value!r}")
+        return cls(**values)
+
+
+class CoToGraspEnv(gym.Env, EzPickle):
+    """Score a grasp of a requested contact topology on an object, in MuJoCo.
+
+    ## Description
+    Each episode draws (or is given) an object and a requested contact topology from the
+    hand's library of Gonzalez templates (M1..M21; Allegro has no M6). The agent answers
+    with a grasp: the palm pose in the object frame and the hand's joint angles. The grasp
+    is closed with a fixed squeeze rule and shaken along +-x, +-y, +-z (the ``protocol``);
+    the hand zones touching the object are read at the planned grasp (pre-physics) and at
+    the end of the shake (post-physics) and classified by the asymmetric Tversky index
+    against every template of the hand.
+
+    ## Action Space
+    ``Box(-1, 1, (9 + J,), float32)``, J = 22 (Shadow) or 16 (Allegro): ``a[0:3]``
+    translation (scaled so the palm can reach extent + 0.12 m from the object centre per
+    axis), ``a[3:9]`` rotation in the 6-D representation, ``a[9:]`` joints (-1 = lower
+    limit, +1 = upper). See :class:`cotograsp_gym.grasp.GraspCodec`, built with
+    ``extent_m = norm(obs["extent"])`` (the bounding radius). A planner holding an
+    exact :class:`~cotograsp_gym.grasp.Grasp` can call ``env.unwrapped.step_grasp(grasp)``.
+
+    ## Observation Space
+    A one-level Dict: ``points`` (N, 3) and ``normals`` (N, 3) float32: N = 2048 object
+    surface points (object frame, metres) with outward unit normals, drawn from the object's
+    pool at reset; ``topology_index`` Discrete(L): the requested template's per-hand index;
+    ``topology_one_hot`` (L,) float32; ``extent`` (3,) float32: the object's half-extent (m).
+
+    ## Rewards
+    ``reward = reward_success + reward_topology + reward_match + reward_penetration`` with
+    weights from :class:`RewardWeights` (``reward_weights`` kwarg); every term is in
+    ``info``.
+
+    ## Starting State
+    The object sits at the origin, identity orientation; nothing is simulated before a step.
+
+    ## Episode End
+    Terminated when a grasp succeeds and is classified as the requested topology, or after
+    ``max_attempts`` grasps (default 1: one grasp per episode). Never truncated.
+
+    ## Info
+    ``is_success``, ``topology_label`` (post-physics; "unknown" / "none" as named
+    categories), ``topology_label_pre``, ``topology_match``, ``tversky`` (post-physics score
+    against the requested template), ``tversky_pre``, ``topology_ties``, ``achieved_zones``
+    and ``achieved_zones_pre`` (sorted zone lists), ``achieved_zones_mujoco`` (MuJoCo's own
+    contacts after the squeeze), ``displacement_m`` / ``rotation_rad`` (worst direction) and
+    ``displacement_per_direction_m``, ``penetration_m``, ``max_contact_force_n``,
+    ``failure_reason`` (None if successful), ``object``, ``requested_topology``,
+    ``attempt`` and the ``reward_*`` terms. Per-stage wall times of the last grasp are in
+    ``env.unwrapped.last_timings_s`` (not in info, which is deterministic).
+
+    ## Arguments
+    - ``hand``: "shadow" or "allegro".
+    - ``objects``: a set name ("primitives"), an object id, or a list of ids.
+    - ``protocol``: "paper" (default) or "bench" (:mod:`cotograsp_gym.shake`).
+    - ``topologies``: template ids to draw from (default: the hand's whole library).
+    - ``reward_weights``: dict overriding :class:`RewardWeights`.
+    - ``max_attempts``: grasps per episode.
+    - ``render_mode``: None or "rgb_array" (needs ``MUJOCO_GL=egl`` on a headless machine).
+    - ``contact_distance_m``, ``contact_mode`` ("distance" | "aligned"): zone reading.
+    - ``squeeze``: False disables the squeeze (the ablation: targets stay at the grasp).
+    - ``n_points``: observed object points; ``n_threads``: threads of the shake rollout.
+
+    ## Version History
+    - v0: initial version (paper and bench protocols, majority-of-directions held zones).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        hand: str = "shadow",
+        objects: str | Sequence[str] = "primitives",
+        protocol: str = "paper",
+        topologies: Sequence[str] | None = None,
+        reward_weights: Mapping[str, float] | None = None,
+        max_attempts: int = 1,
+        render_mode: str | None = None,
+        contact_distance_m: float = ContactConfig.contact_distance_m,
+        contact_mode: str = "distance",
+        squeeze: bool = True,
+        n_points: int = OBSERVED_POINTS,
+        n_threads: int = 1,
+    ):
+        EzPickle.__init__(
+            self, hand, objects, protocol, topologies, reward_weights, max_attempts, render_mode,
+            contact_distance_m, contact_mode, squeeze, n_points, n_threads,
+        )
+        self.hand: HandSpec = load_hand(hand)
+        self.objects: tuple[ObjectSpec, ...] = resolve_objects(objects)
+        self._objects_by_id = {o.id: o for o in self.objects}
+        self.protocol = get_protocol(protocol)
+        self.topology_ids = self._resolve_topologies(topologies)
+        self.reward_weights = RewardWeights.from_mapping(reward_weights)
+        if int(max_attempts) < 1:
+            raise ValueError(f"max_attempts must be >= 1, got {max_attempts!r}")
+        self.max_attempts = int(max_attempts)
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode {render_mode!r} not in {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        self.contact_config = ContactConfig(float(contact_distance_m), contact_mode)
+        self.topology_config = TopologyConfig()
+        self.squeeze_rule = SqueezeRule(enabled=bool(squeeze))
+        if int(n_points) < 1:
+            raise ValueError(f"n_points must be >= 1, got {n_points!r}")
+        self.n_points = int(n_points)
+        self.n_threads = int(n_threads)
+        self.handprint = load_handprint(self.hand, kind="dense")
+
+        library_size = len(self.hand.library)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(9 + self.hand.n_joints,), dtype=np.float32)
+        self.observation_space = spaces.Dict(
+            {
+                "points": spaces.Box(-POINT_BOUND_M, POINT_BOUND_M, (self.n_points, 3), np.float32),
+                "normals": spaces.Box(-1.0, 1.0, (self.n_points, 3), np.float32),
+                "topology_index": spaces.Discrete(library_size),
+                "topology_one_hot": spaces.Box(0.0, 1.0, (library_size,), np.float32),
+                "extent": spaces.Box(0.0, POINT_BOUND_M, (3,), np.float32),
+            }
+        )
+        self._shake_tests: dict[str, ShakeTest] = {}
+        self._object: ObjectSpec | None = None
+        self._topology: str | None = None
+        self._observation: dict[str, Any] | None = None
+        self._attempt = 0
+        self._done = False
+        self._last_render_state: tuple | None = None
+        self._renderer = None
+        self.last_timings_s: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ set-up helpers
+
+    def _resolve_topologies(self, topologies: Sequence[str] | None) -> tuple[str, ...]:
+        if topologies is None:
+            return self.hand.topology_ids
+        if isinstance(topologies, str):
+            topologies = [topologies]
+        resolved = []
+        for topology in topologies:
+            topology_id = get_topology(topology).id
+            if topology_id not in self.hand.library:
+                raise UnknownTopologyError(topology, self.hand.library)
+            resolved.append(topology_id)
+        if not resolved:
+            raise ValueError("topologies is empty")
+        return tuple(resolved)
+
+    def shake_test(self, obj: ObjectSpec) -> ShakeTest:
+        """The (cached) shake test of one object."""
+        if obj.id not in self._shake_tests:
+            self._shake_tests[obj.id] = ShakeTest(
+                self.hand, obj, self.protocol, self.squeeze_rule, n_threads=self.n_threads
+            )
+        return self._shake_tests[obj.id]
+
+    @property
+    def codec(self) -> GraspCodec:
+        """The action codec of the current object (translation scales with its extent)."""
+        if self._object is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        return GraspCodec(self.hand, self._object.bounding_radius_m)
+
+    @property
+    def current_object(self) -> ObjectSpec | None:
+        return self._object
+
+    @property
+    def requested_topology(self) -> str | None:
+        return self._topology
+
+    # ------------------------------------------------------------------ gym API
+
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        bad = sorted(set(options) - {"object", "topology"})
+        if bad:
+            raise ValueError(f"unknown reset options {bad}; valid: ['object', 'topology']")
+        if "object" in options:
+            key = options["object"]
+            key = key if key in self._objects_by_id else f"primitives/{key}"
+            if key not in self._objects_by_id:
+                raise UnknownObjectError(options["object"], self._objects_by_id)
+            self._object = self._objects_by_id[key]
+        else:
+            self._object = self.objects[int(self.np_random.integers(len(self.objects)))]
+        if "topology" in options:
+            requested = options["topology"]
+            if isinstance(requested, (int, np.integer)) and not isinstance(requested, bool):
+                # an int is the per-hand library index, the observation's topology_index
+                if not 0 <= int(requested) < len(self.hand.topology_ids):
+                    raise UnknownTopologyError(requested, [str(i) for i in range(len(self.hand.topology_ids))])
+                requested = self.hand.topology_ids[int(requested)]
+            topology_id = get_topology(requested).id
+            if topology_id not in self.topology_ids:
+                raise UnknownTopologyError(options["topology"], self.topology_ids)
+            self._topology = topology_id
+        else:
+            self._topology = self.topology_ids[int(self.np_random.integers(len(self.topology_ids)))]
+        self._attempt = 0
+        self._done = False
+        self._last_render_state = None
+        self._observation = self._make_observation()
+        return self._copy_observation(), {"object": self._object.id, "requested_topology": self._topology}
+
+    def _make_observation(self) -> dict[str, Any]:
+        pool_points, pool_normals = self._object.surface_pool
+        chosen = self.np_random.choice(len(pool_points), size=self.n_points, replace=len(pool_points) < self.n_points)
+        index = self.hand.library_index[self._topology]
+        one_hot = np.zeros(len(self.hand.library), dtype=np.float32)
+        one_hot[index] = 1.0
+        return {
+            "points": pool_points[chosen].astype(np.float32),
+            "normals": pool_normals[chosen].astype(np.float32),
+            "topology_index": int(index),
+            "topology_one_hot": one_hot,
+            "extent": self._object.half_extent_m.astype(np.float32),
+        }
+
+    def _copy_observation(self) -> dict[str, Any]:
+        return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._observation.items()}
+
+    def _check_can_step(self) -> None:
+        if self._object is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        if self._done:
+            raise gym.error.ResetNeeded("the episode has terminated; call reset() before step()")
+
+    def step(self, action):
+        self._check_can_step()
+        codec = self.codec
+        array = np.asarray(action, dtype=np.float64)
+        if array.shape != (codec.action_dim,):
+            raise ValueError(
+                f"action must have shape ({codec.action_dim},) for hand {self.hand.id}; "
+                f"got {array.shape}"
+            )
+        try:
+            grasp = codec.decode(array)
+        except ValueError as error:
+            if "degenerate 6-D rotation" not in str(error):
+                raise
+            return self._finish(None, "invalid_rotation")
+        return self.step_grasp(grasp)
+
+    def step_grasp(self, grasp: Grasp):
+        """Score an exact :class:`Grasp` (palm pose in the object frame + joints) as a step."""
+        self._check_can_step()
+        if grasp.joint_angles_rad.shape != (self.hand.n_joints,):
+            raise ValueError(
+                f"grasp joint vector must have shape ({self.hand.n_joints},) for hand "
+                f"{self.hand.id}; got {grasp.joint_angles_rad.shape}"
+            )
+        return self._finish(grasp, None)
+
+    def _finish(self, grasp: Grasp | None, invalid_reason: str | None):
+        self._attempt += 1
+        info = self.score(grasp, invalid_reason)
+        # The attempt budget is the task's natural end (a one-shot, bandit-like task), not a
+        # time limit: the episode terminates; it is never truncated.
+        terminated = bool(info["topology_match"]) or self._attempt >= self.max_attempts
+        self._done = terminated
+        return self._copy_observation(), float(info["reward"]), terminated, False, info
+
+    # ------------------------------------------------------------------ scoring
+
+    def score(self, grasp: Grasp | None, invalid_reason: str | None = None) -> dict[str, Any]:
+        """Shake-test and classify one grasp of the current object and topology -> info."""
+        obj, topology = self._object, self._topology
+        template = self.hand.library[topology]
+        test = self.shake_test(obj)
+        if grasp is None:
+            result = ShakeResult(False, invalid_reason, 0.0)
+            pre_zones: frozenset[int] = frozenset()
+        else:
+            result = test.run(grasp)
+            data = test.data
+            test.set_grasp_state(data, grasp, np.clip(grasp.joint_angles_rad, self.hand.joint_lower_rad, self.hand.joint_upper_rad))
+            mujoco.mj_kinematics(test.model, data)
+            pre_zones = geometric_zones(test.scene, data, obj, self.handprint, self.contact_config)
+            planned_state = np.empty(test.nstate)
+            mujoco.mj_getState(test.model, data, planned_state, test.STATE_SPEC)
+            self._last_render_state = (obj.id, planned_state, test._mocap_pose)
+        per_direction: list[frozenset[int]] = []
+        mujoco_zones: frozenset[int] = frozenset()
+        data = test.data
+        if result.final_states is not None:
+            for state in result.final_states:
+                test.load_state(data, state)
+                mujoco.mj_kinematics(test.model, data)
+                per_direction.append(geometric_zones(test.scene, data, obj, self.handprint, self.contact_config))
+        if result.settled_state is not None:
+            test.load_state(data, result.settled_state)
+            mujoco.mj_forward(test.model, data)
+            mujoco_zones = mujoco_contact_zones(test.scene, data, self.handprint)
+            self._last_render_state = (obj.id, result.settled_state.copy(), test._mocap_pose)
+        post_zones = held_zones(per_direction)
+        post = classify(post_zones, self.hand.library, self.topology_config)
+        pre = classify(pre_zones, self.hand.library, self.topology_config)
+        success = bool(result.success)
+        score_post = tversky(post_zones, template, self.topology_config.alpha, self.topology_config.beta)
+        score_pre = tversky(pre_zones, template, self.topology_config.alpha, self.topology_config.beta)
+        match = success and post.label == topology
+        w = self.reward_weights
+        penetration_share = min(result.penetration_m / self.protocol.max_initial_penetration_m, 1.0)
+        terms = {
+            "reward_success": w.success * float(success),
+            "reward_topology": w.topology * (score_post if success else 0.0),
+            "reward_match": w.match * float(match),
+            "reward_penetration": -w.penetration * penetration_share,
+        }
+        finite = np.isfinite(result.displacement_m)
+        info: dict[str, Any] = {
+            "is_success": success,
+            "failure_reason": result.failure_reason,
+            "object": obj.id,
+            "requested_topology": topology,
+            "attempt": self._attempt,
+            "topology_label": post.label,
+            "topology_label_pre": pre.label,
+            "topology_match": bool(match),
+            "topology_ties": list(post.ties),
+            "tversky": float(score_post),
+            "tversky_pre": float(score_pre),
+            "achieved_zones": sorted(post_zones),
+            "achieved_zones_pre": sorted(pre_zones),
+            "achieved_zones_mujoco": sorted(mujoco_zones),
+            "achieved_zones_per_direction": {
+                name: sorted(per_direction[i]) if per_direction else []
+                for i, name in enumerate(DIRECTION_NAMES)
+            },
+            "displacement_m": float(np.max(result.displacement_m[finite])) if finite.any() else float("nan"),
+            "rotation_rad": float(np.nanmax(result.rotation_rad)) if finite.any() else float("nan"),
+            "displacement_per_direction_m": [float(v) for v in result.displacement_m],
+            "penetration_m": float(result.penetration_m),
+            "max_contact_force_n": float(result.max_contact_force_n),
+            **terms,
+        }
+        info["reward"] = float(sum(terms.values()))
+        # Wall times are kept out of ``info`` so that info is a deterministic function of
+        # (seed, action); the benchmark reads them here.
+        self.last_timings_s = dict(result.timings_s)
+        return info
+
+    # ------------------------------------------------------------------ rendering
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._object is None:
+            raise gym.error.ResetNeeded("call reset() before render()")
+        test = self.shake_test(self._object)
+        data = mujoco.MjData(test.model)
+        if self._last_render_state is not None and self._last_render_state[0] == self._object.id:
+            mujoco.mj_setState(test.model, data, self._last_render_state[1], test.STATE_SPEC)
+            data.mocap_pos[0], data.mocap_quat[0] = self._last_render_state[2]
+        mujoco.mj_forward(test.model, data)
+        if self._renderer is None or self._renderer[0] is not test.model:
+            try:
+                renderer = mujoco.Renderer(test.model, height=480, width=640)
+            except Exception as error:  # GL back-end missing: say how to get one
+                raise RuntimeError(
+                    "rendering needs an OpenGL back-end; on a headless machine set "
+                    f"MUJOCO_GL=egl before starting Python ({error})"
+                ) from error
+            self._renderer = (test.model, renderer)
+        renderer = self._renderer[1]
+        options = mujoco.MjvOption()
+        options.flags[mujoco.mjtVisFlag.mjVIS_CONTACTPOINT] = True
+        options.flags[mujoco.mjtVisFlag.mjVIS_CONTACTFORCE] = True
+        options.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = False
+        options.geomgroup[:] = 1
+        camera = mujoco.MjvCamera()
+        camera.lookat[:] = data.xpos[test.scene.object_body]
+        camera.distance = 0.45
+        camera.azimuth, camera.elevation = 135.0, -25.0
+        renderer.update_scene(data, camera=camera, scene_option=options)
+        return renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer[1].close()
+            self._renderer = None

@@ -1,0 +1,374 @@
+"""The shake test: does a grasp hold the object against perturbations along +-x, +-y, +-z?
+
+One grasp is scored in three phases, all on one compiled :class:`GraspScene`:
+
+1. **Planned grasp check.** The hand is put at the planned grasp (palm at (R, t), joints Q)
+   and MuJoCo's hand-object penetration is measured; deeper than
+   ``max_initial_penetration_m`` fails with reason ``"penetration"``.
+2. **Close and squeeze** (one open-loop rollout): the hand starts at the pregrasp joints
+   with the palm at the grasp pose, the joint targets move linearly pregrasp -> grasp over
+   ``close_s`` and grasp -> squeeze over ``squeeze_s`` (two separate stages, as
+   DexGraspBench; :mod:`cotograsp_gym.squeeze`).
+3. **Shake** (one batched ``mujoco.rollout`` over the six directions, from the settled
+   state): a constant force ``force_n`` on the object along +x, +y, +z, -x, -y, -z (world =
+   object frame) for ``hold_s`` each, targets held at the squeeze.
+
+A grasp succeeds if, in every direction, the object moved at most ``max_displacement_m``
+(and rotated at most ``max_rotation_rad`` where set) and no hand-object contact force
+exceeds ``max_contact_force_n`` (where set). A non-finite state or MuJoCo's bad-acceleration
+warning is a failure with reason ``"unstable_simulation"``, never an exception.
+
+Protocols are named presets (:data:`PROTOCOLS`), versioned with the env.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+from numpy.typing import NDArray
+
+from cotograsp_gym.contacts import (
+    hand_object_penetration_m,
+    max_hand_object_force_n,
+)
+from cotograsp_gym.errors import UnknownNameError
+from cotograsp_gym.geometry import quat_to_matrix
+from cotograsp_gym.grasp import Grasp
+from cotograsp_gym.hands import HandSpec
+from cotograsp_gym.scene import ContactMaterial, GraspScene, PhysicsOptions, build_grasp_scene
+from cotograsp_gym.squeeze import SqueezeRule
+
+DIRECTIONS = np.array(
+    [[1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], dtype=np.float64
+)  # reference protocol order: +x, +y, +z, -x, -y, -z (reference 7.2)
+DIRECTION_NAMES = ("+x", "+y", "+z", "-x", "-y", "-z")
+# ours: 10x the fastest free flight of any preset (bench: 1 N on 0.1 kg for 2 s = 20 m/s), so
+# a dropped object is a "displacement" failure and only a blow-up exceeds it.
+MAX_OBJECT_SPEED_M_S = 200.0
+
+
+class UnknownProtocolError(UnknownNameError):
+    kind = "protocol"
+
+
+@dataclass(frozen=True)
+class ShakeProtocol:
+    """All numbers of one shake-test protocol (units in the names).
+
+    Attributes:
+        name: preset name.
+        physics: simulator options.
+        material: friction, condim and hand solver parameters.
+        object_mass_kg: object mass.
+        force_n: magnitude of the perturbing force.
+        close_s / squeeze_s: durations of the pregrasp -> grasp and grasp -> squeeze stages.
+        hold_s: duration of each direction.
+        max_displacement_m: largest allowed object displacement per direction.
+        max_rotation_rad: largest allowed object rotation per direction (None: not checked).
+        max_contact_force_n: largest allowed hand-object contact force (None: not checked).
+        max_initial_penetration_m: deepest allowed penetration at the planned grasp.
+        judge_over_trajectory: True judges the worst displacement over the hold; False the
+            displacement at its end.
+        displacement_from_initial: True measures from the object's initial pose; False from
+            its pose after the squeeze.
+    """
+
+    name: str
+    physics: PhysicsOptions
+    material: ContactMaterial
+    object_mass_kg: float
+    force_n: float
+    close_s: float
+    squeeze_s: float
+    hold_s: float
+    max_displacement_m: float
+    max_rotation_rad: float | None
+    max_contact_force_n: float | None
+    max_initial_penetration_m: float
+    judge_over_trajectory: bool
+    displacement_from_initial: bool
+
+    def steps(self, duration_s: float) -> int:
+        return max(1, int(round(duration_s / self.physics.timestep_s)))
+
+
+PROTOCOLS: dict[str, ShakeProtocol] = {
+    # The method paper's protocol (reference 7.1-7.2; DESIGN 5), in MuJoCo.
+    "paper": ShakeProtocol(
+        name="paper",
+        # dt 4 ms with implicitfast as DexGraspBench (the paper's Isaac run uses 1/60 s with
+        # 2 substeps); elliptic cone + impratio 10 (reference/assets.md 4).
+        physics=PhysicsOptions(timestep_s=0.004),
+        # mu = 3 for hand and object (reference 7.1); torsional/rolling: MuJoCo defaults.
+        material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),
+        object_mass_kg=0.1,  # 100 g (DESIGN 5)
+        force_n=0.05,  # 0.5 m/s^2 x 0.1 kg (reference 7.2: constant 0.05 N)
+        close_s=0.4,  # DexGraspBench stage lengths (anchors 1.4)
+        squeeze_s=0.4,
+        hold_s=1.0,  # 60 steps at 60 Hz per direction (reference 7.2)
+        max_displacement_m=0.02,  # reference 7.2
+        max_rotation_rad=None,  # the reference checks position only
+        max_contact_force_n=500.0,  # reference 7.2: no link force above 500 N
+        max_initial_penetration_m=0.01,  # DexGraspBench pre-filter, 1 cm (anchors 1.4)
+        judge_over_trajectory=False,  # reference: start vs end displacement
+        displacement_from_initial=False,  # reference: start = after the settle
+    ),
+    # DexGraspBench main "fc" protocol (anchors 1.2, 1.4, 10).
+    "bench": ShakeProtocol(
+        name="bench",
+        physics=PhysicsOptions(timestep_s=0.004),  # dt 4 ms, implicitfast, elliptic, impratio 10
+        material=ContactMaterial(
+            friction=(0.6, 0.02, 0.0001),  # mu 0.6 / 0.02 (anchors 1.2)
+            condim=4,
+            hand_solref=(0.005, 1.0),  # anchors 10: hand geoms solref
+            hand_solimp=(0.5, 0.99, 0.0001),  # anchors 10: hand geoms solimp[:3]
+        ),
+        object_mass_kg=0.1,
+        force_n=1.0,  # 10 x m N (anchors 1.4)
+        close_s=0.4,
+        squeeze_s=0.4,
+        hold_s=2.0,
+        max_displacement_m=0.05,  # 5 cm
+        max_rotation_rad=float(np.deg2rad(15.0)),  # 15 deg
+        max_contact_force_n=None,
+        max_initial_penetration_m=0.01,  # > 1 cm fails
+        judge_over_trajectory=True,  # DexGraspBench early-stops on failure during the hold
+        displacement_from_initial=True,  # DexGraspBench: vs the initial object pose
+    ),
+}
+
+
+def get_protocol(protocol: str | ShakeProtocol) -> ShakeProtocol:
+    """A protocol preset by name (or pass one through)."""
+    if isinstance(protocol, ShakeProtocol):
+        return protocol
+    if protocol not in PROTOCOLS:
+        raise UnknownProtocolError(protocol, PROTOCOLS)
+    return PROTOCOLS[protocol]
+
+
+@dataclass
+class ShakeResult:
+    """Outcome of one shake test.
+
+    Attributes:
+        success: held in all six directions with no failure rule triggered.
+        failure_reason: None, "penetration", "displacement", "rotation", "contact_force" or
+            "unstable_simulation".
+        penetration_m: deepest hand-object penetration at the planned grasp.
+        displacement_m: (6,) object displacement per direction (judged value).
+        rotation_rad: (6,) object rotation per direction.
+        max_contact_force_n: largest hand-object contact force at the end of any direction.
+        settled_state: full-physics state after the squeeze (None if not simulated).
+        final_states: (6, nstate) full-physics state at the end of each direction.
+        timings_s: seconds spent per stage ("check", "close", "shake", "post").
+    """
+
+    success: bool
+    failure_reason: str | None
+    penetration_m: float
+    displacement_m: NDArray[np.float64] = field(default_factory=lambda: np.full(6, np.nan))
+    rotation_rad: NDArray[np.float64] = field(default_factory=lambda: np.full(6, np.nan))
+    max_contact_force_n: float = float("nan")
+    settled_state: NDArray[np.float64] | None = None
+    final_states: NDArray[np.float64] | None = None
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+
+def _quat_angle_rad(q0: NDArray[np.float64], q1: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation angle between unit quaternions (..., 4)."""
+    dot = np.abs(np.sum(q0 * q1, axis=-1))
+    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+
+
+def rotation_to_quat(rotation: NDArray[np.float64]) -> NDArray[np.float64]:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(rotation, dtype=np.float64).reshape(9))
+    return quat
+
+
+class ShakeTest:
+    """Runs the shake test of one protocol on one (hand, object) scene.
+
+    Args:
+        hand: the hand.
+        obj: the object (:class:`cotograsp_gym.objects.ObjectSpec`).
+        protocol: preset name or :class:`ShakeProtocol`.
+        squeeze: the squeeze rule (the same for every planner).
+        n_threads: threads of the batched shake rollout.
+    """
+
+    STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    _MOCAP = int(mujoco.mjtState.mjSTATE_MOCAP_POS) | int(mujoco.mjtState.mjSTATE_MOCAP_QUAT)
+    # control rows: [ctrl (nu), (xfrc_applied (6 nbody),) mocap_pos (3), mocap_quat (4)]
+    CONTROL_SPEC_CLOSE = int(mujoco.mjtState.mjSTATE_CTRL) | _MOCAP
+    CONTROL_SPEC_SHAKE = CONTROL_SPEC_CLOSE | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+
+    def __init__(self, hand: HandSpec, obj, protocol="paper", squeeze: SqueezeRule | None = None, n_threads: int = 1):
+        self.hand = hand
+        self.obj = obj
+        self.protocol = get_protocol(protocol)
+        self.squeeze = squeeze or SqueezeRule()
+        self.scene: GraspScene = build_grasp_scene(
+            hand, obj, self.protocol.physics, self.protocol.material, self.protocol.object_mass_kg
+        )
+        model = self.scene.model
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.n_threads = int(n_threads)
+        self.thread_data = [mujoco.MjData(model) for _ in range(max(1, self.n_threads))]
+        self.nstate = mujoco.mj_stateSize(model, self.STATE_SPEC)
+        self._mocap_pose = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+        self._object_pos = slice(1 + self.scene.object_qpos, 4 + self.scene.object_qpos)
+        self._object_quat = slice(4 + self.scene.object_qpos, 8 + self.scene.object_qpos)
+        self._object_vel = slice(
+            1 + model.nq + self.scene.object_dof, 4 + model.nq + self.scene.object_dof
+        )
+
+    def _ctrl(self, joint_targets: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(..., n_joints) joint targets -> (..., nu) actuator controls."""
+        return joint_targets[..., self.scene.actuator_joint]
+
+    def set_grasp_state(self, data: mujoco.MjData, grasp: Grasp, joints: NDArray[np.float64]) -> None:
+        """Reset ``data`` to the object at the origin and the hand at (R, t, joints)."""
+        mujoco.mj_resetData(self.model, data)
+        quat = rotation_to_quat(grasp.rotation)
+        s = self.scene
+        data.qpos[s.palm_qpos : s.palm_qpos + 3] = grasp.translation_m
+        data.qpos[s.palm_qpos + 3 : s.palm_qpos + 7] = quat
+        data.qpos[s.hand_qpos] = joints
+        data.mocap_pos[0] = grasp.translation_m
+        data.mocap_quat[0] = quat
+        self._mocap_pose = (np.array(grasp.translation_m), quat)
+        data.ctrl[:] = self._ctrl(joints)
+
+    def load_state(self, data: mujoco.MjData, state: NDArray[np.float64]) -> None:
+        """Put a full-physics state of the current grasp into ``data`` (mocap included).
+
+        ``mjSTATE_FULLPHYSICS`` does not hold the mocap pose; it is the grasp's palm pose,
+        set by :meth:`set_grasp_state` / :meth:`run`.
+        """
+        mujoco.mj_setState(self.model, data, state, self.STATE_SPEC)
+        data.mocap_pos[0], data.mocap_quat[0] = self._mocap_pose
+
+    def _bad_qacc_warnings(self) -> int:
+        index = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        return sum(d.warning[index].number for d in [self.data, *self.thread_data])
+
+    def run(self, grasp: Grasp) -> ShakeResult:
+        """Score one grasp (see the module docstring)."""
+        import time
+
+        protocol, s, data = self.protocol, self.scene, self.data
+        timings: dict[str, float] = {}
+        start = time.perf_counter()
+        pregrasp, planned, squeeze = self.squeeze.targets(self.hand, grasp.joint_angles_rad)
+        self.set_grasp_state(data, grasp, planned)
+        mujoco.mj_forward(self.model, data)
+        penetration = hand_object_penetration_m(s, data)
+        timings["check"] = time.perf_counter() - start
+        if penetration > protocol.max_initial_penetration_m:
+            return ShakeResult(False, "penetration", penetration, timings_s=timings)
+
+        start = time.perf_counter()
+        warnings_before = self._bad_qacc_warnings()
+        self.set_grasp_state(data, grasp, pregrasp)
+        mujoco.mj_forward(self.model, data)
+        initial_state = np.empty(self.nstate)
+        mujoco.mj_getState(self.model, data, initial_state, self.STATE_SPEC)
+        n_close, n_squeeze = protocol.steps(protocol.close_s), protocol.steps(protocol.squeeze_s)
+        ramp_close = np.arange(1, n_close + 1)[:, None] / n_close
+        ramp_squeeze = np.arange(1, n_squeeze + 1)[:, None] / n_squeeze
+        targets = np.concatenate(
+            [
+                pregrasp + ramp_close * (planned - pregrasp),
+                planned + ramp_squeeze * (squeeze - planned),
+            ]
+        )
+        # rollout resets every state element it is not given, and FULLPHYSICS has no mocap
+        # pose: the palm target rides along in every control row.
+        mocap = np.concatenate(self._mocap_pose)
+        close_controls = np.concatenate([self._ctrl(targets), np.tile(mocap, (len(targets), 1))], axis=1)
+        close_states, _ = rollout.rollout(
+            self.model,
+            self.thread_data[0],
+            initial_state[None],
+            close_controls[None],
+            control_spec=self.CONTROL_SPEC_CLOSE,
+        )
+        settled = close_states[0, -1].copy()
+        timings["close"] = time.perf_counter() - start
+        if not np.all(np.isfinite(settled)) or self._bad_qacc_warnings() > warnings_before:
+            return ShakeResult(False, "unstable_simulation", penetration, settled_state=None, timings_s=timings)
+
+        start = time.perf_counter()
+        n_hold = protocol.steps(protocol.hold_s)
+        xfrc = np.zeros((len(DIRECTIONS), self.model.nbody, 6))
+        xfrc[:, s.object_body, :3] = protocol.force_n * DIRECTIONS
+        n_dir = len(DIRECTIONS)
+        controls = np.concatenate(
+            [
+                np.repeat(self._ctrl(squeeze)[None], n_dir, axis=0),
+                xfrc.reshape(n_dir, -1),
+                np.tile(mocap, (n_dir, 1)),
+            ],
+            axis=1,
+        )[:, None, :]
+        states, _ = rollout.rollout(
+            self.model,
+            self.thread_data,
+            np.repeat(settled[None], n_dir, axis=0),
+            controls,
+            control_spec=self.CONTROL_SPEC_SHAKE,
+            nstep=n_hold,
+        )
+        timings["shake"] = time.perf_counter() - start
+
+        start = time.perf_counter()
+        finite = np.all(np.isfinite(states))
+        speed = np.linalg.norm(states[:, :, self._object_vel], axis=-1) if finite else None
+        if not finite or self._bad_qacc_warnings() > warnings_before or speed.max() > MAX_OBJECT_SPEED_M_S:
+            timings["post"] = time.perf_counter() - start
+            return ShakeResult(False, "unstable_simulation", penetration, settled_state=settled, timings_s=timings)
+        reference = initial_state if protocol.displacement_from_initial else settled
+        origin_pos, origin_quat = reference[self._object_pos], reference[self._object_quat]
+        positions, quats = states[:, :, self._object_pos], states[:, :, self._object_quat]
+        moved = np.linalg.norm(positions - origin_pos, axis=-1)  # (6, n_hold)
+        turned = _quat_angle_rad(quats, origin_quat)
+        if protocol.judge_over_trajectory:
+            displacement, rotation = moved.max(axis=1), turned.max(axis=1)
+        else:
+            displacement, rotation = moved[:, -1], turned[:, -1]
+        final_states = states[:, -1].copy()
+        largest_force = 0.0
+        if protocol.max_contact_force_n is not None:
+            for final in final_states:
+                self.load_state(data, final)
+                mujoco.mj_forward(self.model, data)
+                largest_force = max(largest_force, max_hand_object_force_n(s, data))
+        reason = None
+        if np.any(displacement > protocol.max_displacement_m):
+            reason = "displacement"
+        elif protocol.max_rotation_rad is not None and np.any(rotation > protocol.max_rotation_rad):
+            reason = "rotation"
+        elif protocol.max_contact_force_n is not None and largest_force > protocol.max_contact_force_n:
+            reason = "contact_force"
+        timings["post"] = time.perf_counter() - start
+        return ShakeResult(
+            success=reason is None,
+            failure_reason=reason,
+            penetration_m=penetration,
+            displacement_m=displacement,
+            rotation_rad=rotation,
+            max_contact_force_n=largest_force if protocol.max_contact_force_n is not None else float("nan"),
+            settled_state=settled,
+            final_states=final_states,
+            timings_s=timings,
+        )
+
+    def object_pose_rotation(self, state: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Object orientation (3, 3) in a full-physics state."""
+        return quat_to_matrix(state[self._object_quat])

@@ -1,0 +1,196 @@
+"""Shake test acceptance: reference grasps hold and are labelled right; clear failures fail.
+
+The four reference grasps (Shadow / Allegro x power wrap of primitives/can / pinch of
+primitives/box_3cm) are hand-written palm poses whose joints were found by closing onto the
+object in simulation: ``tests/data/make_reference_grasps.py`` builds
+``tests/data/reference_grasps.json``. These tests re-run the shake test on them; the
+"measured" block of the JSON is only a record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from functools import lru_cache
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from cotograsp_gym.contacts import geometric_zones, held_zones
+from cotograsp_gym.grasp import Grasp
+from cotograsp_gym.handprint import load_handprint
+from cotograsp_gym.hands import load_hand
+from cotograsp_gym.objects import get_object
+from cotograsp_gym.shake import DIRECTIONS, PROTOCOLS, ShakeResult, ShakeTest
+from cotograsp_gym.taxonomy import get_topology
+from cotograsp_gym.topology import classify
+
+DATA = Path(__file__).parent / "data" / "reference_grasps.json"
+REFERENCE = {g["name"]: g for g in json.loads(DATA.read_text())["grasps"]}
+NAMES = tuple(REFERENCE)
+HANDS = ("shadow", "allegro")
+
+
+@lru_cache(maxsize=None)
+def shake_test(hand_id: str, object_id: str, protocol: str = "paper") -> ShakeTest:
+    return ShakeTest(load_hand(hand_id), get_object(object_id), protocol)
+
+
+def reference_grasp(name: str) -> Grasp:
+    entry = REFERENCE[name]
+    return Grasp(entry["rotation"], entry["translation_m"], entry["joint_angles_rad"])
+
+
+def reference_test(name: str) -> ShakeTest:
+    entry = REFERENCE[name]
+    return shake_test(entry["hand"], entry["object"], entry["protocol"])
+
+
+@lru_cache(maxsize=None)
+def reference_result(name: str) -> ShakeResult:
+    return reference_test(name).run(reference_grasp(name))
+
+
+def held_zone_set(test: ShakeTest, result: ShakeResult) -> frozenset[int]:
+    """Post-physics zones: geometric zones at the end of each direction, majority-combined."""
+    handprint = load_handprint(test.hand, "dense")
+    data = mujoco.MjData(test.model)
+    per_direction = []
+    for final in result.final_states:
+        mujoco.mj_setState(test.model, data, final, ShakeTest.STATE_SPEC)
+        mujoco.mj_forward(test.model, data)
+        per_direction.append(geometric_zones(test.scene, data, test.obj, handprint))
+    return held_zones(per_direction)
+
+
+def test_reference_data_covers_both_hands_and_kinds():
+    kinds = {(g["hand"], g["object"], g["kind"]) for g in REFERENCE.values()}
+    assert kinds == {
+        (hand, obj, kind)
+        for hand in HANDS
+        for obj, kind in (("primitives/can", "power"), ("primitives/box_3cm", "pinch"))
+    }
+    assert all(g["protocol"] == "paper" for g in REFERENCE.values())
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_reference_grasp_holds_under_paper(name):
+    result = reference_result(name)
+    protocol = reference_test(name).protocol
+    assert result.penetration_m <= protocol.max_initial_penetration_m
+    assert result.success, (
+        f"{name}: failure_reason={result.failure_reason}, "
+        f"displacement_m={np.round(result.displacement_m, 4).tolist()}"
+    )
+    assert result.failure_reason is None
+    assert np.all(result.displacement_m <= protocol.max_displacement_m)
+    assert result.max_contact_force_n <= protocol.max_contact_force_n
+    assert result.final_states.shape == (len(DIRECTIONS), reference_test(name).nstate)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_reference_grasp_topology(name):
+    test, result = reference_test(name), reference_result(name)
+    assert result.final_states is not None, f"{name}: not simulated ({result.failure_reason})"
+    zones = held_zone_set(test, result)
+    topology = classify(zones, test.hand.library)
+    assert topology.matched, f"{name}: held zones {sorted(zones)} -> {topology.label}"
+    template = get_topology(topology.label)
+    if REFERENCE[name]["kind"] == "power":
+        assert template.palm, f"{name}: {topology.label} ({sorted(zones)}) is not a palm template"
+    else:
+        assert template.group == "Precision", (
+            f"{name}: {topology.label} ({sorted(zones)}) is {template.group}, not Precision"
+        )
+
+
+@pytest.mark.parametrize("hand_id", HANDS)
+def test_open_hand_far_from_object_fails_on_displacement(hand_id):
+    """Nothing touches the object: the 0.05 N push moves the 100 g object ~0.25 m in 1 s.
+
+    The palm is 35 cm from the object, off every shake axis: the closest point of the six
+    0.25 m paths is 28 cm away, more than the hand's reach (< 0.2 m) plus the cube's corner.
+    """
+    hand = load_hand(hand_id)
+    test = shake_test(hand_id, "primitives/box_3cm")
+    translation = np.array([0.2, 0.2, 0.2])
+    result = test.run(Grasp(np.eye(3), translation, hand.pose("open")))
+    assert not result.success
+    assert result.failure_reason == "displacement"
+    assert result.penetration_m == 0.0
+    # The palm stays on its mocap target and nothing touches the object while closing.
+    settled = mujoco.MjData(test.model)
+    mujoco.mj_setState(test.model, settled, result.settled_state, ShakeTest.STATE_SPEC)
+    palm = settled.qpos[test.scene.palm_qpos : test.scene.palm_qpos + 3]
+    assert np.linalg.norm(palm - translation) < 1e-3, f"palm left its pose: at {palm}"
+    obj = settled.qpos[test.scene.object_qpos : test.scene.object_qpos + 3]
+    assert np.linalg.norm(obj) < 1e-9, f"object moved before the shake: at {obj}"
+    # Free flight under a constant force (semi-implicit Euler: a dt^2 n (n + 1) / 2).
+    protocol = test.protocol
+    n, dt = protocol.steps(protocol.hold_s), protocol.physics.timestep_s
+    free_flight = protocol.force_n / protocol.object_mass_kg * dt**2 * n * (n + 1) / 2
+    np.testing.assert_allclose(result.displacement_m, free_flight, rtol=1e-3)
+    assert abs(free_flight - 0.25) < 0.002
+
+
+@pytest.mark.parametrize("hand_id", HANDS)
+def test_grasp_inside_object_fails_on_penetration_without_simulating(hand_id):
+    hand = load_hand(hand_id)
+    test = shake_test(hand_id, "primitives/can")
+    result = test.run(Grasp(np.eye(3), np.zeros(3), hand.pose("open")))
+    assert not result.success
+    assert result.failure_reason == "penetration"
+    assert result.penetration_m > test.protocol.max_initial_penetration_m
+    assert result.settled_state is None and result.final_states is None
+    assert np.all(np.isnan(result.displacement_m))
+    assert set(result.timings_s) == {"check"}
+
+
+@pytest.mark.parametrize("name", ["shadow_can_power", "allegro_box_3cm_pinch"])
+def test_batched_rollout_matches_plain_mj_step(name):
+    """Direction +x of the batched shake = an mj_step loop from the same settled state."""
+    test, grasp, result = reference_test(name), reference_grasp(name), reference_result(name)
+    assert result.settled_state is not None
+    protocol = test.protocol
+    _, _, squeeze = test.squeeze.targets(test.hand, grasp.joint_angles_rad)
+    data = mujoco.MjData(test.model)
+    test.set_grasp_state(data, grasp, squeeze)  # mocap at the grasp pose
+    mujoco.mj_setState(test.model, data, result.settled_state, ShakeTest.STATE_SPEC)
+    data.ctrl[:] = test._ctrl(squeeze)
+    data.xfrc_applied[:] = 0.0
+    data.xfrc_applied[test.scene.object_body, :3] = protocol.force_n * DIRECTIONS[0]
+    for _ in range(protocol.steps(protocol.hold_s)):
+        mujoco.mj_step(test.model, data)
+    final = mujoco.MjData(test.model)
+    mujoco.mj_setState(test.model, final, result.final_states[0], ShakeTest.STATE_SPEC)
+    q = slice(test.scene.object_qpos, test.scene.object_qpos + 3)
+    np.testing.assert_allclose(data.qpos[q], final.qpos[q], rtol=0, atol=1e-7)
+
+
+def test_shake_is_deterministic():
+    name = "shadow_box_3cm_pinch"
+    first = reference_result(name)
+    again = reference_test(name).run(reference_grasp(name))
+    entry = REFERENCE[name]
+    fresh = ShakeTest(load_hand(entry["hand"]), get_object(entry["object"]), "paper").run(
+        reference_grasp(name)
+    )
+    for other in (again, fresh):
+        assert other.success == first.success and other.failure_reason == first.failure_reason
+        np.testing.assert_array_equal(other.displacement_m, first.displacement_m)
+        np.testing.assert_array_equal(other.rotation_rad, first.rotation_rad)
+        np.testing.assert_array_equal(other.final_states, first.final_states)
+
+
+@pytest.mark.parametrize("name", ["shadow_can_power", "allegro_box_3cm_pinch"])
+def test_blow_up_is_reported_as_unstable_simulation(name, tmp_path, monkeypatch):
+    """An absurd perturbation (1e9 N) is a failure with a reason, never an exception."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its bad-QACC warnings to ./MUJOCO_LOG.TXT
+    entry = REFERENCE[name]
+    protocol = dataclasses.replace(PROTOCOLS["paper"], name="absurd_force", force_n=1e9)
+    test = ShakeTest(load_hand(entry["hand"]), get_object(entry["object"]), protocol)
+    result = test.run(reference_grasp(name))
+    assert not result.success
+    assert result.failure_reason == "unstable_simulation"
