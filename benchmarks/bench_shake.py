@@ -32,7 +32,7 @@ REFERENCE = Path(__file__).resolve().parent.parent / "tests" / "data" / "referen
 
 def jittered_grasps(hand_id: str, n: int, rng: np.random.Generator) -> list[tuple[str, Grasp]]:
     """(object id, grasp) pairs: reference grasps with 3 mm / 3 deg / 0.05 rad noise."""
-    records = [r for r in json.loads(REFERENCE.read_text()) if r["hand"] == hand_id]
+    records = [r for r in json.loads(REFERENCE.read_text())["grasps"] if r["hand"] == hand_id]
     out = []
     for i in range(n):
         record = records[i % len(records)]

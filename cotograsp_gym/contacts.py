@@ -67,6 +67,25 @@ def handprint_in_object_frame(
     return (points - object_position) @ object_rotation, normals @ object_rotation
 
 
+def _body_groups(handprint: Handprint) -> list[tuple[int, NDArray[np.int64], NDArray[np.float64], float]]:
+    """Per body: (body index, point rows, centre (3,) body frame, radius m) of its points."""
+    cached = _BODY_GROUPS.get(id(handprint))
+    if cached is not None and cached[0] is handprint:
+        return cached[1]
+    groups = []
+    for body in np.unique(handprint.body_index):
+        rows = np.flatnonzero(handprint.body_index == body)
+        points = handprint.points_body_m[rows]
+        centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+        radius = float(np.linalg.norm(points - centre, axis=1).max())
+        groups.append((int(body), rows, centre, radius))
+    _BODY_GROUPS[id(handprint)] = (handprint, groups)
+    return groups
+
+
+_BODY_GROUPS: dict[int, tuple[Handprint, list]] = {}
+
+
 def geometric_zones(
     scene: GraspScene,
     data: mujoco.MjData,
@@ -74,23 +93,41 @@ def geometric_zones(
     handprint: Handprint,
     config: ContactConfig = ContactConfig(),
 ) -> frozenset[int]:
-    """Zones whose handprint points touch the object at ``data`` (kinematics must be current)."""
-    points, normals = handprint_in_object_frame(scene, data, handprint)
-    # Only points near the object's bounding box can touch: skip the rest cheaply.
+    """Zones whose handprint points touch the object at ``data`` (kinematics must be current).
+
+    Bodies whose points all lie farther than the contact reach from the object's bounding
+    box are skipped before any point is posed (a bounding sphere per body).
+    """
     reach = obj.half_extent_m + config.contact_distance_m * (
         np.exp(2.0 * config.aligned_gamma) if config.mode == "aligned" else 1.0
     )
-    near = np.all(np.abs(points) <= reach, axis=1)
-    if not near.any():
+    object_rotation = data.xmat[scene.object_body].reshape(3, 3)
+    object_position = data.xpos[scene.object_body]
+    points_list, normals_list, zones_list = [], [], []
+    for body, rows, centre, radius in _body_groups(handprint):
+        model_body = scene.hand_bodies[body]
+        rotation = data.xmat[model_body].reshape(3, 3)
+        to_object = object_rotation.T @ rotation  # body frame -> object frame
+        offset = object_rotation.T @ (data.xpos[model_body] - object_position)
+        if np.any(np.abs(to_object @ centre + offset) > reach + radius):
+            continue
+        points = handprint.points_body_m[rows] @ to_object.T + offset
+        near = np.all(np.abs(points) <= reach, axis=1)
+        if not near.any():
+            continue
+        points_list.append(points[near])
+        normals_list.append(handprint.normals_body[rows][near] @ to_object.T)
+        zones_list.append(handprint.zone[rows][near])
+    if not points_list:
         return frozenset()
-    distance = obj.signed_distance_m(points[near])
+    points, normals, zones = map(np.concatenate, (points_list, normals_list, zones_list))
+    distance = obj.signed_distance_m(points)
     if config.mode == "aligned":
-        object_normals = obj.surface_normals_at(points[near])
-        cosine = -np.sum(normals[near] * object_normals, axis=1)
+        object_normals = obj.surface_normals_at(points)
+        cosine = -np.sum(normals * object_normals, axis=1)
         distance = np.exp(config.aligned_gamma * (1.0 - cosine)) * np.abs(distance)
-    touching = distance <= config.contact_distance_m
-    zones = handprint.zone[near][touching]
-    return frozenset(int(z) for z in np.unique(zones) if z > 0)
+    touching = zones[distance <= config.contact_distance_m]
+    return frozenset(int(z) for z in np.unique(touching) if z > 0)
 
 
 def mujoco_contact_zones(
