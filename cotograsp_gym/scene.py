@@ -8,6 +8,7 @@ Gravity is off: forces on the object are applied explicitly by the shake test.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import mujoco
@@ -158,7 +159,35 @@ class GraspScene:
 OBJECT_BODY = "object"
 
 
+SCENE_CACHE_SIZE = 64  # compiled scenes kept per process (~1-3 MB each; a benchmark's objects)
+_SCENE_CACHE: OrderedDict[tuple, tuple[object, GraspScene]] = OrderedDict()
+
+
 def build_grasp_scene(
+    hand: HandSpec,
+    obj,
+    physics: PhysicsOptions,
+    material: ContactMaterial,
+    object_mass_kg: float,
+) -> GraspScene:
+    """A compiled hand + object scene, cached per (hand, object, physics, material, mass).
+
+    The returned :class:`GraspScene` (and its ``MjModel``) is shared: callers make their own
+    ``MjData``. See :func:`compile_grasp_scene` for what is built.
+    """
+    key = (hand.id, obj.id, id(obj), physics, material, float(object_mass_kg))
+    cached = _SCENE_CACHE.get(key)
+    if cached is not None and cached[0] is obj:
+        _SCENE_CACHE.move_to_end(key)
+        return cached[1]
+    scene = compile_grasp_scene(hand, obj, physics, material, object_mass_kg)
+    _SCENE_CACHE[key] = (obj, scene)
+    while len(_SCENE_CACHE) > SCENE_CACHE_SIZE:
+        _SCENE_CACHE.popitem(last=False)
+    return scene
+
+
+def compile_grasp_scene(
     hand: HandSpec,
     obj,
     physics: PhysicsOptions,
