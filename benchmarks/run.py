@@ -1,0 +1,417 @@
+"""The benchmark harness: planners x hands x objects x topologies, scored in CoToGrasp-v0.
+
+    python benchmarks/run.py --planners all [--hands shadow,allegro] [--objects SET|ID,...]
+        [--topologies all|m1,m4] [--attempts 20] [--protocol paper] [--seed 0]
+        [--workers N] [--backend local|ray] [--quick] [--resume] [--out DIR]
+
+Every grasp is one episode record appended to ``<out>/episodes.jsonl`` as soon as it is
+scored (flushed line by line): a killed run loses nothing and ``--resume`` skips every
+episode already on file. Each episode has its own seed, derived from (run seed, episode
+key), so the records do not depend on the number of workers or on the order they finish
+in. Planner errors, bad objects and simulator errors are recorded per episode and the run
+goes on; the exit code is 1 if any episode of the run folder failed to run (0 otherwise).
+``manifest.json`` records the arguments, versions, protocol and git commit; at the end the
+report (``benchmarks/report.py``) writes the tables and plots.
+
+Conditioned planners get ``--attempts`` grasps per (object, topology); unconditioned ones
+the same number of grasps per object in total (attempts x topologies), with no topology.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+import traceback
+import zlib
+from collections.abc import Iterable, Iterator
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_RESULTS = REPO_ROOT / "results"
+DEFAULT_ATTEMPTS = 20  # grasps per (object, topology): the paper's protocol
+QUICK = {  # --quick: a few minutes on 2 cores
+    "objects": "primitives/can,primitives/box_3cm,primitives/ball_7cm,primitives/flat_box",
+    "attempts": 2,
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Episode:
+    """One grasp to plan and score."""
+
+    key: str
+    planner: str
+    hand: str
+    object: str
+    topology: str | None  # None for unconditioned planners
+    attempt: int
+    seed: int
+
+
+def episode_seed(run_seed: int, key: str) -> int:
+    """Per-episode seed from (run seed, key): independent of workers and order."""
+    return int(np.random.SeedSequence([run_seed, zlib.crc32(key.encode())]).generate_state(1)[0])
+
+
+def plan_episodes(args: argparse.Namespace) -> list[Episode]:
+    """Every episode of the run, ordered by (planner, hand, object) so workers reuse scenes."""
+    import planners
+    from cotograsp_gym.hands import load_hand
+
+    episodes = []
+    for planner_name in args.planner_names:
+        conditioned = planners.planner_class(planner_name).conditioned
+        for hand_id in args.hand_ids:
+            library = load_hand(hand_id).topology_ids
+            topologies = [t for t in library if args.topology_ids is None or t in args.topology_ids]
+            for object_id in args.object_ids:
+                if conditioned:
+                    work = [(t, a) for t in topologies for a in range(args.attempts)]
+                else:
+                    work = [(None, a) for a in range(args.attempts * len(topologies))]
+                for topology, attempt in work:
+                    key = f"{planner_name}|{hand_id}|{object_id}|{topology or '-'}|{attempt}"
+                    episodes.append(
+                        Episode(key, planner_name, hand_id, object_id, topology, attempt,
+                                episode_seed(args.seed, key))
+                    )
+    return episodes
+
+
+# ------------------------------------------------------------------------- worker side
+
+_WORKER_CACHE: dict[tuple, Any] = {}
+
+
+def _worker_setup(protocol: str) -> None:
+    """Per-process set-up: one torch thread (processes are the parallelism)."""
+    _WORKER_CACHE["protocol"] = protocol
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def _env_and_planner(episode: Episode):
+    import planners
+    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+
+    protocol = _WORKER_CACHE.get("protocol", "paper")
+    env_key = ("env", episode.hand, episode.object, protocol)
+    if env_key not in _WORKER_CACHE:
+        _WORKER_CACHE[env_key] = CoToGraspEnv(hand=episode.hand, objects=[episode.object], protocol=protocol)
+    planner_key = ("planner", episode.planner, episode.hand)
+    if planner_key not in _WORKER_CACHE:
+        _WORKER_CACHE[planner_key] = planners.make(episode.planner, hand=episode.hand)
+    return _WORKER_CACHE[env_key], _WORKER_CACHE[planner_key]
+
+
+def _base_record(episode: Episode, protocol: str) -> dict[str, Any]:
+    from cotograsp_gym.hands import load_hand
+    from cotograsp_gym.taxonomy import get_topology
+
+    import planners
+
+    return {
+        "episode_key": episode.key,
+        "planner": episode.planner,
+        "conditioned": bool(planners.planner_class(episode.planner).conditioned),
+        "hand": episode.hand,
+        "n_templates": len(load_hand(episode.hand).library),
+        "object": episode.object,
+        "object_convexity": None,
+        "requested_topology": episode.topology,
+        "group": get_topology(episode.topology).group if episode.topology else None,
+        "attempt": episode.attempt,
+        "seed": episode.seed,
+        "protocol": protocol,
+        "status": "ok",
+        "error": None,
+        "is_success": False,
+        "failure_reason": None,
+        "topology_label": "none",
+        "topology_ties": [],
+        "topology_label_pre": "none",
+        "topology_match": False,
+        "topology_match_pre": False,
+        "tversky": 0.0,
+        "achieved_zones": [],
+        "achieved_zones_pre": [],
+        "displacement_m": None,
+        "rotation_rad": None,
+        "penetration_m": None,
+        "grasp": None,
+        "planner_time_s": None,
+        "sim_time_s": None,
+    }
+
+
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if value is not None and np.isfinite(value) else None
+
+
+def run_episode(episode: Episode) -> dict[str, Any]:
+    """Plan and score one episode; never raises (errors become the record's status)."""
+    protocol = _WORKER_CACHE.get("protocol", "paper")
+    record = _base_record(episode, protocol)
+    stage = "object_error"
+    try:
+        env, planner = _env_and_planner(episode)
+        options = {"object": episode.object}
+        if episode.topology is not None:
+            options["topology"] = episode.topology
+        obs, _ = env.reset(seed=episode.seed, options=options)
+        record["object_convexity"] = _finite_or_none(getattr(env.current_object, "convexity", 1.0))
+        stage = "planner_error"
+        start = time.perf_counter()
+        grasps = planner.plan(obs, n=1, seed=episode.seed)
+        record["planner_time_s"] = time.perf_counter() - start
+        if not grasps:
+            raise RuntimeError(f"planner {episode.planner} returned no grasp")
+        grasp = grasps[0]
+        record["grasp"] = {
+            "rotation": grasp.rotation.tolist(),
+            "translation_m": grasp.translation_m.tolist(),
+            "joint_angles_rad": grasp.joint_angles_rad.tolist(),
+        }
+        stage = "sim_error"
+        start = time.perf_counter()
+        _, _, _, _, info = env.unwrapped.step_grasp(grasp)
+        record["sim_time_s"] = time.perf_counter() - start
+    except Exception as error:  # recorded, the run goes on
+        record["status"] = stage
+        record["error"] = f"{type(error).__name__}: {error}"
+        record["traceback"] = traceback.format_exc(limit=4)
+        return record
+    requested = episode.topology
+    record.update(
+        is_success=bool(info["is_success"]),
+        failure_reason=info["failure_reason"],
+        topology_label=info["topology_label"],
+        topology_ties=list(info["topology_ties"]),
+        topology_label_pre=info["topology_label_pre"],
+        topology_match=bool(requested is not None and info["topology_match"]),
+        topology_match_pre=bool(requested is not None and info["topology_label_pre"] == requested),
+        tversky=float(info["tversky"]) if requested is not None else None,
+        achieved_zones=info["achieved_zones"],
+        achieved_zones_pre=info["achieved_zones_pre"],
+        displacement_m=_finite_or_none(info["displacement_m"]),
+        rotation_rad=_finite_or_none(info["rotation_rad"]),
+        penetration_m=_finite_or_none(info["penetration_m"]),
+    )
+    return record
+
+
+# ------------------------------------------------------------------------- parent side
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    """Complete records of an episodes file; a partly written last line is dropped."""
+    if not path.is_file():
+        return []
+    records = []
+    for line in path.read_text().splitlines():
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # a line cut by a kill
+    return records
+
+
+def _git_sha() -> str | None:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for name in ("cotograsp-gym", "mujoco", "numpy", "gymnasium", "torch", "stable-baselines3", "trimesh"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            out[name] = "absent"
+    return out
+
+
+def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None:
+    from cotograsp_gym.shake import get_protocol
+
+    manifest_path = out / "manifest.json"
+    previous = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
+    manifest = {
+        "args": {k: v for k, v in vars(args).items() if k not in ("out",)},
+        "protocol": dataclasses.asdict(get_protocol(args.protocol)),
+        "versions": _versions(),
+        "git_sha": _git_sha(),
+        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
+        "n_episodes_planned": n_episodes,
+        "started_utc": previous.get("started_utc", datetime.now(timezone.utc).isoformat(timespec="seconds")),
+        "resumed_utc": previous.get("resumed_utc", []) + ([datetime.now(timezone.utc).isoformat(timespec="seconds")] if previous else []),
+    }
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def execute(episodes: list[Episode], workers: int, backend: str, protocol: str) -> Iterator[dict[str, Any]]:
+    """Records of ``episodes`` as they finish (any order)."""
+    if backend == "ray":
+        yield from _execute_ray(episodes, workers, protocol)
+        return
+    if workers <= 1:
+        _worker_setup(protocol)
+        for episode in episodes:
+            yield run_episode(episode)
+        return
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")  # no forked MuJoCo/torch state
+    with context.Pool(workers, initializer=_worker_setup, initargs=(protocol,)) as pool:
+        yield from pool.imap_unordered(run_episode, episodes, chunksize=1)
+
+
+def _execute_ray(episodes: list[Episode], workers: int, protocol: str) -> Iterator[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError as error:
+        raise SystemExit("--backend ray needs Ray: pip install 'cotograsp-gym[ray]'") from error
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
+
+    @ray.remote(num_cpus=1)
+    def remote_episode(episode: Episode) -> dict[str, Any]:
+        sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
+        if _WORKER_CACHE.get("protocol") != protocol:
+            _worker_setup(protocol)
+        return run_episode(episode)
+
+    try:
+        pending = [remote_episode.remote(e) for e in episodes]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
+    import planners
+    from cotograsp_gym.hands import available_hands, load_hand
+
+    parser = argparse.ArgumentParser(description="Run the cotograsp-gym benchmark.")
+    parser.add_argument("--planners", default="all", help=f"'all' or a comma list of {', '.join(planners.available())}")
+    parser.add_argument("--hands", default="shadow,allegro")
+    parser.add_argument("--objects", default=None, help="object set name or comma list of object ids")
+    parser.add_argument("--topologies", default="all")
+    parser.add_argument("--attempts", type=int, default=None, help=f"grasps per (object, topology); default {DEFAULT_ATTEMPTS}")
+    parser.add_argument("--protocol", default="paper")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--backend", choices=("local", "ray"), default="local")
+    parser.add_argument("--quick", action="store_true", help="a few-minute run: 4 objects, 2 attempts")
+    parser.add_argument("--resume", action="store_true", help="continue the run folder given by --out")
+    parser.add_argument("--out", type=Path, default=None, help="run folder (default results/<run-id>)")
+    parser.add_argument("--no-report", action="store_true")
+    args = parser.parse_args(list(argv) if argv is not None else None)
+
+    args.planner_names = list(planners.available()) if args.planners == "all" else [p.strip() for p in args.planners.split(",") if p.strip()]
+    for name in args.planner_names:
+        planners.planner_class(name)  # raises with the valid names
+    args.hand_ids = [h.strip() for h in args.hands.split(",") if h.strip()]
+    for hand_id in args.hand_ids:
+        load_hand(hand_id)
+    if args.objects is None:
+        args.objects = QUICK["objects"] if args.quick else _default_objects()
+    if args.attempts is None:
+        args.attempts = QUICK["attempts"] if args.quick else DEFAULT_ATTEMPTS
+    if args.attempts < 1:
+        parser.error("--attempts must be >= 1")
+    args.object_ids = _object_ids(args.objects)
+    if args.topologies == "all":
+        args.topology_ids = None
+    else:
+        from cotograsp_gym.taxonomy import get_topology
+
+        args.topology_ids = [get_topology(t.strip()).id for t in args.topologies.split(",") if t.strip()]
+    if args.out is None:
+        if args.resume:
+            parser.error("--resume needs --out RUN_DIR")
+        run_id = datetime.now().strftime("%Y%m%d-%H%M%S") + ("-quick" if args.quick else "")
+        args.out = DEFAULT_RESULTS / run_id
+    return args
+
+
+def _default_objects() -> str:
+    from cotograsp_gym.objects import available_object_sets
+
+    return "default" if "default" in available_object_sets() else "primitives"
+
+
+def _object_ids(spec: str) -> list[str]:
+    from cotograsp_gym.objects import available_object_sets, get_object, load_object_set
+
+    if spec in available_object_sets():
+        return [o.id for o in load_object_set(spec)]
+    return [get_object(item.strip()).id for item in spec.split(",") if item.strip()]
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    args = parse_args(argv)
+    out: Path = args.out
+    if out.exists() and any(out.iterdir()) and not args.resume:
+        raise SystemExit(f"{out} exists and is not empty: pass --resume to continue it or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    episodes_path = out / "episodes.jsonl"
+    existing = read_records(episodes_path)
+    if existing:  # rewrite without a partly written last line
+        episodes_path.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in existing))
+    done = {r["episode_key"] for r in existing}
+    episodes = plan_episodes(args)
+    todo = [e for e in episodes if e.key not in done]
+    write_manifest(out, args, len(episodes))
+    print(f"{out}: {len(episodes)} episodes, {len(done)} on file, {len(todo)} to run")
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is a dependency
+        def tqdm(iterable, **_):
+            return iterable
+    with open(episodes_path, "a") as sink:
+        for record in tqdm(execute(todo, args.workers, args.backend, args.protocol), total=len(todo), unit="grasp"):
+            sink.write(json.dumps(record, sort_keys=True) + "\n")
+            sink.flush()
+    records = read_records(episodes_path)
+    failed = [r for r in records if r.get("status") != "ok"]
+    if failed:
+        print(f"{len(failed)} of {len(records)} episodes did not run cleanly; first error: {failed[0].get('error')}")
+    if not args.no_report:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        try:
+            from report import write_report
+        except ImportError as error:
+            print(f"report skipped: {error}")
+        else:
+            for path in write_report(out):
+                print(path)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    raise SystemExit(main())

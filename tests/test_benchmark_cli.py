@@ -1,0 +1,119 @@
+"""The benchmark harness: manifest, episodes, resume, workers, errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+RUN = Path(__file__).resolve().parent.parent / "benchmarks" / "run.py"
+SMALL = ["--hands", "shadow", "--objects", "primitives/box_3cm,primitives/can",
+         "--topologies", "m3,m21", "--attempts", "2", "--no-report"]
+
+
+def run(out: Path, *extra: str, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run(
+        [sys.executable, str(RUN), "--planners", "random,template", *SMALL, "--out", str(out), *extra],
+        capture_output=True, text=True,
+    )
+    if check:
+        assert result.returncode == 0, result.stdout + result.stderr
+    return result
+
+
+def records(out: Path) -> dict[str, dict]:
+    rows = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    for row in rows:  # wall times differ between runs; everything else must not
+        row.pop("planner_time_s")
+        row.pop("sim_time_s")
+    return {row["episode_key"]: row for row in rows}
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "full"
+    run(out)
+    return out
+
+
+def test_run_writes_manifest_and_one_record_per_episode(full_run):
+    manifest = json.loads((full_run / "manifest.json").read_text())
+    assert manifest["args"]["planner_names"] == ["random", "template"]
+    assert manifest["protocol"]["name"] == "paper"
+    assert manifest["versions"]["mujoco"] == "4.0.1"
+    assert manifest["n_episodes_planned"] == 16  # template 2 obj x 2 topo x 2 + random 2 obj x 4
+    rows = records(full_run)
+    assert len(rows) == 16
+    template = [r for r in rows.values() if r["planner"] == "template"]
+    assert {r["requested_topology"] for r in template} == {"m3", "m21"}
+    assert all(r["requested_topology"] is None and not r["conditioned"]
+               for r in rows.values() if r["planner"] == "random")
+    assert all(r["status"] == "ok" for r in rows.values())
+
+
+def test_resume_adds_nothing_to_a_finished_run(full_run):
+    before = (full_run / "episodes.jsonl").read_text()
+    result = run(full_run, "--resume")
+    assert "0 to run" in result.stdout
+    assert (full_run / "episodes.jsonl").read_text() == before
+
+
+def test_killed_run_resumes_to_the_same_records(full_run, tmp_path):
+    out = tmp_path / "killed"
+    out.mkdir()
+    lines = (full_run / "episodes.jsonl").read_text().splitlines(keepends=True)
+    # 5 complete records and half of the sixth, as a kill during a write leaves it
+    (out / "episodes.jsonl").write_text("".join(lines[:5]) + lines[5][: len(lines[5]) // 2])
+    result = run(out, "--resume")
+    assert "5 on file, 11 to run" in result.stdout
+    assert records(out) == records(full_run)
+
+
+def test_two_workers_give_the_same_records(full_run, tmp_path):
+    out = tmp_path / "two"
+    run(out, "--workers", "2")
+    assert records(out) == records(full_run)
+
+
+def test_refuses_to_overwrite_a_run_without_resume(full_run):
+    result = run(full_run, check=False)
+    assert result.returncode != 0 and "--resume" in result.stderr
+
+
+def test_bad_arguments_name_the_valid_choices(tmp_path):
+    result = subprocess.run(
+        [sys.executable, str(RUN), "--planners", "templat", "--out", str(tmp_path / "x")],
+        capture_output=True, text=True,
+    )
+    assert result.returncode != 0 and "template" in result.stderr and "did you mean" in result.stderr
+
+
+def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
+    sys.path.insert(0, str(RUN.parent))
+    import run as harness
+
+    import planners
+    from planners.random_planner import RandomPlanner
+
+    class Broken(RandomPlanner):
+        name = "broken"
+
+        def plan(self, obs, n=1, seed=None):
+            raise RuntimeError("no grasp today")
+
+    monkeypatch.setattr(sys.modules["planners.random_planner"], "Broken", Broken, raising=False)
+    planners.register("broken", "planners.random_planner:Broken")
+    try:
+        code = harness.main(["--planners", "broken,random", "--hands", "shadow", "--objects",
+                             "primitives/can", "--topologies", "m3", "--attempts", "1",
+                             "--no-report", "--out", str(tmp_path / "err")])
+    finally:
+        planners._REGISTRY.pop("broken")
+    rows = [json.loads(line) for line in (tmp_path / "err" / "episodes.jsonl").read_text().splitlines()]
+    broken = [r for r in rows if r["planner"] == "broken"]
+    assert code == 1
+    assert broken and all(r["status"] == "planner_error" and "no grasp today" in r["error"] for r in broken)
+    assert any(r["planner"] == "random" and r["status"] == "ok" for r in rows)
