@@ -1,0 +1,1 @@
+"""Pieces shared by the optimising and learned planners (torch)."""
