@@ -117,3 +117,11 @@ def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
     assert code == 1
     assert broken and all(r["status"] == "planner_error" and "no grasp today" in r["error"] for r in broken)
     assert any(r["planner"] == "random" and r["status"] == "ok" for r in rows)
+
+
+@pytest.mark.slow
+def test_ray_backend_gives_the_same_records(full_run, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    run(out, "--backend", "ray", "--workers", "2")
+    assert records(out) == records(full_run)
