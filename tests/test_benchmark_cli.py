@@ -125,3 +125,20 @@ def test_ray_backend_gives_the_same_records(full_run, tmp_path):
     out = tmp_path / "ray"
     run(out, "--backend", "ray", "--workers", "2")
     assert records(out) == records(full_run)
+
+
+def test_killed_and_resumed_run_gives_the_same_tables(full_run, tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("report", RUN.parent / "report.py")
+    report = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(report)
+    out = tmp_path / "killed"
+    out.mkdir()
+    lines = (full_run / "episodes.jsonl").read_text().splitlines(keepends=True)
+    (out / "episodes.jsonl").write_text("".join(lines[:7]))
+    run(out, "--resume")
+    report.write_report(full_run, plots=False)
+    report.write_report(out, plots=False)
+    for table in ("table_unaware.csv", "table_aware.csv", "per_topology_sr.csv", "tc_stages.csv"):
+        assert (out / table).read_text() == (full_run / table).read_text(), table
