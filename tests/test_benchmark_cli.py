@@ -140,5 +140,10 @@ def test_killed_and_resumed_run_gives_the_same_tables(full_run, tmp_path):
     run(out, "--resume")
     report.write_report(full_run, plots=False)
     report.write_report(out, plots=False)
+    import pandas as pd
+
     for table in ("table_unaware.csv", "table_aware.csv", "per_topology_sr.csv", "tc_stages.csv"):
-        assert (out / table).read_text() == (full_run / table).read_text(), table
+        # everything but wall-time columns (planner seconds differ between any two runs)
+        resumed, uninterrupted = (pd.read_csv(d / table) for d in (out, full_run))
+        timing = [c for c in resumed.columns if "speed" in c.lower() or "time" in c.lower()]
+        pd.testing.assert_frame_equal(resumed.drop(columns=timing), uninterrupted.drop(columns=timing))
