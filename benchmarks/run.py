@@ -9,7 +9,9 @@ scored (flushed line by line): a killed run loses nothing and ``--resume`` skips
 episode already on file. Each episode has its own seed, derived from (run seed, episode
 key), so the records do not depend on the number of workers or on the order they finish
 in. Planner errors, bad objects and simulator errors are recorded per episode and the run
-goes on; the exit code is 1 if any episode of the run folder failed to run (0 otherwise).
+goes on; objects whose meshes cannot be used are skipped with their reason (listed in
+``manifest.json``); the exit code is 1 if any episode of the run folder failed to run or any
+object was skipped (0 otherwise).
 ``manifest.json`` records the arguments, versions, protocol and git commit; at the end the
 report (``benchmarks/report.py``) writes the tables and plots.
 
@@ -93,9 +95,14 @@ def plan_episodes(args: argparse.Namespace) -> list[Episode]:
 _WORKER_CACHE: dict[tuple, Any] = {}
 
 
-def _worker_setup(protocol: str) -> None:
-    """Per-process set-up: one torch thread (processes are the parallelism)."""
+def _worker_setup(protocol: str, objects_spec: str | None = None) -> None:
+    """Per-process set-up: one torch thread (processes are the parallelism), and the object
+    folder registered (``folder:NAME/...`` ids are per-process names)."""
     _WORKER_CACHE["protocol"] = protocol
+    if objects_spec is not None and _is_object_folder(objects_spec):
+        from cotograsp_gym.objects import load_object_set
+
+        load_object_set(objects_spec)
     try:
         import torch
 
@@ -256,36 +263,41 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
     manifest_path = out / "manifest.json"
     previous = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     manifest = {
-        "args": {k: v for k, v in vars(args).items() if k not in ("out",)},
+        "args": {k: v for k, v in vars(args).items() if k not in ("out", "skipped_objects")},
         "protocol": dataclasses.asdict(get_protocol(args.protocol)),
         "versions": _versions(),
         "git_sha": _git_sha(),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
         "n_episodes_planned": n_episodes,
+        "skipped_objects": args.skipped_objects,
         "started_utc": previous.get("started_utc", datetime.now(timezone.utc).isoformat(timespec="seconds")),
         "resumed_utc": previous.get("resumed_utc", []) + ([datetime.now(timezone.utc).isoformat(timespec="seconds")] if previous else []),
     }
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
 
 
-def execute(episodes: list[Episode], workers: int, backend: str, protocol: str) -> Iterator[dict[str, Any]]:
+def execute(
+    episodes: list[Episode], workers: int, backend: str, protocol: str, objects_spec: str | None = None
+) -> Iterator[dict[str, Any]]:
     """Records of ``episodes`` as they finish (any order)."""
     if backend == "ray":
-        yield from _execute_ray(episodes, workers, protocol)
+        yield from _execute_ray(episodes, workers, protocol, objects_spec)
         return
     if workers <= 1:
-        _worker_setup(protocol)
+        _worker_setup(protocol, objects_spec)
         for episode in episodes:
             yield run_episode(episode)
         return
     import multiprocessing
 
     context = multiprocessing.get_context("spawn")  # no forked MuJoCo/torch state
-    with context.Pool(workers, initializer=_worker_setup, initargs=(protocol,)) as pool:
+    with context.Pool(workers, initializer=_worker_setup, initargs=(protocol, objects_spec)) as pool:
         yield from pool.imap_unordered(run_episode, episodes, chunksize=1)
 
 
-def _execute_ray(episodes: list[Episode], workers: int, protocol: str) -> Iterator[dict[str, Any]]:
+def _execute_ray(
+    episodes: list[Episode], workers: int, protocol: str, objects_spec: str | None
+) -> Iterator[dict[str, Any]]:
     try:
         import ray
     except ImportError as error:
@@ -298,7 +310,7 @@ def _execute_ray(episodes: list[Episode], workers: int, protocol: str) -> Iterat
     def remote_episode(episode: Episode) -> dict[str, Any]:
         sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
         if _WORKER_CACHE.get("protocol") != protocol:
-            _worker_setup(protocol)
+            _worker_setup(protocol, objects_spec)
         return run_episode(episode)
 
     try:
@@ -343,7 +355,7 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         args.attempts = QUICK["attempts"] if args.quick else DEFAULT_ATTEMPTS
     if args.attempts < 1:
         parser.error("--attempts must be >= 1")
-    args.object_ids = _object_ids(args.objects)
+    args.object_ids, args.skipped_objects = _object_ids(args.objects)
     if args.topologies == "all":
         args.topology_ids = None
     else:
@@ -364,12 +376,26 @@ def _default_objects() -> str:
     return "default" if "default" in available_object_sets() else "primitives"
 
 
-def _object_ids(spec: str) -> list[str]:
-    from cotograsp_gym.objects import available_object_sets, get_object, load_object_set
+def _is_object_folder(spec: str) -> bool:
+    from cotograsp_gym.objects import available_object_sets
 
-    if spec in available_object_sets():
-        return [o.id for o in load_object_set(spec)]
-    return [get_object(item.strip()).id for item in spec.split(",") if item.strip()]
+    return spec not in available_object_sets() and Path(spec).expanduser().is_dir()
+
+
+def _object_ids(spec: str) -> tuple[list[str], list[dict[str, str]]]:
+    """(usable object ids, skipped objects with their reasons) of ``--objects``.
+
+    A set name or a folder of meshes opens the whole set (bad meshes are skipped with a
+    reason, never stopping the run); otherwise a comma list of ids.
+    """
+    from cotograsp_gym.objects import available_object_sets, get_object, load_object_set, open_object_set
+
+    if spec in available_object_sets() or _is_object_folder(spec):
+        opened = open_object_set(spec)
+        load_object_set(spec)  # registers a folder's ids in this process
+        skipped = [{"id": s.id, "file": s.file, "reason": s.reason} for s in opened.skipped]
+        return [o.id for o in opened.objects], skipped
+    return [get_object(item.strip()).id for item in spec.split(",") if item.strip()], []
 
 
 def main(argv: Iterable[str] | None = None) -> int:
@@ -387,19 +413,23 @@ def main(argv: Iterable[str] | None = None) -> int:
     todo = [e for e in episodes if e.key not in done]
     write_manifest(out, args, len(episodes))
     print(f"{out}: {len(episodes)} episodes, {len(done)} on file, {len(todo)} to run")
+    for skipped in args.skipped_objects:
+        print(f"object {skipped['id']} skipped ({skipped['file']}): {skipped['reason']}")
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover - tqdm is a dependency
         def tqdm(iterable, **_):
             return iterable
     with open(episodes_path, "a") as sink:
-        for record in tqdm(execute(todo, args.workers, args.backend, args.protocol), total=len(todo), unit="grasp"):
+        for record in tqdm(execute(todo, args.workers, args.backend, args.protocol, args.objects), total=len(todo), unit="grasp"):
             sink.write(json.dumps(record, sort_keys=True) + "\n")
             sink.flush()
     records = read_records(episodes_path)
     failed = [r for r in records if r.get("status") != "ok"]
     if failed:
         print(f"{len(failed)} of {len(records)} episodes did not run cleanly; first error: {failed[0].get('error')}")
+    if args.skipped_objects:
+        print(f"{len(args.skipped_objects)} objects skipped (listed in manifest.json)")
     if not args.no_report:
         sys.path.insert(0, str(Path(__file__).resolve().parent))
         try:
@@ -409,7 +439,7 @@ def main(argv: Iterable[str] | None = None) -> int:
         else:
             for path in write_report(out):
                 print(path)
-    return 1 if failed else 0
+    return 1 if failed or args.skipped_objects else 0
 
 
 if __name__ == "__main__":

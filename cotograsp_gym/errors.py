@@ -7,6 +7,7 @@ suggests it, so that a typo in a benchmark config is fixed from the message alon
 from __future__ import annotations
 
 import difflib
+import os
 import re
 from collections.abc import Iterable
 
@@ -77,6 +78,20 @@ class UnknownFeixTypeError(UnknownNameError):
 
 class HandDataError(CoToGraspError):
     """A hand folder whose data contradicts itself or its MJCF."""
+
+
+class InvalidMeshError(CoToGraspError, ValueError):
+    """A mesh that cannot be used: the message names the file and the problem.
+
+    Attributes:
+        source: the file (or object) the mesh came from.
+        problem: what is wrong, in words.
+    """
+
+    def __init__(self, source: str | os.PathLike, problem: str):
+        self.source = str(source)
+        self.problem = problem
+        super().__init__(f"{self.source}: {problem}")
 
 
 class AssetNotFoundError(CoToGraspError, FileNotFoundError):

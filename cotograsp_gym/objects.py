@@ -1,26 +1,51 @@
-"""Objects: the narrow interface the environment needs, and the built-in ``primitives`` set.
+"""Objects: the narrow interface the environment needs, and the registry of object sets.
 
 An :class:`ObjectSpec` is what scoring and observation need of an object and nothing more:
-its convex collision pieces (each a MuJoCo primitive here; meshes come with the object
-pipeline), a pool of surface points with outward normals, its extent, and a signed-distance
-query. Objects are named by id ``"<set>/<name>"`` (``"primitives/can"``), never by path.
+its convex collision pieces, a pool of surface points with outward normals, its extent,
+and a signed-distance query. Objects are named by id ``"<set>/<name>"``
+(``"primitives/can"``, ``"default/mug_01"``, ``"folder:scans/025_mug"``), never by path.
 Object frames are centred: the object sits at the world origin with identity orientation
 at the start of every grasp, so object frame = world frame at t = 0.
+
+Sets (:func:`available_object_sets`, :func:`open_object_set`):
+
+- ``primitives``: analytic MuJoCo primitives (``objects/primitives.toml``); exact SDFs, no
+  cache. Pieces are :class:`CollisionPiece`.
+- ``default`` (and its subset ``default-quick``, 8 objects for smoke runs): the generated
+  household set of ``objects/default.toml`` (:mod:`cotograsp_gym.object_generators`).
+- a folder of ``.obj`` / ``.stl`` / ``.ply`` meshes, given by path (optionally nested one
+  level, as YCB-style ``NAME/textured.obj`` layouts): set ``folder:<folder name>``, ids
+  ``folder:<folder name>/<mesh name>``. Units, repair and bad-mesh rules are those of
+  :mod:`cotograsp_gym.mesh_processing`; a bad mesh is skipped with its reason
+  (:attr:`ObjectSet.skipped`), never stopping the others.
+- ``pybullet``: a curated list of ``pybullet_data/random_urdfs`` shapes
+  (``objects/pybullet.toml``), only if the optional ``pybullet`` package is installed.
+
+Mesh objects (:class:`MeshObjectSpec`, pieces :class:`MeshPiece`) are processed once and
+cached by content (:mod:`cotograsp_gym.object_cache`): the first use of an object builds
+its entry (seconds), later uses read it. ``python -m cotograsp_gym.objects build-cache SET``
+builds a whole set ahead of time and draws its contact sheet; ``list`` and ``show`` print
+what is there (:mod:`cotograsp_gym.object_figures`).
 """
 
 from __future__ import annotations
 
+import logging
 import math
+import os
 import zlib
-from dataclasses import dataclass
-from functools import cached_property, lru_cache
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cache, cached_property
+from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from cotograsp_gym._toml import load_toml
-from cotograsp_gym.errors import CoToGraspError, UnknownObjectError
+from cotograsp_gym.errors import AssetNotFoundError, CoToGraspError, UnknownObjectError
 from cotograsp_gym.geometry import (
     SAMPLED_GEOM_TYPES,
     primitive_signed_distance_m,
@@ -28,9 +53,12 @@ from cotograsp_gym.geometry import (
     quat_to_matrix,
     sample_primitive_surface,
 )
-from cotograsp_gym.paths import package_dir
+from cotograsp_gym.paths import cache_root, package_dir
+
+logger = logging.getLogger(__name__)
 
 SURFACE_POOL_POINTS = 8192  # pool the 2048 observed points are drawn from (issue 4: 2048 served)
+OBJECT_RGBA = (0.85, 0.55, 0.2, 1.0)
 
 
 @dataclass(frozen=True)
@@ -120,6 +148,15 @@ class ObjectSpec:
     def volume_m3(self) -> float:
         return float(sum(p.volume_m3() for p in self.pieces))
 
+    @cached_property
+    def convexity(self) -> float:
+        """V / V_hull: 1 for one convex piece; for several, estimated from the surface pool."""
+        if len(self.pieces) == 1:
+            return 1.0
+        from scipy.spatial import ConvexHull
+
+        return min(1.0, self.volume_m3 / float(ConvexHull(self.surface_pool[0]).volume))
+
     def signed_distance_m(self, points_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """(N,) signed distance of object-frame points to the object (min over pieces)."""
         points_m = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
@@ -152,7 +189,9 @@ class ObjectSpec:
         counts = np.maximum(1, np.round(2 * SURFACE_POOL_POINTS * areas / areas.sum())).astype(int)
         points, normals = [], []
         for i, (piece, n) in enumerate(zip(self.pieces, counts)):
-            local_points, local_normals = sample_primitive_surface(piece.mj_type, piece.mj_size, n, rng)
+            local_points, local_normals = sample_primitive_surface(
+                piece.mj_type, piece.mj_size, n, rng
+            )
             rotation = quat_to_matrix(np.array(piece.quat))
             p = local_points @ rotation.T + np.array(piece.pos_m)
             keep = np.ones(len(p), dtype=bool)
@@ -162,8 +201,154 @@ class ObjectSpec:
             points.append(p[keep])
             normals.append((local_normals @ rotation.T)[keep])
         all_points, all_normals = np.concatenate(points), np.concatenate(normals)
-        chosen = rng.choice(len(all_points), size=min(SURFACE_POOL_POINTS, len(all_points)), replace=False)
+        chosen = rng.choice(
+            len(all_points), size=min(SURFACE_POOL_POINTS, len(all_points)), replace=False
+        )
         return all_points[chosen], all_normals[chosen]
+
+
+@dataclass(frozen=True, eq=False)
+class MeshPiece:
+    """One convex collision piece given by its hull vertices (object frame).
+
+    MuJoCo collides a mesh geom as the convex hull of its vertices, so the vertices are
+    all it needs.
+
+    Attributes:
+        vertices_m: (n, 3) hull vertices.
+    """
+
+    vertices_m: NDArray[np.float64]
+    geom_type: str = "mesh"
+    pos_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+
+    @property
+    def mj_type(self) -> int:
+        return int(mujoco.mjtGeom.mjGEOM_MESH)
+
+    @cached_property
+    def _hull(self):
+        from scipy.spatial import ConvexHull
+
+        return ConvexHull(self.vertices_m)
+
+    def volume_m3(self) -> float:
+        return float(self._hull.volume)
+
+    def half_extent_m(self) -> NDArray[np.float64]:
+        """(3,) half-size of the axis-aligned box about the origin that holds the piece."""
+        return np.abs(self.vertices_m).max(axis=0)
+
+    def signed_distance_m(self, points_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(N,) largest face-plane distance: exact inside and in front of a face, a lower
+        bound near edges and corners outside (use the object's SDF for exact values)."""
+        equations = self._hull.equations  # (F, 4): unit normal, offset
+        points = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        return np.max(points @ equations[:, :3].T + equations[:, 3], axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class MeshObjectSpec(ObjectSpec):
+    """A processed mesh object read from the object cache.
+
+    The collision pieces and the scalar results are read at once; the surface pool, the
+    signed-distance grid and the mesh are read on first use.
+
+    Attributes:
+        meta: the cache entry's metadata (source, repair notes, volume, convexity, mass
+            properties, SDF accuracy; see :mod:`cotograsp_gym.object_cache`).
+    """
+
+    meta: Mapping[str, Any] = field(default_factory=dict)
+    entry: Any = field(default=None, repr=False)
+
+    @cached_property
+    def half_extent_m(self) -> NDArray[np.float64]:
+        """(3,) half-size of the bounding box (objects are centred at its centre)."""
+        return np.array(self.meta["half_extent_m"], dtype=np.float64)
+
+    @property
+    def bounding_radius_m(self) -> float:
+        """Largest distance of the surface from the object's origin."""
+        return float(self.meta["bounding_radius_m"])
+
+    @cached_property
+    def volume_m3(self) -> float:
+        return float(self.meta["volume_m3"])
+
+    @cached_property
+    def convexity(self) -> float:
+        """V / V_hull of the watertight mesh."""
+        return float(self.meta["convexity"])
+
+    @cached_property
+    def com_m(self) -> NDArray[np.float64]:
+        """(3,) centre of mass (uniform density)."""
+        return np.array(self.meta["com_m"], dtype=np.float64)
+
+    @cached_property
+    def inertia_per_kg_m2(self) -> NDArray[np.float64]:
+        """(3, 3) inertia about the centre of mass of the object at 1 kg."""
+        return np.array(self.meta["inertia_per_kg_m2"], dtype=np.float64)
+
+    @cached_property
+    def sdf(self):
+        """The :class:`cotograsp_gym.sdf_grid.SDFGrid` of the object."""
+        return self.entry.sdf()
+
+    @cached_property
+    def mesh(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        """The watertight mesh: vertices (V, 3), outward-wound faces (F, 3)."""
+        return self.entry.mesh()
+
+    def signed_distance_m(self, points_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(N,) signed distance (negative inside) by trilinear lookup in the SDF grid."""
+        return self.sdf.signed_distance_m(points_m)
+
+    def surface_normals_at(
+        self, points_m: NDArray[np.float64], step_m: float = 1e-5
+    ) -> NDArray[np.float64]:
+        """(N, 3) outward unit normals: the normalised gradient of the SDF grid."""
+        return self.sdf.normals(points_m)
+
+    @cached_property
+    def surface_pool(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Points (P, 3) uniform by area on the watertight mesh and their outward normals."""
+        return self.entry.surface_pool()
+
+
+# ---------------------------------------------------------------------------- sets
+
+
+@dataclass(frozen=True)
+class SkippedObject:
+    """An object of a set that could not be used, and why (for the benchmark's records).
+
+    Attributes:
+        id: the object's id.
+        file: the mesh file, relative to its set's folder ("" for generated objects).
+        reason: what is wrong with it.
+    """
+
+    id: str
+    file: str
+    reason: str
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectSet:
+    """The usable objects of a set and the skipped ones.
+
+    Attributes:
+        name: set name ("default", "folder:scans", ...).
+        objects: the objects, in the set's order.
+        skipped: objects that failed validation, with reasons.
+    """
+
+    name: str
+    objects: tuple[ObjectSpec, ...]
+    skipped: tuple[SkippedObject, ...] = ()
 
 
 def _primitive_set(set_name: str) -> dict[str, ObjectSpec]:
@@ -181,48 +366,456 @@ def _primitive_set(set_name: str) -> dict[str, ObjectSpec]:
     return objects
 
 
-_SETS = {"primitives": _primitive_set}
+_SETS = {"primitives": _primitive_set}  # analytic sets: built in memory, no cache
+GENERATED_SET_FILES = {"default": "default.toml"}  # generated sets: name -> objects/ file
+
+
+@cache
+def _generated_catalogue(set_name: str) -> dict[str, Any]:
+    """``{"set": ..., "entries": {name: entry}, "subsets": {subset: [names]}}`` of a TOML."""
+    path = package_dir("objects") / GENERATED_SET_FILES[set_name]
+    data = load_toml(path)
+    entries: dict[str, Any] = {}
+    for entry in data["object"]:
+        name = entry["name"]
+        if name in entries:
+            raise CoToGraspError(f"{path}: duplicate object name {name!r}")
+        entries[name] = entry
+    subsets = {}
+    for subset, names in data.get("subsets", {}).items():
+        unknown = sorted(set(names) - set(entries))
+        if unknown:
+            raise CoToGraspError(f"{path}: subset {subset!r} names unknown objects {unknown}")
+        subsets[subset] = list(names)
+    return {"set": data.get("set", {}), "entries": entries, "subsets": subsets}
+
+
+def _generated_subsets() -> dict[str, tuple[str, str]]:
+    """Subset name -> (generated set, subset) for every declared subset."""
+    found = {}
+    for set_name in GENERATED_SET_FILES:
+        for subset in _generated_catalogue(set_name)["subsets"]:
+            found[subset] = (set_name, subset)
+    return found
+
+
+_FOLDERS: dict[str, Path] = {}  # folder set name ("folder:scans") -> folder, once opened
+_OBJECT_MEMO: dict[tuple[str, str, str], ObjectSpec] = {}  # (id, cache root, key) -> spec
 
 
 def available_object_sets() -> tuple[str, ...]:
-    return tuple(sorted(_SETS))
+    """Names of the built-in sets, plus the folder sets opened in this process."""
+    names = set(_SETS) | set(GENERATED_SET_FILES) | set(_generated_subsets()) | {"pybullet"}
+    return tuple(sorted(names | set(_FOLDERS)))
 
 
-@lru_cache(maxsize=None)
-def load_object_set(set_name: str) -> tuple[ObjectSpec, ...]:
-    """All objects of a named set.
+def _spec_from_entry(object_id: str, description: str, entry) -> MeshObjectSpec:
+    pieces = tuple(MeshPiece(_read_only(p)) for p in entry.pieces())
+    return MeshObjectSpec(object_id, description, pieces, meta=entry.meta, entry=entry)
+
+
+def _read_only(array: NDArray[Any]) -> NDArray[Any]:
+    array = np.ascontiguousarray(array)
+    array.flags.writeable = False
+    return array
+
+
+def _miss(object_id: str, set_name: str) -> AssetNotFoundError:
+    return AssetNotFoundError(
+        f"object {object_id!r} is not in the object cache and building was not allowed; run "
+        f"`python -m cotograsp_gym.objects build-cache {set_name}`"
+    )
+
+
+def _generated_key(set_name: str, name: str) -> str:
+    from cotograsp_gym import object_cache
+
+    entry = _generated_catalogue(set_name)["entries"][name]
+    kind, params, seed = entry["kind"], entry.get("params", {}), int(entry.get("seed", 0))
+    return object_cache.cache_key(
+        object_cache.generated_source(kind, params, seed), {"pool_points": SURFACE_POOL_POINTS}
+    )
+
+
+def _generated_object(set_name: str, name: str, root: Path, build: bool) -> MeshObjectSpec:
+    from cotograsp_gym import object_cache
+
+    object_id = f"{set_name}/{name}"
+    key = _generated_key(set_name, name)
+    memo = _OBJECT_MEMO.get((object_id, str(root), key))
+    if memo is not None:
+        return memo  # type: ignore[return-value]
+    entry = _generated_catalogue(set_name)["entries"][name]
+    kind, params, seed = entry["kind"], entry.get("params", {}), int(entry.get("seed", 0))
+    cached = object_cache.open_entry(root, key)
+    if cached is None:
+        if not build:
+            raise _miss(object_id, set_name)
+        logger.info("building %s into the object cache %s", object_id, root)
+        object_cache.save(object_cache.build_generated(key, name, kind, params, seed), root)
+        cached = object_cache.open_entry(root, key)
+    spec = _spec_from_entry(object_id, entry.get("description", ""), cached)
+    _OBJECT_MEMO[(object_id, str(root), key)] = spec
+    return spec
+
+
+# ------------------------------------------------------------------ folder sets
+
+
+def folder_meshes(folder: str | os.PathLike[str]) -> dict[str, Path]:
+    """Mesh files of a folder set: name -> path.
+
+    Files directly in the folder are named by their stem. A sub-folder (searched two
+    levels deep, as ``NAME/textured.obj`` or ``NAME/google_16k/textured.obj``) holding
+    one mesh names it by the sub-folder; holding several, by ``<sub-folder>-<stem>``.
+    Hidden files and folders are ignored. Order: sorted by name.
+    """
+    from cotograsp_gym.mesh_processing import MESH_SUFFIXES
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise AssetNotFoundError(f"object folder {str(folder)!r} does not exist")
+
+    def is_mesh(path: Path) -> bool:
+        return (
+            path.is_file()
+            and path.suffix.lower() in MESH_SUFFIXES
+            and not path.name.startswith(".")
+        )
+
+    found: dict[str, Path] = {}
+
+    def add(name: str, path: Path) -> None:
+        if name in found:
+            name = f"{name}-{path.suffix.lower()[1:]}"
+        if name in found:
+            raise CoToGraspError(f"{folder}: two meshes would both be named {name!r}")
+        found[name] = path
+
+    for path in sorted(folder.iterdir()):
+        if path.name.startswith("."):
+            continue
+        if is_mesh(path):
+            add(path.stem, path)
+        elif path.is_dir():
+            inside = sorted(
+                p
+                for p in (*path.glob("*"), *path.glob("*/*"))
+                if is_mesh(p)
+                and not any(part.startswith(".") for part in p.relative_to(path).parts)
+            )
+            if len(inside) == 1:
+                add(path.name, inside[0])
+            else:
+                for mesh in inside:
+                    add(f"{path.name}-{mesh.stem}", mesh)
+    return dict(sorted(found.items()))
+
+
+def _folder_set_name(folder: Path) -> str:
+    return f"folder:{folder.name}"
+
+
+def _register_folder(folder: Path) -> str:
+    folder = folder.expanduser().resolve()
+    if not folder.is_dir():
+        raise AssetNotFoundError(f"object folder {str(folder)!r} does not exist")
+    name = _folder_set_name(folder)
+    known = _FOLDERS.get(name)
+    if known is not None and known != folder:
+        # Ids are named after the folder: the latest folder of a name wins.
+        logger.warning("object set %s now refers to %s (was %s)", name, folder, known)
+    _FOLDERS[name] = folder
+    return name
+
+
+def _mesh_key(
+    path: Path, units: str, decomposition: str, max_pieces: int, source_name: str | None
+) -> str:
+    from cotograsp_gym import object_cache
+    from cotograsp_gym.mesh_processing import InvalidMeshError
+
+    parameters = object_cache.mesh_file_parameters(units, decomposition, max_pieces)
+    parameters["pool_points"] = SURFACE_POOL_POINTS
+    try:
+        source = path.read_bytes()
+    except OSError as error:
+        raise InvalidMeshError(source_name or path.name, f"unreadable file ({error})") from error
+    return object_cache.cache_key(source + path.suffix.lower().encode(), parameters)
+
+
+def _mesh_object(
+    object_id: str,
+    path: Path,
+    root: Path,
+    build: bool,
+    units: str = "auto",
+    decomposition: str = "auto",
+    max_pieces: int = 24,
+    source_name: str | None = None,
+    description: str = "",
+) -> MeshObjectSpec:
+    from cotograsp_gym import object_cache
+
+    key = _mesh_key(path, units, decomposition, max_pieces, source_name)
+    memo = _OBJECT_MEMO.get((object_id, str(root), key))
+    if memo is not None:
+        return memo  # type: ignore[return-value]
+    cached = object_cache.open_entry(root, key)
+    if cached is None:
+        if not build:
+            raise _miss(object_id, object_id.rpartition("/")[0])
+        logger.info("processing %s (%s) into the object cache %s", object_id, path.name, root)
+        processed = object_cache.build_from_file(
+            key, path, units, decomposition, max_pieces, source_name=source_name
+        )
+        object_cache.save(processed, root)
+        cached = object_cache.open_entry(root, key)
+    spec = _spec_from_entry(object_id, description or f"mesh {source_name or path.name}", cached)
+    _OBJECT_MEMO[(object_id, str(root), key)] = spec
+    return spec
+
+
+def _open_folder_set(
+    folder: Path, root: Path, build: bool, units: str, decomposition: str, names=None
+) -> ObjectSet:
+    from cotograsp_gym.mesh_processing import InvalidMeshError
+
+    set_name = _register_folder(folder)
+    folder = _FOLDERS[set_name]
+    objects, skipped = [], []
+    for name, path in folder_meshes(folder).items():
+        if names is not None and name not in names:
+            continue
+        object_id = f"{set_name}/{name}"
+        relative = str(path.relative_to(folder))
+        try:
+            objects.append(
+                _mesh_object(
+                    object_id, path, root, build, units, decomposition, source_name=relative
+                )
+            )
+        except InvalidMeshError as error:
+            logger.warning("skipping %s: %s", object_id, error)
+            skipped.append(SkippedObject(object_id, relative, error.problem))
+        except AssetNotFoundError:  # build=False and not cached
+            skipped.append(SkippedObject(object_id, relative, "not in the object cache"))
+    return ObjectSet(set_name, tuple(objects), tuple(skipped))
+
+
+# ------------------------------------------------------------------ pybullet (optional)
+
+
+def _pybullet_set(root: Path, build: bool, names=None) -> ObjectSet:
+    """The curated ``pybullet_data/random_urdfs`` shapes of ``objects/pybullet.toml``."""
+    from cotograsp_gym.mesh_processing import InvalidMeshError
+
+    try:
+        data_dir = package_dir("pybullet_data")
+    except AssetNotFoundError as error:
+        raise AssetNotFoundError(
+            "object set 'pybullet' needs the optional pybullet package: "
+            "pip install 'cotograsp-gym[pybullet]'"
+        ) from error
+    listing = load_toml(package_dir("objects") / "pybullet.toml")
+    objects, skipped = [], []
+    for number in listing["random_urdfs"]["numbers"]:
+        name = f"{int(number):03d}"
+        if names is not None and name not in names:
+            continue
+        object_id = f"pybullet/{name}"
+        urdf = data_dir / "random_urdfs" / name / f"{name}.urdf"
+        try:
+            mesh_path, scale = _urdf_mesh(urdf)
+            objects.append(
+                _mesh_object(
+                    object_id,
+                    mesh_path,
+                    root,
+                    build,
+                    units=f"scale:{scale:g}",
+                    decomposition="auto",
+                    source_name=f"random_urdfs/{name}/{mesh_path.name}",
+                    description=f"pybullet random_urdfs shape {name}",
+                )
+            )
+        except InvalidMeshError as error:
+            logger.warning("skipping %s: %s", object_id, error)
+            skipped.append(SkippedObject(object_id, f"random_urdfs/{name}", error.problem))
+    return ObjectSet("pybullet", tuple(objects), tuple(skipped))
+
+
+def _urdf_mesh(urdf: Path) -> tuple[Path, float]:
+    """The collision mesh file of a one-link URDF and its (uniform) scale."""
+    from xml.etree import ElementTree
+
+    from cotograsp_gym.mesh_processing import InvalidMeshError
+
+    try:
+        tree = ElementTree.parse(urdf)
+    except (OSError, ElementTree.ParseError) as error:
+        raise InvalidMeshError(urdf.name, f"unreadable URDF ({error})") from error
+    mesh = tree.find(".//collision/geometry/mesh")
+    if mesh is None:
+        raise InvalidMeshError(urdf.name, "URDF has no collision mesh")
+    scale = [float(v) for v in mesh.get("scale", "1 1 1").split()]
+    if len(set(scale)) != 1:
+        raise InvalidMeshError(urdf.name, f"non-uniform mesh scale {scale} is not supported")
+    return urdf.parent / mesh.get("filename", ""), scale[0]
+
+
+# ------------------------------------------------------------------ the public registry
+
+
+def _is_path(name: str | os.PathLike[str]) -> bool:
+    """A folder argument: a path object, an absolute / explicit relative / home path, or an
+    existing directory (ids like "default/mug_01" are not paths)."""
+    if isinstance(name, os.PathLike):
+        return True
+    return name.startswith(("/", "./", "../", "~")) or (
+        name not in available_object_sets() and Path(name).is_dir()
+    )
+
+
+def open_object_set(
+    set_name: str | os.PathLike[str],
+    cache_dir: str | os.PathLike[str] | None = None,
+    build: bool = True,
+    units: str = "auto",
+    decomposition: str = "auto",
+) -> ObjectSet:
+    """A set's usable objects and the skipped ones.
+
+    Args:
+        set_name: a set name (:func:`available_object_sets`) or a folder of meshes.
+        cache_dir: object cache root (default: ``COTOGRASP_CACHE``, else the user cache).
+        build: build missing cache entries (else a miss raises ``AssetNotFoundError``).
+        units: folder sets only: "auto", "m", "cm" or "mm" (see
+            :func:`cotograsp_gym.mesh_processing.units_scale`).
+        decomposition: folder sets only: "auto", "coacd", "parts" or "hull" (see
+            :func:`cotograsp_gym.object_cache.build_from_file`).
+
+    Raises:
+        UnknownObjectError: unknown set name, listing the valid ones.
+    """
+    root = cache_root(cache_dir)
+    if not isinstance(set_name, str) or _is_path(set_name):
+        return _open_folder_set(Path(set_name), root, build, units, decomposition)
+    if set_name in _SETS:
+        return ObjectSet(set_name, load_object_set(set_name))
+    if set_name in _FOLDERS:
+        return _open_folder_set(_FOLDERS[set_name], root, build, units, decomposition)
+    if set_name == "pybullet":
+        return _pybullet_set(root, build)
+    subsets = _generated_subsets()
+    if set_name in GENERATED_SET_FILES or set_name in subsets:
+        parent, subset = subsets.get(set_name, (set_name, None))
+        catalogue = _generated_catalogue(parent)
+        names = catalogue["subsets"][subset] if subset else list(catalogue["entries"])
+        return ObjectSet(
+            set_name, tuple(_generated_object(parent, name, root, build) for name in names)
+        )
+    raise UnknownObjectError(set_name, available_object_sets())
+
+
+@cache
+def _load_set_cached(set_name: str, root: str) -> tuple[ObjectSpec, ...]:
+    opened = open_object_set(set_name, cache_dir=root)
+    for skipped in opened.skipped:
+        logger.warning("object %s skipped: %s", skipped.id, skipped.reason)
+    if not opened.objects:
+        raise CoToGraspError(f"object set {set_name!r} has no usable object")
+    return opened.objects
+
+
+def load_object_set(
+    set_name: str | os.PathLike[str], cache_dir: str | os.PathLike[str] | None = None
+) -> tuple[ObjectSpec, ...]:
+    """All usable objects of a named set or a mesh folder (bad meshes skipped and logged).
+
+    Mesh sets build missing cache entries on first use. Cached in memory per set and
+    cache root: the same objects every time.
 
     Raises:
         UnknownObjectError: listing the valid set names.
     """
-    if set_name not in _SETS:
+    if isinstance(set_name, str) and set_name in _SETS:
+        return _analytic_set(set_name)
+    if not isinstance(set_name, str) or _is_path(set_name):
+        set_name = _register_folder(Path(set_name))
+    if set_name not in available_object_sets():
         raise UnknownObjectError(set_name, available_object_sets())
+    return _load_set_cached(set_name, str(cache_root(cache_dir)))
+
+
+@cache
+def _analytic_set(set_name: str) -> tuple[ObjectSpec, ...]:
     return tuple(_SETS[set_name](set_name).values())
 
 
-def get_object(object_id: str) -> ObjectSpec:
-    """An object by id ("primitives/can"); a bare name is looked up in ``primitives``.
+def _set_names_of(set_name: str) -> list[str]:
+    """Object names of a set without building anything (for lookups and messages)."""
+    if set_name in _SETS:
+        return [o.id.rpartition("/")[2] for o in _analytic_set(set_name)]
+    if set_name in GENERATED_SET_FILES:
+        return list(_generated_catalogue(set_name)["entries"])
+    if set_name in _FOLDERS:
+        return list(folder_meshes(_FOLDERS[set_name]))
+    return []
+
+
+def _all_known_ids() -> list[str]:
+    return [f"{s}/{n}" for s in (*_SETS, *GENERATED_SET_FILES, *_FOLDERS) for n in _set_names_of(s)]
+
+
+def get_object(
+    object_id: str, cache_dir: str | os.PathLike[str] | None = None, build: bool = True
+) -> ObjectSpec:
+    """An object by id ("primitives/can", "default/mug_01", "folder:scans/mug"); a bare
+    name is looked up in ``primitives``. Builds only that object's cache entry if missing.
 
     Raises:
         UnknownObjectError: listing the valid ids, with a close match.
     """
     set_name, _, name = object_id.rpartition("/")
     set_name = set_name or "primitives"
-    if set_name not in _SETS:
-        raise UnknownObjectError(object_id, [o.id for s in _SETS for o in load_object_set(s)])
-    objects = {o.id: o for o in load_object_set(set_name)}
-    key = f"{set_name}/{name}"
-    if key not in objects:
-        raise UnknownObjectError(object_id, objects)
-    return objects[key]
+    if set_name in _SETS:
+        objects = {o.id: o for o in _analytic_set(set_name)}
+        key = f"{set_name}/{name}"
+        if key not in objects:
+            raise UnknownObjectError(object_id, objects)
+        return objects[key]
+    names = _set_names_of(set_name)
+    if set_name == "pybullet":
+        found = _pybullet_set(cache_root(cache_dir), build, names={name})
+        if found.objects:
+            return found.objects[0]
+        raise UnknownObjectError(object_id, [s.id for s in found.skipped] or ["pybullet/000"])
+    if not names:
+        raise UnknownObjectError(object_id, _all_known_ids())
+    if name not in names:
+        raise UnknownObjectError(object_id, [f"{set_name}/{n}" for n in names])
+    root = cache_root(cache_dir)
+    if set_name in GENERATED_SET_FILES:
+        return _generated_object(set_name, name, root, build)
+    folder = _FOLDERS[set_name]
+    path = folder_meshes(folder)[name]
+    return _mesh_object(object_id, path, root, build, source_name=str(path.relative_to(folder)))
 
 
-def resolve_objects(objects: str | ObjectSpec | list | tuple) -> tuple[ObjectSpec, ...]:
-    """The env's ``objects`` argument -> objects: a set name, an id, or a list of either."""
+def resolve_objects(
+    objects: str | os.PathLike[str] | ObjectSpec | Iterable[Any],
+) -> tuple[ObjectSpec, ...]:
+    """The env's ``objects`` argument -> objects: a set name, a mesh folder, an id, or a
+    list of any of these."""
     if isinstance(objects, ObjectSpec):
         return (objects,)
+    if isinstance(objects, os.PathLike):
+        return load_object_set(objects)
     if isinstance(objects, str):
-        if objects in _SETS:
+        if objects in available_object_sets() and "/" not in objects:
+            return load_object_set(objects)
+        if _is_path(objects) and Path(objects).expanduser().is_dir():
             return load_object_set(objects)
         return (get_object(objects),)
     resolved: list[ObjectSpec] = []
@@ -233,17 +826,139 @@ def resolve_objects(objects: str | ObjectSpec | list | tuple) -> tuple[ObjectSpe
     return tuple(resolved)
 
 
+@dataclass(frozen=True)
+class BuildRecord:
+    """One object's outcome in :func:`build_object_set`.
+
+    Attributes:
+        id: object id.
+        seconds: wall time to build (or load) it.
+        cached: it was already in the cache.
+        error: why it was skipped ("" if it was built).
+    """
+
+    id: str
+    seconds: float
+    cached: bool
+    error: str = ""
+
+
+def build_object_set(
+    set_name: str | os.PathLike[str],
+    cache_dir: str | os.PathLike[str] | None = None,
+    workers: int = 1,
+    units: str = "auto",
+    decomposition: str = "auto",
+) -> list[BuildRecord]:
+    """Build (or load) every object of a set into the cache; per-object times and errors.
+
+    Args:
+        workers: processes to build with (the SDF query is already 2-threaded, so 1-2 is
+            right on a 2-core machine).
+    """
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+
+    root = str(cache_root(cache_dir))
+    if isinstance(set_name, os.PathLike) or (isinstance(set_name, str) and _is_path(set_name)):
+        set_name = _register_folder(Path(set_name))
+    folder = str(_FOLDERS[set_name]) if set_name in _FOLDERS else None
+    if set_name in _SETS:
+        return [BuildRecord(o.id, 0.0, True) for o in _analytic_set(set_name)]
+    if set_name == "pybullet":
+        started = time.perf_counter()
+        opened = _pybullet_set(Path(root), True)
+        seconds = time.perf_counter() - started
+        return [
+            BuildRecord(o.id, seconds / max(1, len(opened.objects)), False) for o in opened.objects
+        ] + [BuildRecord(s.id, 0.0, False, s.reason) for s in opened.skipped]
+    if folder is not None:
+        ids = [f"{set_name}/{n}" for n in folder_meshes(folder)]
+    else:
+        ids = [o for o in _subset_ids(set_name)]
+    jobs = [(object_id, root, folder, units, decomposition) for object_id in ids]
+    if workers <= 1:
+        return [_build_one(job) for job in jobs]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(_build_one, jobs))
+
+
+def _subset_ids(set_name: str) -> list[str]:
+    subsets = _generated_subsets()
+    if set_name not in GENERATED_SET_FILES and set_name not in subsets:
+        raise UnknownObjectError(set_name, available_object_sets())
+    parent, subset = subsets.get(set_name, (set_name, None))
+    catalogue = _generated_catalogue(parent)
+    names = catalogue["subsets"][subset] if subset else list(catalogue["entries"])
+    return [f"{parent}/{n}" for n in names]
+
+
+def _build_one(job: tuple[str, str, str | None, str, str]) -> BuildRecord:
+    import time
+
+    from cotograsp_gym import object_cache
+    from cotograsp_gym.mesh_processing import InvalidMeshError
+
+    object_id, root, folder, units, decomposition = job
+    set_name, _, name = object_id.rpartition("/")
+    started = time.perf_counter()
+    try:
+        if folder is None:
+            key = _generated_key(set_name, name)
+            cached = object_cache.open_entry(Path(root), key) is not None
+            _generated_object(set_name, name, Path(root), True)
+        else:
+            _register_folder(Path(folder))
+            path = folder_meshes(folder)[name]
+            relative = str(path.relative_to(folder))
+            key = _mesh_key(path, units, decomposition, 24, relative)
+            cached = object_cache.open_entry(Path(root), key) is not None
+            _mesh_object(
+                object_id, path, Path(root), True, units, decomposition, source_name=relative
+            )
+    except InvalidMeshError as error:
+        return BuildRecord(object_id, time.perf_counter() - started, False, error.problem)
+    return BuildRecord(object_id, time.perf_counter() - started, cached)
+
+
 def add_object_body(
     spec: mujoco.MjSpec, obj: ObjectSpec, name: str, mass_kg: float
 ) -> mujoco.MjsBody:
     """Add ``obj`` as a free body at the origin with one geom per piece and total ``mass_kg``.
 
-    Piece masses are proportional to piece volume (uniform density).
+    Primitive pieces: piece masses proportional to piece volume (uniform density).
+    Mesh objects: one mesh asset and one mesh geom per convex piece (MuJoCo collides each
+    as its convex hull), and the body's inertia given explicitly from the watertight mesh
+    (uniform density; centre of mass ``obj.com_m``), so overlapping pieces do not count
+    twice and the mass is exactly ``mass_kg``.
     """
     body = spec.worldbody.add_body(name=name)
     body.add_freejoint(name=f"{name}_free")
+    if isinstance(obj, MeshObjectSpec):
+        inertia = mass_kg * obj.inertia_per_kg_m2
+        body.explicitinertial = True
+        body.mass = mass_kg
+        body.ipos = obj.com_m.tolist()
+        body.fullinertia = [
+            inertia[0, 0],
+            inertia[1, 1],
+            inertia[2, 2],
+            inertia[0, 1],
+            inertia[0, 2],
+            inertia[1, 2],
+        ]
     volume = obj.volume_m3
     for i, piece in enumerate(obj.pieces):
+        if isinstance(piece, MeshPiece):
+            mesh_name = f"{name}_piece{i}"
+            spec.add_mesh(name=mesh_name, uservert=piece.vertices_m.ravel().tolist())
+            body.add_geom(
+                name=f"{name}_piece{i}",
+                type=mujoco.mjtGeom.mjGEOM_MESH,
+                meshname=mesh_name,
+                rgba=list(OBJECT_RGBA),
+            )
+            continue
         body.add_geom(
             name=f"{name}_piece{i}",
             type=mujoco.mjtGeom(piece.mj_type),
@@ -251,6 +966,17 @@ def add_object_body(
             pos=list(piece.pos_m),
             quat=list(piece.quat),
             mass=mass_kg * piece.volume_m3() / volume,
-            rgba=[0.85, 0.55, 0.2, 1.0],
+            rgba=list(OBJECT_RGBA),
         )
     return body
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m cotograsp_gym.objects``: see :mod:`cotograsp_gym.object_figures`."""
+    from cotograsp_gym.object_figures import main as figures_main
+
+    return figures_main(argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

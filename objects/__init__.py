@@ -1,1 +1,4 @@
-"""Object-set definitions (data only). See cotograsp_gym.objects once the object pipeline lands."""
+"""Object-set definitions (data only): ``primitives.toml``, ``default.toml``, ``pybullet.toml``.
+
+Read by :mod:`cotograsp_gym.objects`; see ``README.md`` in this folder.
+"""
