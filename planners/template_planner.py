@@ -30,6 +30,7 @@ from scipy.spatial import cKDTree
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.handprint import load_handprint, mujoco_body_poses
 from planners.base import Planner
+from planners.pipeline.pose_sampling import rotation_facing
 
 SWEEP_STEPS = 16  # ours: 1/16 of a joint range per step (~0.1 rad for a 1.57 rad flexion)
 PALM_GAP_M = 0.004  # ours: the palm starts 4 mm off the surface; the squeeze closes the rest
@@ -116,15 +117,7 @@ class TemplatePlanner(Planner):
 
     def _rotation(self, normal: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
         """Palm normal -> -normal, finger axis -> a random tangent direction."""
-        helper = np.eye(3)[np.argmin(np.abs(normal))]
-        tangent = np.cross(normal, helper)
-        tangent /= np.linalg.norm(tangent)
-        angle = rng.uniform(0.0, 2.0 * np.pi)
-        finger = np.cos(angle) * tangent + np.sin(angle) * np.cross(normal, tangent)
-        a, b = self.hand.palm_normal, self.hand.finger_axis
-        hand_axes = np.stack([a, b, np.cross(a, b)], axis=1)
-        world_axes = np.stack([-normal, finger, np.cross(-normal, finger)], axis=1)
-        return world_axes @ hand_axes.T
+        return rotation_facing(self.hand, normal, rng)
 
     def _joints(
         self, rotation: NDArray[np.float64], translation: NDArray[np.float64],

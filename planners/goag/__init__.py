@@ -1,0 +1,1 @@
+"""GOAG-style object-agnostic, unconditioned contact-map planner (see README.md)."""
