@@ -41,9 +41,14 @@ import numpy as np
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = REPO_ROOT / "results"
 DEFAULT_ATTEMPTS = 20  # grasps per (object, topology): the paper's protocol
-QUICK = {  # --quick: a few minutes on 2 cores
-    "objects": "primitives/can,primitives/box_3cm,primitives/ball_7cm,primitives/flat_box",
-    "attempts": 2,
+# --quick: minutes on 2 cores with every planner. Four default-quick objects spanning
+# convexity (cube 1.0, can 1.0, mug 0.28, hammer 0.45) and six topologies covering the
+# three functional groups and both palm modes (precision m3 m4 m12, object-specific m9,
+# power m18 m21).
+QUICK = {
+    "objects": "default/cube_01,default/can_01,default/mug_01,default/hammer_01",
+    "topologies": "m3,m4,m9,m12,m18,m21",
+    "attempts": 1,
 }
 
 
@@ -331,13 +336,13 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--planners", default="all", help=f"'all' or a comma list of {', '.join(planners.available())}")
     parser.add_argument("--hands", default="shadow,allegro")
     parser.add_argument("--objects", default=None, help="object set name or comma list of object ids")
-    parser.add_argument("--topologies", default="all")
+    parser.add_argument("--topologies", default=None, help="'all' or a comma list (default all; --quick: 6)")
     parser.add_argument("--attempts", type=int, default=None, help=f"grasps per (object, topology); default {DEFAULT_ATTEMPTS}")
     parser.add_argument("--protocol", default="paper")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
-    parser.add_argument("--quick", action="store_true", help="a few-minute run: 4 objects, 2 attempts")
+    parser.add_argument("--quick", action="store_true", help="a few-minute run: 4 objects, 6 topologies, 1 attempt")
     parser.add_argument("--resume", action="store_true", help="continue the run folder given by --out")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default results/<run-id>)")
     parser.add_argument("--no-report", action="store_true")
@@ -356,6 +361,8 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     if args.attempts < 1:
         parser.error("--attempts must be >= 1")
     args.object_ids, args.skipped_objects = _object_ids(args.objects)
+    if args.topologies is None:
+        args.topologies = QUICK["topologies"] if args.quick else "all"
     if args.topologies == "all":
         args.topology_ids = None
     else:
