@@ -33,18 +33,22 @@ class PhysicsOptions:
         cone: friction cone (elliptic: 18 of 22 stable box grasps in the survey used it,
             reference/assets.md 4).
         impratio: friction-to-normal impedance ratio (10, with the elliptic cone, as above).
+        noslip_iterations: MuJoCo's no-slip solver iterations (0 = off, MuJoCo's default;
+            DexGraspBench uses 2, reference/anchors.md 1.2).
     """
 
     timestep_s: float = 0.002
     integrator: int = int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
     cone: int = int(mujoco.mjtCone.mjCONE_ELLIPTIC)
     impratio: float = 10.0
+    noslip_iterations: int = 0
 
     def apply(self, spec: mujoco.MjSpec) -> None:
         spec.option.timestep = self.timestep_s
         spec.option.integrator = self.integrator
         spec.option.cone = self.cone
         spec.option.impratio = self.impratio
+        spec.option.noslip_iterations = self.noslip_iterations
         spec.option.gravity = [0.0, 0.0, 0.0]
 
 

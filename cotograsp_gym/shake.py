@@ -119,7 +119,8 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
     # DexGraspBench main "fc" protocol (anchors 1.2, 1.4, 10).
     "bench": ShakeProtocol(
         name="bench",
-        physics=PhysicsOptions(timestep_s=0.004),  # dt 4 ms, implicitfast, elliptic, impratio 10
+        # dt 4 ms, implicitfast, elliptic, impratio 10, noslip 2 (anchors 1.2)
+        physics=PhysicsOptions(timestep_s=0.004, noslip_iterations=2),
         material=ContactMaterial(
             friction=(0.6, 0.02, 0.0001),  # mu 0.6 / 0.02 (anchors 1.2)
             condim=4,
