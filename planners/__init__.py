@@ -48,3 +48,4 @@ def make(name: str, hand: str = "shadow", **kwargs: Any):
 register("random", "planners.random_planner:RandomPlanner")
 register("template", "planners.template_planner:TemplatePlanner")
 register("goag", "planners.goag.planner:GOAGPlanner")
+register("cotograsp-rl", "planners.rl.planner:RLPlanner")

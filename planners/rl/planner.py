@@ -1,0 +1,118 @@
+"""The ``cotograsp-rl`` planner: proposals refined by the joint optimiser whose step
+parameters a trained policy chooses (``CoToGraspRefine-v0``, :mod:`planners.rl.train`).
+
+Per call: ``n`` proposals from the proposal source (default :class:`TemplateProposals`;
+the CoToGrasp planner's pose + contact map once it lands: pass ``proposals=`` any object
+with ``propose(obs, topology, rng)``), optimised together (one row each, the ``opt_start``
+clone, as in training); at every 5-iteration step the policy maps each row's observation to
+term weights and a step size. ``policy=None`` (or :func:`refine` with ``policy=None``) is the
+plain optimiser from the same starting points.
+
+The policy loads from ``policy.pt`` (a ``state_dict``, ``torch.load(weights_only=True)``)
+and the ``metadata.json`` next to it, which names the algorithm and network shape.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from cotograsp_gym.grasp import Grasp
+from planners.base import Planner
+from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+from planners.rl.proposals import Proposal, TemplateProposals
+from planners.rl.refine_env import (
+    ITERATIONS_PER_STEP,
+    N_ACTION,
+    Observer,
+    _log_energies,
+    action_to_scales,
+)
+from planners.rl.stepper import SteppedOptimiser
+
+CHECKPOINTS = Path(__file__).parent / "checkpoints"
+
+
+def default_policy_path(hand: str) -> Path:
+    return CHECKPOINTS / hand / "policy.pt"
+
+
+def load_policy(path: str | Path, hand):
+    """Rebuild the SB3 policy named by ``metadata.json`` and load the weights-only state dict."""
+    from gymnasium import spaces
+    from stable_baselines3 import PPO, SAC
+
+    path = Path(path)
+    metadata = json.loads((path.parent / "metadata.json").read_text())
+    cls = {"ppo": PPO, "sac": SAC}[metadata["algo"]]
+    observation_space = spaces.Box(-10.0, 10.0, (Observer.size(hand),), np.float32)
+    action_space = spaces.Box(-1.0, 1.0, (N_ACTION,), np.float32)
+    if metadata["observation_dim"] != observation_space.shape[0]:
+        raise ValueError(f"{path}: trained on {metadata['observation_dim']}-D observations, this hand gives {observation_space.shape[0]}")
+    policy_cls = cls.policy_aliases["MlpPolicy"]
+    policy = policy_cls(observation_space, action_space, lambda _: 0.0, **metadata["algo_settings"]["policy_kwargs"])
+    policy.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    policy.set_training_mode(False)
+    return policy, metadata
+
+
+def refine(optimiser: JointOptimiser, obs: Mapping[str, Any], proposals: list[Proposal], policy=None,
+           iterations_per_step: int = ITERATIONS_PER_STEP) -> tuple[list[Grasp], dict]:
+    """Optimise the proposals' joints, the policy choosing each step's parameters (None: plain)."""
+    stepper = SteppedOptimiser(optimiser, np.stack([p.rotation for p in proposals]), np.stack([p.translation for p in proposals]),
+                               obs["points"], obs["normals"], [(p.target_points, p.target_zones) for p in proposals], clones=1)
+    observer = Observer(optimiser.hand, obs["topology_one_hot"], obs["extent"], obs["points"])
+    log_e = _log_energies(stepper)
+    prev_log_e, prev_action = log_e, np.zeros((stepper.n_rows, N_ACTION))
+    actions = []
+    while not stepper.done:
+        if policy is None:
+            action = np.zeros((stepper.n_rows, N_ACTION))
+        else:
+            action, _ = policy.predict(observer(stepper, log_e, prev_log_e, prev_action), deterministic=True)
+            action = np.clip(np.asarray(action, dtype=np.float64).reshape(stepper.n_rows, N_ACTION), -1.0, 1.0)
+        actions.append(action)
+        stepper.run(iterations_per_step, *action_to_scales(action))
+        prev_log_e, prev_action = log_e, action
+        log_e = _log_energies(stepper)
+    result = stepper.result()
+    return result.grasps, {"final_energy": result.final, "actions": np.stack(actions)}
+
+
+class RLPlanner(Planner):
+    """See the module docstring.
+
+    Args:
+        hand: hand id or spec.
+        policy: ``policy.pt`` path (default ``planners/rl/checkpoints/<hand>/policy.pt``);
+            ``"plain"`` runs the plain optimiser.
+        proposals: proposal source (default: :class:`TemplateProposals`).
+    """
+
+    name = "cotograsp-rl"
+    conditioned = True
+
+    def __init__(self, hand, policy: str | Path | None = None, proposals=None, threads: int | None = None):
+        super().__init__(hand)
+        if threads:
+            torch.set_num_threads(threads)
+        self.optimiser = JointOptimiser(self.hand, OptimiserConfig(clones=1))
+        self.proposals = proposals or TemplateProposals(self.hand)
+        if policy == "plain":
+            self.policy, self.metadata = None, {}
+        else:
+            self.policy, self.metadata = load_policy(policy or default_policy_path(self.hand.id), self.hand)
+        self.last_stats: dict[str, Any] = {}
+
+    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
+        rng = np.random.default_rng(seed)
+        topology = self.requested_topology(obs)
+        proposals = [self.proposals.propose(obs, topology, rng) for _ in range(n)]
+        grasps, stats = refine(self.optimiser, obs, proposals, self.policy)
+        self.last_stats = {"final_energy": {k: float(v.mean()) for k, v in stats["final_energy"].items()}}
+        return grasps

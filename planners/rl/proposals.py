@@ -1,0 +1,77 @@
+"""Where a grasp in progress starts: a palm pose and palm-frame contact targets.
+
+A *proposal source* is any object with ``propose(obs, topology, rng) -> Proposal``. The
+refinement env and the ``cotograsp-rl`` planner only see this protocol, so the CoToGrasp
+planner (``planners/cotograsp/``, being written) plugs in by providing a source that
+returns its sampled pose and its predicted, label-checked contact map.
+
+:class:`TemplateProposals` (the default until then) conditions on the requested topology
+without learning: the topology-conditioned pose sampler (palm or distal, paper supp. E)
+places the palm, and each zone of the requested template is projected onto the object: the
+``points_per_zone`` observed surface points (palm frame) nearest to that zone's
+sub-workspace (every place a handprint point of that zone can reach) become its targets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from cotograsp_gym.hands import HandSpec, load_hand
+from planners.pipeline.pose_sampling import PoseSampler
+
+POINTS_PER_ZONE = 4  # ours: a few targets per zone, like a predicted contact patch
+
+
+@dataclass(frozen=True)
+class Proposal:
+    rotation: NDArray[np.float64]  # (3, 3) palm axes in the object frame
+    translation: NDArray[np.float64]  # (3,)
+    target_points: NDArray[np.float64]  # (K, 3) palm frame
+    target_zones: NDArray[np.int64]  # (K,) zone of each target (> 0)
+
+
+class ProposalSource(Protocol):
+    def propose(self, obs: dict[str, Any], topology: str, rng: np.random.Generator) -> Proposal: ...
+
+
+class TemplateProposals:
+    """Topology-conditioned pose + the template's zones projected onto the object."""
+
+    name = "template"
+
+    def __init__(self, hand: str | HandSpec, points_per_zone: int = POINTS_PER_ZONE):
+        self.hand = hand if isinstance(hand, HandSpec) else load_hand(hand)
+        self.sampler = PoseSampler(self.hand)
+        self.points_per_zone = int(points_per_zone)
+        self._trees: dict[int, cKDTree | None] = {}
+
+    def _tree(self, zone: int) -> cKDTree | None:
+        if zone not in self._trees:
+            workspace = self.sampler.sub_workspace([zone], truncated=False)
+            self._trees[zone] = cKDTree(workspace) if len(workspace) else None
+        return self._trees[zone]
+
+    def propose(self, obs, topology, rng) -> Proposal:
+        points = np.asarray(obs["points"], dtype=np.float64)
+        normals = np.asarray(obs["normals"], dtype=np.float64)
+        zones = tuple(int(z) for z in self.hand.library[topology])
+        poses = self.sampler.sample(points, zones, 1, rng)
+        if len(poses) == 0:  # the distal sampler found no free pose: fall back to a palm pose
+            poses = self.sampler.palm(points, 1, rng)
+        local, _ = poses.object_in_palm(points, normals)
+        local = local[0]
+        target_points, target_zones = [], []
+        for zone in zones:
+            tree = self._tree(zone)
+            if tree is None:
+                continue
+            distance, _ = tree.query(local)
+            chosen = np.argsort(distance)[: self.points_per_zone]
+            target_points.append(local[chosen])
+            target_zones.append(np.full(len(chosen), zone, dtype=np.int64))
+        return Proposal(poses.rotations[0], poses.translations[0], np.concatenate(target_points), np.concatenate(target_zones))
