@@ -1,0 +1,68 @@
+"""Per-stage time split of the cotograsp planner (or an ablation) in ms per grasp, no simulation.
+
+    python benchmarks/bench_cotograsp.py --hand shadow --objects primitives --topologies m1,m7,m16 --grasps 2
+
+Plans ``--grasps`` grasps (one per call, as the benchmark harness does) for each object x
+requested topology and prints the mean time per stage (pose sampling, network, label check,
+force closure, optimisation, total), the wall time per call, the mean number of rounds and
+the fraction of calls that found a candidate passing the checks (the rest fall back).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+import torch
+
+import planners
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--planner", default="cotograsp")
+    parser.add_argument("--hand", default="shadow")
+    parser.add_argument("--objects", default="primitives")
+    parser.add_argument("--topologies", default="m1,m7,m16", help="comma-separated ids, or 'all'")
+    parser.add_argument("--grasps", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+    from cotograsp_gym.objects import available_object_sets, get_object, load_object_set
+
+    if args.objects in available_object_sets():
+        ids = [o.id for o in load_object_set(args.objects)]
+    else:
+        ids = [get_object(item.strip()).id for item in args.objects.split(",") if item.strip()]
+    planner = planners.make(args.planner, hand=args.hand)
+    hand = planner.hand
+    topologies = hand.topology_ids if args.topologies == "all" else [t for t in args.topologies.split(",") if t in hand.library]
+    # warm-up: the sub-workspace caches are built once per template (not counted)
+    rows = []
+    for object_id in ids:
+        env = CoToGraspEnv(hand=args.hand, objects=[object_id])
+        obs, _ = env.reset(seed=0)
+        for topology in topologies:
+            obs = dict(obs)
+            obs["topology_index"] = hand.library_index[topology]
+            planner.plan(obs, n=1, seed=10_000)  # warm-up (caches)
+            for seed in range(args.grasps):
+                start = time.perf_counter()
+                planner.plan(obs, n=1, seed=seed)
+                row = dict(planner.last_timing_ms)
+                row["wall"] = 1000.0 * (time.perf_counter() - start)
+                row["rounds"] = planner.last_stats.get("rounds", 0)
+                row["passed_checks"] = float(planner.last_stats.get("accepted", 0) > 0)
+                rows.append(row)
+        env.close()
+    summary = {k: round(float(np.mean([r[k] for r in rows])), 3) for k in rows[0]}
+    print(json.dumps({"planner": args.planner, "hand": args.hand, "objects": ids, "topologies": list(topologies),
+                      "calls": len(rows), "threads": args.threads, "ms_per_grasp": summary}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

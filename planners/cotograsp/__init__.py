@@ -1,0 +1,1 @@
+"""CoToGrasp: topology-conditioned contact-map CVAE over the canonical workspace (the paper's method)."""

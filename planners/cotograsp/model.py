@@ -1,0 +1,85 @@
+"""The CoToGrasp model: :class:`~planners.pipeline.nets.ContactMapCVAE` with a topology
+(template) embedding concatenated to every W token, predicting the zone label map over W of
+the requested template.
+
+Training shares the template-independent part per handprint (DESIGN 9): the DGCNN features
+and their kNN projection onto W are computed once per handprint; only the embedding
+concatenation, the transformer, the posterior and the decoder run per (handprint, template).
+:func:`template_batch_loss` does exactly that.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+from cotograsp_gym.hands import load_hand
+from planners.pipeline.aligned import knn_project
+from planners.pipeline.nets import PAPER_CONFIG, SMALL_CPU_CONFIG, ContactMapCVAE, NetConfig
+
+CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
+CONFIGS = {"small": SMALL_CPU_CONFIG, "paper": PAPER_CONFIG}
+
+
+def cotograsp_config(hand: str, size: str = "small") -> NetConfig:
+    """Topology-conditioned config of a hand: classes = zones + 1, topologies = its templates."""
+    if size not in CONFIGS:
+        raise ValueError(f"unknown config {size!r}; valid: {', '.join(CONFIGS)}")
+    spec = load_hand(hand)
+    return CONFIGS[size].with_(n_classes=spec.n_zones + 1, n_topologies=len(spec.topology_ids))
+
+
+def build_model(hand: str, workspace: torch.Tensor, size: str = "small") -> ContactMapCVAE:
+    return ContactMapCVAE(cotograsp_config(hand, size), workspace)
+
+
+def checkpoint_path(hand: str) -> Path:
+    return CHECKPOINT_DIR / f"{hand}.pt"
+
+
+def train_command(hand: str) -> str:
+    return f"python -m planners.cotograsp.train --hand {hand} --seed 0"
+
+
+def projected_features(model: ContactMapCVAE, surface: torch.Tensor) -> torch.Tensor:
+    """Template-independent tokens (B, N_W, feature_dim): DGCNN -> kNN projection onto W."""
+    cfg = model.config
+    point_features = model.encoder(surface)
+    return knn_project(surface[..., :3], surface[..., 3:], point_features, model.workspace, cfg.knn_k, scale_m=cfg.knn_scale_m)
+
+
+def conditioned_features(model: ContactMapCVAE, tokens: torch.Tensor, topology: torch.Tensor) -> torch.Tensor:
+    """Phi (B, N_W, token_dim) from projected tokens and per-sample topology indices
+    (the same computation as ``ContactMapCVAE.features`` after the projection)."""
+    emb = model.topology(topology.clamp(0, model.config.n_topologies - 1))
+    tokens = torch.cat([tokens, emb[:, None].expand(-1, tokens.shape[1], -1)], dim=-1)
+    return model.transformer(tokens)
+
+
+def template_batch_loss(model: ContactMapCVAE, surface: torch.Tensor, labels: torch.Tensor, topologies: torch.Tensor):
+    """CE + beta KL over H handprints x K templates, the encoder run once per handprint.
+
+    Args:
+        surface: (H, N_P, 6) handprints.
+        labels: (H, K, N_W) long, target label map of each (handprint, template).
+        topologies: (K,) or (H, K) template indices.
+
+    Returns:
+        (loss, parts) as :meth:`ContactMapCVAE.loss`; the logits are over H * K samples.
+    """
+    h, k, m = labels.shape
+    tokens = projected_features(model, surface)  # (H, M, F): once per handprint
+    tokens = tokens.repeat_interleave(k, dim=0)  # (H K, M, F)
+    topo = topologies.expand(h, k) if topologies.ndim == 1 else topologies
+    phi = conditioned_features(model, tokens, topo.reshape(-1))
+    y = labels.reshape(h * k, m)
+    mu, logvar = model.posterior(phi, y)
+    z = mu + torch.exp(0.5 * logvar) * torch.randn_like(mu)
+    logits = model.decoder(phi, z)
+    ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), y.reshape(-1))
+    logvar = logvar.clamp(-10.0, 10.0)
+    kl = -0.5 * torch.mean(1.0 + logvar - mu.pow(2) - logvar.exp())
+    total = ce + model.config.beta * kl
+    return total, {"loss": float(total.detach()), "ce": float(ce.detach()), "kl": float(kl.detach())}

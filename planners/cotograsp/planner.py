@@ -1,0 +1,240 @@
+"""The ``cotograsp`` planner (the paper's method) and its three check ablations.
+
+Per call (``plan(obs, n, seed)``) for the requested template T, at most ``max_rounds``
+rounds of:
+
+1. **Topology-conditioned pose sampling** (paper supp. E, reference 6.2-6.3): a template
+   with a palm zone gets convex-hull palm poses (palm facing the object, 1.5 cm out), any
+   other template distal poses placing the object in the truncated sub-workspace of T's
+   zones (collision-free against the open hand). ``2 x (still needed)`` poses per round,
+   at least ``candidates``.
+2. **Network**: the object in each palm frame, normals flipped inward (a negative mould of
+   the hand, reference 6.1), N_P random points, with T's embedding -> Phi once per pose;
+   ``z_samples`` latents z ~ N(0, I) per pose go through the (cheap) AdaLN decoder ->
+   label maps hat Lambda over W.
+3. **Label-consistency check** (``label_check``): accept if
+   |U(Lambda_T) sym-diff U(hat Lambda)| <= 1 (at most one missing or extra zone).
+4. **Force-closure check** (``fc_check``): per-zone barycentres snapped to the object
+   (<= 3 cm), mu = 0.3, 8 distinct friction-cone edges, the origin strictly inside the
+   wrench hull (the reference's multi-GPU script overwrote this mask with True: not here).
+5. Candidates failing a check are resampled (new poses, new z) up to ``max_rounds`` = 20
+   (paper; the reference stops at 15).
+6. **Optimisation** of the accepted candidates' joints (pose fixed) with E_dist + E_pen +
+   E_spen + E_joints + E_rep (paper weights), targets = the predicted W points of T's zones
+   (reference: E_dist is masked to the template's active zones).
+
+With both checks off (``cotograsp-no-check``) the first candidate is accepted. If nothing
+passes within ``max_rounds``, the candidates closest to passing (smallest symmetric
+difference, then most zones) are optimised anyway, so the planner always answers; they are
+counted in ``last_stats['fallback']``. ``last_timing_ms`` holds the per-stage time split of
+the last call in ms per returned grasp.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from cotograsp_gym.grasp import Grasp
+from planners.base import Planner
+from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
+from planners.pipeline.checkpoint import load_checkpoint
+from planners.pipeline.force_closure import check_label_force_closure
+from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+from planners.pipeline.pose_sampling import PoseSampler
+
+CANDIDATES = 4  # ours: at least this many poses per round (reference: 2 x still needed)
+Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed once per pose)
+MAX_ROUNDS = 20  # paper: at most 20 resampling rounds
+LABEL_TOLERANCE = 1  # paper / reference 6.4: at most one missing or extra zone
+STAGES = ("pose_sampling", "network", "label_check", "force_closure", "optimisation")
+
+
+def predicted_zones(labels: np.ndarray) -> frozenset[int]:
+    labels = np.asarray(labels)
+    return frozenset(int(z) for z in np.unique(labels[labels > 0]))
+
+
+def label_mismatch(labels: np.ndarray, template_zones) -> int:
+    """|U(Lambda_T) sym-diff U(hat Lambda)|: zones missing from or extra to the template."""
+    return len(predicted_zones(labels) ^ frozenset(int(z) for z in template_zones))
+
+
+def label_consistent(labels: np.ndarray, template_zones, tolerance: int = LABEL_TOLERANCE) -> bool:
+    """The label-consistency check (paper eq.; reference type_checker_vec)."""
+    return label_mismatch(labels, template_zones) <= tolerance
+
+
+class CoToGraspPlanner(Planner):
+    """CoToGrasp (see the module docstring).
+
+    Args:
+        hand: hand id or spec.
+        checkpoint: checkpoint path without suffix (default ``planners/cotograsp/checkpoints/<hand>``).
+        label_check, fc_check: the two checks (the ablations switch them off).
+        candidates: minimum poses per round.
+        z_samples: latents decoded per pose per round.
+        max_rounds: bound on resampling rounds.
+        optimiser: optimiser settings.
+        threads: torch threads (None leaves the process setting).
+    """
+
+    name = "cotograsp"
+    conditioned = True
+
+    def __init__(self, hand, checkpoint=None, label_check: bool = True, fc_check: bool = True,
+                 candidates: int = CANDIDATES, z_samples: int = Z_SAMPLES, max_rounds: int = MAX_ROUNDS,
+                 optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None):
+        super().__init__(hand)
+        if threads:
+            torch.set_num_threads(threads)
+        if model is not None:  # tests: an in-memory model
+            self.model, self.metadata = model.eval(), {}
+        else:
+            self.model, self.metadata = load_checkpoint(checkpoint or checkpoint_path(self.hand.id), train_command(self.hand.id))
+        if self.model.config.n_topologies != len(self.hand.topology_ids):
+            raise ValueError(f"model has {self.model.config.n_topologies} topologies; hand {self.hand.id} has {len(self.hand.topology_ids)}")
+        self.workspace = self.model.workspace.numpy().astype(np.float64)
+        self.label_check, self.fc_check = bool(label_check), bool(fc_check)
+        self.candidates, self.z_samples, self.max_rounds = int(candidates), int(z_samples), int(max_rounds)
+        self.sampler = PoseSampler(self.hand)
+        self.optimiser = JointOptimiser(self.hand, optimiser)
+        self.last_timing_ms: dict[str, float] = {}
+        self.last_stats: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ pieces
+
+    @torch.no_grad()
+    def predict_labels(self, surface: np.ndarray, topology_index: int, z_samples: int, generator: torch.Generator) -> np.ndarray:
+        """(K, N_P, 6) palm-frame surfaces -> (K, z_samples, N_W) label maps."""
+        x = torch.as_tensor(surface, dtype=torch.float32)
+        k = len(x)
+        phi = conditioned_features(self.model, projected_features(self.model, x), torch.full((k,), int(topology_index), dtype=torch.long))
+        phi = phi.repeat_interleave(z_samples, dim=0)
+        z = torch.randn(k * z_samples, self.model.config.latent_dim, generator=generator)
+        return self.model.decoder(phi, z).argmax(-1).reshape(k, z_samples, -1).numpy()
+
+    def accept(self, labels: np.ndarray, template_zones, local: np.ndarray, inward: np.ndarray, tree=None, timing=None) -> tuple[bool, int]:
+        """Run the enabled checks on one label map; (accepted, mismatch)."""
+        t0 = time.perf_counter()
+        mismatch = label_mismatch(labels, template_zones)
+        if self.label_check and mismatch > LABEL_TOLERANCE:
+            if timing is not None:
+                timing["label_check"] += time.perf_counter() - t0
+            return False, mismatch
+        t1 = time.perf_counter()
+        if timing is not None:
+            timing["label_check"] += t1 - t0
+        if self.fc_check:
+            ok = len(predicted_zones(labels)) >= 2 and check_label_force_closure(self.workspace, labels, local, inward, tree)[0]
+            if timing is not None:
+                timing["force_closure"] += time.perf_counter() - t1
+            return ok, mismatch
+        return True, mismatch
+
+    # ------------------------------------------------------------------ plan
+
+    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
+        rng = np.random.default_rng(seed)
+        generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+        topology_index = int(obs["topology_index"])
+        template = self.hand.template_zones(self.hand.topology_ids[topology_index])
+        template_set = frozenset(template)
+        points = np.asarray(obs["points"], dtype=np.float64)
+        normals = np.asarray(obs["normals"], dtype=np.float64)
+        normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        n_input = self.model.config.n_input_points
+        timing = dict.fromkeys(STAGES, 0.0)
+        accepted: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (R, t, labels)
+        fallback: list[tuple[tuple[int, int], np.ndarray, np.ndarray, np.ndarray]] = []
+        rounds, tried = 0, 0
+        for rounds in range(1, self.max_rounds + 1):
+            t0 = time.perf_counter()
+            poses = self.sampler.sample(points, template, max(self.candidates, 2 * (n - len(accepted))), rng)
+            t1 = time.perf_counter()
+            timing["pose_sampling"] += t1 - t0
+            if len(poses) == 0:
+                continue
+            local, local_normals = poses.object_in_palm(points, normals)
+            subset = rng.choice(len(points), size=min(n_input, len(points)), replace=False)
+            surface = np.concatenate([local[:, subset], -local_normals[:, subset]], axis=-1)
+            labels = self.predict_labels(surface, topology_index, self.z_samples, generator)
+            timing["network"] += time.perf_counter() - t1
+            for i in range(len(poses)):
+                tree = cKDTree(local[i]) if self.fc_check else None
+                for j in range(labels.shape[1]):
+                    tried += 1
+                    ok, mismatch = self.accept(labels[i, j], template_set, local[i], -local_normals[i], tree, timing)
+                    if ok:
+                        accepted.append((poses.rotations[i], poses.translations[i], labels[i, j]))
+                        break  # one label map per pose
+                    fallback.append(((mismatch, -len(predicted_zones(labels[i, j]))), poses.rotations[i], poses.translations[i], labels[i, j]))
+                if len(accepted) >= n:
+                    break
+            if len(accepted) >= n:
+                break
+        chosen = accepted[:n]
+        n_fallback = 0
+        if len(chosen) < n:
+            fallback.sort(key=lambda item: item[0])
+            extra = [item[1:] for item in fallback[: n - len(chosen)]]
+            n_fallback = len(extra)
+            chosen += extra
+        t3 = time.perf_counter()
+        grasps: list[Grasp] = []
+        if chosen:
+            targets = []
+            for _, _, lab in chosen:
+                keep = np.isin(lab, list(template_set))
+                if not keep.any():
+                    keep = lab > 0
+                targets.append((self.workspace[keep], lab[keep]))
+            result = self.optimiser.optimise(
+                np.stack([c[0] for c in chosen]), np.stack([c[1] for c in chosen]), points, normals, targets,
+            )
+            grasps = result.grasps
+            self.last_stats = {"rounds": rounds, "tried": tried, "accepted": len(accepted), "fallback": n_fallback,
+                               "final_energy": {k: float(v.mean()) for k, v in result.final.items()}}
+        else:
+            self.last_stats = {"rounds": rounds, "tried": tried, "accepted": 0, "fallback": 0}
+        timing["optimisation"] += time.perf_counter() - t3
+        per = max(1, len(grasps))
+        self.last_timing_ms = {k: 1000.0 * v / per for k, v in timing.items()}
+        self.last_timing_ms["total"] = sum(self.last_timing_ms.values())
+        return grasps
+
+
+class CoToGraspNoLabelCheck(CoToGraspPlanner):
+    """Ablation: force-closure check only."""
+
+    name = "cotograsp-no-label-check"
+
+    def __init__(self, hand, **kwargs):
+        kwargs.setdefault("label_check", False)
+        super().__init__(hand, **kwargs)
+
+
+class CoToGraspNoFC(CoToGraspPlanner):
+    """Ablation: label-consistency check only."""
+
+    name = "cotograsp-no-fc"
+
+    def __init__(self, hand, **kwargs):
+        kwargs.setdefault("fc_check", False)
+        super().__init__(hand, **kwargs)
+
+
+class CoToGraspNoCheck(CoToGraspPlanner):
+    """Ablation: no check (the first candidate is optimised)."""
+
+    name = "cotograsp-no-check"
+
+    def __init__(self, hand, **kwargs):
+        kwargs.setdefault("label_check", False)
+        kwargs.setdefault("fc_check", False)
+        super().__init__(hand, **kwargs)
