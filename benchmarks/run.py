@@ -76,9 +76,14 @@ def plan_episodes(args: argparse.Namespace) -> list[Episode]:
     from cotograsp_gym.hands import load_hand
 
     episodes = []
+    args.skipped_planner_hands = []
     for planner_name in args.planner_names:
-        conditioned = planners.planner_class(planner_name).conditioned
+        planner_class = planners.planner_class(planner_name)
+        conditioned = planner_class.conditioned
         for hand_id in args.hand_ids:
+            if not planner_class.supports(hand_id):  # e.g. no trained checkpoint for this hand
+                args.skipped_planner_hands.append(f"{planner_name}|{hand_id}")
+                continue
             library = load_hand(hand_id).topology_ids
             topologies = [t for t in library if args.topology_ids is None or t in args.topology_ids]
             for object_id in args.object_ids:
@@ -116,18 +121,23 @@ def _worker_setup(protocol: str, objects_spec: str | None = None) -> None:
         pass
 
 
-def _env_and_planner(episode: Episode):
-    import planners
+def _env(episode: Episode):
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 
     protocol = _WORKER_CACHE.get("protocol", "paper")
     env_key = ("env", episode.hand, episode.object, protocol)
     if env_key not in _WORKER_CACHE:
         _WORKER_CACHE[env_key] = CoToGraspEnv(hand=episode.hand, objects=[episode.object], protocol=protocol)
+    return _WORKER_CACHE[env_key]
+
+
+def _planner(episode: Episode):
+    import planners
+
     planner_key = ("planner", episode.planner, episode.hand)
     if planner_key not in _WORKER_CACHE:
         _WORKER_CACHE[planner_key] = planners.make(episode.planner, hand=episode.hand)
-    return _WORKER_CACHE[env_key], _WORKER_CACHE[planner_key]
+    return _WORKER_CACHE[planner_key]
 
 
 def _base_record(episode: Episode, protocol: str) -> dict[str, Any]:
@@ -180,13 +190,14 @@ def run_episode(episode: Episode) -> dict[str, Any]:
     record = _base_record(episode, protocol)
     stage = "object_error"
     try:
-        env, planner = _env_and_planner(episode)
+        env = _env(episode)
         options = {"object": episode.object}
         if episode.topology is not None:
             options["topology"] = episode.topology
         obs, _ = env.reset(seed=episode.seed, options=options)
         record["object_convexity"] = _finite_or_none(getattr(env.current_object, "convexity", 1.0))
         stage = "planner_error"
+        planner = _planner(episode)
         start = time.perf_counter()
         grasps = planner.plan(obs, n=1, seed=episode.seed)
         record["planner_time_s"] = time.perf_counter() - start
@@ -268,13 +279,14 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
     manifest_path = out / "manifest.json"
     previous = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     manifest = {
-        "args": {k: v for k, v in vars(args).items() if k not in ("out", "skipped_objects")},
+        "args": {k: v for k, v in vars(args).items() if k not in ("out", "skipped_objects", "skipped_planner_hands")},
         "protocol": dataclasses.asdict(get_protocol(args.protocol)),
         "versions": _versions(),
         "git_sha": _git_sha(),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
         "n_episodes_planned": n_episodes,
         "skipped_objects": args.skipped_objects,
+        "skipped_planner_hands": getattr(args, "skipped_planner_hands", []),
         "started_utc": previous.get("started_utc", datetime.now(timezone.utc).isoformat(timespec="seconds")),
         "resumed_utc": previous.get("resumed_utc", []) + ([datetime.now(timezone.utc).isoformat(timespec="seconds")] if previous else []),
     }
@@ -422,6 +434,8 @@ def main(argv: Iterable[str] | None = None) -> int:
     print(f"{out}: {len(episodes)} episodes, {len(done)} on file, {len(todo)} to run")
     for skipped in args.skipped_objects:
         print(f"object {skipped['id']} skipped ({skipped['file']}): {skipped['reason']}")
+    for pair in args.skipped_planner_hands:
+        print(f"planner|hand {pair} skipped: the planner does not support this hand as installed")
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover - tqdm is a dependency

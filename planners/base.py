@@ -34,6 +34,11 @@ class Planner(ABC):
     def __init__(self, hand: str | HandSpec):
         self.hand = hand if isinstance(hand, HandSpec) else load_hand(hand)
 
+    @classmethod
+    def supports(cls, hand_id: str) -> bool:
+        """Whether this planner can plan for ``hand_id`` as installed (e.g. has a checkpoint)."""
+        return True
+
     @abstractmethod
     def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
         """Up to ``n`` grasps for one observation (deterministic for a given seed).

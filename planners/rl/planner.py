@@ -97,6 +97,11 @@ class RLPlanner(Planner):
     name = "cotograsp-rl"
     conditioned = True
 
+    @classmethod
+    def supports(cls, hand_id: str) -> bool:
+        """Only hands with a trained policy in ``planners/rl/checkpoints/<hand>/``."""
+        return default_policy_path(hand_id).is_file()
+
     def __init__(self, hand, policy: str | Path | None = None, proposals=None, threads: int | None = None):
         super().__init__(hand)
         if threads:
