@@ -48,6 +48,7 @@ def make(name: str, hand: str = "shadow", **kwargs: Any):
 register("random", "planners.random_planner:RandomPlanner")
 register("template", "planners.template_planner:TemplatePlanner")
 register("goag", "planners.goag.planner:GOAGPlanner")
+register("dfc", "planners.dfc.planner:DFCPlanner")
 register("cotograsp", "planners.cotograsp.planner:CoToGraspPlanner")
 register("cotograsp-no-label-check", "planners.cotograsp.planner:CoToGraspNoLabelCheck")
 register("cotograsp-no-fc", "planners.cotograsp.planner:CoToGraspNoFC")
