@@ -1,12 +1,18 @@
 """Speed and energy curve of the ``dfc`` planner.
 
     python benchmarks/bench_dfc.py [--hand shadow] [--object default/can_01] [--batches 1,16,64]
-        [--threads 2] [--repeats 1] [--seed 0] [--plot planners/dfc/energy_curve.png]
+        [--threads 1,2] [--repeats 1] [--seed 0] [--plot planners/dfc/energy_curve.png]
     python benchmarks/bench_dfc.py --summarize RUN_DIR   # SR and topology histogram of a run
 
-For each batch size B, one full optimisation of B grasps for one observation (the planner's
-default settings otherwise) is timed: wall-clock and process CPU seconds, per optimisation
-and per grasp (divided by B). The energy curve (batch minimum and median of the total and
+For each torch thread count and batch size B, one full optimisation of B grasps for one
+observation (the planner's default settings otherwise) is timed: wall-clock and process CPU
+seconds, per optimisation and per grasp (divided by B). ``plan(obs, n=1)`` runs one
+optimisation of the default batch (32), so its time is the "wall s" of B = 32. Two cores
+are used either as one process with 2 torch threads, or (as ``benchmarks/run.py --workers
+2`` does) as two single-threaded processes: the 1-thread row is then the per-process figure.
+With other processes on the cores, 2 OpenMP threads spin-wait and small batches become
+20-30x slower (measured: B = 8 and 16 took 24 s and 36 s instead of 1 s); prefer 1 thread
+per process there. The energy curve (batch minimum and median of the total and
 the median of each term against the iteration) of the largest batch is printed and, with
 ``--plot``, drawn. On a shared machine the CPU seconds are the steadier number; the wall
 time includes waiting for the cores.
@@ -21,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -34,14 +41,27 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--hand", default="shadow")
     parser.add_argument("--object", default="default/can_01")
     parser.add_argument("--batches", default="1,16,64", help="comma list of batch sizes")
-    parser.add_argument("--threads", type=int, default=2, help="torch threads (the 2 cores)")
-    parser.add_argument("--repeats", type=int, default=1, help="timed runs per batch size (the fastest is kept)")
-    parser.add_argument("--n-iter", type=int, default=None, help="iterations (default: the planner's)")
+    parser.add_argument("--threads", default="1,2", help="comma list of torch thread counts")
+    parser.add_argument(
+        "--repeats", type=int, default=1, help="timed runs per batch size (the fastest is kept)"
+    )
+    parser.add_argument(
+        "--n-iter", type=int, default=None, help="iterations (default: the planner's)"
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--every", type=int, default=25, help="print the energy curve every this many iterations")
-    parser.add_argument("--plot", type=Path, default=None, help="write the energy curve figure here (.png)")
+    parser.add_argument(
+        "--every", type=int, default=25, help="print the energy curve every this many iterations"
+    )
+    parser.add_argument(
+        "--plot", type=Path, default=None, help="write the energy curve figure here (.png)"
+    )
     parser.add_argument("--json", type=Path, default=None, help="write timings and the curve here")
-    parser.add_argument("--summarize", type=Path, default=None, help="summarise a run folder's episodes.jsonl and exit")
+    parser.add_argument(
+        "--summarize",
+        type=Path,
+        default=None,
+        help="summarise a run folder's episodes.jsonl and exit",
+    )
     return parser.parse_args(argv)
 
 
@@ -52,40 +72,57 @@ def main(argv=None) -> int:
         return 0
     import torch
 
-    torch.set_num_threads(args.threads)
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
     from planners.dfc.planner import DFCPlanner
 
     env = CoToGraspEnv(hand=args.hand, objects=[args.object])
     obs, _ = env.reset(seed=args.seed)
     planner = DFCPlanner(args.hand, n_iter=args.n_iter)
-    planner.optimize(obs, batch_size=2, seed=args.seed)  # warm-up: caches, pair list, allocator
     a = planner.annealing
     print(
         f"dfc on {args.hand} / {args.object}: {a.n_iter} iterations, {planner.n_contacts} contacts, "
-        f"{planner.candidates.zone.size} candidates, device {planner.device}, torch threads "
-        f"{torch.get_num_threads()}, {platform.processor() or platform.machine()}"
+        f"{planner.candidates.zone.size} candidates, device {planner.device}, "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average "
+        f"{os.getloadavg()[0]:.2f}"
     )
     rows = []
     batch = None
-    print(f"{'batch':>6} {'wall s':>8} {'cpu s':>8} {'wall s/grasp':>13} {'cpu s/grasp':>12} {'best E':>8}")
-    for size in [int(b) for b in args.batches.split(",") if b.strip()]:
-        best = None
-        for _ in range(args.repeats):
-            wall, cpu = time.perf_counter(), time.process_time()
-            batch = planner.optimize(obs, batch_size=size, seed=args.seed)
-            wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-            if best is None or wall < best[0]:
-                best = (wall, cpu)
-        wall, cpu = best
-        energy = float(batch.terms.total[batch.order[0]])
-        rows.append({"batch": size, "wall_s": wall, "cpu_s": cpu, "wall_s_per_grasp": wall / size,
-                     "cpu_s_per_grasp": cpu / size, "best_energy": energy})
-        print(f"{size:>6} {wall:>8.2f} {cpu:>8.2f} {wall / size:>13.3f} {cpu / size:>12.3f} {energy:>8.3f}")
+    print(
+        f"{'threads':>7} {'batch':>6} {'wall s':>8} {'cpu s':>8} {'wall s/grasp':>13} {'cpu s/grasp':>12} {'best E':>8}"
+    )
+    for threads in [int(t) for t in args.threads.split(",") if t.strip()]:
+        torch.set_num_threads(threads)
+        planner.optimize(obs, batch_size=2, seed=args.seed)  # warm-up: caches, pair list, allocator
+        for size in [int(b) for b in args.batches.split(",") if b.strip()]:
+            best = None
+            for _ in range(args.repeats):
+                wall, cpu = time.perf_counter(), time.process_time()
+                batch = planner.optimize(obs, batch_size=size, seed=args.seed)
+                wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+                if best is None or wall < best[0]:
+                    best = (wall, cpu)
+            wall, cpu = best
+            energy = float(batch.terms.total[batch.order[0]])
+            rows.append(
+                {
+                    "threads": threads,
+                    "batch": size,
+                    "wall_s": wall,
+                    "cpu_s": cpu,
+                    "wall_s_per_grasp": wall / size,
+                    "cpu_s_per_grasp": cpu / size,
+                    "best_energy": energy,
+                }
+            )
+            print(
+                f"{threads:>7} {size:>6} {wall:>8.2f} {cpu:>8.2f} {wall / size:>13.3f} {cpu / size:>12.3f} {energy:>8.3f}"
+            )
 
     history = batch.result.history
     print(f"\nenergy curve, batch {rows[-1]['batch']} (min / median of E; medians of the terms):")
-    print(f"{'iter':>5} {'T':>8} {'step':>8} {'accept':>6} {'E min':>8} {'E med':>8} {'fc':>7} {'dis m':>7} {'pen m':>7} {'spen m':>7} {'joints':>7}")
+    print(
+        f"{'iter':>5} {'T':>8} {'step':>8} {'accept':>6} {'E min':>8} {'E med':>8} {'fc':>7} {'dis m':>7} {'pen m':>7} {'spen m':>7} {'joints':>7}"
+    )
     for row in history:
         if row["iteration"] % args.every == 0 or row is history[-1]:
             print(
@@ -96,8 +133,19 @@ def main(argv=None) -> int:
             )
     if args.plot is not None:
         w = planner.weights
-        weights = {"fc": 1.0, "dis": w.w_dis, "pen": w.w_pen, "spen": w.w_spen, "joints": w.w_joints}
-        plot_curve(history, args.plot, f"dfc, {args.hand} / {args.object}, batch {rows[-1]['batch']}", weights)
+        weights = {
+            "fc": 1.0,
+            "dis": w.w_dis,
+            "pen": w.w_pen,
+            "spen": w.w_spen,
+            "joints": w.w_joints,
+        }
+        plot_curve(
+            history,
+            args.plot,
+            f"dfc, {args.hand} / {args.object}, batch {rows[-1]['batch']}",
+            weights,
+        )
         print(f"\nwrote {args.plot}")
     if args.json is not None:
         args.json.write_text(json.dumps({"timings": rows, "history": history}, indent=1) + "\n")
@@ -110,7 +158,11 @@ def summarize(run_dir: Path) -> None:
 
     from cotograsp_gym.taxonomy import get_topology
 
-    records = [json.loads(line) for line in (run_dir / "episodes.jsonl").read_text().splitlines() if line.strip()]
+    records = [
+        json.loads(line)
+        for line in (run_dir / "episodes.jsonl").read_text().splitlines()
+        if line.strip()
+    ]
     groups = defaultdict(list)
     for record in records:
         groups[(record["planner"], record["hand"])].append(record)
@@ -118,11 +170,16 @@ def summarize(run_dir: Path) -> None:
         ok = [r for r in rows if r.get("status") == "ok"]
         wins = [r for r in ok if r["is_success"]]
         times = [r["planner_time_s"] for r in ok if r.get("planner_time_s") is not None]
-        print(f"{planner} / {hand}: {len(rows)} grasps on {len({r['object'] for r in rows})} objects, "
-              f"{len(rows) - len(ok)} errors; SR {len(wins)}/{len(ok)} = {len(wins) / max(1, len(ok)):.1%}; "
-              f"planner time mean {sum(times) / max(1, len(times)):.2f} s")
+        print(
+            f"{planner} / {hand}: {len(rows)} grasps on {len({r['object'] for r in rows})} objects, "
+            f"{len(rows) - len(ok)} errors; SR {len(wins)}/{len(ok)} = {len(wins) / max(1, len(ok)):.1%}; "
+            f"planner time mean {sum(times) / max(1, len(times)):.2f} s"
+        )
         labels = Counter(r["topology_label"] for r in wins)
-        print("  effective topologies of the successes: " + ", ".join(f"{k} {v}" for k, v in labels.most_common()))
+        print(
+            "  effective topologies of the successes: "
+            + ", ".join(f"{k} {v}" for k, v in labels.most_common())
+        )
         by_group, palm = Counter(), Counter()
         for label, count in labels.items():
             if label in ("unknown", "none"):
@@ -131,7 +188,10 @@ def summarize(run_dir: Path) -> None:
             topology = get_topology(label)
             by_group[topology.group] += count
             palm["palm" if topology.palm else "no palm"] += count
-        print("  by functional group: " + ", ".join(f"{k} {v} ({v / max(1, len(wins)):.0%})" for k, v in by_group.most_common()))
+        print(
+            "  by functional group: "
+            + ", ".join(f"{k} {v} ({v / max(1, len(wins)):.0%})" for k, v in by_group.most_common())
+        )
         print("  palm in the template: " + ", ".join(f"{k} {v}" for k, v in palm.most_common()))
         failures = Counter(r["failure_reason"] for r in ok if not r["is_success"])
         print("  failures: " + ", ".join(f"{k} {v}" for k, v in failures.most_common()))
@@ -139,7 +199,9 @@ def summarize(run_dir: Path) -> None:
             mine = [r for r in ok if r["object"] == obj]
             won = [r for r in mine if r["is_success"]]
             top = Counter(r["topology_label"] for r in won).most_common(3)
-            print(f"    {obj:<22} SR {len(won)}/{len(mine)}  " + " ".join(f"{k}:{v}" for k, v in top))
+            print(
+                f"    {obj:<22} SR {len(won)}/{len(mine)}  " + " ".join(f"{k}:{v}" for k, v in top)
+            )
 
 
 def plot_curve(history, path: Path, title: str, weights: dict[str, float]) -> None:
@@ -158,7 +220,11 @@ def plot_curve(history, path: Path, title: str, weights: dict[str, float]) -> No
     left.set_title("total energy")
     left.legend()
     for name, w in weights.items():
-        right.semilogy(it, np.maximum([w * r[f"{name}_median"] for r in history], 1e-6), label=f"{w:g} E_{name}")
+        right.semilogy(
+            it,
+            np.maximum([w * r[f"{name}_median"] for r in history], 1e-6),
+            label=f"{w:g} E_{name}",
+        )
     right.set_xlabel("iteration")
     right.set_title("weighted terms (batch median)")
     right.legend(fontsize=8)

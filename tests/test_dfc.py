@@ -2,29 +2,31 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-import planners  # noqa: E402
-from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv  # noqa: E402
-from cotograsp_gym.grasp import Grasp  # noqa: E402
-from cotograsp_gym.handprint import load_handprint  # noqa: E402
-from cotograsp_gym.hands import load_hand  # noqa: E402
-from cotograsp_gym.kinematics import HandKinematics  # noqa: E402
-from planners.common.hand_geometry import HandSpheres, PointCloudSDF  # noqa: E402
-from planners.dfc.energy import (  # noqa: E402
+import planners
+from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+from cotograsp_gym.grasp import Grasp
+from cotograsp_gym.handprint import load_handprint
+from cotograsp_gym.hands import load_hand
+from cotograsp_gym.kinematics import HandKinematics
+from planners.common.hand_geometry import HandSpheres, PointCloudSDF
+from planners.dfc.energy import (
     EnergyTerms,
     EnergyWeights,
     GraspEnergy,
     force_closure_energy,
     self_pairs,
 )
-from planners.dfc.initialization import InitConfig, initial_poses  # noqa: E402
-from planners.dfc.optimizer import AnnealingConfig, anneal  # noqa: E402
-from planners.dfc.planner import DFCPlanner  # noqa: E402
-from planners.dfc.sdf import GridPointCloudSDF  # noqa: E402
+from planners.dfc.initialization import InitConfig, initial_poses
+from planners.dfc.optimizer import AnnealingConfig, anneal
+from planners.dfc.planner import DFCPlanner
+from planners.dfc.sdf import GridPointCloudSDF
 
 
 def sphere_cloud(n: int = 400, radius: float = 0.04, seed: int = 0):
@@ -43,7 +45,10 @@ def test_dfc_is_registered_and_unconditioned():
 
 def test_force_closure_energy_is_the_net_wrench_of_unit_normals():
     # four contacts on a sphere, two antipodal pairs: forces and torques cancel
-    points = torch.tensor([[[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0]]], dtype=torch.float64) * 0.05
+    points = (
+        torch.tensor([[[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0]]], dtype=torch.float64)
+        * 0.05
+    )
     inward = -points / 0.05
     assert float(force_closure_energy(points, inward)) == pytest.approx(0.0, abs=1e-12)
     # the same normal four times: |sum n|^2 = 16, no torque (points on the normal's line)
@@ -53,10 +58,17 @@ def test_force_closure_energy_is_the_net_wrench_of_unit_normals():
     # G c written out as the DexGraspNet grasp map: [I ... I; [x]x ...] @ [n_1; ...; n_K]
     rng = np.random.default_rng(0)
     x, n = rng.normal(size=(4, 3)), rng.normal(size=(4, 3))
-    skew = lambda v: np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])  # noqa: E731
-    grasp_map = np.concatenate([np.concatenate([np.eye(3)] * 4, axis=1), np.concatenate([skew(v) for v in x], axis=1)])
+
+    def skew(v):
+        return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+
+    grasp_map = np.concatenate(
+        [np.concatenate([np.eye(3)] * 4, axis=1), np.concatenate([skew(v) for v in x], axis=1)]
+    )
     expected = np.sum((grasp_map @ n.reshape(-1)) ** 2)
-    assert float(force_closure_energy(torch.tensor(x[None]), torch.tensor(n[None]))) == pytest.approx(expected)
+    assert float(
+        force_closure_energy(torch.tensor(x[None]), torch.tensor(n[None]))
+    ) == pytest.approx(expected)
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +105,13 @@ def test_energy_terms_are_named_and_weighted(shadow_energy64):
     w = shadow_energy64.weights
     assert w == EnergyWeights(100.0, 100.0, 10.0, 1.0)  # DexGraspNet main branch
     assert EnergyWeights.for_hand("allegro").w_spen == 30.0  # DexGraspNet allegro branch
-    weighted = terms.fc + w.w_dis * terms.dis + w.w_pen * terms.pen + w.w_spen * terms.spen + w.w_joints * terms.joints
+    weighted = (
+        terms.fc
+        + w.w_dis * terms.dis
+        + w.w_pen * terms.pen
+        + w.w_spen * terms.spen
+        + w.w_joints * terms.joints
+    )
     assert torch.allclose(terms.total, weighted)
     for name in ("fc", "dis", "pen", "spen", "joints"):  # the batch switches every term on
         assert float(getattr(terms, name).max()) > 0.0, name
@@ -113,11 +131,17 @@ def test_energy_gradient_matches_finite_differences_in_float64(shadow_energy64):
 def test_pruned_self_penetration_equals_the_full_sphere_sum(hand_id):
     kinematics = HandKinematics(hand_id, dtype=torch.float64)
     points, normals = sphere_cloud()
-    energy = GraspEnergy(kinematics, load_handprint(hand_id), PointCloudSDF(points, normals, dtype=torch.float64))
+    energy = GraspEnergy(
+        kinematics, load_handprint(hand_id), PointCloudSDF(points, normals, dtype=torch.float64)
+    )
     hand = kinematics.hand
     span = hand.joint_upper_rad - hand.joint_lower_rad
     rng = np.random.default_rng(11)  # fresh joint vectors, up to 5 % past the limits
-    q = rng.uniform(hand.joint_lower_rad - 0.05 * span, hand.joint_upper_rad + 0.05 * span, size=(256, hand.n_joints))
+    q = rng.uniform(
+        hand.joint_lower_rad - 0.05 * span,
+        hand.joint_upper_rad + 0.05 * span,
+        size=(256, hand.n_joints),
+    )
     pose = torch.zeros(len(q), 9 + hand.n_joints, dtype=torch.float64)
     pose[:, 0] = 1.0  # far from the object
     pose[:, 3], pose[:, 7] = 1.0, 1.0  # identity rotation
@@ -136,7 +160,9 @@ def test_grid_sdf_agrees_with_the_point_cloud_sdf():
     sdf = PointCloudSDF(points, normals, dtype=torch.float64)
     grid = GridPointCloudSDF(sdf)
     rng = np.random.default_rng(1)
-    query = torch.tensor(points[rng.integers(2048, size=1000)] + rng.normal(scale=0.01, size=(1000, 3)))
+    query = torch.tensor(
+        points[rng.integers(2048, size=1000)] + rng.normal(scale=0.01, size=(1000, 3))
+    )
     error = (grid(query) - sdf(query)).abs()
     assert float(error.median()) < 1e-4 and float(error.max()) < 3e-3
     far = torch.tensor([[1.0, 0.0, 0.0]], dtype=torch.float64)  # outside the grid: clamped cell
@@ -175,7 +201,7 @@ def test_annealing_at_zero_temperature_never_accepts_a_worse_state():
     config = AnnealingConfig(n_iter=60, starting_temperature=1e-12, step_size=0.05)
     result = anneal(bowl, pose, contacts, 10, config, torch.Generator().manual_seed(0))
     medians = [row["total_median"] for row in result.history]
-    assert all(b <= a + 1e-12 for a, b in zip(medians, medians[1:]))
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(medians))
     before, after = bowl(pose, contacts).total, bowl(result.pose, result.contacts).total
     assert bool((after <= before).all()) and float(after.mean()) < 0.5 * float(before.mean())
     assert len(result.history) == config.n_iter + 1

@@ -5,4 +5,11 @@ from planners.dfc.initialization import InitConfig
 from planners.dfc.optimizer import AnnealingConfig
 from planners.dfc.planner import DFCPlanner
 
-__all__ = ["AnnealingConfig", "DFCPlanner", "EnergyTerms", "EnergyWeights", "GraspEnergy", "InitConfig"]
+__all__ = [
+    "AnnealingConfig",
+    "DFCPlanner",
+    "EnergyTerms",
+    "EnergyWeights",
+    "GraspEnergy",
+    "InitConfig",
+]

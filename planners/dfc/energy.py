@@ -10,7 +10,8 @@ nearest observed surface points, the energy is DexGraspNet's (reference/anchors.
 
 - ``E_fc = || G c ||^2``, ``G = [I_3 ... I_3; [x_1]x ... [x_K]x]``, ``c = [n_1; ...; n_K]``:
   the net wrench of unit normal forces at the contacts (DFC's force-closure estimator "8b"
-  without its rank term; DexGraspNet's form). ``G c = [sum n_k; sum x_k x n_k]``.
+  without its rank term; DexGraspNet's form). ``G c = [sum n_k; sum x_k x n_k]``, torques
+  about the object-frame origin (the env centres every object there), metres.
 - ``E_dis = sum_k |d(x_k)|``: contact points on the surface (d: the point-cloud signed
   distance of :class:`planners.common.hand_geometry.PointCloudSDF`, metres).
 - ``E_pen = sum_s max(0, r_s - d(c_s))``: depth of the hand's collision spheres
@@ -18,10 +19,13 @@ nearest observed surface points, the energy is DexGraspNet's (reference/anchors.
   up on a voxel grid of the same point-cloud SDF (:mod:`planners.dfc.sdf`). This is
   the hand-side form; DexGraspNet sums object points inside the hand instead (anchors 3.1).
   The hand side needs B x S nearest-point queries instead of B x M x S distances (S = 142
-  spheres, M = 2048 points), which is what keeps a step at a few milliseconds on a CPU.
+  spheres on Shadow, 173 on Allegro; M = 2048 points), which is what keeps an iteration at a
+  few milliseconds on a CPU.
 - ``E_spen = sum_{(i, j)} max(0, r_i + r_j - |c_i - c_j|)`` over sphere pairs of
-  non-adjacent bodies (HandSpheres' pair rule), restricted to the pairs that can come
-  within ``SELF_PAIR_MARGIN_M`` of touching anywhere in the joint box (:func:`self_pairs`).
+  non-adjacent bodies (HandSpheres' pair rule), restricted to the pairs that came within
+  ``SELF_PAIR_MARGIN_M`` of touching in a dense sample of the joint box (:func:`self_pairs`;
+  equal to ``HandSpheres.self_penetration`` on fresh samples, tests/test_dfc.py). DexGraspNet
+  uses fixed keypoints with a 2 cm threshold instead (anchors 3.1).
 - ``E_joints = sum_j max(0, q_j - q_max) + max(0, q_min - q_j)`` (radians).
 
 Every term is returned per grasp in :class:`EnergyTerms`; weights are :class:`EnergyWeights`.
@@ -111,7 +115,10 @@ def _self_pairs_cpu(hand_id: str) -> tuple[np.ndarray, np.ndarray, int]:
     hand = kinematics.hand
     rng = np.random.default_rng(SELF_PAIR_SEED)
     span = hand.joint_upper_rad - hand.joint_lower_rad
-    lower, upper = hand.joint_lower_rad - SELF_PAIR_WIDEN * span, hand.joint_upper_rad + SELF_PAIR_WIDEN * span
+    lower, upper = (
+        hand.joint_lower_rad - SELF_PAIR_WIDEN * span,
+        hand.joint_upper_rad + SELF_PAIR_WIDEN * span,
+    )
     shape = (SELF_PAIR_SAMPLES, hand.n_joints)
     q = rng.uniform(lower, upper, size=shape)
     at_limit = rng.random(shape) < SELF_PAIR_AT_LIMIT
@@ -167,8 +174,12 @@ class GraspEnergy:
         self.weights = weights or EnergyWeights.for_hand(self.hand.id)
         dtype, device = kinematics.dtype, kinematics.device
         self.spheres = spheres if spheres is not None else HandSpheres(kinematics)
-        self.candidate_body = torch.as_tensor(candidates.body_index, dtype=torch.long, device=device)
-        self.candidate_points = torch.as_tensor(candidates.points_body_m, dtype=dtype, device=device)
+        self.candidate_body = torch.as_tensor(
+            candidates.body_index, dtype=torch.long, device=device
+        )
+        self.candidate_points = torch.as_tensor(
+            candidates.points_body_m, dtype=dtype, device=device
+        )
         self.n_candidates = len(candidates)
         first, second = self_pairs(self.hand.id)
         self.pair_first = torch.as_tensor(first, dtype=torch.long, device=device)
@@ -214,11 +225,16 @@ class GraspEnergy:
 
         # index_select rather than advanced indexing: 1.7x faster forward + backward on a CPU
         sphere_pose = torch.index_select(transforms, 1, self.spheres.body_index)  # (B, S, 4, 4)
-        centres = (sphere_pose[..., :3, :3] @ self.spheres.centres_body[..., None])[..., 0] + sphere_pose[..., :3, 3]
+        centres = (sphere_pose[..., :3, :3] @ self.spheres.centres_body[..., None])[
+            ..., 0
+        ] + sphere_pose[..., :3, 3]
         e_pen = self.spheres.object_penetration(
             centres @ rotation.transpose(1, 2) + translation[:, None, :], self.sphere_sdf
         )
-        gap = (torch.index_select(centres, 1, self.pair_first) - torch.index_select(centres, 1, self.pair_second)).norm(dim=-1)
+        gap = (
+            torch.index_select(centres, 1, self.pair_first)
+            - torch.index_select(centres, 1, self.pair_second)
+        ).norm(dim=-1)
         e_spen = torch.relu(self.pair_reach - gap).sum(dim=-1)
         e_joints = joint_limit_energy(q, self.lower, self.upper)
 

@@ -36,9 +36,11 @@ from cotograsp_gym.geometry import farthest_point_sampling
 from cotograsp_gym.grasp import rotation_to_6d
 from cotograsp_gym.hands import HandSpec
 
-# Chosen by SR on default-quick / Shadow (planners/dfc/README.md, "Choosing the defaults").
-INFLATE_M = 0.02
-DISTANCE_M = (0.0, 0.02)
+# Ours, by SR on default-quick / Shadow, 40 grasps each (README, "Choosing the defaults"):
+# the palm point 2-4 cm off the observed hull. Farther (2 cm + 2-5 cm) gave 53 % against
+# 55 % with DexGraspNet's schedule; closer (1 cm + 0-1 cm) 60 % against 75 % with ours.
+INFLATE_M = 0.02  # DexGraspNet 0.2 (of its hand-root frame; see the module docstring)
+DISTANCE_M = (0.0, 0.02)  # DexGraspNet (0.2, 0.3)
 CONE_RAD = np.pi / 6  # DexGraspNet theta_upper = pi/6
 JITTER = 0.1  # DexGraspNet jitter_strength: sigma = 0.1 x joint range
 DENSE_FACTOR = 100  # DexGraspNet: 100 x batch samples on the inflated hull before FPS
@@ -62,7 +64,14 @@ def _hull(points: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.
         return points[hull.vertices], _reindex(hull.simplices, hull.vertices)
     except QhullError:  # degenerate (planar) point set: use its bounding box corners
         low, high = points.min(axis=0) - 1e-4, points.max(axis=0) + 1e-4
-        corners = np.array([[x, y, z] for x in (low[0], high[0]) for y in (low[1], high[1]) for z in (low[2], high[2])])
+        corners = np.array(
+            [
+                [x, y, z]
+                for x in (low[0], high[0])
+                for y in (low[1], high[1])
+                for z in (low[2], high[2])
+            ]
+        )
         hull = ConvexHull(corners)
         return corners[hull.vertices], _reindex(hull.simplices, hull.vertices)
 
@@ -80,10 +89,14 @@ def sample_inflated_hull(
     centre = points.mean(axis=0)
     vertices, _ = _hull(points)
     offset = vertices - centre
-    inflated = vertices + inflate_m * offset / np.linalg.norm(offset, axis=1, keepdims=True).clip(1e-9)
+    inflated = vertices + inflate_m * offset / np.linalg.norm(offset, axis=1, keepdims=True).clip(
+        1e-9
+    )
     vertices, triangles = _hull(inflated)
     corners = vertices[triangles]  # (T, 3, 3)
-    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    area = 0.5 * np.linalg.norm(
+        np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1
+    )
     m = DENSE_FACTOR * n
     face = rng.choice(len(triangles), size=m, p=area / area.sum())
     u, v = rng.random(m), rng.random(m)

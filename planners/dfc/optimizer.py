@@ -40,7 +40,7 @@ from planners.dfc.energy import EnergyTerms
 class AnnealingConfig:
     """Optimiser settings (sources in the module docstring and planners/dfc/README.md)."""
 
-    n_iter: int = 300  # ours: planning budget (README, "Choosing the defaults"); DexGraspNet 6000
+    n_iter: int = 300  # ours: SR 57 / 75 / 75 % at 200 / 300 / 600 (README); DexGraspNet 6000
     step_size: float = 0.005  # DexGraspNet s_0
     step_period: float = 0.1  # ours (README); DexGraspNet stepsize_period 50 / 6000 = 0.0083
     starting_temperature: float = 18.0  # DexGraspNet T_0 (Shadow; allegro branch 3)
@@ -55,7 +55,9 @@ class AnnealingConfig:
         return self.step_size * self.decay ** (t / (self.step_period * self.n_iter))
 
     def temperature_at(self, t: int) -> float:
-        return self.starting_temperature * self.decay ** (t / (self.temperature_period * self.n_iter))
+        return self.starting_temperature * self.decay ** (
+            t / (self.temperature_period * self.n_iter)
+        )
 
 
 @dataclass
@@ -79,7 +81,9 @@ class OptimizationResult:
 EnergyFunction = Callable[[torch.Tensor, torch.Tensor], EnergyTerms]
 
 
-def _evaluate(energy: EnergyFunction, pose: torch.Tensor, contacts: torch.Tensor) -> tuple[EnergyTerms, torch.Tensor]:
+def _evaluate(
+    energy: EnergyFunction, pose: torch.Tensor, contacts: torch.Tensor
+) -> tuple[EnergyTerms, torch.Tensor]:
     pose = pose.detach().requires_grad_(True)
     terms = energy(pose, contacts)
     (grad,) = torch.autograd.grad(terms.total.sum(), pose)
@@ -87,8 +91,15 @@ def _evaluate(energy: EnergyFunction, pose: torch.Tensor, contacts: torch.Tensor
     return terms.detach(), torch.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)
 
 
-def _record(t: int, step: float, temperature: float, accept_rate: float, terms: EnergyTerms) -> dict[str, float]:
-    row = {"iteration": t, "step_size": step, "temperature": temperature, "accept_rate": accept_rate}
+def _record(
+    t: int, step: float, temperature: float, accept_rate: float, terms: EnergyTerms
+) -> dict[str, float]:
+    row = {
+        "iteration": t,
+        "step_size": step,
+        "temperature": temperature,
+        "accept_rate": accept_rate,
+    }
     for name, value in terms._asdict().items():
         value = value.double()
         row[f"{name}_min"] = float(value.min())
@@ -128,7 +139,10 @@ def anneal(
             proposal = proposal + config.noise * step * torch.randn(
                 pose.shape, generator=generator, dtype=pose.dtype, device=device
             )
-        switch = torch.rand(contacts.shape, generator=generator, device=device) < config.switch_probability
+        switch = (
+            torch.rand(contacts.shape, generator=generator, device=device)
+            < config.switch_probability
+        )
         redrawn = torch.randint(n_candidates, contacts.shape, generator=generator, device=device)
         proposed_contacts = torch.where(switch, redrawn, contacts)
         new_terms, new_grad = _evaluate(energy, proposal, proposed_contacts)

@@ -39,7 +39,8 @@ from planners.dfc.initialization import InitConfig, initial_poses
 from planners.dfc.optimizer import AnnealingConfig, OptimizationResult, anneal
 
 # Grasps optimised together per plan() call; the n lowest-energy ones are returned. Ours:
-# the SR / planning-time trade-off on default-quick (README, "Choosing the defaults").
+# on default-quick / Shadow (40 grasps) batch 16 gave SR 70 % and 32 gave 75 %, at 1.2 s and
+# 1.6 s per plan on one core (README, "Choosing the defaults"). DexGraspNet: 500 per object.
 BATCH_SIZE = 32
 PALM_ZONES = range(1, 8)  # DESIGN 3: palm zones are 1..7 on both hands
 CACHE_SIZE = 16  # ours: plan() results kept per planner (observation, n, seed)
@@ -157,7 +158,9 @@ class DFCPlanner(Planner):
         sdf = PointCloudSDF(obs["points"], obs["normals"], dtype=self.dtype, device=self.device)
         return GraspEnergy(self.kinematics, self.candidates, sdf, self.weights, self.spheres)
 
-    def optimize(self, obs: Mapping[str, Any], batch_size: int | None = None, seed: int | None = None) -> DFCBatch:
+    def optimize(
+        self, obs: Mapping[str, Any], batch_size: int | None = None, seed: int | None = None
+    ) -> DFCBatch:
         """Optimise a batch of grasps for one observation (deterministic for a seed)."""
         batch = int(batch_size or self.batch_size)
         rng = np.random.default_rng(seed)
@@ -165,9 +168,15 @@ class DFCPlanner(Planner):
         generator.manual_seed(int(rng.integers(2**62)))
         energy = self.energy(obs)
         points = np.asarray(obs["points"], dtype=np.float64)
-        pose = torch.as_tensor(initial_poses(points, self.hand, batch, rng, self.init), dtype=self.dtype, device=self.device)
+        pose = torch.as_tensor(
+            initial_poses(points, self.hand, batch, rng, self.init),
+            dtype=self.dtype,
+            device=self.device,
+        )
         contacts = torch.as_tensor(
-            rng.integers(energy.n_candidates, size=(batch, self.n_contacts)), dtype=torch.long, device=self.device
+            rng.integers(energy.n_candidates, size=(batch, self.n_contacts)),
+            dtype=torch.long,
+            device=self.device,
         )
         result = anneal(energy, pose, contacts, energy.n_candidates, self.annealing, generator)
         final = result.pose.clone()

@@ -1,19 +1,21 @@
 """A voxel lookup of the observed points' nearest-point field, for many SDF queries per step.
 
 :class:`~planners.common.hand_geometry.PointCloudSDF` answers ``d(x) = (x - p) . n_p`` with
-a k-d tree query per point (about 1.2 us on this project's CPU). The penetration term asks
-for B x S = 32 x 142 = 4544 sphere centres per iteration, 5-6 ms of tree queries per
-iteration, more than the rest of the energy and its gradient together. Here the index of
+a k-d tree query per point (0.4-1.2 us on this project's CPU, near-surface to random
+queries). The penetration term asks for B x S = 32 x 142 = 4544 sphere centres per
+iteration: 32 % of an iteration's time in the optimiser, 8 % with this grid. Here the index of
 the nearest observed point is precomputed for every cell of a grid around the object, by
 an exact Euclidean distance transform of the occupied cells (``scipy.ndimage``, 3-15 ms per
 observation on default-quick objects at 3 mm cells); a query is then a cell lookup and
 the same plane distance to that point (so gradients are those of PointCloudSDF).
 
 Measured against the exact mesh SDF on 2000 queries within ~1 cm of the surface
-(default/bowl_01, can_01, mug_01, primitives/box_5cm): median error equal to the k-d tree's
-(< 0.04 mm), 95th percentile 1.0-4.2 mm against 0.5-3.3 mm for the tree (the extra error is
-at edges, where the cell's nearest point can lie on the other face). Good enough for the
-penetration of 8-10 mm spheres; the contact points (E_dis, E_fc) keep the exact tree.
+(default/bowl_01, can_01, mug_01, primitives/box_5cm, 2048 observed points): for most
+queries the cell gives the tree's own nearest point (median difference 0); median error
+below 0.04 mm (tree: below 0.011 mm), 95th percentile 1.0-4.2 mm against 0.5-3.3 mm for the
+tree (the extra error is at edges, where the cell's nearest point can lie on the other
+face). Good enough for the penetration term; the contact points (E_dis, E_fc) keep the
+exact tree.
 Queries outside the grid use the nearest boundary cell's point.
 """
 
@@ -48,14 +50,18 @@ class GridPointCloudSDF:
         label = np.full(shape, -1, dtype=np.int64)
         empty[cells[:, 0], cells[:, 1], cells[:, 2]] = False
         label[cells[:, 0], cells[:, 1], cells[:, 2]] = np.arange(len(points))
-        nearest_cell = ndimage.distance_transform_edt(empty, return_distances=False, return_indices=True)
+        nearest_cell = ndimage.distance_transform_edt(
+            empty, return_distances=False, return_indices=True
+        )
         nearest = label[nearest_cell[0], nearest_cell[1], nearest_cell[2]]
         device, dtype = sdf.points.device, sdf.points.dtype
         self.nearest_index = torch.as_tensor(nearest.reshape(-1), dtype=torch.long, device=device)
         self.origin = torch.as_tensor(origin, dtype=dtype, device=device)
         self.cell_m = float(cell_m)
         self.shape = torch.as_tensor(shape, dtype=torch.long, device=device)
-        self.strides = torch.as_tensor([shape[1] * shape[2], shape[2], 1], dtype=torch.long, device=device)
+        self.strides = torch.as_tensor(
+            [shape[1] * shape[2], shape[2], 1], dtype=torch.long, device=device
+        )
 
     def nearest(self, x: torch.Tensor) -> torch.Tensor:
         """(..., 3) -> (...,) index of the (cell-wise) nearest observed point; no gradient."""
