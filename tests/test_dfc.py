@@ -26,7 +26,7 @@ from planners.dfc.energy import (
 from planners.dfc.initialization import InitConfig, initial_poses
 from planners.dfc.optimizer import AnnealingConfig, anneal
 from planners.dfc.planner import DFCPlanner
-from planners.dfc.sdf import GridPointCloudSDF
+from planners.common.grid_sdf import GridPointCloudSDF
 
 
 def sphere_cloud(n: int = 400, radius: float = 0.04, seed: int = 0):

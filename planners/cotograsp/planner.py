@@ -11,7 +11,8 @@ rounds of:
 2. **Network**: the object in each palm frame, normals flipped inward (a negative mould of
    the hand, reference 6.1), N_P random points, with T's embedding -> Phi once per pose;
    ``z_samples`` latents z ~ N(0, I) per pose go through the (cheap) AdaLN decoder ->
-   label maps hat Lambda over W.
+   label maps hat Lambda over W, decoded with the checkpoint's calibrated background
+   threshold (``planners.cotograsp.calibration``; ours) or argmax (paper).
 3. **Label-consistency check** (``label_check``): accept if
    |U(Lambda_T) sym-diff U(hat Lambda)| <= 1 (at most one missing or extra zone).
 4. **Force-closure check** (``fc_check``): per-zone barycentres snapped to the object
@@ -42,6 +43,8 @@ from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
 from planners.base import Planner
+from planners.cotograsp.calibration import background_threshold as calibrated_threshold
+from planners.cotograsp.calibration import decode_labels
 from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.force_closure import check_label_force_closure
@@ -82,6 +85,9 @@ class CoToGraspPlanner(Planner):
         max_rounds: bound on resampling rounds.
         optimiser: optimiser settings.
         threads: torch threads (None leaves the process setting).
+        background_threshold: decoding rule of the label maps (``planners.cotograsp.calibration``):
+            "calibrated" (default) = the tau stored in the checkpoint (argmax if none),
+            None = argmax (paper), or a tau in (0, 1).
     """
 
     name = "cotograsp"
@@ -89,7 +95,8 @@ class CoToGraspPlanner(Planner):
 
     def __init__(self, hand, checkpoint=None, label_check: bool = True, fc_check: bool = True,
                  candidates: int = CANDIDATES, z_samples: int = Z_SAMPLES, max_rounds: int = MAX_ROUNDS,
-                 optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None):
+                 optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None,
+                 background_threshold: float | str | None = "calibrated"):
         super().__init__(hand)
         if threads:
             torch.set_num_threads(threads)
@@ -100,6 +107,9 @@ class CoToGraspPlanner(Planner):
         if self.model.config.n_topologies != len(self.hand.topology_ids):
             raise ValueError(f"model has {self.model.config.n_topologies} topologies; hand {self.hand.id} has {len(self.hand.topology_ids)}")
         self.workspace = self.model.workspace.numpy().astype(np.float64)
+        if background_threshold == "calibrated":
+            background_threshold = calibrated_threshold(self.metadata)
+        self.background_threshold = None if background_threshold is None else float(background_threshold)
         self.label_check, self.fc_check = bool(label_check), bool(fc_check)
         self.candidates, self.z_samples, self.max_rounds = int(candidates), int(z_samples), int(max_rounds)
         self.sampler = PoseSampler(self.hand)
@@ -117,7 +127,8 @@ class CoToGraspPlanner(Planner):
         phi = conditioned_features(self.model, projected_features(self.model, x), torch.full((k,), int(topology_index), dtype=torch.long))
         phi = phi.repeat_interleave(z_samples, dim=0)
         z = torch.randn(k * z_samples, self.model.config.latent_dim, generator=generator)
-        return self.model.decoder(phi, z).argmax(-1).reshape(k, z_samples, -1).numpy()
+        logits = self.model.decoder(phi, z)
+        return decode_labels(logits, self.background_threshold).reshape(k, z_samples, -1).numpy()
 
     def accept(self, labels: np.ndarray, template_zones, local: np.ndarray, inward: np.ndarray, tree=None, timing=None) -> tuple[bool, int]:
         """Run the enabled checks on one label map; (accepted, mismatch)."""

@@ -14,7 +14,8 @@ of them): the DGCNN and kNN projection run once per handprint and the template-c
 part (embedding, transformer, posterior, decoder) for all its templates in one batch
 (DESIGN 9). Loss CE + beta KL with beta from the first epoch (the reference runs epoch 0
 with beta = 1e-8, a bug). The last ``--held-out`` configurations are never trained on; their
-accuracy (all templates) is reported after each epoch. Writes ``checkpoints/<hand>.pt`` +
+accuracy (all templates) is reported after each epoch; at the end the label maps' decoding
+threshold is calibrated on them (``calibration.py``). Writes ``checkpoints/<hand>.pt`` +
 ``<hand>.json``.
 """
 
@@ -31,6 +32,7 @@ import numpy as np
 import torch
 
 from cotograsp_gym.hands import load_hand
+from planners.cotograsp.calibration import calibrate
 from planners.cotograsp.model import CHECKPOINT_DIR, build_model, conditioned_features, cotograsp_config, projected_features, template_batch_loss
 from planners.goag.train import label_metrics
 from planners.pipeline.aligned import CONTACT_THRESHOLD, GAMMA, _chunks, aligned_distance, contact_value
@@ -197,6 +199,11 @@ def main(argv=None) -> int:
         print(json.dumps(record), flush=True)
         if stopped_early:
             break
+    # the decoding threshold of the label maps, chosen on the held-out handprints (calibration.py)
+    calibration = calibrate(model, test_x, args.hand, seed=args.seed + 1) if len(test_x) else None
+    if calibration is not None:
+        calibration["command"] = "(chosen at the end of training)"
+        print(f"calibrated background_threshold = {calibration['background_threshold']}", flush=True)
     out = args.out or CHECKPOINT_DIR / args.hand
     command = "python -m planners.cotograsp.train " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     metadata = {
@@ -218,6 +225,7 @@ def main(argv=None) -> int:
         "metrics": history[-1] if history else {},
         "init": None if init_metadata is None else {k: init_metadata[k] for k in ("command", "train_seconds", "metrics", "history", "init") if k in init_metadata},
         "history": history,
+        "calibration": calibration,
     }
     save_checkpoint(model, out, metadata)
     assert workspace_hash(workspace)

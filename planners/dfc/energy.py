@@ -16,7 +16,7 @@ nearest observed surface points, the energy is DexGraspNet's (reference/anchors.
   distance of :class:`planners.common.hand_geometry.PointCloudSDF`, metres).
 - ``E_pen = sum_s max(0, r_s - d(c_s))``: depth of the hand's collision spheres
   (:class:`~planners.common.hand_geometry.HandSpheres`) inside the observed object, d looked
-  up on a voxel grid of the same point-cloud SDF (:mod:`planners.dfc.sdf`). This is
+  up on a voxel grid of the same point-cloud SDF (:mod:`planners.common.grid_sdf`). This is
   the hand-side form; DexGraspNet sums object points inside the hand instead (anchors 3.1).
   The hand side needs B x S nearest-point queries instead of B x M x S distances (S = 142
   spheres on Shadow, 173 on Allegro; M = 2048 points), which is what keeps an iteration at a
@@ -48,7 +48,7 @@ from planners.common.hand_geometry import (
     joint_limit_energy,
     rotation_from_6d_torch,
 )
-from planners.dfc.sdf import GridPointCloudSDF
+from planners.common.grid_sdf import GridPointCloudSDF
 
 N_CONTACTS = 4  # DexGraspNet n_contact = 4 (anchors 3.1); DFC uses 5 on MANO (anchors 4.1)
 # Self-penetration pairs (:func:`self_pairs`): a sphere pair is kept for E_spen if its surfaces

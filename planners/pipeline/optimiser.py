@@ -35,6 +35,7 @@ from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
 from cotograsp_gym.kinematics import hand_kinematics
+from planners.common.grid_sdf import GridPointCloudSDF
 from planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
 
 TERMS = ("dist", "pen", "spen", "joints", "rep")
@@ -50,6 +51,11 @@ class OptimiserConfig:
     late_fraction: float = 1.0 / 3.0  # reference: E_spen, E_rep from iteration 75 // 3
     handprint_points: int = 512  # reference 1.5 (optimiser N_H)
     start_poses: tuple[str, ...] = ("opt_start", "open")
+    # E_pen / E_rep signed distances from the voxel nearest-point lookup (planners.common.grid_sdf)
+    # instead of a k-d tree query per point per iteration. Off: measured 28 % less optimiser
+    # time (9 calls, Shadow, loaded machine) but other local minima near edges, and not
+    # validated in simulation
+    grid_sdf: bool = False
 
 
 @dataclass
@@ -99,9 +105,11 @@ class JointOptimiser:
         centres = torch.einsum("bsij,sj->bsi", rot[:, self.spheres.body_index], self.spheres.centres_body) + pos[:, self.spheres.body_index]
         return points, centres
 
-    def energies(self, q, rotations, translations, targets, target_labels, active, sdf) -> dict[str, torch.Tensor]:
+    def energies(self, q, rotations, translations, targets, target_labels, active, sdf, late: bool = True) -> dict[str, torch.Tensor]:
         """Each term per sample (B,) for joints q (B, J); poses (B, 3, 3), (B, 3); targets
-        (B, K, 3) palm frame with labels (B, K) (0 = padding); active (B, N) bool."""
+        (B, K, 3) palm frame with labels (B, K) (0 = padding); active (B, N) bool. With
+        ``late`` False the late terms (E_spen, E_rep) are not computed (zeros): the
+        optimiser does not use them in the first third of its iterations."""
         points, centres = self._pose(q)
         to_object = lambda x: torch.einsum("bij,bnj->bni", rotations, x) + translations[:, None]  # noqa: E731
         members = self.zone_members[target_labels]  # (B, K, P)
@@ -112,10 +120,13 @@ class JointOptimiser:
         valid = torch.isfinite(distance2) & (target_labels > 0)
         e_dist = torch.where(valid, distance2, torch.zeros_like(distance2)).sum(dim=1)
         e_pen = self.spheres.object_penetration(to_object(centres), sdf)
-        e_spen = self.spheres.self_penetration(centres)
         e_joints = joint_limit_energy(q, self.lower, self.upper)
-        signed = sdf(to_object(points))
-        e_rep = (torch.relu(self.config.rep_margin_m - signed) * (~active)).sum(dim=1)
+        if late:
+            e_spen = self.spheres.self_penetration(centres)
+            signed = sdf(to_object(points))
+            e_rep = (torch.relu(self.config.rep_margin_m - signed) * (~active)).sum(dim=1)
+        else:
+            e_spen = e_rep = torch.zeros_like(e_joints)
         return {"dist": e_dist, "pen": e_pen, "spen": e_spen, "joints": e_joints, "rep": e_rep}
 
     def _total(self, energies, late: bool) -> torch.Tensor:
@@ -164,13 +175,16 @@ class JointOptimiser:
         start = np.tile(np.stack(starts), (b, 1)) if initial_joints is None else np.repeat(np.asarray(initial_joints), c, axis=0)
         q = torch.as_tensor(start, dtype=torch.float32).requires_grad_(True)
         sdf = PointCloudSDF(object_points, object_normals)
+        if cfg.grid_sdf:
+            sdf = GridPointCloudSDF(sdf)
         optimiser = torch.optim.Adam([q], lr=cfg.lr)
         late_from = int(cfg.iterations * cfg.late_fraction)
         with torch.no_grad():
             initial = self.energies(q, rot, trans, tp, tl, act, sdf)
         for it in range(cfg.iterations):
-            energies = self.energies(q, rot, trans, tp, tl, act, sdf)
-            loss = self._total(energies, it >= late_from).sum()
+            late = it >= late_from
+            energies = self.energies(q, rot, trans, tp, tl, act, sdf, late)
+            loss = self._total(energies, late).sum()
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()

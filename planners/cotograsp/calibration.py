@@ -1,0 +1,164 @@
+"""Calibrated decoding of the contact-map model's label maps (ours, not the paper's).
+
+The paper and reference decode hat Lambda as the per-W-point argmax over the zone classes
+and background. With a model trained on a small budget that rule is heavily biased to the
+background: only ~5 % of the W points are contacts under a template, so wherever the model
+is unsure the background wins and whole zones go missing. Measured on the 100 held-out
+Shadow handprints (shipped stage-3 checkpoint, 40 x 21 prior samples): argmax labels 2.0 %
+of W as contact (target 5.1 %) and passes the label-consistency check 4 % of the time.
+
+The calibrated rule keeps the model and changes the decision:
+
+    label(w) = argmax_{c >= 1} p_c(w)   if p_0(w) < tau   else 0 (background)
+
+i.e. a W point is a contact when the model gives it at least 1 - tau contact probability,
+with its most likely zone. ``tau`` is chosen on **held-out training-domain data** (handprints
+never trained on, never objects, never benchmark data) as the value of a fixed grid that
+maximises the prior samples' label-consistency rate against the template; the choice is
+stored in the checkpoint's metadata (``calibration``) and read by the planner. ``tau = None``
+is the paper's argmax.
+
+    python -m planners.cotograsp.calibration --hand shadow      # writes checkpoints/shadow.json
+
+The weights file is not touched (the W hash check still applies).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cotograsp_gym.hands import load_hand
+from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
+from planners.pipeline.checkpoint import load_checkpoint
+
+# grid of background thresholds (ours); on the stage-3 checkpoints 0.9 (Shadow, 77 % consistency
+# vs 4 % argmax) and 0.93 (Allegro, 61 % vs 0.8 %) won, inside the grid
+THRESHOLD_GRID = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.98)
+LABEL_TOLERANCE = 1  # paper / reference 6.4: at most one missing or extra zone
+
+
+def decode_labels(logits: torch.Tensor, background_threshold: float | None = None) -> torch.Tensor:
+    """(..., C) logits -> (...,) long labels; ``None`` = plain argmax (paper), else the
+    calibrated rule of the module docstring."""
+    if background_threshold is None:
+        return logits.argmax(dim=-1)
+    if not 0.0 < background_threshold < 1.0:
+        raise ValueError(f"background_threshold must be in (0, 1), got {background_threshold!r}")
+    prob = logits.softmax(dim=-1)
+    zone = prob[..., 1:].argmax(dim=-1) + 1
+    return torch.where(prob[..., 0] < background_threshold, zone, torch.zeros_like(zone))
+
+
+def zone_set_mismatch(labels: torch.Tensor, zones) -> int:
+    """|zones sym-diff (non-zero labels of ``labels``)| for one (N_W,) label map."""
+    present = set(torch.unique(labels[labels > 0]).tolist())
+    return len(present ^ set(int(z) for z in zones))
+
+
+@torch.no_grad()
+def consistency_by_threshold(model, inputs: torch.Tensor, template_zones: list, thresholds=THRESHOLD_GRID,
+                             generator: torch.Generator | None = None, batch: int = 2) -> dict[str, dict[str, float]]:
+    """Prior samples (z ~ N(0, I), one per handprint x template) decoded at every threshold.
+
+    Args:
+        inputs: (H, N_P, 6) held-out handprints (palm frame, outward normals).
+        template_zones: per template index (the hand's order), its zone ids.
+
+    Returns:
+        {str(tau) or "argmax": {"label_consistency": pass rate of |sym-diff| <= 1 against the
+        template, "mean_mismatch", "contact_fraction"}}.
+    """
+    generator = generator or torch.Generator().manual_seed(1)
+    model.eval()
+    n_templates = len(template_zones)
+    keys = ["argmax"] + [str(t) for t in thresholds]
+    mismatch = {k: [] for k in keys}
+    fraction = {k: [] for k in keys}
+    for start in range(0, len(inputs), batch):
+        x = inputs[start : start + batch]
+        h = len(x)
+        tokens = projected_features(model, x).repeat_interleave(n_templates, dim=0)
+        phi = conditioned_features(model, tokens, torch.arange(n_templates).repeat(h))
+        logits = model.decoder(phi, torch.randn(h * n_templates, model.config.latent_dim, generator=generator))
+        for key in keys:
+            labels = decode_labels(logits, None if key == "argmax" else float(key))
+            fraction[key].append(float((labels > 0).float().mean()))
+            for i, lab in enumerate(labels):
+                mismatch[key].append(zone_set_mismatch(lab, template_zones[i % n_templates]))
+    return {
+        k: {
+            "label_consistency": float(np.mean(np.asarray(mismatch[k]) <= LABEL_TOLERANCE)),
+            "mean_mismatch": float(np.mean(mismatch[k])),
+            "contact_fraction": float(np.mean(fraction[k])),
+        }
+        for k in keys
+    }
+
+
+def choose_threshold(table: dict[str, dict[str, float]]) -> float | None:
+    """The grid entry with the highest label consistency; None = argmax. Ties go to argmax
+    (the paper's rule), then to the smaller tau."""
+    best = max(table, key=lambda k: (table[k]["label_consistency"], -(0.0 if k == "argmax" else float(k))))
+    return None if best == "argmax" else float(best)
+
+
+def calibrate(model, inputs: torch.Tensor, hand: str, seed: int = 1) -> dict:
+    """The ``calibration`` metadata block for a model of ``hand`` on held-out ``inputs``."""
+    spec = load_hand(hand)
+    zones = [spec.template_zones(t) for t in spec.topology_ids]
+    table = consistency_by_threshold(model, inputs, zones, generator=torch.Generator().manual_seed(seed))
+    tau = choose_threshold(table)
+    return {
+        "background_threshold": tau,
+        "rule": "label = argmax over zones where p_background < tau, else background (None = argmax)",
+        "selected_by": "highest prior label consistency vs the template on the held-out handprints",
+        "n_held_out": int(len(inputs)),
+        "seed": seed,
+        "grid": table,
+    }
+
+
+def background_threshold(metadata: dict) -> float | None:
+    """The calibrated tau recorded in a checkpoint's metadata (None: argmax, as the paper)."""
+    block = metadata.get("calibration") or {}
+    value = block.get("background_threshold")
+    return None if value is None else float(value)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--hand", default="shadow")
+    parser.add_argument("--checkpoint", type=Path, default=None, help="path without suffix (default: the shipped one)")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    from planners.cotograsp.train import prepare
+
+    path = args.checkpoint or checkpoint_path(args.hand).with_suffix("")
+    model, metadata = load_checkpoint(path, train_command(args.hand))
+    run = metadata["args"]
+    started = time.time()
+    dataset, _, inputs, _, n_train = prepare(args.hand, run["configs"], run["held_out"], model.config.n_workspace,
+                                             model.config.n_input_points, run["seed"])
+    if dataset.content_hash != metadata.get("data_hash"):
+        raise SystemExit(f"{path}: regenerated data hash differs from the checkpoint's; cannot find its held-out set")
+    block = calibrate(model, inputs[n_train:], args.hand)
+    block["command"] = f"python -m planners.cotograsp.calibration --hand {args.hand}"
+    block["seconds"] = round(time.time() - started, 1)
+    metadata["calibration"] = block
+    meta_path = Path(path).with_suffix(".json")
+    meta_path.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
+    for key, row in block["grid"].items():
+        print(f"tau {key:>7}: consistency {row['label_consistency']:.3f}  mismatch {row['mean_mismatch']:.2f}  contact {row['contact_fraction']:.4f}")
+    print(f"chosen background_threshold = {block['background_threshold']}; wrote {meta_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
