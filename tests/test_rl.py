@@ -127,3 +127,22 @@ def test_statistics():
     summary = summarise(records)
     assert summary["rl"]["TC"] == 1.0 and summary["plain"]["TC"] == 0.0
     assert summary["paired"]["topology_match"] == {"rl_only": 1, "plain_only": 0, "p_sign_test": 1.0}
+
+
+def test_cotograsp_proposals_are_the_planners_checked_candidate():
+    from planners.cotograsp.planner import CoToGraspPlanner
+    from planners.rl.proposals import CoToGraspProposals
+
+    planner = CoToGraspPlanner("shadow", max_rounds=2)
+    source = CoToGraspProposals("shadow", planner=planner)
+    normals = np.random.default_rng(0).normal(size=(1024, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    obs = {"points": normals * 0.035, "normals": normals, "extent": np.full(3, 0.035)}
+    first = source.propose(obs, "m12", np.random.default_rng(3))
+    again = source.propose(obs, "m12", np.random.default_rng(3))
+    assert np.allclose(first.rotation, again.rotation) and np.allclose(first.target_points, again.target_points)
+    assert np.allclose(first.rotation @ first.rotation.T, np.eye(3), atol=1e-5)
+    assert len(first.target_points) == len(first.target_zones) > 0
+    template = set(planner.hand.template_zones("m12"))
+    # targets carry the template's zones whenever the map predicted any of them
+    assert set(first.target_zones.tolist()) <= template or not (set(first.target_zones.tolist()) & template)

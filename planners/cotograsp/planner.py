@@ -150,9 +150,11 @@ class CoToGraspPlanner(Planner):
 
     # ------------------------------------------------------------------ plan
 
-    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
-        rng = np.random.default_rng(seed)
-        generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    def propose_candidates(self, obs: Mapping[str, Any], n: int, rng: np.random.Generator, generator: torch.Generator,
+                   timing: dict[str, float] | None = None) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], dict[str, int]]:
+        """Steps 1-5: up to ``n`` (R (3, 3), t (3,), hat Lambda (N_W,)) candidates that passed
+        the enabled checks, topped up with the closest-to-passing ones, and their counts."""
+        timing = timing if timing is not None else dict.fromkeys(STAGES, 0.0)
         topology_index = int(obs["topology_index"])
         template = self.hand.template_zones(self.hand.topology_ids[topology_index])
         template_set = frozenset(template)
@@ -160,7 +162,6 @@ class CoToGraspPlanner(Planner):
         normals = np.asarray(obs["normals"], dtype=np.float64)
         normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
         n_input = self.model.config.n_input_points
-        timing = dict.fromkeys(STAGES, 0.0)
         accepted: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (R, t, labels)
         fallback: list[tuple[tuple[int, int], np.ndarray, np.ndarray, np.ndarray]] = []
         rounds, tried = 0, 0
@@ -196,23 +197,35 @@ class CoToGraspPlanner(Planner):
             extra = [item[1:] for item in fallback[: n - len(chosen)]]
             n_fallback = len(extra)
             chosen += extra
+        return chosen, {"rounds": rounds, "tried": tried, "accepted": len(accepted), "fallback": n_fallback}
+
+    def contact_targets(self, labels: np.ndarray, template_zones) -> tuple[np.ndarray, np.ndarray]:
+        """E_dist targets of one label map: the W points (K, 3) carrying the template's zones
+        and their zones (K,) (all predicted contacts if none carries one)."""
+        keep = np.isin(labels, list(template_zones))
+        if not keep.any():
+            keep = labels > 0
+        return self.workspace[keep], labels[keep]
+
+    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
+        rng = np.random.default_rng(seed)
+        generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+        template = self.hand.template_zones(self.hand.topology_ids[int(obs["topology_index"])])
+        timing = dict.fromkeys(STAGES, 0.0)
+        chosen, stats = self.propose_candidates(obs, n, rng, generator, timing)
         t3 = time.perf_counter()
         grasps: list[Grasp] = []
         if chosen:
-            targets = []
-            for _, _, lab in chosen:
-                keep = np.isin(lab, list(template_set))
-                if not keep.any():
-                    keep = lab > 0
-                targets.append((self.workspace[keep], lab[keep]))
+            targets = [self.contact_targets(lab, template) for _, _, lab in chosen]
+            points = np.asarray(obs["points"], dtype=np.float64)
+            normals = np.asarray(obs["normals"], dtype=np.float64)
+            normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
             result = self.optimiser.optimise(
                 np.stack([c[0] for c in chosen]), np.stack([c[1] for c in chosen]), points, normals, targets,
             )
             grasps = result.grasps
-            self.last_stats = {"rounds": rounds, "tried": tried, "accepted": len(accepted), "fallback": n_fallback,
-                               "final_energy": {k: float(v.mean()) for k, v in result.final.items()}}
-        else:
-            self.last_stats = {"rounds": rounds, "tried": tried, "accepted": 0, "fallback": 0}
+            stats["final_energy"] = {k: float(v.mean()) for k, v in result.final.items()}
+        self.last_stats = stats
         timing["optimisation"] += time.perf_counter() - t3
         per = max(1, len(grasps))
         self.last_timing_ms = {k: 1000.0 * v / per for k, v in timing.items()}

@@ -105,6 +105,8 @@ def main(argv=None) -> int:
     parser.add_argument("--objects", nargs="+", default=list(HELD_OUT))
     parser.add_argument("--topologies", nargs="+", default=None, help="default: the hand's whole library")
     parser.add_argument("--seeds", nargs="+", type=int, default=[100, 101])
+    parser.add_argument("--proposals", default="template", choices=("template", "cotograsp"),
+                        help="where both controllers start (planners.rl.proposals)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
 
@@ -114,13 +116,13 @@ def main(argv=None) -> int:
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
     from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
     from planners.rl.planner import default_policy_path, load_policy, refine
-    from planners.rl.proposals import TemplateProposals
+    from planners.rl.proposals import PROPOSAL_SOURCES
 
     policy_path = Path(args.policy) if args.policy else default_policy_path(args.hand)
     env = CoToGraspEnv(hand=args.hand, objects=args.objects)
     policy, _ = load_policy(policy_path, env.hand)
     optimiser = JointOptimiser(env.hand, OptimiserConfig(clones=1))
-    proposals = TemplateProposals(env.hand)
+    proposals = PROPOSAL_SOURCES[args.proposals](env.hand)
     topologies = args.topologies or list(env.hand.topology_ids)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -148,6 +150,7 @@ def main(argv=None) -> int:
                         log.flush()
     summary = summarise(records)
     meta = {"objects": args.objects, "seeds": args.seeds, "n_topologies": len(topologies), "policy": str(policy_path),
+            "proposals": args.proposals,
             "wall_time_s": round(time.time() - start, 1)}
     (out / "summary.json").write_text(json.dumps({"meta": meta, **summary}, indent=2) + "\n")
     text = markdown(summary, meta)

@@ -1,11 +1,14 @@
 """Where a grasp in progress starts: a palm pose and palm-frame contact targets.
 
 A *proposal source* is any object with ``propose(obs, topology, rng) -> Proposal``. The
-refinement env and the ``cotograsp-rl`` planner only see this protocol, so the CoToGrasp
-planner (``planners/cotograsp/``, being written) plugs in by providing a source that
-returns its sampled pose and its predicted, label-checked contact map.
+refinement env and the ``cotograsp-rl`` planner only see this protocol.
 
-:class:`TemplateProposals` (the default until then) conditions on the requested topology
+:class:`CoToGraspProposals` is the CoToGrasp planner's steps 1-5 (pose sampling, network,
+label-consistency and force-closure checks, resampling): its accepted pose and the W points
+of its predicted contact map that carry the template's zones, i.e. exactly what the planner
+hands its own optimiser.
+
+:class:`TemplateProposals` (the default; what the shipped policy was trained on) conditions on the requested topology
 without learning: the topology-conditioned pose sampler (palm or distal, paper supp. E)
 places the palm, and each zone of the requested template is projected onto the object: the
 ``points_per_zone`` observed surface points (palm frame) nearest to that zone's
@@ -75,3 +78,40 @@ class TemplateProposals:
             target_points.append(local[chosen])
             target_zones.append(np.full(len(chosen), zone, dtype=np.int64))
         return Proposal(poses.rotations[0], poses.translations[0], np.concatenate(target_points), np.concatenate(target_zones))
+
+
+class CoToGraspProposals:
+    """The CoToGrasp planner's checked candidate as a proposal (see the module docstring).
+
+    Args:
+        hand: hand id or spec (ignored when ``planner`` is given).
+        planner: a :class:`planners.cotograsp.planner.CoToGraspPlanner` (default: the
+            shipped checkpoint, all checks on).
+    """
+
+    name = "cotograsp"
+
+    def __init__(self, hand: str | HandSpec, planner=None):
+        if planner is None:
+            from planners.cotograsp.planner import CoToGraspPlanner
+
+            planner = CoToGraspPlanner(hand)
+        self.planner = planner
+        self.hand = planner.hand
+
+    def propose(self, obs, topology, rng) -> Proposal:
+        import torch
+
+        obs = dict(obs)
+        obs["topology_index"] = self.hand.library_index[topology]
+        generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+        chosen, _ = self.planner.propose_candidates(obs, 1, rng, generator)
+        if not chosen:
+            raise RuntimeError(f"the CoToGrasp planner found no pose for {topology!r} on this object")
+        rotation, translation, labels = chosen[0]
+        points, zones = self.planner.contact_targets(labels, self.hand.template_zones(topology))
+        return Proposal(np.asarray(rotation, dtype=np.float64), np.asarray(translation, dtype=np.float64),
+                        np.asarray(points, dtype=np.float64), np.asarray(zones, dtype=np.int64))
+
+
+PROPOSAL_SOURCES = {"template": TemplateProposals, "cotograsp": CoToGraspProposals}
