@@ -1,8 +1,9 @@
 """The ``cotograsp-rl`` planner: proposals refined by the joint optimiser whose step
 parameters a trained policy chooses (``CoToGraspRefine-v0``, :mod:`planners.rl.train`).
 
-Per call: ``n`` proposals from the proposal source (default :class:`TemplateProposals`;
-the CoToGrasp planner's pose + contact map once it lands: pass ``proposals=`` any object
+Per call: ``n`` proposals from the proposal source (default :class:`TemplateProposals`,
+what the shipped policy was trained on; :class:`planners.rl.proposals.CoToGraspProposals`
+gives the CoToGrasp planner's checked pose + contact map; ``proposals=`` takes any object
 with ``propose(obs, topology, rng)``), optimised together (one row each, the ``opt_start``
 clone, as in training); at every 5-iteration step the policy maps each row's observation to
 term weights and a step size. ``policy=None`` (or :func:`refine` with ``policy=None``) is the

@@ -47,7 +47,8 @@ steps); never truncated. ``info`` of the last step holds the inner env's info an
 
 ## Arguments
 ``hand``, ``objects``, ``topologies``, ``protocol``, ``reward_weights``, ``n_points``: as in
-``CoToGrasp-v0``. ``iterations_per_step``, ``shaping``, ``proposals`` ("template" or a
+``CoToGrasp-v0``. ``iterations_per_step``, ``shaping``, ``proposals`` (a name of
+:data:`planners.rl.proposals.PROPOSAL_SOURCES`, "template" or "cotograsp", or a
 proposal-source object), ``torch_threads`` (torch threads set at construction; 1 for
 vectorised envs, None leaves it). No rendering (``render_mode`` must be None).
 """
@@ -66,7 +67,7 @@ from gymnasium.utils import EzPickle
 
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from planners.pipeline.optimiser import TERMS, JointOptimiser, OptimiserConfig
-from planners.rl.proposals import Proposal, TemplateProposals
+from planners.rl.proposals import PROPOSAL_SOURCES, Proposal
 from planners.rl.stepper import SteppedOptimiser
 
 ITERATIONS_PER_STEP = 5  # ours: 15 decisions per 75-iteration optimisation
@@ -178,7 +179,11 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
                                   reward_weights=reward_weights, n_points=n_points)
         self.hand = self.inner.hand
         self.optimiser = JointOptimiser(self.hand, OptimiserConfig(clones=1))
-        self.proposals = TemplateProposals(self.hand) if proposals == "template" else proposals
+        if isinstance(proposals, str):
+            if proposals not in PROPOSAL_SOURCES:
+                raise ValueError(f"unknown proposals {proposals!r}; valid: {', '.join(PROPOSAL_SOURCES)}")
+            proposals = PROPOSAL_SOURCES[proposals](self.hand)
+        self.proposals = proposals
         if int(iterations_per_step) < 1:
             raise ValueError(f"iterations_per_step must be >= 1, got {iterations_per_step!r}")
         self.iterations_per_step = int(iterations_per_step)

@@ -45,12 +45,12 @@ def algo_settings(algo: str, n_envs: int) -> dict:
     raise ValueError(f"unknown algo {algo!r}; use ppo or sac")
 
 
-def make_env_kwargs(hand: str, objects=TRAIN_OBJECTS) -> dict:
-    return {"hand": hand, "objects": list(objects), "torch_threads": 1, "render_mode": None}
+def make_env_kwargs(hand: str, objects=TRAIN_OBJECTS, proposals: str = "template") -> dict:
+    return {"hand": hand, "objects": list(objects), "torch_threads": 1, "render_mode": None, "proposals": proposals}
 
 
 def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: str | None, objects=TRAIN_OBJECTS,
-          overrides: dict | None = None):
+          overrides: dict | None = None, proposals: str = "template"):
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -60,7 +60,7 @@ def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: s
     vec_cls = SubprocVecEnv if vec == "subproc" and n_envs > 1 else DummyVecEnv
     kwargs = {"start_method": "forkserver"} if vec_cls is SubprocVecEnv else None
     env = make_vec_env(ENV_ID, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls, vec_env_kwargs=kwargs,
-                       env_kwargs=make_env_kwargs(hand, objects), monitor_dir=monitor_dir,
+                       env_kwargs=make_env_kwargs(hand, objects, proposals), monitor_dir=monitor_dir,
                        monitor_kwargs={"info_keywords": INFO_KEYWORDS})
     settings = {**algo_settings(algo, n_envs), **(overrides or {})}
     cls = PPO if algo == "ppo" else SAC
@@ -113,6 +113,8 @@ def main(argv=None) -> int:
     parser.add_argument("--timesteps", type=int, default=30_000)
     parser.add_argument("--n-envs", type=int, default=2)
     parser.add_argument("--vec", choices=("subproc", "dummy"), default="subproc")
+    parser.add_argument("--proposals", choices=("template", "cotograsp"), default="template",
+                        help="where each episode's grasp starts (planners.rl.proposals)")
     parser.add_argument("--out", required=True)
     parser.add_argument("--n-steps", type=int, default=None, help="PPO rollout length per env (smoke tests)")
     args = parser.parse_args(argv)
@@ -125,7 +127,8 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     start = time.time()
     overrides = {"n_steps": args.n_steps, "batch_size": args.n_steps * args.n_envs} if args.n_steps and args.algo == "ppo" else None
-    model, env, settings = build(args.algo, args.hand, args.seed, args.n_envs, args.vec, str(out), overrides=overrides)
+    model, env, settings = build(args.algo, args.hand, args.seed, args.n_envs, args.vec, str(out), overrides=overrides,
+                                 proposals=args.proposals)
     model.learn(total_timesteps=args.timesteps, progress_bar=False)
     wall = time.time() - start
     model.save(out / "model.zip")
@@ -136,7 +139,7 @@ def main(argv=None) -> int:
         "command": "python -m planners.rl.train " + " ".join(sys.argv[1:] if argv is None else argv),
         "algo": args.algo, "hand": args.hand, "seed": args.seed, "timesteps": int(model.num_timesteps),
         "n_envs": args.n_envs, "vec_env": args.vec, "wall_time_s": round(wall, 1),
-        "algo_settings": settings, "env_id": "CoToGraspRefine-v0", "env_kwargs": make_env_kwargs(args.hand),
+        "algo_settings": settings, "env_id": "CoToGraspRefine-v0", "env_kwargs": make_env_kwargs(args.hand, proposals=args.proposals),
         "held_out_objects": list(HELD_OUT),
         "observation_dim": int(model.observation_space.shape[0]), "action_dim": int(model.action_space.shape[0]),
         "policy_sha256": digest, "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
