@@ -5,7 +5,9 @@
 Plans ``--grasps`` grasps (one per call, as the benchmark harness does) for each object x
 requested topology and prints the mean time per stage (pose sampling, network, label check,
 force closure, optimisation, total), the wall time per call, the mean number of rounds and
-the fraction of calls that found a candidate passing the checks (the rest fall back).
+the fraction of calls that found a candidate passing the checks (the rest fall back), and
+the median and 90th percentile of the total and wall times (calls that exhaust their rounds
+make the mean much larger than the median).
 """
 
 from __future__ import annotations
@@ -59,8 +61,9 @@ def main(argv=None) -> int:
                 rows.append(row)
         env.close()
     summary = {k: round(float(np.mean([r[k] for r in rows])), 3) for k in rows[0]}
+    spread = {f"{k}_p{q}": round(float(np.percentile([r[k] for r in rows], q)), 1) for k in ("total", "wall") for q in (50, 90)}
     print(json.dumps({"planner": args.planner, "hand": args.hand, "objects": ids, "topologies": list(topologies),
-                      "calls": len(rows), "threads": args.threads, "ms_per_grasp": summary}, indent=2))
+                      "calls": len(rows), "threads": args.threads, "ms_per_grasp": summary, "ms_per_grasp_percentiles": spread}, indent=2))
     return 0
 
 
