@@ -144,5 +144,5 @@ def test_cotograsp_proposals_are_the_planners_checked_candidate():
     assert np.allclose(first.rotation @ first.rotation.T, np.eye(3), atol=1e-5)
     assert len(first.target_points) == len(first.target_zones) > 0
     template = set(planner.hand.template_zones("m12"))
-    # targets carry the template's zones whenever the map predicted any of them
-    assert set(first.target_zones.tolist()) <= template or not (set(first.target_zones.tolist()) & template)
+    # the targets are the W points of the map that carry the template's zones
+    assert set(first.target_zones.tolist()) <= template

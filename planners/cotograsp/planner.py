@@ -43,6 +43,7 @@ from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
 from planners.base import Planner
+from planners.cotograsp.calibration import LABEL_TOLERANCE
 from planners.cotograsp.calibration import background_threshold as calibrated_threshold
 from planners.cotograsp.calibration import decode_labels
 from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
@@ -54,7 +55,6 @@ from planners.pipeline.pose_sampling import PoseSampler
 CANDIDATES = 4  # ours: at least this many poses per round (reference: 2 x still needed)
 Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed once per pose)
 MAX_ROUNDS = 20  # paper: at most 20 resampling rounds
-LABEL_TOLERANCE = 1  # paper / reference 6.4: at most one missing or extra zone
 STAGES = ("pose_sampling", "network", "label_check", "force_closure", "optimisation")
 
 
