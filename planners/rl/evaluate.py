@@ -48,6 +48,30 @@ def sign_test_p(b: int, c: int) -> float:
     return min(1.0, 2 * tail)
 
 
+def episode_seed(seed: int, object_id: str, hand, topology: str) -> int:
+    """The seed of one (seed, object, topology) case: the same proposal wherever it is used
+    (this evaluation, :mod:`planners.rl.headroom`)."""
+    return int(np.random.SeedSequence([seed, zlib.crc32(object_id.encode()), hand.library_index[topology]]).generate_state(1)[0])
+
+
+def iter_cases(env, proposals, seeds, objects, topologies):
+    """Yield ``(seed, object, topology, obs, proposal)`` for every case, ``env`` reset to it
+    and one proposal drawn from the case's :func:`episode_seed`."""
+    for seed in seeds:
+        for obj in objects:
+            for topology in topologies:
+                case_seed = episode_seed(seed, obj, env.hand, topology)
+                obs, _ = env.reset(seed=case_seed, options={"object": obj, "topology": topology})
+                yield seed, obj, topology, obs, proposals.propose(obs, topology, np.random.default_rng(case_seed))
+
+
+def write_summary(out: Path, summary: dict, meta: dict, text: str) -> None:
+    """``summary.json`` (meta + summary) and ``summary.md`` (text) in ``out``; prints the text."""
+    (out / "summary.json").write_text(json.dumps({"meta": meta, **summary}, indent=2) + "\n")
+    (out / "summary.md").write_text(text)
+    print(text)
+
+
 def summarise(records: list[dict]) -> dict:
     out: dict = {}
     for controller in ("plain", "rl"):
@@ -82,7 +106,8 @@ def summarise(records: list[dict]) -> dict:
 
 def markdown(summary: dict, meta: dict) -> str:
     fmt = lambda v, ci: f"{v:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
-    lines = [(f"Held-out objects {', '.join(meta['objects'])}; seeds {meta['seeds']}; topologies: {meta['n_topologies']}; "
+    which = "Held-out objects" if set(meta["objects"]) <= set(HELD_OUT) else "Objects (not all held out)"
+    lines = [(f"{which} {', '.join(meta['objects'])}; seeds {meta['seeds']}; topologies: {meta['n_topologies']}; "
              f"policy `{meta['policy']}`."), "",
              "| optimiser | n grasps | SR [95 % Wilson] | TC per grasp [95 % Wilson] | TC (paper, mean over topologies) | mean Tversky | mean final energy |",
              "| --- | --- | --- | --- | --- | --- | --- |"]
@@ -129,33 +154,25 @@ def main(argv=None) -> int:
     records: list[dict] = []
     start = time.time()
     with open(out / "records.jsonl", "w") as log:
-        for seed in args.seeds:
-            for obj in args.objects:
-                for topology in topologies:
-                    episode_seed = int(np.random.SeedSequence([seed, zlib.crc32(obj.encode()), env.hand.library_index[topology]]).generate_state(1)[0])
-                    obs, _ = env.reset(seed=episode_seed, options={"object": obj, "topology": topology})
-                    proposal = proposals.propose(obs, topology, np.random.default_rng(episode_seed))
-                    for controller, pol in (("plain", None), ("rl", policy)):
-                        grasps, stats = refine(optimiser, obs, [proposal], pol)
-                        info = env.score(grasps[0])
-                        energy = stats["final_energy"]
-                        total = sum(optimiser.config.weights[t] * float(energy[t][0]) for t in energy)
-                        record = {"object": obj, "topology": topology, "seed": seed, "controller": controller,
-                                  "is_success": bool(info["is_success"]), "topology_match": bool(info["topology_match"]),
-                                  "tversky": float(info["tversky"]), "topology_label": info["topology_label"],
-                                  "final_energy_total": total,
-                                  "mean_action": [float(v) for v in stats["actions"].mean(axis=(0, 1))]}
-                        records.append(record)
-                        log.write(json.dumps(record) + "\n")
-                        log.flush()
+        for seed, obj, topology, obs, proposal in iter_cases(env, proposals, args.seeds, args.objects, topologies):
+            for controller, pol in (("plain", None), ("rl", policy)):
+                grasps, stats = refine(optimiser, obs, [proposal], pol)
+                info = env.score(grasps[0])
+                energy = stats["final_energy"]
+                total = sum(optimiser.config.weights[t] * float(energy[t][0]) for t in energy)
+                record = {"object": obj, "topology": topology, "seed": seed, "controller": controller,
+                          "is_success": bool(info["is_success"]), "topology_match": bool(info["topology_match"]),
+                          "tversky": float(info["tversky"]), "topology_label": info["topology_label"],
+                          "final_energy_total": total,
+                          "mean_action": [float(v) for v in stats["actions"].mean(axis=(0, 1))]}
+                records.append(record)
+                log.write(json.dumps(record) + "\n")
+                log.flush()
     summary = summarise(records)
     meta = {"objects": args.objects, "seeds": args.seeds, "n_topologies": len(topologies), "policy": str(policy_path),
             "proposals": args.proposals,
             "wall_time_s": round(time.time() - start, 1)}
-    (out / "summary.json").write_text(json.dumps({"meta": meta, **summary}, indent=2) + "\n")
-    text = markdown(summary, meta)
-    (out / "summary.md").write_text(text)
-    print(text)
+    write_summary(out, summary, meta, markdown(summary, meta))
     return 0
 
 

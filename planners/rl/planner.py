@@ -1,12 +1,13 @@
 """The ``cotograsp-rl`` planner: proposals refined by the joint optimiser whose step
 parameters a trained policy chooses (``CoToGraspRefine-v0``, :mod:`planners.rl.train`).
 
-Per call: ``n`` proposals from the proposal source (default :class:`TemplateProposals`,
-what the shipped policy was trained on; :class:`planners.rl.proposals.CoToGraspProposals`
-gives the CoToGrasp planner's checked pose + contact map; ``proposals=`` takes any object
-with ``propose(obs, topology, rng)``), optimised together (one row each, the ``opt_start``
-clone, as in training); at every 5-iteration step the policy maps each row's observation to
-term weights and a step size. ``policy=None`` (or :func:`refine` with ``policy=None``) is the
+Per call: ``n`` proposals from the proposal source (default: the one the policy was trained
+on, named in its ``metadata.json``: :class:`planners.rl.proposals.TemplateProposals` or
+:class:`planners.rl.proposals.CoToGraspProposals`, the CoToGrasp planner's checked pose +
+contact map; ``proposals=`` takes any object with ``propose(obs, topology, rng)``),
+optimised together (one row each, the ``opt_start`` clone, as in training); at every
+5-iteration step the policy maps each row's observation to term weights, a step size and
+(7-D policies) the press shift of the contact joints. ``policy=None`` (or :func:`refine` with ``policy=None``) is the
 plain optimiser from the same starting points.
 
 The policy loads from ``policy.pt`` (a ``state_dict``, ``torch.load(weights_only=True)``)
@@ -26,15 +27,15 @@ import torch
 from cotograsp_gym.grasp import Grasp
 from planners.base import Planner
 from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-from planners.rl.proposals import Proposal, TemplateProposals
+from planners.rl.proposals import PROPOSAL_SOURCES, Proposal
 from planners.rl.refine_env import (
     ITERATIONS_PER_STEP,
-    N_ACTION,
     Observer,
     _log_energies,
-    action_to_scales,
+    apply_action,
+    n_action,
 )
-from planners.rl.stepper import SteppedOptimiser
+from planners.rl.stepper import SteppedOptimiser, press_mask
 
 CHECKPOINTS = Path(__file__).parent / "checkpoints"
 
@@ -51,8 +52,12 @@ def load_policy(path: str | Path, hand):
     path = Path(path)
     metadata = json.loads((path.parent / "metadata.json").read_text())
     cls = {"ppo": PPO, "sac": SAC}[metadata["algo"]]
-    observation_space = spaces.Box(-10.0, 10.0, (Observer.size(hand),), np.float32)
-    action_space = spaces.Box(-1.0, 1.0, (N_ACTION,), np.float32)
+    # policies from before the press dimension have no "press" entry: 6-D actions
+    n_act = n_action(bool(metadata.get("env_kwargs", {}).get("press", False)))
+    if metadata["action_dim"] != n_act:
+        raise ValueError(f"{path}: metadata says {metadata['action_dim']}-D actions, its env settings give {n_act}")
+    observation_space = spaces.Box(-10.0, 10.0, (Observer.size(hand, n_act),), np.float32)
+    action_space = spaces.Box(-1.0, 1.0, (n_act,), np.float32)
     if metadata["observation_dim"] != observation_space.shape[0]:
         raise ValueError(f"{path}: trained on {metadata['observation_dim']}-D observations, this hand gives {observation_space.shape[0]}")
     policy_cls = cls.policy_aliases["MlpPolicy"]
@@ -62,23 +67,32 @@ def load_policy(path: str | Path, hand):
     return policy, metadata
 
 
+def policy_action_dim(policy) -> int:
+    """The action size a loaded policy outputs (6, or 7 with the press dimension)."""
+    return int(policy.action_space.shape[0])
+
+
 def refine(optimiser: JointOptimiser, obs: Mapping[str, Any], proposals: list[Proposal], policy=None,
            iterations_per_step: int = ITERATIONS_PER_STEP) -> tuple[list[Grasp], dict]:
-    """Optimise the proposals' joints, the policy choosing each step's parameters (None: plain)."""
+    """Optimise the proposals' joints, the policy choosing each step's parameters (None: plain).
+
+    Returns the grasps and ``{"final_energy": term -> (rows,), "actions": (steps, rows, A)}``."""
     stepper = SteppedOptimiser(optimiser, np.stack([p.rotation for p in proposals]), np.stack([p.translation for p in proposals]),
                                obs["points"], obs["normals"], [(p.target_points, p.target_zones) for p in proposals], clones=1)
-    observer = Observer(optimiser.hand, obs["topology_one_hot"], obs["extent"], obs["points"])
+    n_act = n_action(False) if policy is None else policy_action_dim(policy)
+    observer = Observer(optimiser.hand, obs["topology_one_hot"], obs["extent"], obs["points"], n_act)
+    mask = press_mask(optimiser, [p.target_zones for p in proposals]) if n_act > n_action(False) else None
     log_e = _log_energies(stepper)
-    prev_log_e, prev_action = log_e, np.zeros((stepper.n_rows, N_ACTION))
+    prev_log_e, prev_action = log_e, np.zeros((stepper.n_rows, n_act))
     actions = []
     while not stepper.done:
         if policy is None:
-            action = np.zeros((stepper.n_rows, N_ACTION))
+            action = np.zeros((stepper.n_rows, n_act))
         else:
             action, _ = policy.predict(observer(stepper, log_e, prev_log_e, prev_action), deterministic=True)
-            action = np.clip(np.asarray(action, dtype=np.float64).reshape(stepper.n_rows, N_ACTION), -1.0, 1.0)
+            action = np.clip(np.asarray(action, dtype=np.float64).reshape(stepper.n_rows, n_act), -1.0, 1.0)
         actions.append(action)
-        stepper.run(iterations_per_step, *action_to_scales(action))
+        apply_action(stepper, action, iterations_per_step, mask)
         prev_log_e, prev_action = log_e, action
         log_e = _log_energies(stepper)
     result = stepper.result()
@@ -92,7 +106,8 @@ class RLPlanner(Planner):
         hand: hand id or spec.
         policy: ``policy.pt`` path (default ``planners/rl/checkpoints/<hand>/policy.pt``);
             ``"plain"`` runs the plain optimiser.
-        proposals: proposal source (default: :class:`TemplateProposals`).
+        proposals: proposal source (default: the one named in the policy's metadata, i.e. what it
+            was trained on; :class:`TemplateProposals` for ``"plain"``).
     """
 
     name = "cotograsp-rl"
@@ -108,11 +123,14 @@ class RLPlanner(Planner):
         if threads:
             torch.set_num_threads(threads)
         self.optimiser = JointOptimiser(self.hand, OptimiserConfig(clones=1))
-        self.proposals = proposals or TemplateProposals(self.hand)
         if policy == "plain":
             self.policy, self.metadata = None, {}
         else:
             self.policy, self.metadata = load_policy(policy or default_policy_path(self.hand.id), self.hand)
+        if proposals is None:  # the source the policy was trained on (template for "plain")
+            name = self.metadata.get("env_kwargs", {}).get("proposals", "template")
+            proposals = PROPOSAL_SOURCES[name](self.hand)
+        self.proposals = proposals
         self.last_stats: dict[str, Any] = {}
 
     def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:

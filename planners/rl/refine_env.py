@@ -13,17 +13,25 @@ step size. After the optimiser's whole budget (75 iterations: 15 steps at 5 per 
 clamped grasp is shake-tested and classified by the inner env.
 
 ## Action Space
-``Box(-1, 1, (6,), float32)``: ``a[0:5]`` scale the default weights of E_dist, E_pen,
+``Box(-1, 1, (7,), float32)``: ``a[0:5]`` scale the default weights of E_dist, E_pen,
 E_spen, E_joints, E_rep by ``4 ** a`` (x0.25 .. x4); ``a[5]`` scales the step size by
-``2 ** a`` (x0.5 .. x2). ``a = 0`` is exactly the plain optimiser. Why this and not joint
-deltas: six numbers, hand-independent (the same policy shape for Shadow and Allegro), a
-residual on a solver that already works (the zero action is the baseline, so the policy can
-only be judged by what it adds), and the optimiser's gradients still do the geometry, which a
-small CPU budget could not learn from scratch in 22-D joint space.
+``2 ** a`` (x0.5 .. x2); ``a[6]`` ("press", only with ``press=True``, the default) shifts
+the closing joints that move a target zone by ``a * 0.01`` rad along their closing direction
+after the step's iterations (a joint-space delta; at most 0.15 rad over an episode).
+``a = 0`` is exactly the plain optimiser. Why this and not free joint deltas: seven
+numbers, hand-independent (the same policy shape for Shadow and Allegro), a residual on a
+solver that already works (the zero action is the baseline, so the policy can only be
+judged by what it adds), and the optimiser's gradients still do the geometry, which a small
+CPU budget could not learn from scratch in 22-D joint space. The press dimension exists
+because the weights cannot set how hard the contact fingers are planned into the object,
+which the position-controlled hold depends on: a constant +0.05 rad on those joints after
+the plain optimiser held 34 vs 31 of 63 Shadow and 31 vs 26 of 60 Allegro grasps (CoToGrasp
+starts, 3 training objects), +0.1 rad 20 and 9. ``press=False`` gives the 6-D action of
+the first policies (``checkpoints/shadow``, ``checkpoints/shadow_cotograsp_starts``).
 
 ## Observation Space
-``Box(-10, 10, (D,), float32)``, D = J + 2*5 + 2 + 2 + 6 + Z + 5 + L + 6 (Shadow:
-22 + 10 + 2 + 2 + 6 + 22 + 5 + 21 + 6 = 96), concatenated:
+``Box(-10, 10, (D,), float32)``, D = J + 2*5 + 2 + 2 + A + Z + 5 + L + 6 with A the
+action size (Shadow, A = 7: 22 + 10 + 2 + 2 + 7 + 22 + 5 + 21 + 6 = 97), concatenated:
 joints normalised to the limits (-1 lower, +1 upper); log10 of each energy term and its
 change over the last step; log10 of the default-weighted total and its change; progress
 (iteration / budget) and the late-terms flag; the previous action; per hand zone, the current
@@ -40,6 +48,10 @@ the inner env's reward of the final grasp is added: success + Tversky score vs t
 topology (if successful) + match - penetration share (:class:`RewardWeights`, the
 ``reward_weights`` kwarg).
 
+If the proposal source raises ``RuntimeError`` (the CoToGrasp sampler found no pose),
+the episode starts from :class:`planners.rl.proposals.TemplateProposals` instead and the
+reset ``info`` says ``proposal_fallback=True``.
+
 ## Episode End
 Terminated after the optimiser's budget (``ceil(iterations / iterations_per_step)``
 steps); never truncated. ``info`` of the last step holds the inner env's info and
@@ -49,7 +61,7 @@ steps); never truncated. ``info`` of the last step holds the inner env's info an
 ``hand``, ``objects``, ``topologies``, ``protocol``, ``reward_weights``, ``n_points``: as in
 ``CoToGrasp-v0``. ``iterations_per_step``, ``shaping``, ``proposals`` (a name of
 :data:`planners.rl.proposals.PROPOSAL_SOURCES`, "template" or "cotograsp", or a
-proposal-source object), ``torch_threads`` (torch threads set at construction; 1 for
+proposal-source object), ``press`` (the 7th action dimension; False: 6-D), ``torch_threads`` (torch threads set at construction; 1 for
 vectorised envs, None leaves it). No rendering (``render_mode`` must be None).
 """
 
@@ -67,8 +79,8 @@ from gymnasium.utils import EzPickle
 
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from planners.pipeline.optimiser import TERMS, JointOptimiser, OptimiserConfig
-from planners.rl.proposals import PROPOSAL_SOURCES, Proposal
-from planners.rl.stepper import SteppedOptimiser
+from planners.rl.proposals import PROPOSAL_SOURCES, Proposal, TemplateProposals
+from planners.rl.stepper import SteppedOptimiser, press_mask
 
 ITERATIONS_PER_STEP = 5  # ours: 15 decisions per 75-iteration optimisation
 SHAPING = 0.1  # ours: the whole energy shaping is ~0.1-0.3, below one success (1.0)
@@ -77,13 +89,35 @@ LR_RANGE_LOG2 = 1.0  # ours: step size x 2**a
 ENERGY_EPS = 1e-6  # floor of log10 energies
 OBS_BOUND = 10.0
 LENGTH_SCALE_M = 0.1
-N_ACTION = len(TERMS) + 1
+# ours: a constant +0.05 rad (a = 1/3 for 15 steps) held the most grasps of {0, 0.05, 0.1, 0.2} rad
+# (module docstring); +-0.01 rad per step reaches +-0.15 rad
+PRESS_STEP_RAD = 0.01
+N_ACTION = len(TERMS) + 1  # the weight and step-size dimensions
+N_ACTION_PRESS = N_ACTION + 1
+
+
+def n_action(press: bool) -> int:
+    return N_ACTION_PRESS if press else N_ACTION
 
 
 def action_to_scales(action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, 6) actions in [-1, 1] -> (rows, 5) weight multipliers, (rows,) step-size multipliers."""
-    a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1, N_ACTION), -1.0, 1.0)
-    return 2.0 ** (WEIGHT_RANGE_LOG2 * a[:, :-1]), 2.0 ** (LR_RANGE_LOG2 * a[:, -1])
+    """(rows, 6 or 7) actions in [-1, 1] -> (rows, 5) weight multipliers, (rows,) step-size multipliers."""
+    a = np.clip(np.atleast_2d(np.asarray(action, dtype=np.float64)), -1.0, 1.0)
+    return 2.0 ** (WEIGHT_RANGE_LOG2 * a[:, : len(TERMS)]), 2.0 ** (LR_RANGE_LOG2 * a[:, len(TERMS)])
+
+
+def action_to_press_rad(action: np.ndarray) -> np.ndarray:
+    """(rows, 6 or 7) actions -> (rows,) joint shift along the closing direction (0 for 6-D actions)."""
+    a = np.clip(np.atleast_2d(np.asarray(action, dtype=np.float64)), -1.0, 1.0)
+    return a[:, N_ACTION] * PRESS_STEP_RAD if a.shape[1] > N_ACTION else np.zeros(len(a))
+
+
+def apply_action(stepper: SteppedOptimiser, action: np.ndarray, iterations: int, mask: np.ndarray | None) -> None:
+    """One refinement step: ``iterations`` optimiser iterations at the action's weights and
+    step size, then the press shift on ``mask`` (rows, J) (skipped for 6-D actions)."""
+    stepper.run(iterations, *action_to_scales(action))
+    if mask is not None and np.asarray(action).reshape(stepper.n_rows, -1).shape[1] > N_ACTION:
+        stepper.press(action_to_press_rad(action), mask)
 
 
 def _log_energies(stepper: SteppedOptimiser) -> np.ndarray:
@@ -118,15 +152,17 @@ def zone_residuals(stepper: SteppedOptimiser, n_zones: int) -> tuple[np.ndarray,
 class Observer:
     """Builds the refinement observation of every row of a :class:`SteppedOptimiser`."""
 
-    def __init__(self, hand, topology_one_hot: np.ndarray, extent: np.ndarray, object_points: np.ndarray):
+    def __init__(self, hand, topology_one_hot: np.ndarray, extent: np.ndarray, object_points: np.ndarray,
+                 n_action: int = N_ACTION_PRESS):
         self.hand = hand
+        self.n_action = int(n_action)
         self.one_hot = np.asarray(topology_one_hot, dtype=np.float64)
         self.extent = np.asarray(extent, dtype=np.float64)
         self.centre = np.asarray(object_points, dtype=np.float64).mean(axis=0)
 
     @staticmethod
-    def size(hand) -> int:
-        return hand.n_joints + 2 * len(TERMS) + 2 + 2 + N_ACTION + hand.n_zones + 5 + len(hand.library) + 6
+    def size(hand, n_action: int = N_ACTION_PRESS) -> int:
+        return hand.n_joints + 2 * len(TERMS) + 2 + 2 + n_action + hand.n_zones + 5 + len(hand.library) + 6
 
     def __call__(self, stepper: SteppedOptimiser, log_e: np.ndarray, prev_log_e: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
         rows = stepper.n_rows
@@ -152,7 +188,7 @@ class Observer:
         late = np.full((rows, 1), float(stepper.iteration >= stepper.late_from))
         obs = np.concatenate([
             q_norm, log_e[:, :-1] / 3.0, (log_e[:, :-1] - prev_log_e[:, :-1]), log_e[:, -1:] / 3.0,
-            log_e[:, -1:] - prev_log_e[:, -1:], progress, late, np.asarray(prev_action).reshape(rows, N_ACTION),
+            log_e[:, -1:] - prev_log_e[:, -1:], progress, late, np.asarray(prev_action).reshape(rows, self.n_action),
             np.minimum(zones * 100.0 / 5.0, 2.0), summary, np.tile(self.one_hot, (rows, 1)), centre_palm,
             np.tile(self.extent / LENGTH_SCALE_M, (rows, 1)),
         ], axis=1)
@@ -168,9 +204,10 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
                  topologies: Sequence[str] | None = None, protocol: str = "paper",
                  reward_weights: dict | None = None, n_points: int = 2048,
                  iterations_per_step: int = ITERATIONS_PER_STEP, shaping: float = SHAPING,
-                 proposals: Any = "template", torch_threads: int | None = 1, render_mode: str | None = None):
+                 proposals: Any = "template", torch_threads: int | None = 1, render_mode: str | None = None,
+                 press: bool = True):
         EzPickle.__init__(self, hand, objects, topologies, protocol, reward_weights, n_points,
-                          iterations_per_step, shaping, proposals, torch_threads, render_mode)
+                          iterations_per_step, shaping, proposals, torch_threads, render_mode, press)
         if render_mode is not None:  # SB3's make_vec_env asks for rgb_array; there is nothing to draw
             raise TypeError(f"CoToGraspRefine-v0 does not render (render_mode={render_mode!r})")
         if torch_threads:
@@ -184,13 +221,16 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
                 raise ValueError(f"unknown proposals {proposals!r}; valid: {', '.join(PROPOSAL_SOURCES)}")
             proposals = PROPOSAL_SOURCES[proposals](self.hand)
         self.proposals = proposals
+        self._fallback: TemplateProposals | None = None
         if int(iterations_per_step) < 1:
             raise ValueError(f"iterations_per_step must be >= 1, got {iterations_per_step!r}")
         self.iterations_per_step = int(iterations_per_step)
         self.shaping = float(shaping)
         self.max_steps = math.ceil(self.optimiser.config.iterations / self.iterations_per_step)
-        self.action_space = spaces.Box(-1.0, 1.0, (N_ACTION,), np.float32)
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (Observer.size(self.hand),), np.float32)
+        self.press = bool(press)
+        self.n_action = n_action(self.press)
+        self.action_space = spaces.Box(-1.0, 1.0, (self.n_action,), np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (Observer.size(self.hand, self.n_action),), np.float32)
         self._stepper: SteppedOptimiser | None = None
         self._done = True
         self.proposal: Proposal | None = None
@@ -200,13 +240,21 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
         inner_seed = int(self.np_random.integers(2**31))
         obs, info = self.inner.reset(seed=inner_seed, options=options)
         rng = np.random.default_rng(int(self.np_random.integers(2**63)))
-        self.proposal = self.proposals.propose(obs, self.inner.requested_topology, rng)
+        try:
+            self.proposal = self.proposals.propose(obs, self.inner.requested_topology, rng)
+            info["proposal_fallback"] = False
+        except RuntimeError:  # e.g. the CoToGrasp sampler found no pose: start from the template instead
+            if self._fallback is None:
+                self._fallback = TemplateProposals(self.hand)
+            self.proposal = self._fallback.propose(obs, self.inner.requested_topology, rng)
+            info["proposal_fallback"] = True
         p = self.proposal
         self._stepper = SteppedOptimiser(self.optimiser, p.rotation[None], p.translation[None], obs["points"],
                                          obs["normals"], [(p.target_points, p.target_zones)], clones=1)
-        self._observer = Observer(self.hand, obs["topology_one_hot"], obs["extent"], obs["points"])
+        self._observer = Observer(self.hand, obs["topology_one_hot"], obs["extent"], obs["points"], self.n_action)
+        self._press_mask = press_mask(self.optimiser, [p.target_zones]) if self.press else None
         self._log_e = _log_energies(self._stepper)
-        self._prev_action = np.zeros((1, N_ACTION))
+        self._prev_action = np.zeros((1, self.n_action))
         self._steps = 0
         self._done = False
         return self._observer(self._stepper, self._log_e, self._log_e, self._prev_action)[0], info
@@ -214,9 +262,8 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
     def step(self, action):
         if self._done or self._stepper is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        action = np.clip(np.asarray(action, dtype=np.float64).reshape(1, N_ACTION), -1.0, 1.0)
-        weight_scale, lr_scale = action_to_scales(action)
-        self._stepper.run(self.iterations_per_step, weight_scale, lr_scale)
+        action = np.clip(np.asarray(action, dtype=np.float64).reshape(1, self.n_action), -1.0, 1.0)
+        apply_action(self._stepper, action, self.iterations_per_step, self._press_mask)
         self._steps += 1
         log_e = _log_energies(self._stepper)
         reward = self.shaping * float(self._log_e[0, -1] - log_e[0, -1])

@@ -33,6 +33,34 @@ class _Batch:
     sdf: PointCloudSDF
 
 
+def joints_moving_zones(optimiser: JointOptimiser, probe_rad: float = 0.05, tol_m: float = 1e-5) -> NDArray[np.bool_]:
+    """(J, zones + 1) bool: joint j moves some handprint point of zone z (column 0, the
+    unlabelled points, is False). Found by moving each joint by ``probe_rad`` from the
+    "canonical" pose and checking which of the optimiser's handprint points move by more than
+    ``tol_m``: the kinematic tree, read off forward kinematics, the same for every hand."""
+    hand = optimiser.hand
+    q0 = torch.as_tensor(hand.pose("canonical"), dtype=torch.float32)[None]
+    q = q0.repeat(hand.n_joints + 1, 1)
+    q[1:] += probe_rad * torch.eye(hand.n_joints)
+    with torch.no_grad():
+        points, _ = optimiser._pose(q)
+    moved = ((points[1:] - points[:1]).norm(dim=-1) > tol_m).numpy()
+    zones = optimiser.point_zone.numpy()
+    out = np.zeros((hand.n_joints, hand.n_zones + 1), dtype=bool)
+    for j in range(hand.n_joints):
+        out[j, np.unique(zones[moved[j]])] = True
+    out[:, 0] = False
+    return out
+
+
+def press_mask(optimiser: JointOptimiser, zone_sets) -> NDArray[np.bool_]:
+    """(rows, J) bool: the closing joints (non-zero closing direction) that move a zone of each
+    row's zone set (e.g. the requested template's zones)."""
+    drives = joints_moving_zones(optimiser)
+    closing = optimiser.hand.closing_direction != 0
+    return np.stack([drives[:, [int(z) for z in zs]].any(axis=1) & closing for zs in zone_sets])
+
+
 class SteppedOptimiser:
     """A batch of grasps (rows = grasps x clones) being optimised step by step.
 
@@ -77,6 +105,16 @@ class SteppedOptimiser:
         self.iterations = cfg.iterations
         self.late_from = int(cfg.iterations * cfg.late_fraction)
         self.initial = self.energies()
+
+    def press(self, press_rad: NDArray, mask: NDArray) -> None:
+        """Shift each row's joints by ``press_rad`` (rows,) along the closing direction, on the
+        joints of ``mask`` (rows, J) bool only (a joint-space correction between iterations;
+        Adam's moments are kept)."""
+        shift = np.asarray(press_rad, dtype=np.float64).reshape(-1, 1) * np.asarray(mask, dtype=np.float64)
+        shift = torch.as_tensor(shift * self.base.hand.closing_direction, dtype=torch.float32)
+        with torch.no_grad():
+            for q, row in zip(self.q, shift):
+                q[0] += row
 
     @property
     def n_rows(self) -> int:

@@ -10,7 +10,11 @@ seed, env and algorithm settings, spaces, wall time, versions, sha256 of ``polic
 ``monitor.csv`` files (per-episode return, length, success, Tversky) and
 ``learning_curve.png`` / ``learning_curve.csv``.
 
-Training objects are the primitives minus :data:`HELD_OUT` (kept for :mod:`planners.rl.evaluate`).
+Training objects (``--objects``): by default the primitives minus :data:`HELD_OUT` (kept for
+:mod:`planners.rl.evaluate`), or any list / set name (``default``: the 64 generated household
+objects) that avoids them. ``--max-wall-s`` stops a run at a wall-clock budget (and saves it);
+``--reward-weights match=2 ...`` reweights the inner env's terminal reward; ``--no-press``
+trains the 6-D action without the press dimension.
 """
 
 from __future__ import annotations
@@ -45,12 +49,14 @@ def algo_settings(algo: str, n_envs: int) -> dict:
     raise ValueError(f"unknown algo {algo!r}; use ppo or sac")
 
 
-def make_env_kwargs(hand: str, objects=TRAIN_OBJECTS, proposals: str = "template") -> dict:
-    return {"hand": hand, "objects": list(objects), "torch_threads": 1, "render_mode": None, "proposals": proposals}
+def make_env_kwargs(hand: str, objects=TRAIN_OBJECTS, proposals: str = "template", press: bool = True,
+                    reward_weights: dict | None = None) -> dict:
+    return {"hand": hand, "objects": objects if isinstance(objects, str) else list(objects), "torch_threads": 1, "render_mode": None, "proposals": proposals,
+            "press": press, "reward_weights": reward_weights}
 
 
 def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: str | None, objects=TRAIN_OBJECTS,
-          overrides: dict | None = None, proposals: str = "template"):
+          overrides: dict | None = None, proposals: str = "template", press: bool = True, reward_weights: dict | None = None):
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -60,12 +66,42 @@ def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: s
     vec_cls = SubprocVecEnv if vec == "subproc" and n_envs > 1 else DummyVecEnv
     kwargs = {"start_method": "forkserver"} if vec_cls is SubprocVecEnv else None
     env = make_vec_env(ENV_ID, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls, vec_env_kwargs=kwargs,
-                       env_kwargs=make_env_kwargs(hand, objects, proposals), monitor_dir=monitor_dir,
+                       env_kwargs=make_env_kwargs(hand, objects, proposals, press, reward_weights), monitor_dir=monitor_dir,
                        monitor_kwargs={"info_keywords": INFO_KEYWORDS})
     settings = {**algo_settings(algo, n_envs), **(overrides or {})}
     cls = PPO if algo == "ppo" else SAC
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **settings)
     return model, env, settings
+
+
+def parse_reward_weights(items: list[str] | None) -> dict | None:
+    """["match=2", "topology=1.5"] -> {"match": 2.0, "topology": 1.5} (names checked by the env)."""
+    if not items:
+        return None
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"reward weight {item!r} is not NAME=VALUE (e.g. match=2)")
+        out[name.strip()] = float(value)
+    from cotograsp_gym.envs.cotograsp_env import RewardWeights
+
+    RewardWeights.from_mapping(out)  # unknown names / bad values raise here, before any worker starts
+    return out
+
+
+def wall_clock_stop(limit_s: float):
+    """An SB3 callback that ends training once ``limit_s`` seconds have passed (checked every env step)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Stop(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.start = time.time()
+
+        def _on_step(self) -> bool:
+            return time.time() - self.start < limit_s
+
+    return _Stop()
 
 
 def learning_curve(out: Path, window: int = 50) -> dict:
@@ -115,6 +151,13 @@ def main(argv=None) -> int:
     parser.add_argument("--vec", choices=("subproc", "dummy"), default="subproc")
     parser.add_argument("--proposals", choices=("template", "cotograsp"), default="template",
                         help="where each episode's grasp starts (planners.rl.proposals)")
+    parser.add_argument("--objects", nargs="+", default=list(TRAIN_OBJECTS),
+                        help="training objects or one set name (e.g. default); the evaluation's held-out primitives are refused")
+    parser.add_argument("--no-press", action="store_true", help="6-D action without the press dimension (refine_env)")
+    parser.add_argument("--reward-weights", nargs="+", default=None, metavar="NAME=VALUE",
+                        help="inner env reward weights (success, topology, match, penetration), e.g. match=2")
+    parser.add_argument("--max-wall-s", type=float, default=None,
+                        help="stop (and save) after this many seconds even if --timesteps is not reached")
     parser.add_argument("--out", required=True)
     parser.add_argument("--n-steps", type=int, default=None, help="PPO rollout length per env (smoke tests)")
     args = parser.parse_args(argv)
@@ -127,9 +170,17 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     start = time.time()
     overrides = {"n_steps": args.n_steps, "batch_size": args.n_steps * args.n_envs} if args.n_steps and args.algo == "ppo" else None
-    model, env, settings = build(args.algo, args.hand, args.seed, args.n_envs, args.vec, str(out), overrides=overrides,
-                                 proposals=args.proposals)
-    model.learn(total_timesteps=args.timesteps, progress_bar=False)
+    reward_weights = parse_reward_weights(args.reward_weights)
+    objects = args.objects[0] if len(args.objects) == 1 and "/" not in args.objects[0] else args.objects
+    # the held-out objects are all in the "primitives" set
+    overlap = list(HELD_OUT) if objects == "primitives" else sorted(set([objects] if isinstance(objects, str) else objects) & set(HELD_OUT))
+    if overlap:
+        parser.error(f"training objects {overlap} are the evaluation's held-out objects ({', '.join(HELD_OUT)})")
+    press = not args.no_press
+    model, env, settings = build(args.algo, args.hand, args.seed, args.n_envs, args.vec, str(out), objects=objects,
+                                 overrides=overrides, proposals=args.proposals, press=press, reward_weights=reward_weights)
+    callback = wall_clock_stop(args.max_wall_s) if args.max_wall_s else None
+    model.learn(total_timesteps=args.timesteps, progress_bar=False, callback=callback)
     wall = time.time() - start
     model.save(out / "model.zip")
     torch.save(model.policy.state_dict(), out / "policy.pt")
@@ -139,7 +190,8 @@ def main(argv=None) -> int:
         "command": "python -m planners.rl.train " + " ".join(sys.argv[1:] if argv is None else argv),
         "algo": args.algo, "hand": args.hand, "seed": args.seed, "timesteps": int(model.num_timesteps),
         "n_envs": args.n_envs, "vec_env": args.vec, "wall_time_s": round(wall, 1),
-        "algo_settings": settings, "env_id": "CoToGraspRefine-v0", "env_kwargs": make_env_kwargs(args.hand, proposals=args.proposals),
+        "algo_settings": settings, "env_id": "CoToGraspRefine-v0", "env_kwargs": make_env_kwargs(args.hand, objects, args.proposals, press, reward_weights),
+        "max_wall_s": args.max_wall_s,
         "held_out_objects": list(HELD_OUT),
         "observation_dim": int(model.observation_space.shape[0]), "action_dim": int(model.action_space.shape[0]),
         "policy_sha256": digest, "versions": {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
