@@ -65,6 +65,16 @@ def iter_cases(env, proposals, seeds, objects, topologies):
                 yield seed, obj, topology, obs, proposals.propose(obs, topology, np.random.default_rng(case_seed))
 
 
+def log_record(log, records: list[dict], keys: dict, info: dict, **extra) -> None:
+    """One scored grasp: ``keys`` (object, topology, seed, controller) + the score fields of
+    the inner env's ``info`` + ``extra``, appended to ``records`` and written as a JSONL line."""
+    record = {**keys, "is_success": bool(info["is_success"]), "topology_match": bool(info["topology_match"]),
+              "tversky": float(info["tversky"]), "topology_label": info["topology_label"], **extra}
+    records.append(record)
+    log.write(json.dumps(record) + "\n")
+    log.flush()
+
+
 def write_summary(out: Path, summary: dict, meta: dict, text: str) -> None:
     """``summary.json`` (meta + summary) and ``summary.md`` (text) in ``out``; prints the text."""
     (out / "summary.json").write_text(json.dumps({"meta": meta, **summary}, indent=2) + "\n")
@@ -160,14 +170,8 @@ def main(argv=None) -> int:
                 info = env.score(grasps[0])
                 energy = stats["final_energy"]
                 total = sum(optimiser.config.weights[t] * float(energy[t][0]) for t in energy)
-                record = {"object": obj, "topology": topology, "seed": seed, "controller": controller,
-                          "is_success": bool(info["is_success"]), "topology_match": bool(info["topology_match"]),
-                          "tversky": float(info["tversky"]), "topology_label": info["topology_label"],
-                          "final_energy_total": total,
-                          "mean_action": [float(v) for v in stats["actions"].mean(axis=(0, 1))]}
-                records.append(record)
-                log.write(json.dumps(record) + "\n")
-                log.flush()
+                log_record(log, records, {"object": obj, "topology": topology, "seed": seed, "controller": controller}, info,
+                           final_energy_total=total, mean_action=[float(v) for v in stats["actions"].mean(axis=(0, 1))])
     summary = summarise(records)
     meta = {"objects": args.objects, "seeds": args.seeds, "n_topologies": len(topologies), "policy": str(policy_path),
             "proposals": args.proposals,

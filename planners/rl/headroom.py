@@ -22,13 +22,12 @@ Writes ``records.jsonl`` (one line per scored grasp), ``summary.json`` and ``sum
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
-from planners.rl.evaluate import episode_seed, iter_cases, wilson, write_summary
+from planners.rl.evaluate import episode_seed, iter_cases, log_record, wilson, write_summary
 from planners.rl.train import HELD_OUT
 
 # ours: one axis at a time, at the ends of the action range that kept the optimiser stable
@@ -150,13 +149,8 @@ def main(argv=None) -> int:
                 q = np.clip(q, hand.joint_lower_rad, hand.joint_upper_rad)
                 grasps[f"jitter_{k}"] = Grasp(plain.rotation, plain.translation_m, q)
             for name, grasp in grasps.items():
-                info = env.score(grasp)
-                record = {"object": obj, "topology": topology, "seed": seed, "controller": name,
-                          "is_success": bool(info["is_success"]), "topology_match": bool(info["topology_match"]),
-                          "tversky": float(info["tversky"]), "topology_label": info["topology_label"]}
-                records.append(record)
-                log.write(json.dumps(record) + "\n")
-                log.flush()
+                log_record(log, records, {"object": obj, "topology": topology, "seed": seed, "controller": name},
+                           env.score(grasp))
     summary = summarise(records)
     meta = {"hand": hand.id, "objects": args.objects, "seeds": args.seeds, "n_topologies": len(topologies),
             "proposals": args.proposals, "jitter_rad": args.jitter_rad, "wall_time_s": round(time.time() - start, 1)}

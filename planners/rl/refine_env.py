@@ -80,7 +80,7 @@ from gymnasium.utils import EzPickle
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from planners.pipeline.optimiser import TERMS, JointOptimiser, OptimiserConfig
 from planners.rl.proposals import PROPOSAL_SOURCES, Proposal, TemplateProposals
-from planners.rl.stepper import SteppedOptimiser, press_mask
+from planners.rl.stepper import SteppedOptimiser, joints_moving_zones, press_mask
 
 ITERATIONS_PER_STEP = 5  # ours: 15 decisions per 75-iteration optimisation
 SHAPING = 0.1  # ours: the whole energy shaping is ~0.1-0.3, below one success (1.0)
@@ -114,9 +114,9 @@ def action_to_press_rad(action: np.ndarray) -> np.ndarray:
 
 def apply_action(stepper: SteppedOptimiser, action: np.ndarray, iterations: int, mask: np.ndarray | None) -> None:
     """One refinement step: ``iterations`` optimiser iterations at the action's weights and
-    step size, then the press shift on ``mask`` (rows, J) (skipped for 6-D actions)."""
+    step size, then the press shift on ``mask`` (rows, J); ``mask`` None (6-D actions): no shift."""
     stepper.run(iterations, *action_to_scales(action))
-    if mask is not None and np.asarray(action).reshape(stepper.n_rows, -1).shape[1] > N_ACTION:
+    if mask is not None:
         stepper.press(action_to_press_rad(action), mask)
 
 
@@ -229,6 +229,7 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
         self.max_steps = math.ceil(self.optimiser.config.iterations / self.iterations_per_step)
         self.press = bool(press)
         self.n_action = n_action(self.press)
+        self._drives = joints_moving_zones(self.optimiser) if self.press else None  # once: the kinematic tree
         self.action_space = spaces.Box(-1.0, 1.0, (self.n_action,), np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (Observer.size(self.hand, self.n_action),), np.float32)
         self._stepper: SteppedOptimiser | None = None
@@ -252,7 +253,7 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
         self._stepper = SteppedOptimiser(self.optimiser, p.rotation[None], p.translation[None], obs["points"],
                                          obs["normals"], [(p.target_points, p.target_zones)], clones=1)
         self._observer = Observer(self.hand, obs["topology_one_hot"], obs["extent"], obs["points"], self.n_action)
-        self._press_mask = press_mask(self.optimiser, [p.target_zones]) if self.press else None
+        self._press_mask = press_mask(self.optimiser, [p.target_zones], self._drives) if self.press else None
         self._log_e = _log_energies(self._stepper)
         self._prev_action = np.zeros((1, self.n_action))
         self._steps = 0

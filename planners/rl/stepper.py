@@ -53,10 +53,11 @@ def joints_moving_zones(optimiser: JointOptimiser, probe_rad: float = 0.05, tol_
     return out
 
 
-def press_mask(optimiser: JointOptimiser, zone_sets) -> NDArray[np.bool_]:
+def press_mask(optimiser: JointOptimiser, zone_sets, drives: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
     """(rows, J) bool: the closing joints (non-zero closing direction) that move a zone of each
-    row's zone set (e.g. the requested template's zones)."""
-    drives = joints_moving_zones(optimiser)
+    row's zone set (e.g. the requested template's zones). ``drives``: a precomputed
+    :func:`joints_moving_zones` (computed here if None)."""
+    drives = joints_moving_zones(optimiser) if drives is None else drives
     closing = optimiser.hand.closing_direction != 0
     return np.stack([drives[:, [int(z) for z in zs]].any(axis=1) & closing for zs in zone_sets])
 
