@@ -184,40 +184,15 @@ def _finite_or_none(value: float) -> float | None:
     return float(value) if value is not None and np.isfinite(value) else None
 
 
-def run_episode(episode: Episode) -> dict[str, Any]:
-    """Plan and score one episode; never raises (errors become the record's status)."""
-    protocol = _WORKER_CACHE.get("protocol", "paper")
-    record = _base_record(episode, protocol)
-    stage = "object_error"
-    try:
-        env = _env(episode)
-        options = {"object": episode.object}
-        if episode.topology is not None:
-            options["topology"] = episode.topology
-        obs, _ = env.reset(seed=episode.seed, options=options)
-        record["object_convexity"] = _finite_or_none(getattr(env.current_object, "convexity", 1.0))
-        stage = "planner_error"
-        planner = _planner(episode)
-        start = time.perf_counter()
-        grasps = planner.plan(obs, n=1, seed=episode.seed)
-        record["planner_time_s"] = time.perf_counter() - start
-        if not grasps:
-            raise RuntimeError(f"planner {episode.planner} returned no grasp")
-        grasp = grasps[0]
-        record["grasp"] = {
-            "rotation": grasp.rotation.tolist(),
-            "translation_m": grasp.translation_m.tolist(),
-            "joint_angles_rad": grasp.joint_angles_rad.tolist(),
-        }
-        stage = "sim_error"
-        start = time.perf_counter()
-        _, _, _, _, info = env.unwrapped.step_grasp(grasp)
-        record["sim_time_s"] = time.perf_counter() - start
-    except Exception as error:  # recorded, the run goes on
-        record["status"] = stage
-        record["error"] = f"{type(error).__name__}: {error}"
-        record["traceback"] = traceback.format_exc(limit=4)
-        return record
+def _grasp_record(grasp) -> dict[str, Any]:
+    return {
+        "rotation": grasp.rotation.tolist(),
+        "translation_m": grasp.translation_m.tolist(),
+        "joint_angles_rad": grasp.joint_angles_rad.tolist(),
+    }
+
+
+def _scored_record(record: dict[str, Any], episode: Episode, info: dict[str, Any]) -> dict[str, Any]:
     requested = episode.topology
     record.update(
         is_success=bool(info["is_success"]),
@@ -235,6 +210,106 @@ def run_episode(episode: Episode) -> dict[str, Any]:
         penetration_m=_finite_or_none(info["penetration_m"]),
     )
     return record
+
+
+def _failed(records: list[dict[str, Any]], stage: str, error: Exception) -> list[dict[str, Any]]:
+    for record in records:
+        if record["status"] == "ok":
+            record["status"] = stage
+            record["error"] = f"{type(error).__name__}: {error}"
+            record["traceback"] = traceback.format_exc(limit=4)
+    return records
+
+
+def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]:
+    """Plan and score one unit: every episode of one (planner, hand, object).
+
+    The planner answers all of the unit's requests in one ``plan_unit`` call and the grasps
+    are scored in one batch, so the grasps depend on the whole unit: a unit is always planned
+    complete (the same requests in the same order, whatever is already on file), and only its
+    episodes not in ``done`` are scored and returned. Never raises: errors become each
+    record's status. ``planner_time_s`` / ``sim_time_s`` are the unit's seconds divided by its
+    number of planned / scored episodes.
+
+    Args:
+        unit: (the unit's episodes in plan order, keys already on file).
+    """
+    from planners.base import PlanRequest
+
+    episodes, done = unit
+    protocol = _WORKER_CACHE.get("protocol", "paper")
+    records = [_base_record(e, protocol) for e in episodes]
+    stage = "object_error"
+    try:
+        env = _env(episodes[0])
+        requests, topologies = [], []
+        for episode, record in zip(episodes, records):
+            options = {"object": episode.object}
+            if episode.topology is not None:
+                options["topology"] = episode.topology
+            obs, reset_info = env.reset(seed=episode.seed, options=options)
+            requests.append(PlanRequest(obs, episode.seed, 1))
+            topologies.append(reset_info["requested_topology"])
+            record["object_convexity"] = _finite_or_none(getattr(env.current_object, "convexity", 1.0))
+        stage = "planner_error"
+        planner = _planner(episodes[0])
+        start = time.perf_counter()
+        answers = planner.plan_unit(requests)
+        planner_s = (time.perf_counter() - start) / len(episodes)
+        if len(answers) != len(requests):
+            raise RuntimeError(f"planner {episodes[0].planner} answered {len(answers)} of {len(requests)} requests")
+    except Exception as error:  # recorded, the run goes on
+        return [r for r, e in zip(_failed(records, stage, error), episodes) if e.key not in done]
+    todo, grasps = [], []
+    for i, (episode, record, answer) in enumerate(zip(episodes, records, answers)):
+        record["planner_time_s"] = planner_s
+        record["planner_batch_size"] = len(episodes)
+        if episode.key in done:
+            continue
+        if not answer:
+            record["status"] = "planner_error"
+            record["error"] = f"RuntimeError: planner {episode.planner} returned no grasp"
+            continue
+        record["grasp"] = _grasp_record(answer[0])
+        todo.append(i)
+        grasps.append(answer[0])
+    try:
+        start = time.perf_counter()
+        infos = env.unwrapped.score_grasps(grasps, [topologies[i] for i in todo]) if grasps else []
+        sim_s = (time.perf_counter() - start) / max(1, len(grasps))
+    except Exception as error:  # recorded, the run goes on
+        _failed([records[i] for i in todo], "sim_error", error)
+    else:
+        for i, info in zip(todo, infos):
+            records[i]["sim_time_s"] = sim_s
+            _scored_record(records[i], episodes[i], info)
+    return [r for r, e in zip(records, episodes) if e.key not in done]
+
+
+def run_episode(episode: Episode) -> dict[str, Any]:
+    """Plan and score one episode as a unit of one (see :func:`run_unit`)."""
+    return run_unit(([episode], frozenset()))[0]
+
+
+def plan_units(episodes: list[Episode], done: set[str]) -> list[tuple[list[Episode], frozenset[str]]]:
+    """The units (planner, hand, object) that still have an episode to run, each complete.
+
+    Args:
+        episodes: every episode of the run, in plan order.
+        done: keys of the episodes already on file.
+
+    Returns:
+        Per unit with missing episodes: (all its episodes in plan order, its keys on file).
+    """
+    units: dict[tuple[str, str, str], list[Episode]] = {}
+    for episode in episodes:
+        units.setdefault((episode.planner, episode.hand, episode.object), []).append(episode)
+    out = []
+    for members in units.values():
+        on_file = frozenset(e.key for e in members if e.key in done)
+        if len(on_file) < len(members):
+            out.append((members, on_file))
+    return out
 
 
 # ------------------------------------------------------------------------- parent side
@@ -294,27 +369,31 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
 
 
 def execute(
-    episodes: list[Episode], workers: int, backend: str, protocol: str, objects_spec: str | None = None
-) -> Iterator[dict[str, Any]]:
-    """Records of ``episodes`` as they finish (any order)."""
+    units: list[tuple[list[Episode], frozenset[str]]],
+    workers: int,
+    backend: str,
+    protocol: str,
+    objects_spec: str | None = None,
+) -> Iterator[list[dict[str, Any]]]:
+    """Records of each unit (:func:`plan_units`) as the units finish (any order)."""
     if backend == "ray":
-        yield from _execute_ray(episodes, workers, protocol, objects_spec)
+        yield from _execute_ray(units, workers, protocol, objects_spec)
         return
     if workers <= 1:
         _worker_setup(protocol, objects_spec)
-        for episode in episodes:
-            yield run_episode(episode)
+        for unit in units:
+            yield run_unit(unit)
         return
     import multiprocessing
 
     context = multiprocessing.get_context("spawn")  # no forked MuJoCo/torch state
     with context.Pool(workers, initializer=_worker_setup, initargs=(protocol, objects_spec)) as pool:
-        yield from pool.imap_unordered(run_episode, episodes, chunksize=1)
+        yield from pool.imap_unordered(run_unit, units, chunksize=1)
 
 
 def _execute_ray(
-    episodes: list[Episode], workers: int, protocol: str, objects_spec: str | None
-) -> Iterator[dict[str, Any]]:
+    units: list[tuple[list[Episode], frozenset[str]]], workers: int, protocol: str, objects_spec: str | None
+) -> Iterator[list[dict[str, Any]]]:
     try:
         import ray
     except ImportError as error:
@@ -324,14 +403,14 @@ def _execute_ray(
         ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
 
     @ray.remote(num_cpus=1)
-    def remote_episode(episode: Episode) -> dict[str, Any]:
+    def remote_unit(unit) -> list[dict[str, Any]]:
         sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
         if _WORKER_CACHE.get("protocol") != protocol:
             _worker_setup(protocol, objects_spec)
-        return run_episode(episode)
+        return run_unit(unit)
 
     try:
-        pending = [remote_episode.remote(e) for e in episodes]
+        pending = [remote_unit.remote(u) for u in units]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             yield ray.get(done[0])
@@ -436,15 +515,14 @@ def main(argv: Iterable[str] | None = None) -> int:
         print(f"object {skipped['id']} skipped ({skipped['file']}): {skipped['reason']}")
     for pair in args.skipped_planner_hands:
         print(f"planner|hand {pair} skipped: the planner does not support this hand as installed")
-    try:
-        from tqdm import tqdm
-    except ImportError:  # pragma: no cover - tqdm is a dependency
-        def tqdm(iterable, **_):
-            return iterable
-    with open(episodes_path, "a") as sink:
-        for record in tqdm(execute(todo, args.workers, args.backend, args.protocol, args.objects), total=len(todo), unit="grasp"):
-            sink.write(json.dumps(record, sort_keys=True) + "\n")
+    from tqdm import tqdm
+    units = plan_units(episodes, done)
+    with open(episodes_path, "a") as sink, tqdm(total=len(todo), unit="grasp") as bar:
+        for unit_records in execute(units, args.workers, args.backend, args.protocol, args.objects):
+            for record in unit_records:
+                sink.write(json.dumps(record, sort_keys=True) + "\n")
             sink.flush()
+            bar.update(len(unit_records))
     records = read_records(episodes_path)
     failed = [r for r in records if r.get("status") != "ok"]
     if failed:

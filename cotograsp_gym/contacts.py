@@ -130,6 +130,74 @@ def geometric_zones(
     return frozenset(int(z) for z in np.unique(touching) if z > 0)
 
 
+def geometric_zones_batch(
+    scene: GraspScene,
+    xpos: NDArray[np.float64],
+    xmat: NDArray[np.float64],
+    obj: ObjectSpec,
+    handprint: Handprint,
+    config: ContactConfig = ContactConfig(),
+) -> list[frozenset[int]]:
+    """:func:`geometric_zones` of S states at once, from their body poses.
+
+    One pass per hand body over all states (bodies whose bounding sphere is out of reach of
+    the object's box are skipped per state, as in :func:`geometric_zones`), then a single
+    signed-distance query for every candidate point of every state.
+
+    Args:
+        scene: the compiled scene the poses come from.
+        xpos: (S, nbody, 3) world body positions (``MjData.xpos`` per state).
+        xmat: (S, nbody, 3, 3) world body orientations.
+        obj: the object (its SDF answers the distance query).
+        handprint: dense handprint (points and normals in body frames, zones).
+        config: contact rule.
+
+    Returns:
+        S zone sets, in order.
+    """
+    n_states = len(xpos)
+    reach = obj.half_extent_m + config.contact_distance_m * (
+        np.exp(2.0 * config.aligned_gamma) if config.mode == "aligned" else 1.0
+    )
+    object_rotation = xmat[:, scene.object_body]  # (S, 3, 3)
+    object_position = xpos[:, scene.object_body]  # (S, 3)
+    object_rotation_t = np.swapaxes(object_rotation, 1, 2)
+    points_list, normals_list, zones_list, state_list = [], [], [], []
+    for body, rows, centre, radius in _body_groups(handprint):
+        model_body = scene.hand_bodies[body]
+        to_object = object_rotation_t @ xmat[:, model_body]  # (S, 3, 3) body -> object frame
+        offset = np.einsum("sij,sj->si", object_rotation_t, xpos[:, model_body] - object_position)
+        centre_object = np.einsum("sij,j->si", to_object, centre) + offset
+        states = np.flatnonzero(np.all(np.abs(centre_object) <= reach + radius, axis=1))
+        if len(states) == 0:
+            continue
+        body_points = handprint.points_body_m[rows]
+        points = body_points[None] @ np.swapaxes(to_object[states], 1, 2) + offset[states, None, :]
+        near = np.all(np.abs(points) <= reach, axis=2)  # (n_states, n_rows)
+        which_state, which_row = np.nonzero(near)
+        if len(which_state) == 0:
+            continue
+        points_list.append(points[which_state, which_row])
+        if config.mode == "aligned":
+            rotated = np.einsum("sij,sj->si", to_object[states[which_state]], handprint.normals_body[rows][which_row])
+            normals_list.append(rotated)
+        zones_list.append(handprint.zone[rows][which_row])
+        state_list.append(states[which_state])
+    touched = np.zeros((n_states, int(handprint.zone.max()) + 1), dtype=bool)
+    if points_list:
+        points, zones, state_of = map(np.concatenate, (points_list, zones_list, state_list))
+        distance = obj.signed_distance_m(points)
+        if config.mode == "aligned":
+            normals = np.concatenate(normals_list)
+            object_normals = obj.surface_normals_at(points)
+            cosine = -np.sum(normals * object_normals, axis=1)
+            distance = np.exp(config.aligned_gamma * (1.0 - cosine)) * np.abs(distance)
+        hit = distance <= config.contact_distance_m
+        touched[state_of[hit], zones[hit]] = True
+    touched[:, 0] = False  # zone 0: points outside every zone
+    return [frozenset(int(z) for z in np.flatnonzero(row)) for row in touched]
+
+
 def mujoco_contact_zones(
     scene: GraspScene, data: mujoco.MjData, handprint: Handprint
 ) -> frozenset[int]:

@@ -23,6 +23,7 @@ Protocols are named presets (:data:`PROTOCOLS`), versioned with the env.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -165,7 +166,10 @@ class ShakeResult:
         max_contact_force_n: largest hand-object contact force at the end of any direction.
         settled_state: full-physics state after the squeeze (None if not simulated).
         final_states: (6, nstate) full-physics state at the end of each direction.
-        timings_s: seconds spent per stage ("check", "close", "shake", "post").
+        timings_s: seconds spent per stage ("check", "close", "shake", "post"); for a batch,
+            the batch's time divided by its size.
+        planned_state: full-physics state at the planned grasp (joints clipped to limits).
+        mocap_pose: (7,) the palm target (position, quaternion) of the grasp.
     """
 
     success: bool
@@ -177,12 +181,26 @@ class ShakeResult:
     settled_state: NDArray[np.float64] | None = None
     final_states: NDArray[np.float64] | None = None
     timings_s: dict[str, float] = field(default_factory=dict)
+    planned_state: NDArray[np.float64] | None = None
+    mocap_pose: NDArray[np.float64] | None = None
 
 
 def _quat_angle_rad(q0: NDArray[np.float64], q1: NDArray[np.float64]) -> NDArray[np.float64]:
     """Rotation angle between unit quaternions (..., 4)."""
     dot = np.abs(np.sum(q0 * q1, axis=-1))
     return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+
+
+_ROLLOUT_POOLS: dict[int, rollout.Rollout] = {}
+
+
+def _rollout_pool(n_threads: int) -> rollout.Rollout:
+    """This process's rollout runner for ``n_threads`` threads (one pool, made on first use;
+    ``mujoco.rollout.rollout`` would start and stop a pool on every call)."""
+    nthread = n_threads if n_threads > 1 else 0  # 0: run on the calling thread
+    if nthread not in _ROLLOUT_POOLS:
+        _ROLLOUT_POOLS[nthread] = rollout.Rollout(nthread=nthread)
+    return _ROLLOUT_POOLS[nthread]
 
 
 def rotation_to_quat(rotation: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -199,7 +217,8 @@ class ShakeTest:
         obj: the object (:class:`cotograsp_gym.objects.ObjectSpec`).
         protocol: preset name or :class:`ShakeProtocol`.
         squeeze: the squeeze rule (the same for every planner).
-        n_threads: threads of the batched shake rollout.
+        n_threads: threads of the batched close and shake rollouts (a batch of K grasps is
+            K close trajectories, then 6 K shake trajectories, spread over these threads).
     """
 
     STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -225,6 +244,8 @@ class ShakeTest:
         self._mocap_pose = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
         self._object_pos = slice(1 + self.scene.object_qpos, 4 + self.scene.object_qpos)
         self._object_quat = slice(4 + self.scene.object_qpos, 8 + self.scene.object_qpos)
+        self._n_close_control = mujoco.mj_stateSize(model, self.CONTROL_SPEC_CLOSE)
+        self._n_shake_control = mujoco.mj_stateSize(model, self.CONTROL_SPEC_SHAKE)
         self._object_vel = slice(
             1 + model.nq + self.scene.object_dof, 4 + model.nq + self.scene.object_dof
         )
@@ -255,85 +276,191 @@ class ShakeTest:
         mujoco.mj_setState(self.model, data, state, self.STATE_SPEC)
         data.mocap_pos[0], data.mocap_quat[0] = self._mocap_pose
 
-    def _bad_qacc_warnings(self) -> int:
-        index = int(mujoco.mjtWarning.mjWARN_BADQACC)
-        return sum(d.warning[index].number for d in [self.data, *self.thread_data])
+    def _reset_happened(self, states: NDArray[np.float64], start_time_s: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """(B,) whether MuJoCo reset a trajectory (bad qpos / qvel / qacc) during a rollout.
+
+        ``mj_checkPos`` / ``mj_checkVel`` / ``mj_checkAcc`` reset the data, so simulated time
+        falls back; a trajectory whose final time is not its start plus ``nstep`` steps was
+        reset. Read per trajectory, so a batch's verdicts do not depend on its other grasps.
+
+        Args:
+            states: (B, nstep, nstate) rollout states (time is the first element).
+            start_time_s: (B,) time of each initial state.
+        """
+        dt = self.model.opt.timestep
+        expected = start_time_s + states.shape[1] * dt
+        return np.abs(states[:, -1, 0] - expected) > 0.5 * dt
+
+    def _planned_check(self, grasps: Sequence[Grasp]) -> tuple[NDArray[np.float64], NDArray[np.float64], list]:
+        """Penetration at each planned grasp and its state.
+
+        Returns:
+            penetration_m (K,), planned_states (K, nstate), and per grasp the
+            (pregrasp, planned, squeeze) joint targets (each (n_joints,)).
+        """
+        data, s = self.data, self.scene
+        penetration = np.zeros(len(grasps))
+        planned_states = np.empty((len(grasps), self.nstate))
+        targets = []
+        for k, grasp in enumerate(grasps):
+            pregrasp, planned, squeeze = self.squeeze.targets(self.hand, grasp.joint_angles_rad)
+            targets.append((pregrasp, planned, squeeze))
+            self.set_grasp_state(data, grasp, planned)
+            mujoco.mj_forward(self.model, data)
+            penetration[k] = hand_object_penetration_m(s, data)
+            mujoco.mj_getState(self.model, data, planned_states[k], self.STATE_SPEC)
+        return penetration, planned_states, targets
 
     def run(self, grasp: Grasp) -> ShakeResult:
-        """Score one grasp (see the module docstring)."""
+        """Score one grasp (see the module docstring); ``run_batch([grasp])[0]``."""
+        return self.run_batch([grasp])[0]
+
+    def run_batch(self, grasps: Sequence[Grasp]) -> list[ShakeResult]:
+        """Score a batch of grasps of this object (see the module docstring).
+
+        The K grasps go through one ``mujoco.rollout`` call per stage: the close + squeeze
+        of every grasp that passed the penetration check, then its six directions (6 x K
+        trajectories), on the threads given at construction. Each trajectory starts from its
+        own state with a zero warm start, so a grasp's result does not depend on the other
+        grasps of its batch (tested bit for bit).
+
+        Args:
+            grasps: K grasps (palm pose in the object frame + joints).
+
+        Returns:
+            K results, in order. ``timings_s`` of each result holds, for each stage the
+            grasp went through, the batch's seconds in that stage divided by the number of
+            grasps that went through it.
+        """
         import time
 
+        grasps = list(grasps)
+        if not grasps:
+            return []
         protocol, s, data = self.protocol, self.scene, self.data
-        timings: dict[str, float] = {}
+        n = len(grasps)
+        timings = dict.fromkeys(("check", "close", "shake", "post"), 0.0)
         start = time.perf_counter()
-        pregrasp, planned, squeeze = self.squeeze.targets(self.hand, grasp.joint_angles_rad)
-        self.set_grasp_state(data, grasp, planned)
-        mujoco.mj_forward(self.model, data)
-        penetration = hand_object_penetration_m(s, data)
+        penetration, planned_states, targets = self._planned_check(grasps)
+        results: list[ShakeResult | None] = [None] * n
+        for k in range(n):
+            if penetration[k] > protocol.max_initial_penetration_m:
+                results[k] = ShakeResult(False, "penetration", float(penetration[k]))
         timings["check"] = time.perf_counter() - start
-        if penetration > protocol.max_initial_penetration_m:
-            return ShakeResult(False, "penetration", penetration, timings_s=timings)
 
+        # -------------------------------------------------------------- close + squeeze
         start = time.perf_counter()
-        warnings_before = self._bad_qacc_warnings()
-        self.set_grasp_state(data, grasp, pregrasp)
-        mujoco.mj_forward(self.model, data)
-        initial_state = np.empty(self.nstate)
-        mujoco.mj_getState(self.model, data, initial_state, self.STATE_SPEC)
+        active = [k for k in range(n) if results[k] is None]
         n_close, n_squeeze = protocol.steps(protocol.close_s), protocol.steps(protocol.squeeze_s)
         ramp_close = np.arange(1, n_close + 1)[:, None] / n_close
         ramp_squeeze = np.arange(1, n_squeeze + 1)[:, None] / n_squeeze
-        targets = np.concatenate(
-            [
-                pregrasp + ramp_close * (planned - pregrasp),
-                planned + ramp_squeeze * (squeeze - planned),
-            ]
-        )
-        # rollout resets every state element it is not given, and FULLPHYSICS has no mocap
-        # pose: the palm target rides along in every control row.
-        mocap = np.concatenate(self._mocap_pose)
-        close_controls = np.concatenate([self._ctrl(targets), np.tile(mocap, (len(targets), 1))], axis=1)
-        close_states, _ = rollout.rollout(
-            self.model,
-            self.thread_data[0],
-            initial_state[None],
-            close_controls[None],
-            control_spec=self.CONTROL_SPEC_CLOSE,
-        )
-        settled = close_states[0, -1].copy()
+        initial_states = np.empty((len(active), self.nstate))
+        close_controls = np.empty((len(active), n_close + n_squeeze, self._n_close_control))
+        mocaps = np.empty((len(active), 7))
+        for row, k in enumerate(active):
+            pregrasp, planned, squeeze = targets[k]
+            self.set_grasp_state(data, grasps[k], pregrasp)
+            mujoco.mj_getState(self.model, data, initial_states[row], self.STATE_SPEC)
+            mocaps[row] = np.concatenate(self._mocap_pose)
+            joint_targets = np.concatenate(
+                [pregrasp + ramp_close * (planned - pregrasp), planned + ramp_squeeze * (squeeze - planned)]
+            )
+            # rollout resets every state element it is not given, and FULLPHYSICS has no
+            # mocap pose: the palm target rides along in every control row.
+            close_controls[row, :, : self.model.nu] = self._ctrl(joint_targets)
+            close_controls[row, :, self.model.nu :] = mocaps[row]
+        settled_all = np.empty((0, self.nstate))
+        if active:
+            close_states, _ = _rollout_pool(len(self.thread_data)).rollout(
+                self.model,
+                self.thread_data,
+                initial_states,
+                close_controls,
+                control_spec=self.CONTROL_SPEC_CLOSE,
+                initial_warmstart=np.zeros((len(active), self.model.nv)),
+            )
+            settled_all = close_states[:, -1].copy()
+            close_reset = self._reset_happened(close_states, initial_states[:, 0])
+            del close_states
         timings["close"] = time.perf_counter() - start
-        if not np.all(np.isfinite(settled)) or self._bad_qacc_warnings() > warnings_before:
-            return ShakeResult(False, "unstable_simulation", penetration, settled_state=None, timings_s=timings)
+        shaken = []
+        for row, k in enumerate(active):
+            if not np.all(np.isfinite(settled_all[row])) or close_reset[row]:
+                results[k] = ShakeResult(False, "unstable_simulation", float(penetration[k]))
+            else:
+                shaken.append((row, k))
 
+        # -------------------------------------------------------------- shake
         start = time.perf_counter()
         n_hold = protocol.steps(protocol.hold_s)
-        xfrc = np.zeros((len(DIRECTIONS), self.model.nbody, 6))
-        xfrc[:, s.object_body, :3] = protocol.force_n * DIRECTIONS
         n_dir = len(DIRECTIONS)
-        controls = np.concatenate(
-            [
-                np.repeat(self._ctrl(squeeze)[None], n_dir, axis=0),
-                xfrc.reshape(n_dir, -1),
-                np.tile(mocap, (n_dir, 1)),
-            ],
-            axis=1,
-        )[:, None, :]
-        states, _ = rollout.rollout(
-            self.model,
-            self.thread_data,
-            np.repeat(settled[None], n_dir, axis=0),
-            controls,
-            control_spec=self.CONTROL_SPEC_SHAKE,
-            nstep=n_hold,
-        )
+        xfrc = np.zeros((n_dir, self.model.nbody, 6))
+        xfrc[:, s.object_body, :3] = protocol.force_n * DIRECTIONS
+        xfrc = xfrc.reshape(n_dir, -1)
+        shake_initial = np.empty((len(shaken) * n_dir, self.nstate))
+        shake_controls = np.empty((len(shaken) * n_dir, 1, self._n_shake_control))
+        nu, nx = self.model.nu, xfrc.shape[1]
+        for i, (row, k) in enumerate(shaken):
+            rows = slice(i * n_dir, (i + 1) * n_dir)
+            shake_initial[rows] = settled_all[row]
+            shake_controls[rows, 0, :nu] = self._ctrl(targets[k][2])
+            shake_controls[rows, 0, nu : nu + nx] = xfrc
+            shake_controls[rows, 0, nu + nx :] = mocaps[row]
+        if shaken:
+            states, _ = _rollout_pool(len(self.thread_data)).rollout(
+                self.model,
+                self.thread_data,
+                shake_initial,
+                shake_controls,
+                control_spec=self.CONTROL_SPEC_SHAKE,
+                nstep=n_hold,
+                initial_warmstart=np.zeros((len(shake_initial), self.model.nv)),
+            )
+            shake_reset = self._reset_happened(states, shake_initial[:, 0])
         timings["shake"] = time.perf_counter() - start
 
         start = time.perf_counter()
+        for i, (row, k) in enumerate(shaken):
+            rows = slice(i * n_dir, (i + 1) * n_dir)
+            results[k] = self._judge(
+                states[rows], shake_reset[rows], initial_states[row], settled_all[row], mocaps[row],
+                self._ctrl(targets[k][2]), float(penetration[k]),
+            )
+        timings["post"] = time.perf_counter() - start
+        # Each stage's batch time is shared by the grasps that went through it.
+        counts = {"check": n, "close": len(active), "shake": len(shaken), "post": len(shaken)}
+        shaken_set = {k for _, k in shaken}
+        active_set = set(active)
+        for k, result in enumerate(results):
+            result.planned_state = planned_states[k]
+            result.mocap_pose = np.concatenate(
+                [grasps[k].translation_m, rotation_to_quat(grasps[k].rotation)]
+            )
+            stages = ["check"] + (["close"] if k in active_set else []) + (["shake", "post"] if k in shaken_set else [])
+            result.timings_s = {stage: timings[stage] / counts[stage] for stage in stages}
+        return results
+
+    def _judge(
+        self,
+        states: NDArray[np.float64],
+        reset: NDArray[np.bool_],
+        initial_state: NDArray[np.float64],
+        settled: NDArray[np.float64],
+        mocap: NDArray[np.float64],
+        held_ctrl: NDArray[np.float64],
+        penetration: float,
+    ) -> ShakeResult:
+        """The verdict of one grasp from its six shake trajectories (6, n_hold, nstate).
+
+        Contact forces at the end of each direction are read with the controls held during
+        the shake (``held_ctrl``, the squeeze targets): actuator forces, and so the contact
+        forces that balance them, depend on the controls, which a state does not hold.
+        """
+        protocol, s, data = self.protocol, self.scene, self.data
         finite = np.all(np.isfinite(states))
         speed = np.linalg.norm(states[:, :, self._object_vel], axis=-1) if finite else None
-        if not finite or self._bad_qacc_warnings() > warnings_before or speed.max() > MAX_OBJECT_SPEED_M_S:
-            timings["post"] = time.perf_counter() - start
-            return ShakeResult(False, "unstable_simulation", penetration, settled_state=settled, timings_s=timings)
+        if not finite or reset.any() or speed.max() > MAX_OBJECT_SPEED_M_S:
+            return ShakeResult(False, "unstable_simulation", penetration, settled_state=settled)
         reference = initial_state if protocol.displacement_from_initial else settled
         origin_pos, origin_quat = reference[self._object_pos], reference[self._object_quat]
         positions, quats = states[:, :, self._object_pos], states[:, :, self._object_quat]
@@ -347,8 +474,7 @@ class ShakeTest:
         largest_force = 0.0
         if protocol.max_contact_force_n is not None:
             for final in final_states:
-                self.load_state(data, final)
-                mujoco.mj_forward(self.model, data)
+                data = self.contact_data(final, mocap, held_ctrl)
                 largest_force = max(largest_force, max_hand_object_force_n(s, data))
         reason = None
         if np.any(displacement > protocol.max_displacement_m):
@@ -357,7 +483,6 @@ class ShakeTest:
             reason = "rotation"
         elif protocol.max_contact_force_n is not None and largest_force > protocol.max_contact_force_n:
             reason = "contact_force"
-        timings["post"] = time.perf_counter() - start
         return ShakeResult(
             success=reason is None,
             failure_reason=reason,
@@ -367,8 +492,55 @@ class ShakeTest:
             max_contact_force_n=largest_force if protocol.max_contact_force_n is not None else float("nan"),
             settled_state=settled,
             final_states=final_states,
-            timings_s=timings,
         )
+
+    def body_poses(
+        self, states: NDArray[np.float64], mocap_pose: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """World poses of every body at full-physics states of one grasp.
+
+        Args:
+            states: (S, nstate) states.
+            mocap_pose: (7,) the grasp's palm target (position, quaternion).
+
+        Returns:
+            xpos (S, nbody, 3) and xmat (S, nbody, 3, 3).
+        """
+        data = self.data
+        xpos = np.empty((len(states), self.model.nbody, 3))
+        xmat = np.empty((len(states), self.model.nbody, 3, 3))
+        for i, state in enumerate(states):
+            mujoco.mj_setState(self.model, data, state, self.STATE_SPEC)
+            data.mocap_pos[0], data.mocap_quat[0] = mocap_pose[:3], mocap_pose[3:]
+            mujoco.mj_kinematics(self.model, data)
+            xpos[i] = data.xpos
+            xmat[i] = data.xmat.reshape(-1, 3, 3)
+        return xpos, xmat
+
+    def contact_data(
+        self,
+        state: NDArray[np.float64],
+        mocap_pose: NDArray[np.float64],
+        ctrl: NDArray[np.float64] | None = None,
+    ) -> mujoco.MjData:
+        """This test's scratch MjData at ``state`` after ``mj_forward`` (contacts current).
+
+        Args:
+            state: (nstate,) full-physics state.
+            mocap_pose: (7,) palm target (position, quaternion).
+            ctrl: (nu,) actuator controls (default zeros); they set the actuator forces and
+                so the contact forces, not the contacts themselves.
+
+        The returned data is overwritten by the next call into this test. The solver's
+        warm start is zeroed first, so forces do not depend on earlier calls.
+        """
+        data = self.data
+        mujoco.mj_setState(self.model, data, state, self.STATE_SPEC)
+        data.mocap_pos[0], data.mocap_quat[0] = mocap_pose[:3], mocap_pose[3:]
+        data.ctrl[:] = 0.0 if ctrl is None else ctrl
+        data.qacc_warmstart[:] = 0.0
+        mujoco.mj_forward(self.model, data)
+        return data
 
     def object_pose_rotation(self, state: NDArray[np.float64]) -> NDArray[np.float64]:
         """Object orientation (3, 3) in a full-physics state."""

@@ -9,7 +9,8 @@ policy and any SB3 model a planner.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,40 @@ from numpy.typing import NDArray
 
 from cotograsp_gym.grasp import Grasp, GraspCodec
 from cotograsp_gym.hands import HandSpec, load_hand
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """One request of a unit: grasps for one observation.
+
+    Attributes:
+        obs: a ``CoToGrasp-v0`` observation (all requests of a unit are of one object).
+        seed: the request's seed (the harness's episode seed).
+        n: number of grasps wanted.
+    """
+
+    obs: Mapping[str, Any]
+    seed: int
+    n: int = 1
+
+
+def unit_seed(requests: Sequence[PlanRequest]) -> int:
+    """One seed for a whole unit, from its requests' seeds in order: a unit planned again with
+    the same requests (e.g. on resume) draws the same numbers."""
+    entropy = [int(r.seed) % 2**63 for r in requests] or [0]
+    return int(np.random.SeedSequence(entropy).generate_state(1, dtype=np.uint64)[0] % 2**63)
+
+
+def deal(grasps: Sequence[Grasp], wanted: Sequence[int], seed: int) -> list[list[Grasp]]:
+    """Hand a pool of interchangeable grasps (an unconditioned planner's unit) out to the
+    requests: ``wanted[i]`` each, in an order drawn from ``seed`` so that a grasp's rank in
+    the pool does not follow its request's position (attempt index)."""
+    order = np.random.default_rng([int(seed), 1]).permutation(len(grasps))
+    out, cursor = [], 0
+    for n in wanted:
+        out.append([grasps[i] for i in order[cursor : cursor + int(n)]])
+        cursor += int(n)
+    return out
 
 
 class Planner(ABC):
@@ -52,6 +87,24 @@ class Planner(ABC):
             A list of at most ``n`` grasps (palm pose in the object frame + joints); fewer if
             the planner found fewer.
         """
+
+    def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
+        """Answer every request of one unit (one hand, one object) at once.
+
+        The benchmark harness calls this with all (topology, attempt) requests of a
+        (planner, hand, object) unit. The default plans each request with :meth:`plan`, so
+        a planner that only implements ``plan`` keeps working; batched planners override it
+        (one network pass / one optimisation for the unit). An override must be a
+        deterministic function of the requests (their observations, seeds and order), so that
+        a unit re-planned on resume gives the same grasps.
+
+        Args:
+            requests: the unit's requests, all of one object.
+
+        Returns:
+            Per request, in order, a list of at most ``request.n`` grasps.
+        """
+        return [self.plan(r.obs, n=r.n, seed=r.seed) for r in requests]
 
     def requested_topology(self, obs: Mapping[str, Any]) -> str:
         """The topology id the observation asks for (per-hand index -> id)."""

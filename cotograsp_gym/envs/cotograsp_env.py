@@ -13,17 +13,13 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
-from cotograsp_gym.contacts import (
-    ContactConfig,
-    geometric_zones,
-    held_zones,
-    mujoco_contact_zones,
-)
+from cotograsp_gym.contacts import ContactConfig
 from cotograsp_gym.errors import UnknownTopologyError
 from cotograsp_gym.grasp import Grasp, GraspCodec
 from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
 from cotograsp_gym.objects import ObjectSpec, UnknownObjectError, resolve_objects
+from cotograsp_gym.scoring import GraspScore, GraspScorer
 from cotograsp_gym.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
 from cotograsp_gym.squeeze import SqueezeRule
 from cotograsp_gym.taxonomy import get_topology
@@ -183,7 +179,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
                 "extent": spaces.Box(0.0, POINT_BOUND_M, (3,), np.float32),
             }
         )
-        self._shake_tests: dict[str, ShakeTest] = {}
+        self._scorers: dict[str, GraspScorer] = {}
         self._object: ObjectSpec | None = None
         self._topology: str | None = None
         self._observation: dict[str, Any] | None = None
@@ -209,14 +205,6 @@ class CoToGraspEnv(gym.Env, EzPickle):
         if not resolved:
             raise ValueError("topologies is empty")
         return tuple(resolved)
-
-    def shake_test(self, obj: ObjectSpec) -> ShakeTest:
-        """The (cached) shake test of one object."""
-        if obj.id not in self._shake_tests:
-            self._shake_tests[obj.id] = ShakeTest(
-                self.hand, obj, self.protocol, self.squeeze_rule, n_threads=self.n_threads
-            )
-        return self._shake_tests[obj.id]
 
     @property
     def codec(self) -> GraspCodec:
@@ -311,11 +299,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
     def step_grasp(self, grasp: Grasp):
         """Score an exact :class:`Grasp` (palm pose in the object frame + joints) as a step."""
         self._check_can_step()
-        if grasp.joint_angles_rad.shape != (self.hand.n_joints,):
-            raise ValueError(
-                f"grasp joint vector must have shape ({self.hand.n_joints},) for hand "
-                f"{self.hand.id}; got {grasp.joint_angles_rad.shape}"
-            )
+        self._check_grasp(grasp)
         return self._finish(grasp, None)
 
     def _finish(self, grasp: Grasp | None, invalid_reason: str | None):
@@ -329,42 +313,95 @@ class CoToGraspEnv(gym.Env, EzPickle):
 
     # ------------------------------------------------------------------ scoring
 
-    def score(self, grasp: Grasp | None, invalid_reason: str | None = None) -> dict[str, Any]:
-        """Shake-test and classify one grasp of the current object and topology -> info."""
-        obj, topology = self._object, self._topology
-        template = self.hand.library[topology]
-        test = self.shake_test(obj)
-        if grasp is None:
-            result = ShakeResult(False, invalid_reason, 0.0)
-            pre_zones: frozenset[int] = frozenset()
+    def score_grasps(
+        self, grasps: Sequence[Grasp], topologies: Sequence[str] | None = None
+    ) -> list[dict[str, Any]]:
+        """Score K exact grasps of the current object in one batch.
+
+        The infos equal those of stepping the grasps one by one after resets with the same
+        object and topology (tested), except ``attempt``: this call does not advance the
+        episode (``attempt`` is the number of steps taken so far) and never terminates it.
+
+        Args:
+            grasps: K grasps (palm pose in the object frame + joints in the hand's order).
+            topologies: K requested topology ids, one per grasp (default: the episode's);
+                they set ``requested_topology``, ``tversky``, ``topology_match`` and the
+                reward terms of each info.
+
+        Returns:
+            K info dicts (see the class docstring), in order.
+        """
+        if self._object is None:
+            raise gym.error.ResetNeeded("call reset() before score_grasps()")
+        grasps = list(grasps)
+        for grasp in grasps:
+            self._check_grasp(grasp)
+        if topologies is None:
+            requested = [self._topology] * len(grasps)
         else:
-            result = test.run(grasp)
-            data = test.data
-            test.set_grasp_state(data, grasp, np.clip(grasp.joint_angles_rad, self.hand.joint_lower_rad, self.hand.joint_upper_rad))
-            mujoco.mj_kinematics(test.model, data)
-            pre_zones = geometric_zones(test.scene, data, obj, self.handprint, self.contact_config)
-            planned_state = np.empty(test.nstate)
-            mujoco.mj_getState(test.model, data, planned_state, test.STATE_SPEC)
-            self._last_render_state = (obj.id, planned_state, test._mocap_pose)
-        per_direction: list[frozenset[int]] = []
-        mujoco_zones: frozenset[int] = frozenset()
-        data = test.data
-        if result.final_states is not None:
-            for state in result.final_states:
-                test.load_state(data, state)
-                mujoco.mj_kinematics(test.model, data)
-                per_direction.append(geometric_zones(test.scene, data, obj, self.handprint, self.contact_config))
-        if result.settled_state is not None:
-            test.load_state(data, result.settled_state)
-            mujoco.mj_forward(test.model, data)
-            mujoco_zones = mujoco_contact_zones(test.scene, data, self.handprint)
-            self._last_render_state = (obj.id, result.settled_state.copy(), test._mocap_pose)
-        post_zones = held_zones(per_direction)
-        post = classify(post_zones, self.hand.library, self.topology_config)
-        pre = classify(pre_zones, self.hand.library, self.topology_config)
+            if isinstance(topologies, str) or len(topologies) != len(grasps):
+                raise ValueError(
+                    f"topologies must be a sequence of {len(grasps)} topology ids (one per grasp), "
+                    f"got {topologies!r}"
+                )
+            requested = []
+            for topology in topologies:
+                topology_id = get_topology(topology).id
+                if topology_id not in self.hand.library:
+                    raise UnknownTopologyError(topology, self.hand.library)
+                requested.append(topology_id)
+        return self._infos(grasps, requested)
+
+    def score(self, grasp: Grasp | None, invalid_reason: str | None = None) -> dict[str, Any]:
+        """Score one grasp of the current object and topology -> info (``None``: an action
+        that decodes to no grasp, scored as a failure with ``invalid_reason``)."""
+        if self._object is None:
+            raise gym.error.ResetNeeded("call reset() before score()")
+        if grasp is None:
+            return self._info(ShakeResult(False, invalid_reason, 0.0), None, self._topology)
+        self._check_grasp(grasp)
+        return self._infos([grasp], [self._topology])[0]
+
+    def scorer(self, obj: ObjectSpec) -> GraspScorer:
+        """The (cached) scoring engine of one object."""
+        if obj.id not in self._scorers:
+            self._scorers[obj.id] = GraspScorer(
+                self.hand, obj, self.protocol, self.squeeze_rule, self.contact_config,
+                self.topology_config, n_threads=self.n_threads, handprint=self.handprint,
+            )
+        return self._scorers[obj.id]
+
+    def shake_test(self, obj: ObjectSpec) -> ShakeTest:
+        """The shake test (physics stage) of one object's scoring engine."""
+        return self.scorer(obj).shake
+
+    def _infos(self, grasps: list[Grasp], topologies: list[str]) -> list[dict[str, Any]]:
+        scorer = self.scorer(self._object)
+        scores = scorer.score(grasps)
+        # Wall times are kept out of ``info`` so that info is a deterministic function of
+        # (seed, action); the benchmark reads them here.
+        self.last_timings_s = dict(scorer.last_timings_s)
+        if scores:
+            last = scores[-1].physics
+            state = last.settled_state if last.settled_state is not None else last.planned_state
+            self._last_render_state = (self._object.id, state.copy(), last.mocap_pose.copy())
+        return [self._info(score.physics, score, topology) for score, topology in zip(scores, topologies)]
+
+    def _info(self, result: ShakeResult, score: GraspScore | None, topology: str) -> dict[str, Any]:
+        """The info dict of one scored grasp for a requested ``topology`` (``score`` None: no
+        grasp was simulated)."""
+        obj = self._object
+        template = self.hand.library[topology]
+        config = self.topology_config
+        empty: frozenset[int] = frozenset()
+        pre_zones = score.zones_pre if score is not None else empty
+        post_zones = score.zones_held if score is not None else empty
+        per_direction = score.zones_per_direction if score is not None else ()
+        post = score.label if score is not None else classify(empty, self.hand.library, config)
+        pre = score.label_pre if score is not None else post
         success = bool(result.success)
-        score_post = tversky(post_zones, template, self.topology_config.alpha, self.topology_config.beta)
-        score_pre = tversky(pre_zones, template, self.topology_config.alpha, self.topology_config.beta)
+        score_post = tversky(post_zones, template, config.alpha, config.beta)
+        score_pre = tversky(pre_zones, template, config.alpha, config.beta)
         match = success and post.label == topology
         w = self.reward_weights
         penetration_share = min(result.penetration_m / self.protocol.max_initial_penetration_m, 1.0)
@@ -389,7 +426,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
             "tversky_pre": float(score_pre),
             "achieved_zones": sorted(post_zones),
             "achieved_zones_pre": sorted(pre_zones),
-            "achieved_zones_mujoco": sorted(mujoco_zones),
+            "achieved_zones_mujoco": sorted(score.zones_mujoco) if score is not None else [],
             "achieved_zones_per_direction": {
                 name: sorted(per_direction[i]) if per_direction else []
                 for i, name in enumerate(DIRECTION_NAMES)
@@ -402,10 +439,16 @@ class CoToGraspEnv(gym.Env, EzPickle):
             **terms,
         }
         info["reward"] = float(sum(terms.values()))
-        # Wall times are kept out of ``info`` so that info is a deterministic function of
-        # (seed, action); the benchmark reads them here.
-        self.last_timings_s = dict(result.timings_s)
         return info
+
+    def _check_grasp(self, grasp: Grasp) -> None:
+        if not isinstance(grasp, Grasp):
+            raise TypeError(f"expected a cotograsp_gym.grasp.Grasp, got {type(grasp).__name__}")
+        if grasp.joint_angles_rad.shape != (self.hand.n_joints,):
+            raise ValueError(
+                f"grasp joint vector must have shape ({self.hand.n_joints},) for hand "
+                f"{self.hand.id}; got {grasp.joint_angles_rad.shape}"
+            )
 
     # ------------------------------------------------------------------ rendering
 
@@ -418,7 +461,8 @@ class CoToGraspEnv(gym.Env, EzPickle):
         data = mujoco.MjData(test.model)
         if self._last_render_state is not None and self._last_render_state[0] == self._object.id:
             mujoco.mj_setState(test.model, data, self._last_render_state[1], test.STATE_SPEC)
-            data.mocap_pos[0], data.mocap_quat[0] = self._last_render_state[2]
+            mocap_pose = self._last_render_state[2]
+            data.mocap_pos[0], data.mocap_quat[0] = mocap_pose[:3], mocap_pose[3:]
         mujoco.mj_forward(test.model, data)
         if self._renderer is None or self._renderer[0] is not test.model:
             try:

@@ -34,7 +34,7 @@ the last call in ms per returned grasp.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -42,7 +42,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
-from planners.base import Planner
+from planners.base import Planner, PlanRequest, unit_seed
 from planners.cotograsp.calibration import LABEL_TOLERANCE
 from planners.cotograsp.calibration import background_threshold as calibrated_threshold
 from planners.cotograsp.calibration import decode_labels
@@ -50,11 +50,14 @@ from planners.cotograsp.model import checkpoint_path, conditioned_features, proj
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.force_closure import check_label_force_closure
 from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-from planners.pipeline.pose_sampling import PoseSampler
+from planners.pipeline.pose_sampling import Poses, PoseSampler
 
 CANDIDATES = 4  # ours: at least this many poses per round (reference: 2 x still needed)
 Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed once per pose)
 MAX_ROUNDS = 20  # paper: at most 20 resampling rounds
+# ours: poses per network call in plan_unit; predict_labels costs 14 / 16 / 24 ms per pose at
+# 4 / 32 / 128 poses per call (Shadow, 2 threads, issue 14), so larger calls cost more per pose
+NETWORK_CHUNK = 32
 STAGES = ("pose_sampling", "network", "label_check", "force_closure", "optimisation")
 
 
@@ -119,12 +122,15 @@ class CoToGraspPlanner(Planner):
 
     # ------------------------------------------------------------------ pieces
 
-    @torch.no_grad()
-    def predict_labels(self, surface: np.ndarray, topology_index: int, z_samples: int, generator: torch.Generator) -> np.ndarray:
-        """(K, N_P, 6) palm-frame surfaces -> (K, z_samples, N_W) label maps."""
+    @torch.inference_mode()
+    def predict_labels(self, surface: np.ndarray, topology_index, z_samples: int, generator: torch.Generator) -> np.ndarray:
+        """(K, N_P, 6) palm-frame surfaces -> (K, z_samples, N_W) label maps.
+
+        ``topology_index``: one template index for all K, or (K,) one per surface."""
         x = torch.as_tensor(surface, dtype=torch.float32)
         k = len(x)
-        phi = conditioned_features(self.model, projected_features(self.model, x), torch.full((k,), int(topology_index), dtype=torch.long))
+        topology = torch.as_tensor(np.broadcast_to(np.asarray(topology_index, dtype=np.int64), (k,)).copy())
+        phi = conditioned_features(self.model, projected_features(self.model, x), topology)
         phi = phi.repeat_interleave(z_samples, dim=0)
         z = torch.randn(k * z_samples, self.model.config.latent_dim, generator=generator)
         logits = self.model.decoder(phi, z)
@@ -154,50 +160,90 @@ class CoToGraspPlanner(Planner):
                    timing: dict[str, float] | None = None) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], dict[str, int]]:
         """Steps 1-5: up to ``n`` (R (3, 3), t (3,), hat Lambda (N_W,)) candidates that passed
         the enabled checks, topped up with the closest-to-passing ones, and their counts."""
+        chosen, stats = self.propose_many(obs, [(int(obs["topology_index"]), int(n))], rng, generator, timing)
+        return chosen[0], stats[0]
+
+    def propose_many(self, obs: Mapping[str, Any], wanted: list[tuple[int, int]], rng: np.random.Generator,
+                     generator: torch.Generator, timing: dict[str, float] | None = None):
+        """Steps 1-5 for several requests on one object at once.
+
+        Each round samples poses for every request that still lacks candidates, runs the
+        network once over all of them (in chunks of ``NETWORK_CHUNK`` poses, each pose with
+        its own template), and checks each pose's label maps against its own template; a
+        request that has its ``n`` candidates is not resampled. With one request this is
+        exactly the single-request loop (same random draws).
+
+        Args:
+            obs: an observation of the object.
+            wanted: per request (topology index, number of candidates).
+
+        Returns:
+            Per request: its chosen candidates [(R, t, labels)] and its counts (rounds,
+            tried, accepted, fallback).
+        """
         timing = timing if timing is not None else dict.fromkeys(STAGES, 0.0)
-        topology_index = int(obs["topology_index"])
-        template = self.hand.template_zones(self.hand.topology_ids[topology_index])
-        template_set = frozenset(template)
+        templates = [self.hand.template_zones(self.hand.topology_ids[index]) for index, _ in wanted]
+        template_sets = [frozenset(t) for t in templates]
         points = np.asarray(obs["points"], dtype=np.float64)
         normals = np.asarray(obs["normals"], dtype=np.float64)
         normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
         n_input = self.model.config.n_input_points
-        accepted: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (R, t, labels)
-        fallback: list[tuple[tuple[int, int], np.ndarray, np.ndarray, np.ndarray]] = []
-        rounds, tried = 0, 0
-        for rounds in range(1, self.max_rounds + 1):
+        count = len(wanted)
+        accepted: list[list] = [[] for _ in range(count)]  # (R, t, labels)
+        fallback: list[list] = [[] for _ in range(count)]
+        rounds, tried = [0] * count, [0] * count
+        for _ in range(self.max_rounds):
+            pending = [r for r in range(count) if len(accepted[r]) < wanted[r][1]]
+            if not pending:
+                break
             t0 = time.perf_counter()
-            poses = self.sampler.sample(points, template, max(self.candidates, 2 * (n - len(accepted))), rng)
+            parts, owners = [], []
+            for r in pending:
+                rounds[r] += 1
+                need = wanted[r][1] - len(accepted[r])
+                poses = self.sampler.sample(points, templates[r], max(self.candidates, 2 * need), rng)
+                if len(poses):
+                    parts.append(poses)
+                    owners.append(np.full(len(poses), r))
             t1 = time.perf_counter()
             timing["pose_sampling"] += t1 - t0
-            if len(poses) == 0:
+            if not parts:
                 continue
+            poses = Poses.concat(parts)
+            owner = np.concatenate(owners)
             local, local_normals = poses.object_in_palm(points, normals)
             subset = rng.choice(len(points), size=min(n_input, len(points)), replace=False)
             surface = np.concatenate([local[:, subset], -local_normals[:, subset]], axis=-1)
-            labels = self.predict_labels(surface, topology_index, self.z_samples, generator)
+            topology_rows = np.array([wanted[r][0] for r in owner])
+            labels = np.concatenate([
+                self.predict_labels(surface[c : c + NETWORK_CHUNK], topology_rows[c : c + NETWORK_CHUNK], self.z_samples, generator)
+                for c in range(0, len(surface), NETWORK_CHUNK)
+            ])
             timing["network"] += time.perf_counter() - t1
             for i in range(len(poses)):
+                r = int(owner[i])
+                if len(accepted[r]) >= wanted[r][1]:
+                    continue
                 tree = cKDTree(local[i]) if self.fc_check else None
                 for j in range(labels.shape[1]):
-                    tried += 1
-                    ok, mismatch = self.accept(labels[i, j], template_set, local[i], -local_normals[i], tree, timing)
+                    tried[r] += 1
+                    ok, mismatch = self.accept(labels[i, j], template_sets[r], local[i], -local_normals[i], tree, timing)
                     if ok:
-                        accepted.append((poses.rotations[i], poses.translations[i], labels[i, j]))
+                        accepted[r].append((poses.rotations[i], poses.translations[i], labels[i, j]))
                         break  # one label map per pose
-                    fallback.append(((mismatch, -len(predicted_zones(labels[i, j]))), poses.rotations[i], poses.translations[i], labels[i, j]))
-                if len(accepted) >= n:
-                    break
-            if len(accepted) >= n:
-                break
-        chosen = accepted[:n]
-        n_fallback = 0
-        if len(chosen) < n:
-            fallback.sort(key=lambda item: item[0])
-            extra = [item[1:] for item in fallback[: n - len(chosen)]]
-            n_fallback = len(extra)
-            chosen += extra
-        return chosen, {"rounds": rounds, "tried": tried, "accepted": len(accepted), "fallback": n_fallback}
+                    fallback[r].append(((mismatch, -len(predicted_zones(labels[i, j]))), poses.rotations[i], poses.translations[i], labels[i, j]))
+        chosen_all, stats_all = [], []
+        for r, (_, n) in enumerate(wanted):
+            chosen = accepted[r][:n]
+            n_fallback = 0
+            if len(chosen) < n:
+                fallback[r].sort(key=lambda item: item[0])
+                extra = [item[1:] for item in fallback[r][: n - len(chosen)]]
+                n_fallback = len(extra)
+                chosen += extra
+            chosen_all.append(chosen)
+            stats_all.append({"rounds": rounds[r], "tried": tried[r], "accepted": len(accepted[r]), "fallback": n_fallback})
+        return chosen_all, stats_all
 
     def contact_targets(self, labels: np.ndarray, template_zones) -> tuple[np.ndarray, np.ndarray]:
         """E_dist targets of one label map: the W points (K, 3) carrying the template's zones
@@ -231,6 +277,50 @@ class CoToGraspPlanner(Planner):
         self.last_timing_ms = {k: 1000.0 * v / per for k, v in timing.items()}
         self.last_timing_ms["total"] = sum(self.last_timing_ms.values())
         return grasps
+
+
+    def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
+        """All requests of a unit (one object, any templates) at once: one pose-sampling /
+        network / check loop that resamples only the requests still lacking candidates,
+        then one optimisation of every chosen candidate. Geometry comes from the first
+        request's observation (all requests observe the same object surface)."""
+        requests = list(requests)
+        if not requests:
+            return []
+        rng = np.random.default_rng(unit_seed(requests))
+        generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+        obs = requests[0].obs
+        wanted = [(int(r.obs["topology_index"]), max(0, int(r.n))) for r in requests]
+        timing = dict.fromkeys(STAGES, 0.0)
+        chosen, stats = self.propose_many(obs, wanted, rng, generator, timing)
+        t3 = time.perf_counter()
+        rows = [(r, c) for r, cands in enumerate(chosen) for c in cands]
+        out: list[list[Grasp]] = [[] for _ in requests]
+        if rows:
+            targets = [
+                self.contact_targets(lab, self.hand.template_zones(self.hand.topology_ids[wanted[r][0]]))
+                for r, (_, _, lab) in rows
+            ]
+            points = np.asarray(obs["points"], dtype=np.float64)
+            normals = np.asarray(obs["normals"], dtype=np.float64)
+            normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+            result = self.optimiser.optimise(
+                np.stack([c[0] for _, c in rows]), np.stack([c[1] for _, c in rows]), points, normals, targets,
+            )
+            for (r, _), grasp in zip(rows, result.grasps):
+                out[r].append(grasp)
+        timing["optimisation"] += time.perf_counter() - t3
+        per = max(1, len(rows))
+        self.last_timing_ms = {k: 1000.0 * v / per for k, v in timing.items()}
+        self.last_timing_ms["total"] = sum(self.last_timing_ms.values())
+        self.last_stats = {
+            "rounds": float(np.mean([st["rounds"] for st in stats])),
+            "tried": int(sum(st["tried"] for st in stats)),
+            "accepted": int(sum(st["accepted"] for st in stats)),
+            "fallback": int(sum(st["fallback"] for st in stats)),
+            "requests": len(requests),
+        }
+        return out
 
 
 class CoToGraspNoLabelCheck(CoToGraspPlanner):

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -32,7 +32,7 @@ import torch
 from cotograsp_gym.grasp import Grasp, rotation_from_6d
 from cotograsp_gym.handprint import Handprint, load_handprint
 from cotograsp_gym.kinematics import HandKinematics
-from planners.base import Planner
+from planners.base import Planner, PlanRequest, deal, unit_seed
 from planners.common.hand_geometry import HandSpheres, PointCloudSDF
 from planners.dfc.energy import N_CONTACTS, EnergyTerms, EnergyWeights, GraspEnergy
 from planners.dfc.initialization import InitConfig, initial_poses
@@ -44,6 +44,11 @@ from planners.dfc.optimizer import AnnealingConfig, OptimizationResult, anneal
 BATCH_SIZE = 32
 PALM_ZONES = range(1, 8)  # DESIGN 3: palm zones are 1..7 on both hands
 CACHE_SIZE = 16  # ours: plan() results kept per planner (observation, n, seed)
+# plan_unit: rows optimised per requested grasp (the lowest-energy half is kept). Ours: a
+# unit of N requests is one optimisation of 2 N rows, so the per-grasp cost falls from a
+# 32-row batch per grasp (2.0-2.6 s in the acceptance run) to 2 rows per grasp; the
+# selection pressure (best 1 of 32 per plan() call) falls to best N of 2 N, see README.
+UNIT_OVERSAMPLE = 2
 
 CandidateSet = Literal["handprint", "digits"]
 
@@ -95,6 +100,7 @@ class DFCPlanner(Planner):
             (without the palm zones).
         device: torch device; default CUDA if available, else CPU.
         dtype: torch dtype of the optimisation.
+        unit_oversample: rows optimised per grasp requested in :meth:`plan_unit`.
     """
 
     name = "dfc"
@@ -112,6 +118,7 @@ class DFCPlanner(Planner):
         contact_candidates: CandidateSet = "handprint",
         device: str | torch.device | None = None,
         dtype: torch.dtype = torch.float32,
+        unit_oversample: int = UNIT_OVERSAMPLE,
     ):
         super().__init__(hand)
         if int(batch_size) < 1:
@@ -133,6 +140,9 @@ class DFCPlanner(Planner):
         self.spheres = HandSpheres(self.kinematics)
         self._cache: OrderedDict[tuple, list[Grasp]] = OrderedDict()
         self.last_batch: DFCBatch | None = None
+        if int(unit_oversample) < 1:
+            raise ValueError(f"unit_oversample must be >= 1, got {unit_oversample!r}")
+        self.unit_oversample = int(unit_oversample)
 
     @staticmethod
     def default_annealing(hand_id: str) -> AnnealingConfig:
@@ -209,6 +219,25 @@ class DFCPlanner(Planner):
             while len(self._cache) > CACHE_SIZE:
                 self._cache.popitem(last=False)
         return list(grasps)
+
+
+    def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
+        """All requests of a unit (one object) as one optimisation.
+
+        ``UNIT_OVERSAMPLE x (grasps requested)`` rows are optimised on the first request's
+        observation (every request of a unit observes the same object surface), the
+        lowest-energy ones are kept and dealt to the requests in an order drawn from the
+        unit's seed (so that rank does not follow attempt index). Unconditioned: the
+        requested topologies are ignored.
+        """
+        requests = list(requests)
+        wanted = [max(0, int(r.n)) for r in requests]
+        if sum(wanted) == 0:
+            return [[] for _ in requests]
+        seed = unit_seed(requests)
+        batch = self.optimize(requests[0].obs, max(sum(wanted), self.unit_oversample * sum(wanted)), seed)
+        self.last_batch = batch
+        return deal(batch.grasps(sum(wanted)), wanted, seed)
 
 
 def _replace(config: AnnealingConfig, **changes) -> AnnealingConfig:

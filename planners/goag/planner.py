@@ -20,7 +20,7 @@ time split of the last call in ms per returned grasp.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
-from planners.base import Planner
+from planners.base import Planner, PlanRequest, deal, unit_seed
 from planners.goag.model import checkpoint_path, train_command
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.force_closure import check_label_force_closure
@@ -36,6 +36,7 @@ from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
 from planners.pipeline.pose_sampling import Poses, PoseSampler
 
 CANDIDATES = 8  # ours: poses per round
+NETWORK_CHUNK = 32  # ours: poses per network call (planners.cotograsp.planner.NETWORK_CHUNK)
 MAX_ROUNDS = 20  # paper: at most 20 resampling rounds
 MIN_ZONES = 2  # ours: fewer than two contacts cannot be force closure
 
@@ -85,7 +86,9 @@ class GOAGPlanner(Planner):
         rounds = 0
         for rounds in range(1, self.max_rounds + 1):
             t0 = time.perf_counter()
-            poses = self._sample_poses(points, self.candidates, rng)
+            # n = 1 (one episode): `candidates` poses a round; a unit of n asks for twice
+            # what it still lacks, as the cotograsp planner does
+            poses = self._sample_poses(points, max(self.candidates, 2 * (n - len(accepted))), rng)
             t1 = time.perf_counter()
             timing["pose_sampling"] += t1 - t0
             if len(poses) == 0:
@@ -93,7 +96,11 @@ class GOAGPlanner(Planner):
             local, local_normals = poses.object_in_palm(points, normals)
             subset = rng.choice(len(points), size=min(n_input, len(points)), replace=False)
             surface = np.concatenate([local[:, subset], -local_normals[:, subset]], axis=-1)
-            labels = self.model.sample(torch.as_tensor(surface, dtype=torch.float32), generator=generator).numpy()
+            with torch.inference_mode():
+                labels = np.concatenate([
+                    self.model.sample(torch.as_tensor(surface[c : c + NETWORK_CHUNK], dtype=torch.float32), generator=generator).numpy()
+                    for c in range(0, len(surface), NETWORK_CHUNK)
+                ])
             t2 = time.perf_counter()
             timing["network"] += t2 - t1
             for i in range(len(poses)):
@@ -125,3 +132,14 @@ class GOAGPlanner(Planner):
         self.last_timing_ms = {k: 1000.0 * v / per for k, v in timing.items()}
         self.last_timing_ms["total"] = sum(self.last_timing_ms.values())
         return grasps
+
+    def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
+        """All requests of a unit (one object) as one :meth:`plan` call for all their grasps
+        (unconditioned: the requests differ only in their seeds), dealt to the requests in
+        an order drawn from the unit's seed."""
+        requests = list(requests)
+        wanted = [max(0, int(r.n)) for r in requests]
+        if sum(wanted) == 0:
+            return [[] for _ in requests]
+        seed = unit_seed(requests)
+        return deal(self.plan(requests[0].obs, n=sum(wanted), seed=seed), wanted, seed)

@@ -167,7 +167,7 @@ def main(argv=None) -> int:
         for seed, obj, topology, obs, proposal in iter_cases(env, proposals, args.seeds, args.objects, topologies):
             for controller, pol in (("plain", None), ("rl", policy)):
                 grasps, stats = refine(optimiser, obs, [proposal], pol)
-                info = env.score(grasps[0])
+                info = env.score_grasps([grasps[0]])[0]
                 energy = stats["final_energy"]
                 total = sum(optimiser.config.weights[t] * float(energy[t][0]) for t in energy)
                 log_record(log, records, {"object": obj, "topology": topology, "seed": seed, "controller": controller}, info,

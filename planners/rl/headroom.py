@@ -148,9 +148,11 @@ def main(argv=None) -> int:
                 q = plain.joint_angles_rad + jitter_rng.normal(0.0, args.jitter_rad, hand.n_joints)
                 q = np.clip(q, hand.joint_lower_rad, hand.joint_upper_rad)
                 grasps[f"jitter_{k}"] = Grasp(plain.rotation, plain.translation_m, q)
-            for name, grasp in grasps.items():
+            names = list(grasps)
+            infos = env.score_grasps([grasps[name] for name in names])  # one batch per case
+            for name, info in zip(names, infos):
                 log_record(log, records, {"object": obj, "topology": topology, "seed": seed, "controller": name},
-                           env.score(grasp))
+                           info)
     summary = summarise(records)
     meta = {"hand": hand.id, "objects": args.objects, "seeds": args.seeds, "n_topologies": len(topologies),
             "proposals": args.proposals, "jitter_rad": args.jitter_rad, "wall_time_s": round(time.time() - start, 1)}

@@ -274,7 +274,7 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
         terminated = self._stepper.done or self._steps >= self.max_steps
         if terminated:
             result = self._stepper.result()
-            scored = self.inner.score(result.grasps[0])
+            scored = self.inner.score_grasps([result.grasps[0]])[0]
             reward += float(scored["reward"])
             info.update(scored)
             info["final_energy"] = {t: float(v[0]) for t, v in result.final.items()}

@@ -1,0 +1,188 @@
+"""The scoring engine: a batch of grasps of one object in, their scores out.
+
+Everything between a decoded grasp and the env's ``info`` happens here, and only here is
+MuJoCo touched (the env, the refinement env and every evaluation call this):
+
+1. **Physics** (:meth:`ShakeTest.run_batch`): penetration check at each planned grasp, then
+   the close + squeeze of the K grasps that passed as one ``mujoco.rollout`` call, then their
+   6 K shake trajectories as one more.
+2. **Zones**: the dense handprint posed at the planned grasp (pre-physics) and at the end of
+   each direction (post-physics, majority-combined by :func:`held_zones`), for every grasp of
+   the batch in one array pass (:func:`geometric_zones_batch`); MuJoCo's own contact zones
+   after the squeeze.
+3. **Classification**: asymmetric Tversky against every template of the hand.
+
+A grasp's score does not depend on the other grasps of its batch nor on the number of
+threads (each trajectory starts from its own state and a zero warm start; tested bit for
+bit against one-at-a-time scoring).
+
+GPU backends (mujoco-warp) plug in at :meth:`GraspScorer.score`: a backend must take the
+same K grasps, run the same three stages as one batch of worlds (K close worlds, then 6 K
+shake worlds of the one object), and return the same :class:`GraspScore` fields; it is
+checked against this CPU engine on ``tests/data/engine_golden.json`` (same verdicts and
+failure reasons; displacements within the backends' integration tolerance; zone sets equal
+on the grasps whose verdict agrees).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cotograsp_gym.contacts import (
+    ContactConfig,
+    geometric_zones_batch,
+    held_zones,
+    mujoco_contact_zones,
+)
+from cotograsp_gym.grasp import Grasp
+from cotograsp_gym.handprint import Handprint, load_handprint
+from cotograsp_gym.hands import HandSpec
+from cotograsp_gym.shake import ShakeProtocol, ShakeResult, ShakeTest, get_protocol
+from cotograsp_gym.squeeze import SqueezeRule
+from cotograsp_gym.topology import TopologyConfig, TopologyResult, classify
+
+STAGES = ("check", "close", "shake", "post", "zones")
+
+
+@dataclass(frozen=True)
+class GraspScore:
+    """The score of one grasp: physics verdict, achieved zones and their classification.
+
+    Attributes:
+        physics: the shake-test result (verdict, failure reason, displacement and rotation
+            per direction (6,), penetration, contact force, states).
+        zones_pre: zones touching the object at the planned grasp.
+        zones_per_direction: per direction (6 entries; empty tuple if never shaken) the
+            zones touching at the end of its hold.
+        zones_held: post-physics zones (majority over directions).
+        zones_mujoco: zones of MuJoCo's contacts at the settled post-squeeze state.
+        label: classification of ``zones_held`` against the hand's templates.
+        label_pre: classification of ``zones_pre``.
+    """
+
+    physics: ShakeResult
+    zones_pre: frozenset[int]
+    zones_per_direction: tuple[frozenset[int], ...]
+    zones_held: frozenset[int]
+    zones_mujoco: frozenset[int]
+    label: TopologyResult
+    label_pre: TopologyResult
+
+    @property
+    def success(self) -> bool:
+        return bool(self.physics.success)
+
+
+class GraspScorer:
+    """Scores batches of grasps of one object on one hand under one protocol.
+
+    Args:
+        hand: the hand.
+        obj: the object (:class:`cotograsp_gym.objects.ObjectSpec`).
+        protocol: preset name or :class:`ShakeProtocol`.
+        squeeze: the squeeze rule.
+        contact: how zones are read.
+        topology: the Tversky classification settings.
+        n_threads: threads of the rollouts.
+        handprint: dense handprint (default: the hand's).
+    """
+
+    def __init__(
+        self,
+        hand: HandSpec,
+        obj,
+        protocol: str | ShakeProtocol = "paper",
+        squeeze: SqueezeRule | None = None,
+        contact: ContactConfig | None = None,
+        topology: TopologyConfig | None = None,
+        n_threads: int = 1,
+        handprint: Handprint | None = None,
+    ):
+        self.hand = hand
+        self.obj = obj
+        self.protocol = get_protocol(protocol)
+        self.contact = contact or ContactConfig()
+        self.topology = topology or TopologyConfig()
+        self.shake = ShakeTest(hand, obj, self.protocol, squeeze or SqueezeRule(), n_threads=n_threads)
+        self.handprint = handprint if handprint is not None else load_handprint(hand, kind="dense")
+        self.last_timings_s: dict[str, float] = {}
+
+    @property
+    def model(self):
+        """The compiled MjModel of the scene (for rendering)."""
+        return self.shake.model
+
+    @property
+    def scene(self):
+        return self.shake.scene
+
+    def score(self, grasps: Sequence[Grasp]) -> list[GraspScore]:
+        """Score K grasps of this object.
+
+        Args:
+            grasps: K grasps (palm pose in the object frame, joints in the hand's order).
+
+        Returns:
+            K scores, in order. ``last_timings_s`` holds the batch's seconds per stage
+            (physics "check", "close", "shake", "post"; "zones" = zones + classification),
+            divided by K (so the stages add up to the batch's seconds per grasp).
+        """
+        grasps = list(grasps)
+        if not grasps:
+            self.last_timings_s = dict.fromkeys(STAGES, 0.0)
+            return []
+        results = self.shake.run_batch(grasps)
+        start = time.perf_counter()
+        # One zone query for every state of the batch: K planned states + 6 per shaken grasp.
+        xpos, xmat = self._poses(results)
+        zone_sets = geometric_zones_batch(self.scene, xpos, xmat, self.obj, self.handprint, self.contact)
+        scores, cursor = [], 0
+        for result in results:
+            pre = zone_sets[cursor]
+            cursor += 1
+            per_direction: tuple[frozenset[int], ...] = ()
+            if result.final_states is not None:
+                per_direction = tuple(zone_sets[cursor : cursor + len(result.final_states)])
+                cursor += len(result.final_states)
+            mujoco_zones: frozenset[int] = frozenset()
+            if result.settled_state is not None:
+                data = self.shake.contact_data(result.settled_state, result.mocap_pose)
+                mujoco_zones = mujoco_contact_zones(self.scene, data, self.handprint)
+            held = held_zones(list(per_direction))
+            scores.append(
+                GraspScore(
+                    physics=result,
+                    zones_pre=pre,
+                    zones_per_direction=per_direction,
+                    zones_held=held,
+                    zones_mujoco=mujoco_zones,
+                    label=classify(held, self.hand.library, self.topology),
+                    label_pre=classify(pre, self.hand.library, self.topology),
+                )
+            )
+        zones_s = time.perf_counter() - start
+        totals = dict.fromkeys(STAGES, 0.0)
+        for result in results:
+            for stage, seconds in result.timings_s.items():
+                totals[stage] += seconds
+        totals["zones"] = zones_s
+        self.last_timings_s = {stage: seconds / len(grasps) for stage, seconds in totals.items()}
+        return scores
+
+    def _poses(self, results: list[ShakeResult]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Body poses (S, nbody, 3), (S, nbody, 3, 3) of every state zones are read at, in
+        the order: per grasp, its planned state then its six final states (if shaken)."""
+        xpos_parts, xmat_parts = [], []
+        for result in results:
+            states = result.planned_state[None]
+            if result.final_states is not None:
+                states = np.concatenate([states, result.final_states])
+            xpos, xmat = self.shake.body_poses(states, result.mocap_pose)
+            xpos_parts.append(xpos)
+            xmat_parts.append(xmat)
+        return np.concatenate(xpos_parts), np.concatenate(xmat_parts)
