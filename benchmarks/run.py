@@ -496,6 +496,35 @@ def _object_ids(spec: str) -> tuple[list[str], list[dict[str, str]]]:
     return [get_object(item.strip()).id for item in spec.split(",") if item.strip()], []
 
 
+def headline(out: Path) -> str:
+    """The run's result table (SR / TC / H_SR / H_TC per planner x hand, no filter) as text,
+    read from the report's ``metrics.csv``."""
+    import csv
+
+    path = out / "metrics.csv"
+    if not path.is_file():
+        return f"no metrics in {out}"
+    rows = [r for r in csv.DictReader(path.open()) if r.get("Filter") == "none"]
+
+    def pct(value: str) -> str:
+        return f"{100 * float(value):6.1f}" if value not in ("", "nan") else "     -"
+
+    def ent(value: str) -> str:
+        return f"{float(value):6.3f}" if value not in ("", "nan") else "     -"
+
+    lines = [f"{'planner':26s} {'hand':8s} {'grasps':>6s} {'SR %':>6s} {'TC %':>6s} {'H_SR':>6s} {'H_TC':>6s} {'s/grasp':>8s}"]
+    for r in sorted(rows, key=lambda r: (r["hand"], r["planner"])):
+        conditioned = r["conditioned"] == "True"
+        lines.append(
+            f"{r['planner']:26s} {r['hand']:8s} {int(float(r['n_episodes'])):6d} {pct(r['SR'])} "
+            f"{pct(r['TC']) if conditioned else '     -'} {ent(r['H_SR']) if conditioned else '     -'} "
+            f"{ent(r['H_TC'])} {float(r['speed_s']) if r['speed_s'] not in ('', 'nan') else float('nan'):8.3f}"
+        )
+    lines.append("TC = type-compliant successes per attempt; H_* normalised entropies; s/grasp = planner "
+                 "seconds per grasp in the harness (summary.md has every table)")
+    return "\n".join(lines)
+
+
 def main(argv: Iterable[str] | None = None) -> int:
     args = parse_args(argv)
     out: Path = args.out
@@ -536,8 +565,9 @@ def main(argv: Iterable[str] | None = None) -> int:
         except ImportError as error:
             print(f"report skipped: {error}")
         else:
-            for path in write_report(out):
-                print(path)
+            written = write_report(out)
+            print(headline(out))
+            print(f"{len(written)} report files (summary.md, CSVs, plots) in {out}")
     return 1 if failed or args.skipped_objects else 0
 
 

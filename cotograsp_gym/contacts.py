@@ -138,11 +138,14 @@ def geometric_zones_batch(
     handprint: Handprint,
     config: ContactConfig = ContactConfig(),
 ) -> list[frozenset[int]]:
-    """:func:`geometric_zones` of S states at once, from their body poses.
+    """:func:`geometric_zones` of S states at once, from their body poses (the same sets).
 
-    One pass per hand body over all states (bodies whose bounding sphere is out of reach of
-    the object's box are skipped per state, as in :func:`geometric_zones`), then a single
-    signed-distance query for every candidate point of every state.
+    Per hand body, one array pass over all states: a body whose bounding sphere is out of
+    reach of the object's box is skipped for that state (as in :func:`geometric_zones`), the
+    others' points are moved into the object frame coordinate by coordinate (contiguous
+    (S, N_body) arrays: a (N, 3) layout with its short last axis is ~3x slower in numpy)
+    and those outside the object's box are dropped; then one signed-distance query takes
+    every remaining point of every state.
 
     Args:
         scene: the compiled scene the poses come from.
@@ -159,11 +162,11 @@ def geometric_zones_batch(
     reach = obj.half_extent_m + config.contact_distance_m * (
         np.exp(2.0 * config.aligned_gamma) if config.mode == "aligned" else 1.0
     )
-    object_rotation = xmat[:, scene.object_body]  # (S, 3, 3)
+    object_rotation_t = np.swapaxes(xmat[:, scene.object_body], 1, 2)  # (S, 3, 3)
     object_position = xpos[:, scene.object_body]  # (S, 3)
-    object_rotation_t = np.swapaxes(object_rotation, 1, 2)
+    columns = _body_columns(handprint)
     points_list, normals_list, zones_list, state_list = [], [], [], []
-    for body, rows, centre, radius in _body_groups(handprint):
+    for (body, rows, centre, radius), body_points in zip(_body_groups(handprint), columns):
         model_body = scene.hand_bodies[body]
         to_object = object_rotation_t @ xmat[:, model_body]  # (S, 3, 3) body -> object frame
         offset = np.einsum("sij,sj->si", object_rotation_t, xpos[:, model_body] - object_position)
@@ -171,16 +174,21 @@ def geometric_zones_batch(
         states = np.flatnonzero(np.all(np.abs(centre_object) <= reach + radius, axis=1))
         if len(states) == 0:
             continue
-        body_points = handprint.points_body_m[rows]
-        points = body_points[None] @ np.swapaxes(to_object[states], 1, 2) + offset[states, None, :]
-        near = np.all(np.abs(points) <= reach, axis=2)  # (n_states, n_rows)
-        which_state, which_row = np.nonzero(near)
+        rotation, shift = to_object[states], offset[states]
+        coordinates, inside = [], None
+        for axis in range(3):  # (n_states, N_body) each
+            value = shift[:, axis, None] + rotation[:, axis, 0, None] * body_points[0]
+            value += rotation[:, axis, 1, None] * body_points[1]
+            value += rotation[:, axis, 2, None] * body_points[2]
+            near = np.abs(value) <= reach[axis]
+            inside = near if inside is None else inside & near
+            coordinates.append(value)
+        which_state, which_row = np.nonzero(inside)
         if len(which_state) == 0:
             continue
-        points_list.append(points[which_state, which_row])
+        points_list.append(np.stack([c[which_state, which_row] for c in coordinates], axis=1))
         if config.mode == "aligned":
-            rotated = np.einsum("sij,sj->si", to_object[states[which_state]], handprint.normals_body[rows][which_row])
-            normals_list.append(rotated)
+            normals_list.append(np.einsum("nij,nj->ni", rotation[which_state], handprint.normals_body[rows][which_row]))
         zones_list.append(handprint.zone[rows][which_row])
         state_list.append(states[which_state])
     touched = np.zeros((n_states, int(handprint.zone.max()) + 1), dtype=bool)
@@ -196,6 +204,19 @@ def geometric_zones_batch(
         touched[state_of[hit], zones[hit]] = True
     touched[:, 0] = False  # zone 0: points outside every zone
     return [frozenset(int(z) for z in np.flatnonzero(row)) for row in touched]
+
+
+def _body_columns(handprint: Handprint) -> list[NDArray[np.float64]]:
+    """Per body group (:func:`_body_groups` order): its points as a (3, N_body) array."""
+    cached = _BODY_COLUMNS.get(id(handprint))
+    if cached is not None and cached[0] is handprint:
+        return cached[1]
+    columns = [np.ascontiguousarray(handprint.points_body_m[rows].T) for _, rows, _, _ in _body_groups(handprint)]
+    _BODY_COLUMNS[id(handprint)] = (handprint, columns)
+    return columns
+
+
+_BODY_COLUMNS: dict[int, tuple[Handprint, list]] = {}
 
 
 def mujoco_contact_zones(

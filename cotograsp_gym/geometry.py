@@ -129,21 +129,23 @@ def primitive_signed_distance_m(
         (N,) signed distances in metres.
     """
     geom_type = int(geom_type)
-    p = np.asarray(points, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    # column arithmetic: numpy reductions over a short last axis cost ~3x more
+    x, y, z = np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), np.ascontiguousarray(p[:, 2])
     if geom_type == _BOX:
-        q = np.abs(p) - np.asarray(size[:3])
-        return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+        qx, qy, qz = np.abs(x) - size[0], np.abs(y) - size[1], np.abs(z) - size[2]
+        ox, oy, oz = np.maximum(qx, 0.0), np.maximum(qy, 0.0), np.maximum(qz, 0.0)
+        return np.sqrt(ox * ox + oy * oy + oz * oz) + np.minimum(np.maximum(np.maximum(qx, qy), qz), 0.0)
     if geom_type == _SPHERE:
-        return np.linalg.norm(p, axis=1) - size[0]
+        return np.sqrt(x * x + y * y + z * z) - size[0]
     if geom_type == _CAPSULE:
-        axis_point = np.zeros_like(p)
-        axis_point[:, 2] = np.clip(p[:, 2], -size[1], size[1])
-        return np.linalg.norm(p - axis_point, axis=1) - size[0]
+        dz = z - np.clip(z, -size[1], size[1])
+        return np.sqrt(x * x + y * y + dz * dz) - size[0]
     if geom_type == _CYLINDER:
-        radial = np.linalg.norm(p[:, :2], axis=1) - size[0]
-        axial = np.abs(p[:, 2]) - size[1]
-        outside = np.linalg.norm(np.maximum(np.stack([radial, axial], 1), 0.0), axis=1)
-        return outside + np.minimum(np.maximum(radial, axial), 0.0)
+        radial = np.sqrt(x * x + y * y) - size[0]
+        axial = np.abs(z) - size[1]
+        outer_r, outer_a = np.maximum(radial, 0.0), np.maximum(axial, 0.0)
+        return np.sqrt(outer_r * outer_r + outer_a * outer_a) + np.minimum(np.maximum(radial, axial), 0.0)
     raise ValueError(
         f"no signed distance for geom type {geom_type}; supported: {sorted(SAMPLED_GEOM_TYPES)}"
     )

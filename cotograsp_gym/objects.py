@@ -114,8 +114,11 @@ class CollisionPiece:
 
     def signed_distance_m(self, points_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """(N,) exact signed distance of object-frame points (negative inside)."""
-        rotation = quat_to_matrix(np.array(self.quat))
-        local = (np.asarray(points_m) - np.array(self.pos_m)) @ rotation
+        local = np.asarray(points_m, dtype=np.float64)
+        if any(self.pos_m):
+            local = local - np.array(self.pos_m)
+        if tuple(self.quat) != (1.0, 0.0, 0.0, 0.0):  # most pieces are axis-aligned: skip the product
+            local = local @ quat_to_matrix(np.array(self.quat))
         return primitive_signed_distance_m(self.mj_type, self.mj_size, local)
 
 

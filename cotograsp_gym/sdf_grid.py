@@ -71,8 +71,40 @@ class SDFGrid:
         return base, frac, outside, ny * nz, nz
 
     def signed_distance_m(self, points_m: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(N,) trilinear signed distance of (N, 3) object-frame points."""
-        return self.value_and_gradient(points_m, gradient=False)[0]
+        """(N,) trilinear signed distance of (N, 3) object-frame points.
+
+        The same arithmetic as :meth:`value_and_gradient`, element by element, done one
+        coordinate column at a time (6x faster than on (N, 3) rows in numpy; bit-identical).
+        """
+        points = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        shape = self.shape
+        cells, fracs, outside_sq = [], [], None
+        for axis in range(3):
+            index = (points[:, axis] - self.origin_m[axis]) / self.spacing_m
+            clamped = np.clip(index, 0.0, shape[axis] - 1.0)
+            outside = (index - clamped) * self.spacing_m
+            outside_sq = outside * outside if outside_sq is None else outside_sq + outside * outside
+            cell = np.minimum(clamped.astype(np.intp), shape[axis] - 2)
+            fracs.append((clamped - cell).astype(np.float32))
+            cells.append(cell)
+        ny, nz = shape[1], shape[2]
+        sx, sy = ny * nz, nz
+        base = (cells[0] * ny + cells[1]) * nz + cells[2]
+        v = self.values_m.reshape(-1)
+        fx, fy, fz = fracs
+        c000, c001 = v[base], v[base + 1]
+        c00 = c000 + (c001 - c000) * fz
+        c010, c011 = v[base + sy], v[base + sy + 1]
+        c01 = c010 + (c011 - c010) * fz
+        c100, c101 = v[base + sx], v[base + sx + 1]
+        c10 = c100 + (c101 - c100) * fz
+        c110, c111 = v[base + sx + sy], v[base + sx + sy + 1]
+        c11 = c110 + (c111 - c110) * fz
+        c0 = c00 + (c01 - c00) * fy
+        c1 = c10 + (c11 - c10) * fy
+        value = (c0 + (c1 - c0) * fx).astype(np.float64)
+        value += np.sqrt(outside_sq)
+        return value
 
     def gradient(self, points_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """(N, 3) gradient of the trilinear interpolant (not normalised)."""

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from cotograsp_gym.grasp import Grasp, rotation_from_6d
-from planners.base import Planner
+from planners.base import Planner, PlanRequest, deal, unit_seed
 
 
 class RandomPlanner(Planner):
@@ -29,3 +29,13 @@ class RandomPlanner(Planner):
                 continue
             grasps.append(codec.decode(action))
         return grasps
+
+    def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
+        """A unit's grasps from one generator seeded by the unit (the smallest batched
+        planner: what the harness's unit-determinism tests run on)."""
+        requests = list(requests)
+        wanted = [max(0, int(r.n)) for r in requests]
+        if not requests or sum(wanted) == 0:
+            return [[] for _ in requests]
+        seed = unit_seed(requests)
+        return deal(self.plan(requests[0].obs, n=sum(wanted), seed=seed), wanted, seed)
