@@ -6,7 +6,8 @@ with the machine description):
 1. **Scoring** (``GraspScorer``): the jittered reference grasps of
    ``tests/data/reference_grasps.json`` (3 mm / 3 deg / 0.05 rad, as ``bench_shake.py``), per
    hand x protocol x rollout threads: grasps/s scored as one batch per object vs one grasp per
-   call, the ratio, and the batched per-stage split (ms per grasp).
+   call, the ratio, ``bench`` with the early-stopping shake, and the batched per-stage split
+   (ms per grasp).
 2. **Planning**: per planner x hand, planner seconds per grasp for a unit of 21 topologies x
    1 attempt and of 21 x ``--attempts`` (``plan_unit``), against ``plan()`` one request at a
    time (timed on the first ``--single`` requests of the unit, seconds per grasp).
@@ -67,8 +68,8 @@ def scoring_rows(n_grasps: int) -> list[str]:
     from cotograsp_gym.objects import get_object
     from cotograsp_gym.scoring import GraspScorer
 
-    rows = ["| hand | protocol | threads | grasps/s batched | grasps/s one at a time | ratio | held | batched split (ms/grasp): check / close / shake / post / zones |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    rows = ["| hand | protocol | threads | grasps/s batched | grasps/s one at a time | ratio | batched + early stop (bench) | held | batched split (ms/grasp): check / close / shake / post / zones |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for hand_id in ("shadow", "allegro"):
         hand = load_hand(hand_id)
         grasps = jittered_grasps(hand_id, n_grasps, np.random.default_rng(0))
@@ -94,8 +95,15 @@ def scoring_rows(n_grasps: int) -> list[str]:
                     for grasp in batch:
                         scorers[o].score([grasp])
                 single = n_grasps / (time.perf_counter() - start)
+                early = "-"
+                if protocol == "bench":
+                    stoppers = {o: GraspScorer(hand, get_object(o), protocol, n_threads=threads, early_stop=True) for o in by_object}
+                    start = time.perf_counter()
+                    for o, batch in by_object.items():
+                        stoppers[o].score(batch)
+                    early = f"{n_grasps / (time.perf_counter() - start):.1f}"
                 split = " / ".join(f"{1e3 * stages[s] / n_grasps:.1f}" for s in ("check", "close", "shake", "post", "zones"))
-                rows.append(f"| {hand_id} | {protocol} | {threads} | {batched:.1f} | {single:.1f} | {batched / single:.2f} | {held}/{n_grasps} | {split} |")
+                rows.append(f"| {hand_id} | {protocol} | {threads} | {batched:.1f} | {single:.1f} | {batched / single:.2f} | {early} | {held}/{n_grasps} | {split} |")
                 print(rows[-1], flush=True)
     return rows
 

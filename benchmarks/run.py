@@ -4,11 +4,15 @@
         [--topologies all|m1,m4] [--attempts 20] [--protocol paper] [--seed 0]
         [--workers N] [--backend local|ray] [--quick] [--resume] [--out DIR]
 
-Every grasp is one episode record appended to ``<out>/episodes.jsonl`` as soon as it is
-scored (flushed line by line): a killed run loses nothing and ``--resume`` skips every
-episode already on file. Each episode has its own seed, derived from (run seed, episode
-key), so the records do not depend on the number of workers or on the order they finish
-in. Planner errors, bad objects and simulator errors are recorded per episode and the run
+The unit of work is (planner, hand, object): the planner answers all of the unit's
+(topology, attempt) requests in one ``plan_unit`` call (``planners.base``) and the env's
+scoring engine scores them in one batch (``CoToGraspEnv.score_grasps``). Every grasp is one
+episode record appended to ``<out>/episodes.jsonl`` when its unit finishes (flushed unit by
+unit): a killed run loses at most the units in flight and ``--resume`` skips every episode
+already on file. Each episode has its own seed, derived from (run seed, episode key), and a
+unit's grasps depend only on its requests: a partly done unit is re-planned whole and only
+its missing episodes are scored, so the records do not depend on the number of workers, on
+the order units finish in, or on how often the run was resumed. Planner errors, bad objects and simulator errors are recorded per episode and the run
 goes on; objects whose meshes cannot be used are skipped with their reason (listed in
 ``manifest.json``); the exit code is 1 if any episode of the run folder failed to run or any
 object was skipped (0 otherwise).

@@ -90,6 +90,8 @@ class GraspScorer:
         topology: the Tversky classification settings.
         n_threads: threads of the rollouts.
         handprint: dense handprint (default: the hand's).
+        early_stop: stop shaking failed grasps early where the protocol judges over the
+            trajectory (:class:`ShakeTest`; off: every score is exact).
     """
 
     def __init__(
@@ -102,13 +104,16 @@ class GraspScorer:
         topology: TopologyConfig | None = None,
         n_threads: int = 1,
         handprint: Handprint | None = None,
+        early_stop: bool = False,
     ):
         self.hand = hand
         self.obj = obj
         self.protocol = get_protocol(protocol)
         self.contact = contact or ContactConfig()
         self.topology = topology or TopologyConfig()
-        self.shake = ShakeTest(hand, obj, self.protocol, squeeze or SqueezeRule(), n_threads=n_threads)
+        self.shake = ShakeTest(
+            hand, obj, self.protocol, squeeze or SqueezeRule(), n_threads=n_threads, early_stop=early_stop
+        )
         self.handprint = handprint if handprint is not None else load_handprint(hand, kind="dense")
         self.last_timings_s: dict[str, float] = {}
 

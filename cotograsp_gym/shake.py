@@ -49,6 +49,8 @@ DIRECTION_NAMES = ("+x", "+y", "+z", "-x", "-y", "-z")
 # ours: 10x the fastest free flight of any preset (bench: 1 N on 0.1 kg for 2 s = 20 m/s), so
 # a dropped object is a "displacement" failure and only a blow-up exceeds it.
 MAX_OBJECT_SPEED_M_S = 200.0
+# ours: shake chunk of the early-stopping scorer (ShakeTest(early_stop=True)); 50 steps at 4 ms
+EARLY_STOP_CHUNK_S = 0.2
 
 
 class UnknownProtocolError(UnknownNameError):
@@ -219,6 +221,9 @@ class ShakeTest:
         squeeze: the squeeze rule (the same for every planner).
         n_threads: threads of the batched close and shake rollouts (a batch of K grasps is
             K close trajectories, then 6 K shake trajectories, spread over these threads).
+        early_stop: stop shaking a grasp once it has failed, for protocols judged over the
+            trajectory (``bench``); off by default, since a stopped grasp's failure reason,
+            displacement and zones are those at the stop (see ``_shake_early_stop``).
     """
 
     STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -227,7 +232,8 @@ class ShakeTest:
     CONTROL_SPEC_CLOSE = int(mujoco.mjtState.mjSTATE_CTRL) | _MOCAP
     CONTROL_SPEC_SHAKE = CONTROL_SPEC_CLOSE | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
 
-    def __init__(self, hand: HandSpec, obj, protocol="paper", squeeze: SqueezeRule | None = None, n_threads: int = 1):
+    def __init__(self, hand: HandSpec, obj, protocol="paper", squeeze: SqueezeRule | None = None, n_threads: int = 1,
+                 early_stop: bool = False):
         self.hand = hand
         self.obj = obj
         self.protocol = get_protocol(protocol)
@@ -239,6 +245,9 @@ class ShakeTest:
         self.model = model
         self.data = mujoco.MjData(model)
         self.n_threads = int(n_threads)
+        if not isinstance(early_stop, bool):
+            raise TypeError(f"early_stop must be a bool, got {early_stop!r}")
+        self.early_stop = early_stop
         self.thread_data = [mujoco.MjData(model) for _ in range(max(1, self.n_threads))]
         self.nstate = mujoco.mj_stateSize(model, self.STATE_SPEC)
         self._mocap_pose = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
@@ -406,7 +415,12 @@ class ShakeTest:
             shake_controls[rows, 0, :nu] = self._ctrl(targets[k][2])
             shake_controls[rows, 0, nu : nu + nx] = xfrc
             shake_controls[rows, 0, nu + nx :] = mocaps[row]
-        if shaken:
+        if shaken and self.early_stop and protocol.judge_over_trajectory:
+            trajectories, shake_reset = self._shake_early_stop(
+                shake_initial, shake_controls, n_hold,
+                np.stack([initial_states[row] if protocol.displacement_from_initial else settled_all[row] for row, _ in shaken]),
+            )
+        elif shaken:
             states, _ = _rollout_pool(len(self.thread_data)).rollout(
                 self.model,
                 self.thread_data,
@@ -417,13 +431,14 @@ class ShakeTest:
                 initial_warmstart=np.zeros((len(shake_initial), self.model.nv)),
             )
             shake_reset = self._reset_happened(states, shake_initial[:, 0])
+            trajectories = [states[i * n_dir : (i + 1) * n_dir] for i in range(len(shaken))]
         timings["shake"] = time.perf_counter() - start
 
         start = time.perf_counter()
         for i, (row, k) in enumerate(shaken):
             rows = slice(i * n_dir, (i + 1) * n_dir)
             results[k] = self._judge(
-                states[rows], shake_reset[rows], initial_states[row], settled_all[row], mocaps[row],
+                trajectories[i], shake_reset[rows], initial_states[row], settled_all[row], mocaps[row],
                 self._ctrl(targets[k][2]), float(penetration[k]),
             )
         timings["post"] = time.perf_counter() - start
@@ -439,6 +454,65 @@ class ShakeTest:
             stages = ["check"] + (["close"] if k in active_set else []) + (["shake", "post"] if k in shaken_set else [])
             result.timings_s = {stage: timings[stage] / counts[stage] for stage in stages}
         return results
+
+    def _shake_early_stop(
+        self,
+        initial: NDArray[np.float64],
+        controls: NDArray[np.float64],
+        n_hold: int,
+        reference_states: NDArray[np.float64],
+    ) -> tuple[list[NDArray[np.float64]], NDArray[np.bool_]]:
+        """The shake in chunks of ``EARLY_STOP_CHUNK_S``, dropping a grasp (all six of its
+        directions) once one direction has moved or turned past the protocol's limits, as
+        DexGraspBench stops a failed hold. Only for protocols judged over the trajectory,
+        where a limit passed once is a failure whatever follows.
+
+        Each chunk restarts the solver's warm start at zero, so trajectories differ from
+        the one-call shake at the solver's tolerance; a failed grasp's reason, displacement
+        and post-physics zones are those at the step it was stopped (its verdict is the
+        same by construction; held grasps run the whole hold).
+
+        Args:
+            initial: (6 G, nstate) settled states, six rows per grasp.
+            controls: (6 G, 1, ncontrol) constant shake controls.
+            n_hold: steps of the whole hold.
+            reference_states: (G, nstate) the state each grasp's displacement is measured from.
+
+        Returns:
+            Per grasp its (6, n_simulated, nstate) states, and (6 G,) reset flags.
+        """
+        protocol, n_dir = self.protocol, len(DIRECTIONS)
+        n_grasps = len(initial) // n_dir
+        chunk = max(1, protocol.steps(EARLY_STOP_CHUNK_S))
+        pieces: list[list[NDArray[np.float64]]] = [[] for _ in range(n_grasps)]
+        reset = np.zeros(len(initial), dtype=bool)
+        alive = np.arange(n_grasps)
+        current = initial.copy()
+        done_steps = 0
+        while done_steps < n_hold and len(alive):
+            steps = min(chunk, n_hold - done_steps)
+            rows = (alive[:, None] * n_dir + np.arange(n_dir)).reshape(-1)
+            states, _ = _rollout_pool(len(self.thread_data)).rollout(
+                self.model, self.thread_data, current[rows], controls[rows],
+                control_spec=self.CONTROL_SPEC_SHAKE, nstep=steps,
+                initial_warmstart=np.zeros((len(rows), self.model.nv)),
+            )
+            reset[rows] |= self._reset_happened(states, current[rows, 0])
+            current[rows] = states[:, -1]
+            done_steps += steps
+            keep = []
+            for j, g in enumerate(alive):
+                own = states[j * n_dir : (j + 1) * n_dir]
+                pieces[g].append(own)
+                reference = reference_states[g]
+                moved = np.linalg.norm(own[:, :, self._object_pos] - reference[self._object_pos], axis=-1)
+                failed = not np.all(np.isfinite(own)) or moved.max() > protocol.max_displacement_m
+                if protocol.max_rotation_rad is not None and not failed:
+                    failed = _quat_angle_rad(own[:, :, self._object_quat], reference[self._object_quat]).max() > protocol.max_rotation_rad
+                if not failed:
+                    keep.append(g)
+            alive = np.array(keep, dtype=np.int64)
+        return [np.concatenate(p, axis=1) for p in pieces], reset
 
     def _judge(
         self,

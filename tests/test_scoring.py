@@ -190,3 +190,20 @@ def test_vectorised_zones_equal_the_per_state_reading(hand_id, mode):
         expected.append(geometric_zones(scorer.scene, data, obj, handprint, config))
     assert batch == expected
     assert any(len(z) >= 3 for z in expected) and any(len(z) == 0 for z in expected)
+
+
+def test_early_stop_keeps_every_bench_verdict():
+    """The early-stopping shake (bench only) gives the exact scorer's verdict for every
+    frozen grasp; it never applies to paper (judged at the end of the hold)."""
+    cases = _golden("allegro", "bench")
+    hand = load_hand("allegro")
+    for object_id in sorted({c["object"] for c in cases}):
+        group = [c for c in cases if c["object"] == object_id]
+        scores = GraspScorer(hand, get_object(object_id), "bench", early_stop=True).score([_grasp(c) for c in group])
+        assert [s.success for s in scores] == [c["info"]["is_success"] for c in group]
+        assert [s.physics.failure_reason is None for s in scores] == [c["info"]["is_success"] for c in group]
+    case = next(c for c in _golden("allegro", "paper") if c["info"]["failure_reason"] == "displacement")
+    paper = GraspScorer(hand, get_object(case["object"]), "paper", early_stop=True)
+    result = paper.score([_grasp(case)])[0].physics
+    assert result.final_states is not None
+    assert list(result.displacement_m) == pytest.approx(case["info"]["displacement_per_direction_m"], abs=1e-12)

@@ -122,8 +122,19 @@ class CoToGraspEnv(gym.Env, EzPickle):
     - ``squeeze``: False disables the squeeze (the ablation: targets stay at the grasp).
     - ``n_points``: observed object points; ``n_threads``: threads of the shake rollout.
 
+    ## Batch scoring
+    ``env.unwrapped.score_grasps(grasps, topologies=None)`` scores K grasps of the current
+    object in one batch through the scoring engine (:mod:`cotograsp_gym.scoring`: one
+    rollout per stage for the batch, zones of every state in one array pass); its infos
+    equal those of stepping the grasps one by one (tested), without advancing the episode.
+
     ## Version History
     - v0: initial version (paper and bench protocols, majority-of-directions held zones).
+    - v0, 2026-12-16 (scores unchanged): the batched scoring engine; ``score_grasps``.
+      ``max_contact_force_n`` is now read with the squeeze targets held during the shake
+      as controls (before, the pregrasp controls left in the scratch data were used, a bug);
+      no verdict changed on the 96 frozen grasps of ``tests/data/engine_golden.json``, and
+      every other info key is identical.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

@@ -281,24 +281,36 @@ class CoToGraspPlanner(Planner):
 
     def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
         """All requests of a unit (one object, any templates) at once: one pose-sampling /
-        network / check loop that resamples only the requests still lacking candidates,
-        then one optimisation of every chosen candidate. Geometry comes from the first
-        request's observation (all requests observe the same object surface)."""
+        network / check loop over the unit's templates (each template's attempts pooled)
+        that resamples only the templates still lacking candidates, then one optimisation of
+        every chosen candidate. Geometry comes from the first request's observation (all
+        requests observe the same object surface)."""
         requests = list(requests)
         if not requests:
             return []
         rng = np.random.default_rng(unit_seed(requests))
         generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
         obs = requests[0].obs
-        wanted = [(int(r.obs["topology_index"]), max(0, int(r.n))) for r in requests]
+        # The attempts of one template are one request for all their grasps, as the paper
+        # plans n grasps per call (2 x still-needed poses a round): a round's surplus for one
+        # attempt serves the next instead of being thrown away.
+        topology_of = [int(r.obs["topology_index"]) for r in requests]
+        order = sorted(set(topology_of), key=topology_of.index)
+        wanted = [(t, sum(max(0, int(r.n)) for r, tr in zip(requests, topology_of) if tr == t)) for t in order]
         timing = dict.fromkeys(STAGES, 0.0)
-        chosen, stats = self.propose_many(obs, wanted, rng, generator, timing)
+        pooled, stats = self.propose_many(obs, wanted, rng, generator, timing)
+        pools = {t: list(cands) for (t, _), cands in zip(wanted, pooled)}
+        chosen = []
+        for request, t in zip(requests, topology_of):
+            n = max(0, int(request.n))
+            chosen.append(pools[t][:n])
+            pools[t] = pools[t][n:]
         t3 = time.perf_counter()
         rows = [(r, c) for r, cands in enumerate(chosen) for c in cands]
         out: list[list[Grasp]] = [[] for _ in requests]
         if rows:
             targets = [
-                self.contact_targets(lab, self.hand.template_zones(self.hand.topology_ids[wanted[r][0]]))
+                self.contact_targets(lab, self.hand.template_zones(self.hand.topology_ids[topology_of[r]]))
                 for r, (_, _, lab) in rows
             ]
             points = np.asarray(obs["points"], dtype=np.float64)
@@ -319,6 +331,7 @@ class CoToGraspPlanner(Planner):
             "accepted": int(sum(st["accepted"] for st in stats)),
             "fallback": int(sum(st["fallback"] for st in stats)),
             "requests": len(requests),
+            "per_topology": {self.hand.topology_ids[t]: st for (t, _), st in zip(wanted, stats)},
         }
         return out
 
