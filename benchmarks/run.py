@@ -38,6 +38,9 @@ from typing import Any
 
 import numpy as np
 
+import run_folder
+from run_folder import read_records  # noqa: F401 - importable from here, as before
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = REPO_ROOT / "results"
 DEFAULT_ATTEMPTS = 20  # grasps per (object, topology): the paper's protocol
@@ -240,19 +243,6 @@ def run_episode(episode: Episode) -> dict[str, Any]:
 # ------------------------------------------------------------------------- parent side
 
 
-def read_records(path: Path) -> list[dict[str, Any]]:
-    """Complete records of an episodes file; a partly written last line is dropped."""
-    if not path.is_file():
-        return []
-    records = []
-    for line in path.read_text().splitlines():
-        try:
-            records.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue  # a line cut by a kill
-    return records
-
-
 def _git_sha() -> str | None:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
@@ -351,8 +341,8 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--topologies", default=None, help="'all' or a comma list (default all; --quick: 6)")
     parser.add_argument("--attempts", type=int, default=None, help=f"grasps per (object, topology); default {DEFAULT_ATTEMPTS}")
     parser.add_argument("--protocol", default="paper")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0, help="run seed, >= 0")
+    parser.add_argument("--workers", type=int, default=1, help=">= 1")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
     parser.add_argument("--quick", action="store_true", help="a few-minute run: 4 objects, 6 topologies, 1 attempt")
     parser.add_argument("--resume", action="store_true", help="continue the run folder given by --out")
@@ -360,12 +350,24 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--no-report", action="store_true")
     args = parser.parse_args(list(argv) if argv is not None else None)
 
+    if args.seed < 0:
+        parser.error(f"--seed must be >= 0, got {args.seed}")
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {args.out} is a file; give a run folder (new, or existing with --resume)")
     args.planner_names = list(planners.available()) if args.planners == "all" else [p.strip() for p in args.planners.split(",") if p.strip()]
+    if not args.planner_names:
+        parser.error(f"--planners {args.planners!r} names no planner; valid: all, {', '.join(planners.available())}")
     for name in args.planner_names:
         planners.planner_class(name)  # raises with the valid names
+    args.planner_names = run_folder.unique(args.planner_names, "--planners")
     args.hand_ids = [h.strip() for h in args.hands.split(",") if h.strip()]
+    if not args.hand_ids:
+        parser.error(f"--hands {args.hands!r} names no hand; valid: {', '.join(available_hands())}")
     for hand_id in args.hand_ids:
         load_hand(hand_id)
+    args.hand_ids = run_folder.unique(args.hand_ids, "--hands")
     if args.objects is None:
         args.objects = QUICK["objects"] if args.quick else _default_objects()
     if args.attempts is None:
@@ -373,14 +375,30 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     if args.attempts < 1:
         parser.error("--attempts must be >= 1")
     args.object_ids, args.skipped_objects = _object_ids(args.objects)
+    args.object_ids = run_folder.unique(args.object_ids, "--objects")  # one key per episode
+    if not args.object_ids:
+        skipped = f" ({len(args.skipped_objects)} skipped, see their reasons above)" if args.skipped_objects else ""
+        for item in args.skipped_objects:
+            print(f"object {item['id']} skipped ({item['file']}): {item['reason']}", file=sys.stderr)
+        parser.error(f"--objects {args.objects!r} gives no usable object{skipped}")
     if args.topologies is None:
         args.topologies = QUICK["topologies"] if args.quick else "all"
     if args.topologies == "all":
         args.topology_ids = None
     else:
-        from cotograsp_gym.taxonomy import get_topology
+        from cotograsp_gym.taxonomy import get_topology, topology_ids
 
         args.topology_ids = [get_topology(t.strip()).id for t in args.topologies.split(",") if t.strip()]
+        if not args.topology_ids:
+            parser.error(f"--topologies {args.topologies!r} names no topology; valid: all, {', '.join(topology_ids())}")
+        args.topology_ids = run_folder.unique(args.topology_ids, "--topologies")
+        for hand_id in args.hand_ids:
+            library = load_hand(hand_id).topology_ids
+            if not set(args.topology_ids) & set(library):
+                parser.error(
+                    f"--topologies {','.join(args.topology_ids)}: hand {hand_id}'s library has none of "
+                    f"them, so nothing would be planned for it; its library: {', '.join(library)}"
+                )
     if args.out is None:
         if args.resume:
             parser.error("--resume needs --out RUN_DIR")
@@ -423,12 +441,25 @@ def main(argv: Iterable[str] | None = None) -> int:
     if out.exists() and any(out.iterdir()) and not args.resume:
         raise SystemExit(f"{out} exists and is not empty: pass --resume to continue it or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
+    with run_folder.RunFolderLock(out):  # one writer per run folder (a second one is refused)
+        return _run_locked(args)
+
+
+def _run_locked(args: argparse.Namespace) -> int:
+    out: Path = args.out
     episodes_path = out / "episodes.jsonl"
-    existing = read_records(episodes_path)
-    if existing:  # rewrite without a partly written last line
+    on_file = run_folder.read_episode_file(episodes_path)
+    existing = on_file.records
+    if on_file.skipped:
+        print(on_file.skipped_message(episodes_path))
+    if existing or on_file.skipped:  # rewrite without a partly written last line
         episodes_path.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in existing))
     done = {r["episode_key"] for r in existing}
     episodes = plan_episodes(args)
+    if not episodes:
+        raise SystemExit("these arguments plan no episode (no planner supports the hands given); "
+                         f"skipped planner|hand pairs: {', '.join(args.skipped_planner_hands)}")
+    run_folder.check_resume(out, vars(args), existing, lambda key: episode_seed(args.seed, key))
     todo = [e for e in episodes if e.key not in done]
     write_manifest(out, args, len(episodes))
     print(f"{out}: {len(episodes)} episodes, {len(done)} on file, {len(todo)} to run")
@@ -465,4 +496,9 @@ def main(argv: Iterable[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    raise SystemExit(main())
+    from cotograsp_gym.errors import CoToGraspError
+
+    try:
+        raise SystemExit(main())
+    except CoToGraspError as error:  # an unknown name, a busy or mismatched run folder: one line
+        raise SystemExit(f"{Path(__file__).name}: error: {error}") from None
