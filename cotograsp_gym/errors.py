@@ -64,6 +64,16 @@ class UnknownTopologyError(UnknownNameError):
     kind = "topology"
 
 
+class TopologyNotInLibraryError(UnknownTopologyError):
+    """A topology of the taxonomy that a hand's library (or an env's choice) lacks: the
+    message says so and lists what is there, instead of suggesting a look-alike id."""
+
+    def __init__(self, value: object, choices: Iterable[str], owner: str):
+        super().__init__(value, choices)
+        self.owner = owner
+        self.args = (f"topology {value!r} is not in {owner}; it has: {', '.join(self.choices)}",)
+
+
 class UnknownObjectError(UnknownNameError):
     """An object id or object-set name that is not registered."""
 

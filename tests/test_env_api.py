@@ -44,6 +44,7 @@ INFO_KEYS = {
     "object",
     "requested_topology",
     "attempt",
+    "joints_clipped",
     *REWARD_TERMS,
     "reward",
 }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -19,7 +20,8 @@ from cotograsp_gym.contacts import (
     held_zones,
     mujoco_contact_zones,
 )
-from cotograsp_gym.errors import UnknownTopologyError
+from cotograsp_gym import validation
+from cotograsp_gym.errors import TopologyNotInLibraryError, UnknownTopologyError
 from cotograsp_gym.grasp import Grasp, GraspCodec
 from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
@@ -29,6 +31,9 @@ from cotograsp_gym.squeeze import SqueezeRule
 from cotograsp_gym.taxonomy import get_topology
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
 
+# ours: joints of step_grasp beyond the limits by more than this are flagged in info
+# ("joints_clipped"), as physics clips them; float32 round-off of a limit is far below it.
+JOINT_LIMIT_TOLERANCE_RAD = 1e-4
 OBSERVED_POINTS = 2048  # object surface points per observation (issue 4: 2048 served)
 POINT_BOUND_M = 1.0  # observation bound on object-frame coordinates (objects are <= 25 cm)
 
@@ -52,17 +57,12 @@ class RewardWeights:
 
     @classmethod
     def from_mapping(cls, weights: Mapping[str, float] | None) -> RewardWeights:
-        if weights is None:
-            return cls()
         valid = set(cls.__dataclass_fields__)
+        weights = validation.mapping("reward_weights", weights, f"keys among {sorted(valid)}")
         bad = sorted(set(weights) - valid)
         if bad:
             raise ValueError(f"unknown reward weights {bad}; valid: {sorted(valid)}")
-        values = {k: float(v) for k, v in weights.items()}
-        for name, value in values.items():
-            if not np.isfinite(value):
-                raise ValueError(f"reward weight {name} must be finite, got {value!r}")
-        return cls(**values)
+        return cls(**{k: validation.real(f"reward weight {k}", v) for k, v in weights.items()})
 
 
 class CoToGraspEnv(gym.Env, EzPickle):
@@ -111,7 +111,9 @@ class CoToGraspEnv(gym.Env, EzPickle):
     contacts after the squeeze), ``displacement_m`` / ``rotation_rad`` (worst direction) and
     ``displacement_per_direction_m``, ``penetration_m``, ``max_contact_force_n``,
     ``failure_reason`` (None if successful), ``object``, ``requested_topology``,
-    ``attempt`` and the ``reward_*`` terms. Per-stage wall times of the last grasp are in
+    ``attempt``, ``joints_clipped`` (names of the grasp's joints beyond their limits by more
+    than ``JOINT_LIMIT_TOLERANCE_RAD``, which the simulation holds at the limit) and the
+    ``reward_*`` terms. Per-stage wall times of the last grasp are in
     ``env.unwrapped.last_timings_s`` (not in info, which is deterministic).
 
     ## Arguments
@@ -152,24 +154,24 @@ class CoToGraspEnv(gym.Env, EzPickle):
             contact_distance_m, contact_mode, squeeze, n_points, n_threads,
         )
         self.hand: HandSpec = load_hand(hand)
+        if objects is None or isinstance(objects, (bytes, numbers.Number, Mapping)):
+            raise validation.InvalidArgumentError(
+                f"objects must be a set name, a mesh folder, an object id or a list of them, got {objects!r}"
+            )
         self.objects: tuple[ObjectSpec, ...] = resolve_objects(objects)
         self._objects_by_id = {o.id: o for o in self.objects}
         self.protocol = get_protocol(protocol)
         self.topology_ids = self._resolve_topologies(topologies)
         self.reward_weights = RewardWeights.from_mapping(reward_weights)
-        if int(max_attempts) < 1:
-            raise ValueError(f"max_attempts must be >= 1, got {max_attempts!r}")
-        self.max_attempts = int(max_attempts)
+        self.max_attempts = validation.whole_number("max_attempts", max_attempts, minimum=1)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode {render_mode!r} not in {self.metadata['render_modes']}")
         self.render_mode = render_mode
-        self.contact_config = ContactConfig(float(contact_distance_m), contact_mode)
+        self.contact_config = ContactConfig(validation.real("contact_distance_m", contact_distance_m), contact_mode)
         self.topology_config = TopologyConfig()
-        self.squeeze_rule = SqueezeRule(enabled=bool(squeeze))
-        if int(n_points) < 1:
-            raise ValueError(f"n_points must be >= 1, got {n_points!r}")
-        self.n_points = int(n_points)
-        self.n_threads = int(n_threads)
+        self.squeeze_rule = SqueezeRule(enabled=validation.flag("squeeze", squeeze))
+        self.n_points = validation.whole_number("n_points", n_points, minimum=1)
+        self.n_threads = validation.whole_number("n_threads", n_threads, minimum=1)
         self.handprint = load_handprint(self.hand, kind="dense")
 
         library_size = len(self.hand.library)
@@ -200,11 +202,15 @@ class CoToGraspEnv(gym.Env, EzPickle):
             return self.hand.topology_ids
         if isinstance(topologies, str):
             topologies = [topologies]
+        if not isinstance(topologies, Sequence):
+            raise validation.InvalidArgumentError(
+                f"topologies must be a template id, a list of them or None, got {topologies!r}"
+            )
         resolved = []
         for topology in topologies:
             topology_id = get_topology(topology).id
             if topology_id not in self.hand.library:
-                raise UnknownTopologyError(topology, self.hand.library)
+                raise TopologyNotInLibraryError(topology, self.hand.topology_ids, f"hand {self.hand.id}'s library")
             resolved.append(topology_id)
         if not resolved:
             raise ValueError("topologies is empty")
@@ -237,12 +243,17 @@ class CoToGraspEnv(gym.Env, EzPickle):
 
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
         super().reset(seed=seed)
-        options = dict(options or {})
-        bad = sorted(set(options) - {"object", "topology"})
+        options = dict(validation.mapping("options", options, "keys 'object', 'topology'"))
+        bad = sorted(set(options) - {"object", "topology"}, key=str)
         if bad:
             raise ValueError(f"unknown reset options {bad}; valid: ['object', 'topology']")
         if "object" in options:
             key = options["object"]
+            if not isinstance(key, str):
+                raise validation.InvalidArgumentError(
+                    f"options['object'] must be one object id (a string), got {key!r}; "
+                    f"this env's objects: {', '.join(self._objects_by_id)}"
+                )
             key = key if key in self._objects_by_id else f"primitives/{key}"
             if key not in self._objects_by_id:
                 raise UnknownObjectError(options["object"], self._objects_by_id)
@@ -251,14 +262,20 @@ class CoToGraspEnv(gym.Env, EzPickle):
             self._object = self.objects[int(self.np_random.integers(len(self.objects)))]
         if "topology" in options:
             requested = options["topology"]
+            if not isinstance(requested, (str, int, np.integer)) or isinstance(requested, bool):
+                raise validation.InvalidArgumentError(
+                    f"options['topology'] must be a template id or a library index, got {requested!r}"
+                )
             if isinstance(requested, (int, np.integer)) and not isinstance(requested, bool):
                 # an int is the per-hand library index, the observation's topology_index
                 if not 0 <= int(requested) < len(self.hand.topology_ids):
                     raise UnknownTopologyError(requested, [str(i) for i in range(len(self.hand.topology_ids))])
                 requested = self.hand.topology_ids[int(requested)]
             topology_id = get_topology(requested).id
+            if topology_id not in self.hand.library:
+                raise TopologyNotInLibraryError(options["topology"], self.hand.topology_ids, f"hand {self.hand.id}'s library")
             if topology_id not in self.topology_ids:
-                raise UnknownTopologyError(options["topology"], self.topology_ids)
+                raise TopologyNotInLibraryError(options["topology"], self.topology_ids, "this env's topologies")
             self._topology = topology_id
         else:
             self._topology = self.topology_ids[int(self.np_random.integers(len(self.topology_ids)))]
@@ -294,29 +311,38 @@ class CoToGraspEnv(gym.Env, EzPickle):
     def step(self, action):
         self._check_can_step()
         codec = self.codec
-        array = np.asarray(action, dtype=np.float64)
-        if array.shape != (codec.action_dim,):
-            raise ValueError(
-                f"action must have shape ({codec.action_dim},) for hand {self.hand.id}; "
-                f"got {array.shape}"
-            )
+        array = validation.real_array(f"action (hand {self.hand.id})", action, (codec.action_dim,))
         try:
             grasp = codec.decode(array)
         except ValueError as error:
             if "degenerate 6-D rotation" not in str(error):
                 raise
-            return self._finish(None, "invalid_rotation")
+            observation, reward, terminated, truncated, info = self._finish(None, "invalid_rotation")
+            info["joints_clipped"] = []
+            return observation, reward, terminated, truncated, info
         return self.step_grasp(grasp)
 
     def step_grasp(self, grasp: Grasp):
         """Score an exact :class:`Grasp` (palm pose in the object frame + joints) as a step."""
         self._check_can_step()
+        if not isinstance(grasp, Grasp):
+            raise validation.InvalidArgumentError(
+                f"step_grasp takes a cotograsp_gym.grasp.Grasp (rotation, translation_m, "
+                f"joint_angles_rad), got {type(grasp).__name__}; a flat action goes to step()"
+            )
         if grasp.joint_angles_rad.shape != (self.hand.n_joints,):
             raise ValueError(
                 f"grasp joint vector must have shape ({self.hand.n_joints},) for hand "
                 f"{self.hand.id}; got {grasp.joint_angles_rad.shape}"
             )
-        return self._finish(grasp, None)
+        joints = grasp.joint_angles_rad
+        beyond = (joints < self.hand.joint_lower_rad - JOINT_LIMIT_TOLERANCE_RAD) | (
+            joints > self.hand.joint_upper_rad + JOINT_LIMIT_TOLERANCE_RAD
+        )
+        observation, reward, terminated, truncated, info = self._finish(grasp, None)
+        # the simulation holds joints inside their limits: say which ones it had to move
+        info["joints_clipped"] = [self.hand.joint_names[i] for i in np.flatnonzero(beyond)]
+        return observation, reward, terminated, truncated, info
 
     def _finish(self, grasp: Grasp | None, invalid_reason: str | None):
         self._attempt += 1

@@ -1,0 +1,83 @@
+"""Checks of user-given arguments: each names the argument, the bad value and what is valid.
+
+Nothing here converts silently: a count of 1.9 is an error, not 1; the string "no" is not a
+flag; a complex action is an error, not its real part.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cotograsp_gym.errors import CoToGraspError
+
+
+class InvalidArgumentError(CoToGraspError, TypeError, ValueError):
+    """An argument of the wrong type or out of range (both a TypeError and a ValueError, so
+    that either ``except`` catches it)."""
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def whole_number(name: str, value: Any, minimum: int | None = None) -> int:
+    """``value`` as an int: an integer, or a real with no fractional part (3.0), never a bool."""
+    integral = isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+    if not integral and isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_)):
+        integral = bool(np.isfinite(float(value))) and float(value).is_integer()
+    bound = "" if minimum is None else f" >= {minimum}"
+    if not integral:
+        raise InvalidArgumentError(f"{name} must be a whole number{bound}, got {_shown(value)}")
+    number = int(value)
+    if minimum is not None and number < minimum:
+        raise InvalidArgumentError(f"{name} must be{bound}, got {_shown(value)}")
+    return number
+
+
+def flag(name: str, value: Any) -> bool:
+    """``value`` as a bool: True or False (numpy's too), nothing else ("no" is truthy)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InvalidArgumentError(f"{name} must be True or False, got {_shown(value)}")
+    return bool(value)
+
+
+def real(name: str, value: Any) -> float:
+    """``value`` as a finite float: an int or a real, not a string, None, bool or complex."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise InvalidArgumentError(f"{name} must be a real number, got {_shown(value)}")
+    number = float(value)
+    if not np.isfinite(number):
+        raise InvalidArgumentError(f"{name} must be finite, got {_shown(value)}")
+    return number
+
+
+def mapping(name: str, value: Any, keys: str) -> Mapping[str, Any]:
+    """``value`` if it is a mapping (None is an empty one); ``keys`` says what keys it takes."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise InvalidArgumentError(f"{name} must be a dict ({keys}) or None, got {_shown(value)}")
+    return value
+
+
+def real_array(name: str, value: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """``value`` as a float64 array of ``shape``: real numbers only (no complex, strings,
+    None or bools), so that nothing is dropped or made up in the conversion."""
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError):  # ragged nesting
+        raise InvalidArgumentError(f"{name} must be an array of real numbers of shape {shape}, got {_shown(value)}") from None
+    if array.dtype.kind not in "iuf":
+        what = {"c": "complex numbers", "b": "bools", "U": "strings", "S": "bytes", "O": "objects"}.get(
+            array.dtype.kind, f"dtype {array.dtype}"
+        )
+        raise InvalidArgumentError(f"{name} must be an array of real numbers of shape {shape}, got {what}: {_shown(value)}")
+    if array.shape != shape:
+        raise InvalidArgumentError(f"{name} must have shape {shape}, got {array.shape}")
+    return array.astype(np.float64)
