@@ -78,6 +78,24 @@ def test_two_workers_give_the_same_records(full_run, tmp_path):
     assert records(out) == records(full_run)
 
 
+def test_episodes_have_their_own_seeds_and_grasps(full_run, tmp_path):
+    """What makes the workers and resume checks worth something: every episode has its own
+    seed and the seeded planner its own grasp, and another run seed gives other grasps."""
+    rows = records(full_run)
+    assert len({r["seed"] for r in rows.values()}) == len(rows)
+    random_grasps = [json.dumps(r["grasp"]) for r in rows.values() if r["planner"] == "random"]
+    assert len(random_grasps) == 8 and len(set(random_grasps)) == 8  # across attempts and objects
+    out = tmp_path / "seed1"
+    subprocess.run(
+        [sys.executable, str(RUN), "--planners", "random", *SMALL, "--seed", "1", "--out", str(out)],
+        capture_output=True, text=True, check=True,
+    )
+    reseeded = records(out)
+    assert reseeded.keys() == {k for k, r in rows.items() if r["planner"] == "random"}
+    for key, row in reseeded.items():
+        assert row["seed"] != rows[key]["seed"] and row["grasp"] != rows[key]["grasp"], key
+
+
 def test_refuses_to_overwrite_a_run_without_resume(full_run):
     result = run(full_run, check=False)
     assert result.returncode != 0 and "--resume" in result.stderr
@@ -91,9 +109,16 @@ def test_bad_arguments_name_the_valid_choices(tmp_path):
     assert result.returncode != 0 and "template" in result.stderr and "did you mean" in result.stderr
 
 
-def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
-    sys.path.insert(0, str(RUN.parent))
-    import run as harness
+@pytest.fixture
+def harness(monkeypatch):
+    """benchmarks/run.py imported in this process (sys.path restored afterwards)."""
+    monkeypatch.syspath_prepend(str(RUN.parent))
+    import run
+
+    return run
+
+
+def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch, harness):
 
     import planners
     from planners.random_planner import RandomPlanner
@@ -117,6 +142,52 @@ def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch):
     assert code == 1
     assert broken and all(r["status"] == "planner_error" and "no grasp today" in r["error"] for r in broken)
     assert any(r["planner"] == "random" and r["status"] == "ok" for r in rows)
+
+
+ONE_EPISODE = ["--planners", "random", "--hands", "shadow", "--objects", "primitives/can",
+               "--topologies", "m3", "--attempts", "1", "--no-report"]
+
+
+def test_exit_code_is_1_when_an_object_was_skipped(tmp_path, monkeypatch, harness):
+    skipped = {"id": "folder:x/broken", "file": "broken.obj", "reason": "not watertight"}
+    real_object_ids = harness._object_ids
+    monkeypatch.setattr(harness, "_object_ids", lambda spec: (real_object_ids(spec)[0], [skipped]))
+    out = tmp_path / "skipped"
+    assert harness.main([*ONE_EPISODE, "--out", str(out)]) == 1
+    rows = harness.read_records(out / "episodes.jsonl")
+    assert [r["status"] for r in rows] == ["ok"]  # the usable object still ran
+    assert json.loads((out / "manifest.json").read_text())["skipped_objects"] == [skipped]
+
+
+def test_exit_code_is_0_when_every_episode_ran(tmp_path, harness):
+    assert harness.main([*ONE_EPISODE, "--out", str(tmp_path / "clean")]) == 0
+
+
+@pytest.mark.parametrize(
+    ("target", "status"),
+    [("cotograsp_gym.envs.cotograsp_env.CoToGraspEnv.reset", "object_error"),
+     ("cotograsp_gym.shake.ShakeTest.run", "sim_error")],
+)
+def test_object_and_simulator_errors_are_recorded_with_exit_code_1(tmp_path, monkeypatch, harness, target, status):
+    def broken(*_args, **_kwargs):
+        raise RuntimeError(f"{status} today")
+
+    monkeypatch.setattr(target, broken)
+    out = tmp_path / status
+    assert harness.main([*ONE_EPISODE, "--out", str(out)]) == 1
+    (row,) = harness.read_records(out / "episodes.jsonl")
+    assert row["status"] == status and row["error"] == f"RuntimeError: {status} today"
+    assert row["is_success"] is False
+
+
+def test_quick_sets_its_objects_topologies_and_attempts(harness):
+    args = harness.parse_args(["--quick", "--planners", "random"])
+    assert args.objects == harness.QUICK["objects"]
+    assert args.topology_ids == harness.QUICK["topologies"].split(",")
+    assert args.attempts == 1 and args.out.name.endswith("-quick")
+    # explicit arguments win over the --quick defaults
+    args = harness.parse_args(["--quick", "--planners", "random", "--attempts", "3", "--topologies", "m4"])
+    assert args.attempts == 3 and args.topology_ids == ["m4"]
 
 
 @pytest.mark.slow

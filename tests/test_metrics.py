@@ -258,26 +258,26 @@ def test_sr_errors_count_as_failed_attempts_and_apart():
 
 
 def test_sr_per_topology_group_avg_topo_avg_obj():
+    # Every average differs from the others here, so swapping one metric for another fails:
+    # pooled SR 3/9, Avg. Topo. 5/12, Avg. Obj. 0.35, Power per-topology 2/3 vs pooled 1/2.
     records = (
-        [rec("m21", obj="a")] * 0
-        + [rec("m21", obj="a"), rec("m21", obj="a", success=False)]  # Power 0.5
-        + [rec("m18", obj="b")] * 1
-        + [rec("m18", obj="b")]  # Power 1.0
+        [rec("m21", obj="a"), rec("m21", obj="a", success=False), rec("m21", obj="b", success=False)]
+        + [rec("m18", obj="b")]  # Power: m21 1/3, m18 1
         + [rec("m2", obj="a", success=False), rec("m2", obj="b", success=False)]  # Precision 0
-        + [rec("m11", obj="a"), rec("m11", obj="b", success=False)]  # Object-Specific 0.5
+        + [rec("m11", obj="a"), rec("m11", obj="b", success=False), rec("m11", obj="b", success=False)]
     )
     sr = M.sr_per_topology(records)
     assert list(sr.index) == ["m2", "m11", "m18", "m21"]
-    assert sr.to_dict() == {"m2": 0.0, "m11": 0.5, "m18": 1.0, "m21": 0.5}
+    assert sr.to_dict() == pytest.approx({"m2": 0.0, "m11": 1 / 3, "m18": 1.0, "m21": 1 / 3})
     groups = M.sr_per_group(records)
-    assert groups.to_dict() == {"Power": 0.75, "Precision": 0.0, "Object-Specific": 0.5}
+    assert groups.to_dict() == pytest.approx({"Power": 2 / 3, "Precision": 0.0, "Object-Specific": 1 / 3})
     pooled = M.sr_per_group(records, average="pooled")
-    assert pooled["Power"] == pytest.approx(3 / 4)
-    assert M.avg_topology_sr(records) == pytest.approx(0.5)
-    # object a: 2 of 4, object b: 2 of 4
-    assert M.sr_per_object(records).to_dict() == {"a": 0.5, "b": 0.5}
-    assert M.avg_object_sr(records) == pytest.approx(0.5)
-    assert M.success_rate(records) == pytest.approx(4 / 8)
+    assert pooled.to_dict() == pytest.approx({"Power": 2 / 4, "Precision": 0.0, "Object-Specific": 1 / 3})
+    assert M.avg_topology_sr(records) == pytest.approx(5 / 12)  # (0 + 1/3 + 1 + 1/3) / 4
+    # object a: 2 of 4, object b: 1 of 5
+    assert M.sr_per_object(records).to_dict() == pytest.approx({"a": 0.5, "b": 0.2})
+    assert M.avg_object_sr(records) == pytest.approx(0.35)
+    assert M.success_rate(records) == pytest.approx(3 / 9)
 
 
 def test_group_from_record_field_wins():
@@ -409,15 +409,17 @@ def test_rotation_spread_symmetric_and_frame_invariant():
 
 
 def test_convexity_classes_and_sr_retained():
+    # One success per class is labelled another topology, so TC differs from SR.
     records = (
         [
             rec("m1", obj="concave", convexity=0.3),
+            rec("m1", label="m2", obj="concave", convexity=0.3),
             rec("m1", obj="concave", convexity=0.3, success=False),
         ]
-        + [rec("m1", obj="convex", convexity=0.95)] * 1
         + [
             rec("m1", obj="convex", convexity=0.95),
             rec("m1", obj="convex", convexity=0.95),
+            rec("m1", label="m2", obj="convex", convexity=0.95),
             rec("m1", obj="convex", convexity=0.95, success=False),
         ]
         + [
@@ -426,9 +428,9 @@ def test_convexity_classes_and_sr_retained():
         ]
     )
     c = M.convexity_analysis(records)
-    assert c["sr_low"] == 0.5 and c["sr_high"] == 0.75
-    assert c["sr_retained"] == pytest.approx(2 / 3)
-    assert c["tc_low"] == 0.5 and c["tc_high"] == 0.75
+    assert c["sr_low"] == pytest.approx(2 / 3) and c["sr_high"] == 0.75
+    assert c["sr_retained"] == pytest.approx(8 / 9)
+    assert c["tc_low"] == pytest.approx(1 / 3) and c["tc_high"] == 0.5
     assert c["n_objects_low"] == 1 and c["n_objects_high"] == 1 and c["n_objects_known"] == 3
     assert c["share_low"] == pytest.approx(1 / 3)
     shifted = M.convexity_analysis(records, low=0.7, high=0.99)
