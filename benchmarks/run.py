@@ -37,9 +37,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 import run_folder
-from run_folder import read_records  # noqa: F401 - importable from here, as before
+from run_folder import read_records  # importable from here, as before
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = REPO_ROOT / "results"

@@ -177,8 +177,11 @@ def test_pickle_round_trip_resets_and_steps_like_the_original():
     # the pickled wrapper made by gym.make works too
     wrapped = gym.make("CoToGrasp-v0", hand="allegro", objects="can")
     clone = pickle.loads(pickle.dumps(wrapped))
-    clone.reset(seed=0)
-    clone.step(action)
+    (obs_a, _), (obs_b, _) = wrapped.reset(seed=0), clone.reset(seed=0)
+    _assert_same_observation(obs_a, obs_b)
+    step_a, step_b = wrapped.step(action), clone.step(action)
+    _assert_info_valid(step_b[4])
+    assert json.dumps(step_a[4]) == json.dumps(step_b[4])
 
 
 def test_same_seed_and_actions_give_identical_results():
@@ -456,8 +459,15 @@ def test_action_at_the_box_bounds_is_accepted():
     env.reset(seed=0)
     action = np.ones(31, dtype=np.float32)
     action[3:9] = [1, 0, 0, 0, -1, 0]
+    grasp = env.codec.decode(action)
+    codec = env.codec
+    np.testing.assert_allclose(grasp.translation_m, codec.extent_m + codec.hand_reach_m, rtol=1e-12)
+    np.testing.assert_array_equal(grasp.joint_angles_rad, env.hand.joint_upper_rad)
     *_, info = env.step(action)
-    assert isinstance(info["failure_reason"], str) or info["failure_reason"] is None
+    _assert_info_valid(info)
+    # the palm at the corner of the reachable box touches nothing: scored, not rejected
+    assert info["joints_clipped"] == [] and info["achieved_zones_pre"] == []
+    assert info["penetration_m"] == 0.0 and info["failure_reason"] == "displacement"
 
 
 def test_unknown_hand_lists_and_suggests():

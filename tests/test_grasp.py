@@ -300,11 +300,8 @@ def test_codec_validation(shadow, kwargs, field):
 
 
 def test_codec_is_hand_agnostic():
-    try:
-        allegro = load_hand("allegro")
-        limits = allegro.joint_limits_rad
-    except Exception as error:  # the Allegro folder may be mid-edit
-        pytest.skip(f"load_hand('allegro') failed: {error}")
+    allegro = load_hand("allegro")  # a broken hand folder fails here, it is not skipped
+    limits = allegro.joint_limits_rad
     codec = GraspCodec(allegro, extent_m=0.04)
     assert codec.action_space.shape == (3 + 6 + 16,)
     codec.action_space.seed(9)

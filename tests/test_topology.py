@@ -129,10 +129,7 @@ def test_every_template_is_classified_as_itself(hand_id):
     m21 0.927, m5 -> m6 0.923, m4 -> m5 0.909, m18 -> m19 0.909), each missing zone costing
     only beta = 0.5.
     """
-    try:
-        hand = load_hand(hand_id)
-    except Exception as error:  # the Allegro folder may be mid-edit
-        pytest.skip(f"load_hand({hand_id!r}) failed: {error}")
+    hand = load_hand(hand_id)  # a broken hand folder fails here, it is not skipped
     for topology_id in hand.topology_ids:
         result = classify(hand.template_zones(topology_id), hand.library)
         assert result.label == topology_id
@@ -142,19 +139,39 @@ def test_every_template_is_classified_as_itself(hand_id):
         assert runner_up < 1.0 - 1e-3
 
 
-def test_batch_equals_loop():
+def _reference_classify(zones, library, config: TopologyConfig | None = None) -> tuple[str, tuple[str, ...], dict]:
+    """The classification rule written out from its definition, one template at a time with
+    the scalar :func:`tversky` (no score matrix), to check :func:`classify_batch` against."""
+    config = config or TopologyConfig()
+    achieved = set(zones) - {0}
+    scores = {k: tversky(achieved, t, config.alpha, config.beta) for k, t in library.items()}
+    best = max(scores.values())
+    if len(achieved) < config.min_zones:
+        return NONE, (), scores
+    if best < config.unknown_below:
+        return UNKNOWN, (), scores
+    ties = tuple(k for k, score in scores.items() if best - score <= 1e-12)
+    return ties[0], ties, scores
+
+
+def test_batch_matches_the_rule_and_each_set_alone():
     hand = load_hand("shadow")
     rng = np.random.default_rng(2)
     sets = [rng.choice(np.arange(0, 23), size=rng.integers(0, 12)).tolist() for _ in range(200)]
     sets += [list(hand.template_zones(t)) for t in hand.topology_ids]
     batch = classify_batch(sets, hand.library)
     assert len(batch) == len(sets)
+    kinds = set()
     for zones, result in zip(sets, batch):
-        single = classify(zones, hand.library)
-        assert single == result
-        achieved = set(zones) - {0}
-        for topology_id, score in result.scores.items():
-            assert score == tversky(achieved, hand.library[topology_id])  # bit-identical
+        label, ties, scores = _reference_classify(zones, hand.library)
+        assert (result.label, result.ties) == (label, ties), zones
+        assert dict(result.scores) == scores  # bit-identical to the scalar score
+        assert result.score == max(scores.values())
+        assert result.n_zones == len(set(zones) - {0})
+        kinds.add(label if label in (NONE, UNKNOWN) else "template")
+        # a set's result does not depend on the other sets of its batch (the zone columns)
+        assert classify_batch([zones, [22]], hand.library)[0] == result
+    assert kinds == {NONE, UNKNOWN, "template"}  # the random sets reach every branch
     assert classify_batch([], hand.library) == []
 
 

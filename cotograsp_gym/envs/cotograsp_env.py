@@ -14,13 +14,13 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 from numpy.typing import NDArray
 
+from cotograsp_gym import validation
 from cotograsp_gym.contacts import (
     ContactConfig,
     geometric_zones,
     held_zones,
     mujoco_contact_zones,
 )
-from cotograsp_gym import validation
 from cotograsp_gym.errors import TopologyNotInLibraryError, UnknownTopologyError
 from cotograsp_gym.grasp import Grasp, GraspCodec
 from cotograsp_gym.handprint import load_handprint
