@@ -356,6 +356,42 @@ def test_compatibility_filter_all_vs_planner():
         M.compatible_pairs(records, scope="bogus")
 
 
+def test_compatibility_filter_raises_tc_and_tc_pre_by_dropping_incompatible_pairs():
+    # m1: object a succeeds once (matched), object b never does -> b's attempts are dropped.
+    # m2: object a fails twice -> the whole topology goes.
+    records = [
+        rec("m1", obj="a"),
+        rec("m1", obj="a", success=False, label_pre="m1"),
+        rec("m1", obj="b", success=False, label_pre="m1"),
+        rec("m1", obj="b", success=False, label_pre="m4"),
+        rec("m2", obj="a", success=False, label_pre="m2"),
+        rec("m2", obj="a", success=False, label_pre="m3"),
+    ]
+    plain = M.summarise(records).iloc[0]
+    filtered = M.summarise(records, compatibility="all").iloc[0]
+    assert plain["TC"] == pytest.approx((1 / 4 + 0 / 2) / 2)
+    assert filtered["TC"] == pytest.approx(1 / 2)  # m1 on a only: 1 effective of 2
+    assert plain["TC_pre"] == pytest.approx((3 / 4 + 1 / 2) / 2)
+    assert filtered["TC_pre"] == pytest.approx(2 / 2)
+    assert filtered["n_episodes"] == 2 and filtered["n_topologies"] == 1
+    # entropies are over successful grasps: the filter removes only failures
+    assert filtered["H_TC"] == plain["H_TC"] == 0.0
+
+
+def test_h_tc_pre_weighs_every_ok_record_by_its_pre_label():
+    records = [
+        rec("m1", label="m1", label_pre="m1"),
+        rec("m1", success=False, label_pre="m1"),
+        rec("m2", success=False, label_pre="m2"),
+        rec("m2", success=False, label_pre="unknown"),  # apart: not in the entropy
+        rec("m3", label_pre="m3", status="sim_error"),  # errors have no pre label to count
+    ]
+    p = np.array([2, 1]) / 3
+    assert M.h_tc(records, stage="pre") == pytest.approx(-(p * np.log(p)).sum() / math.log(21))
+    assert M.h_tc(records) == 0.0  # post: the one success, m1
+    assert M.summarise(records).iloc[0]["H_TC_pre"] == pytest.approx(M.h_tc(records, stage="pre"))
+
+
 def test_compatibility_is_per_hand():
     records = [rec("m1", obj="a", hand="shadow"), rec("m1", obj="a", hand="allegro", success=False)]
     kept = M.apply_compatibility_filter(records)

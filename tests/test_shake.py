@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from functools import lru_cache
 from pathlib import Path
 
@@ -23,7 +24,14 @@ from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.objects import get_object
-from cotograsp_gym.shake import DIRECTIONS, PROTOCOLS, ShakeResult, ShakeTest
+from cotograsp_gym.shake import (
+    DIRECTION_NAMES,
+    DIRECTIONS,
+    MAX_OBJECT_SPEED_M_S,
+    PROTOCOLS,
+    ShakeResult,
+    ShakeTest,
+)
 from cotograsp_gym.taxonomy import get_topology
 from cotograsp_gym.topology import classify
 
@@ -194,3 +202,146 @@ def test_blow_up_is_reported_as_unstable_simulation(name, tmp_path, monkeypatch)
     result = test.run(reference_grasp(name))
     assert not result.success
     assert result.failure_reason == "unstable_simulation"
+
+
+# ------------------------------------------------------------------ each failure rule, at its edge
+
+
+def far_grasp(hand) -> Grasp:
+    """The open hand 35 cm from the object, off every shake axis: the object flies free."""
+    return Grasp(np.eye(3), [0.2, 0.2, 0.2], hand.pose("open"))
+
+
+def free_flight_force_n(protocol, displacement_m: float) -> float:
+    """The force that moves the free object ``displacement_m`` in the hold (semi-implicit
+    Euler: x = a dt^2 n (n + 1) / 2)."""
+    n, dt = protocol.steps(protocol.hold_s), protocol.physics.timestep_s
+    return displacement_m * protocol.object_mass_kg / (dt**2 * n * (n + 1) / 2)
+
+
+def with_rules(name: str, base: str = "paper", **changes) -> ShakeTest:
+    entry = REFERENCE[name]
+    protocol = dataclasses.replace(PROTOCOLS[base], name=f"{base}-edited", **changes)
+    return ShakeTest(load_hand(entry["hand"]), get_object(entry["object"]), protocol)
+
+
+@pytest.mark.parametrize(("flight_m", "reason"), [(0.019, None), (0.021, "displacement")])
+def test_free_flight_just_under_and_over_the_2_cm_limit(flight_m, reason):
+    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+
+    paper = PROTOCOLS["paper"]
+    assert paper.max_displacement_m == 0.02
+    protocol = dataclasses.replace(paper, name="edge", force_n=free_flight_force_n(paper, flight_m))
+    hand = load_hand("shadow")
+    result = ShakeTest(hand, get_object("primitives/box_3cm"), protocol).run(far_grasp(hand))
+    np.testing.assert_allclose(result.displacement_m, flight_m, rtol=1e-3)
+    assert result.failure_reason == reason and result.success is (reason is None)
+    # the env applies the same rule
+    env = CoToGraspEnv(hand="shadow", objects="primitives/box_3cm", protocol=protocol)
+    env.reset(seed=0)
+    info = env.step_grasp(far_grasp(hand))[4]
+    assert info["failure_reason"] == reason and info["displacement_m"] == pytest.approx(flight_m, rel=1e-3)
+
+
+@pytest.mark.parametrize(("speed_m_s", "reason"), [(150.0, "displacement"), (250.0, "unstable_simulation")])
+def test_object_faster_than_200_m_s_is_an_unstable_simulation(speed_m_s, reason):
+    """A free flight is finite and raises no MuJoCo warning: only the speed check fires."""
+    paper = PROTOCOLS["paper"]
+    assert MAX_OBJECT_SPEED_M_S == 200.0
+    n, dt = paper.steps(paper.hold_s), paper.physics.timestep_s
+    force = speed_m_s / (n * dt) * paper.object_mass_kg  # v = a n dt at the end of the hold
+    hand = load_hand("shadow")
+    protocol = dataclasses.replace(paper, name="fast", force_n=force)
+    result = ShakeTest(hand, get_object("primitives/box_3cm"), protocol).run(far_grasp(hand))
+    assert result.failure_reason == reason
+    assert np.all(np.isfinite(result.displacement_m)) == (reason == "displacement")
+
+
+def test_instability_while_closing_is_a_failure_before_the_shake(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warnings to ./MUJOCO_LOG.TXT
+    test = with_rules("shadow_can_power")
+    damping = test.model.dof_damping.copy()  # compiled scenes are shared: put it back after
+    test.model.dof_damping[:] = -1e3  # negative damping: the close rollout blows up
+    try:
+        result = test.run(reference_grasp("shadow_can_power"))
+    finally:
+        test.model.dof_damping[:] = damping
+    assert result.failure_reason == "unstable_simulation" and not result.success
+    assert result.settled_state is None and set(result.timings_s) == {"check", "close"}
+
+
+def test_contact_force_rule_fires_above_its_threshold_only():
+    name = "shadow_can_power"
+    measured = reference_result(name).max_contact_force_n  # paper: 500 N, not reached
+    assert reference_result(name).success and 1.0 < measured < PROTOCOLS["paper"].max_contact_force_n
+    over = with_rules(name, max_contact_force_n=measured * 0.99).run(reference_grasp(name))
+    assert over.failure_reason == "contact_force" and over.max_contact_force_n == pytest.approx(measured)
+    under = with_rules(name, max_contact_force_n=measured * 1.01).run(reference_grasp(name))
+    assert under.success
+    unchecked = with_rules(name, max_contact_force_n=None).run(reference_grasp(name))
+    assert unchecked.success and math.isnan(unchecked.max_contact_force_n)
+
+
+def test_rotation_rule_fires_above_its_threshold_only():
+    name = "shadow_box_3cm_pinch"
+    bench = with_rules(name, "bench").run(reference_grasp(name))
+    turned = float(bench.rotation_rad.max())
+    assert bench.success and 0.01 < turned < PROTOCOLS["bench"].max_rotation_rad  # 15 deg
+    over = with_rules(name, "bench", max_rotation_rad=turned * 0.99).run(reference_grasp(name))
+    assert over.failure_reason == "rotation"
+    assert with_rules(name, "bench", max_rotation_rad=turned * 1.01).run(reference_grasp(name)).success
+
+
+def test_displacement_beats_rotation_beats_contact_force():
+    name, grasp = "shadow_can_power", reference_grasp("shadow_can_power")
+    everything = {"max_displacement_m": 0.0, "max_rotation_rad": 0.0, "max_contact_force_n": 0.0}
+    assert with_rules(name, **everything).run(grasp).failure_reason == "displacement"
+    everything["max_displacement_m"] = 1.0
+    assert with_rules(name, **everything).run(grasp).failure_reason == "rotation"
+    everything["max_rotation_rad"] = None
+    assert with_rules(name, **everything).run(grasp).failure_reason == "contact_force"
+
+
+def hold_trajectory(test: ShakeTest, grasp: Grasp, settled: np.ndarray, direction: int):
+    """Object positions and rotation angles (from identity) at every step of one direction's
+    hold, stepped with plain mj_step (independent of the batched rollout)."""
+    protocol = test.protocol
+    _, _, squeeze = test.squeeze.targets(test.hand, grasp.joint_angles_rad)
+    data = mujoco.MjData(test.model)
+    test.set_grasp_state(data, grasp, squeeze)
+    mujoco.mj_setState(test.model, data, settled, ShakeTest.STATE_SPEC)
+    data.ctrl[:] = test._ctrl(squeeze)
+    data.xfrc_applied[:] = 0.0
+    data.xfrc_applied[test.scene.object_body, :3] = protocol.force_n * DIRECTIONS[direction]
+    start = test.scene.object_qpos
+    positions, angles = [], []
+    for _ in range(protocol.steps(protocol.hold_s)):
+        mujoco.mj_step(test.model, data)
+        positions.append(data.qpos[start : start + 3].copy())
+        angles.append(2.0 * np.arccos(min(1.0, abs(data.qpos[start + 3]))))  # object starts at identity
+    return np.array(positions), np.array(angles)
+
+
+def test_bench_judges_the_worst_displacement_over_the_hold_from_the_initial_pose():
+    """bench: judge_over_trajectory and displacement_from_initial. On this pinch the object
+    moves back during the +z hold, so the worst displacement is not the final one."""
+    name, grasp = "allegro_box_3cm_pinch", reference_grasp("allegro_box_3cm_pinch")
+    test = with_rules(name, "bench")
+    assert test.protocol.judge_over_trajectory and test.protocol.displacement_from_initial
+    result = test.run(grasp)
+    at_end = with_rules(name, "bench", judge_over_trajectory=False).run(grasp)
+    from_settled = with_rules(name, "bench", displacement_from_initial=False).run(grasp)
+    settled_data = mujoco.MjData(test.model)
+    test.load_state(settled_data, result.settled_state)
+    settled_pos = settled_data.qpos[test.scene.object_qpos : test.scene.object_qpos + 3].copy()
+    assert np.linalg.norm(settled_pos) > 1e-4  # the squeeze moved it: the two origins differ
+    for direction in range(len(DIRECTIONS)):
+        positions, angles = hold_trajectory(test, grasp, result.settled_state, direction)
+        from_origin = np.linalg.norm(positions, axis=1)  # the object starts at the origin
+        assert result.displacement_m[direction] == pytest.approx(from_origin.max(), abs=1e-6)
+        assert result.rotation_rad[direction] == pytest.approx(angles.max(), abs=1e-6)
+        assert at_end.displacement_m[direction] == pytest.approx(from_origin[-1], abs=1e-6)
+        moved = np.linalg.norm(positions - settled_pos, axis=1)
+        assert from_settled.displacement_m[direction] == pytest.approx(moved.max(), abs=1e-6)
+    plus_z = DIRECTION_NAMES.index("+z")
+    assert result.displacement_m[plus_z] > at_end.displacement_m[plus_z] + 1e-4
