@@ -55,7 +55,7 @@ def test_planner_contract(name, hand_id, observations):
 
 @pytest.mark.parametrize("name", ["random", "template"])
 def test_predict_gives_an_action_in_the_box(name, hand_id, observations):
-    hand, obs = observations[hand_id]
+    _, obs = observations[hand_id]
     env = CoToGraspEnv(hand=hand_id, objects="primitives/box_5cm")
     action, state = planners.make(name, hand=hand_id).predict(obs)
     assert env.action_space.contains(action) and state is None
