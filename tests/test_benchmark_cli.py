@@ -192,7 +192,7 @@ def test_quick_sets_its_objects_topologies_and_attempts(harness):
 
 @pytest.mark.slow
 def test_ray_backend_gives_the_same_records(full_run, tmp_path):
-    pytest.importorskip("ray")
+    pytest.importorskip("ray", reason="--backend ray needs the ray extra: pip install 'cotograsp-gym[ray]'")
     out = tmp_path / "ray"
     run(out, "--backend", "ray", "--workers", "2")
     assert records(out) == records(full_run)
