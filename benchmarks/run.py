@@ -367,6 +367,9 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     for hand_id in args.hand_ids:
         load_hand(hand_id)
     args.hand_ids = run_folder.unique(args.hand_ids, "--hands")
+    if not any(planners.planner_class(p).supports(h) for p in args.planner_names for h in args.hand_ids):
+        parser.error(f"no planner of --planners {','.join(args.planner_names)} supports --hands "
+                     f"{','.join(args.hand_ids)} as installed (e.g. no trained checkpoint), so nothing would be planned")
     if args.objects is None:
         args.objects = QUICK["objects"] if args.quick else _default_objects()
     if args.attempts is None:
@@ -449,16 +452,13 @@ def _run_locked(args: argparse.Namespace) -> int:
     episodes_path = out / "episodes.jsonl"
     on_file = run_folder.read_episode_file(episodes_path)
     existing = on_file.records
+    run_folder.check_resume(out, vars(args), existing, lambda key: episode_seed(args.seed, key))
     if on_file.skipped:
         print(on_file.skipped_message(episodes_path))
     if existing or on_file.skipped:  # rewrite without a partly written last line
         episodes_path.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in existing))
     done = {r["episode_key"] for r in existing}
     episodes = plan_episodes(args)
-    if not episodes:
-        raise SystemExit("these arguments plan no episode (no planner supports the hands given); "
-                         f"skipped planner|hand pairs: {', '.join(args.skipped_planner_hands)}")
-    run_folder.check_resume(out, vars(args), existing, lambda key: episode_seed(args.seed, key))
     todo = [e for e in episodes if e.key not in done]
     write_manifest(out, args, len(episodes))
     print(f"{out}: {len(episodes)} episodes, {len(done)} on file, {len(todo)} to run")

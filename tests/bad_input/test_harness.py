@@ -134,9 +134,13 @@ def test_item5_resume_with_arguments_that_change_the_records_is_refused(harness,
         argv[at: at + 2] = changed
     else:
         argv += changed
+    with open(out / "episodes.jsonl", "a") as sink:
+        sink.write('{"note": 1}\n')  # a refused resume rewrites nothing, not even this line
+    before = (out / "episodes.jsonl").read_text()
     with pytest.raises(run_folder.ResumeMismatchError, match=f"{named} was "):
         run.main(argv)
     assert (out / "manifest.json").read_text() == (one_run / "manifest.json").read_text()
+    assert (out / "episodes.jsonl").read_text() == before
 
 
 def test_item5_records_are_checked_when_the_manifest_is_missing(harness, one_run, tmp_path):
@@ -170,6 +174,7 @@ def test_item5_workers_backend_and_report_may_change_on_resume(harness, one_run)
         (["--planners", ","], "--planners ',' names no planner; valid: all, "),
         (["--hands", ","], "--hands ',' names no hand; valid: "),
         (["--objects", ","], "--objects ',' gives no usable object"),
+        (["--planners", "cotograsp-rl", "--hands", "allegro"], "no planner of --planners cotograsp-rl supports --hands allegro"),
     ],
 )
 def test_item8_runs_that_plan_nothing_are_refused(harness, capsys, argv, said):
