@@ -202,7 +202,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
             return self.hand.topology_ids
         if isinstance(topologies, str):
             topologies = [topologies]
-        if not isinstance(topologies, Sequence):
+        if not isinstance(topologies, (Sequence, np.ndarray)):
             raise validation.InvalidArgumentError(
                 f"topologies must be a template id, a list of them or None, got {topologies!r}"
             )

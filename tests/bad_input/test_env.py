@@ -154,6 +154,12 @@ def test_item13_reward_weights_name_the_weight(weights, said):
     assert str(caught.value).startswith(said)
 
 
+def test_item13_topologies_must_be_ids_in_order():
+    with pytest.raises(InvalidArgumentError, match="topologies must be a template id, a list of them or None, got 4"):
+        CoToGraspEnv(hand="shadow", objects=OBJECT, topologies=4)
+    assert CoToGraspEnv(hand="shadow", objects=OBJECT, topologies=np.array(["m4", "m9"])).topology_ids == ("m4", "m9")
+
+
 @pytest.mark.parametrize("objects", [None, 3, {"id": OBJECT}])
 def test_item13_objects_of_the_wrong_type_name_the_argument(objects):
     with pytest.raises(InvalidArgumentError, match="objects must be a set name, a mesh folder, an object id or a list of them"):
