@@ -83,8 +83,8 @@ def test_episodes_have_their_own_seeds_and_grasps(full_run, tmp_path):
     seed and the seeded planner its own grasp, and another run seed gives other grasps."""
     rows = records(full_run)
     assert len({r["seed"] for r in rows.values()}) == len(rows)
-    random_grasps = [json.dumps(r["grasp"]) for r in rows.values() if r["planner"] == "random"]
-    assert len(random_grasps) == 8 and len(set(random_grasps)) == 8  # across attempts and objects
+    grasps = [json.dumps(r["grasp"]) for r in rows.values()]
+    assert len(set(grasps)) == len(rows) == 16  # across attempts, objects and both planners
     out = tmp_path / "seed1"
     subprocess.run(
         [sys.executable, str(RUN), "--planners", "random", *SMALL, "--seed", "1", "--out", str(out)],
