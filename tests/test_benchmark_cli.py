@@ -190,6 +190,20 @@ def test_quick_sets_its_objects_topologies_and_attempts(harness):
     assert args.attempts == 3 and args.topology_ids == ["m4"]
 
 
+def test_quick_run_of_the_cheap_planners_exits_0(tmp_path):
+    """--quick end to end, report included (4 objects x 6 topologies x both hands; ~25 s)."""
+    out = tmp_path / "quick"
+    result = subprocess.run(
+        [sys.executable, str(RUN), "--quick", "--planners", "random,template", "--out", str(out)],
+        capture_output=True, text=True,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    rows = records(out)
+    assert len(rows) == 2 * 2 * 4 * 6  # planners x hands x objects x topologies, 1 attempt
+    assert all(r["status"] == "ok" for r in rows.values())
+    assert (out / "summary.md").is_file()
+
+
 @pytest.mark.slow
 def test_ray_backend_gives_the_same_records(full_run, tmp_path):
     pytest.importorskip("ray", reason="--backend ray needs the ray extra: pip install 'cotograsp-gym[ray]'")
