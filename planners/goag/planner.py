@@ -105,12 +105,13 @@ class GOAGPlanner(Planner):
             timing["network"] += t2 - t1
             for i in range(len(poses)):
                 zones = np.unique(labels[i][labels[i] > 0])
-                fallback.append((len(zones), poses.rotations[i], poses.translations[i], labels[i]))
-                if len(zones) < MIN_ZONES:
-                    continue
-                ok, _, _ = check_label_force_closure(self.workspace, labels[i], local[i], -local_normals[i], cKDTree(local[i]))
+                ok = len(zones) >= MIN_ZONES and check_label_force_closure(
+                    self.workspace, labels[i], local[i], -local_normals[i], cKDTree(local[i])
+                )[0]
                 if ok:
                     accepted.append((poses.rotations[i], poses.translations[i], labels[i]))
+                else:  # an accepted pose is not a fallback too (n > 1 would get it twice)
+                    fallback.append((len(zones), poses.rotations[i], poses.translations[i], labels[i]))
             timing["checks"] += time.perf_counter() - t2
             if len(accepted) >= n:
                 break
