@@ -44,11 +44,16 @@ from planners.dfc.optimizer import AnnealingConfig, OptimizationResult, anneal
 BATCH_SIZE = 32
 PALM_ZONES = range(1, 8)  # DESIGN 3: palm zones are 1..7 on both hands
 CACHE_SIZE = 16  # ours: plan() results kept per planner (observation, n, seed)
-# plan_unit: rows optimised per requested grasp (the lowest-energy half is kept). Ours: a
-# unit of N requests is one optimisation of 2 N rows, so the per-grasp cost falls from a
-# 32-row batch per grasp (2.0-2.6 s in the acceptance run) to 2 rows per grasp; the
-# selection pressure (best 1 of 32 per plan() call) falls to best N of 2 N, see README.
-UNIT_OVERSAMPLE = 2
+# plan_unit: rows optimised per requested grasp (the N lowest-energy of 32 N are kept), the
+# same selection as plan()'s best 1 of BATCH_SIZE. Measured (Allegro, 4 quick objects x 20
+# topologies, paper protocol, 2026-12-16, loaded 2-core box): oversample 2 / 8 / 32 gave SR
+# 10.0 / 12.5 / 22.5 % at 0.22 / 0.73 / 2.79 s per grasp: the selection is what makes dfc
+# hold, so the unit keeps it; a unit is one optimisation, not a cheaper one (the energy is
+# already vectorised over 32 rows).
+UNIT_OVERSAMPLE = BATCH_SIZE
+# ours: rows per optimisation call of plan_unit (a 21 x 5 unit is 3,360 rows); the energy's
+# sphere-point terms grow with rows x points, 256 rows stay well under 1 GB
+UNIT_CHUNK_ROWS = 256
 
 CandidateSet = Literal["handprint", "digits"]
 
@@ -222,11 +227,11 @@ class DFCPlanner(Planner):
 
 
     def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
-        """All requests of a unit (one object) as one optimisation.
+        """All requests of a unit (one object) as batched optimisations.
 
         ``UNIT_OVERSAMPLE x (grasps requested)`` rows are optimised on the first request's
-        observation (every request of a unit observes the same object surface), the
-        lowest-energy ones are kept and dealt to the requests in an order drawn from the
+        observation (every request of a unit observes the same object surface), in chunks of
+        ``UNIT_CHUNK_ROWS``; the lowest-energy ones of all chunks are kept and dealt to the requests in an order drawn from the
         unit's seed (so that rank does not follow attempt index). Unconditioned: the
         requested topologies are ignored.
         """
@@ -235,9 +240,18 @@ class DFCPlanner(Planner):
         if sum(wanted) == 0:
             return [[] for _ in requests]
         seed = unit_seed(requests)
-        batch = self.optimize(requests[0].obs, max(sum(wanted), self.unit_oversample * sum(wanted)), seed)
-        self.last_batch = batch
-        return deal(batch.grasps(sum(wanted)), wanted, seed)
+        rows = max(sum(wanted), self.unit_oversample * sum(wanted))
+        pooled: list[tuple[float, int, Grasp]] = []  # (energy, row, grasp)
+        for start in range(0, rows, UNIT_CHUNK_ROWS):  # bounded memory: chunks of rows
+            size = min(UNIT_CHUNK_ROWS, rows - start)
+            batch = self.optimize(requests[0].obs, size, int(np.random.SeedSequence([seed, start]).generate_state(1)[0]))
+            self.last_batch = batch
+            total = batch.terms.total.detach().cpu().double().numpy()
+            for rank, grasp in zip(batch.order, batch.grasps()):
+                energy = float(total[rank]) if np.isfinite(total[rank]) else float("inf")
+                pooled.append((energy, start + int(rank), grasp))
+        pooled.sort(key=lambda item: (item[0], item[1]))
+        return deal([g for _, _, g in pooled[: sum(wanted)]], wanted, seed)
 
 
 def _replace(config: AnnealingConfig, **changes) -> AnnealingConfig:
