@@ -14,7 +14,9 @@ in ``<cache root>/objects/<key>/`` (the root from :func:`cotograsp_gym.paths.cac
 or a generator's kind and parameters as canonical JSON) and the processing parameters and
 tool versions, so a changed mesh, parameter or library version is a different entry and a
 stale one is never read. Entries are written to a temporary folder and renamed into place,
-so concurrent builders (benchmark workers) never see half-written entries.
+so concurrent builders (benchmark workers) never see half-written entries. An entry that
+cannot be read (truncated, corrupt, half-deleted) is a miss: it is rebuilt and the bad
+folder replaced, never an error.
 
 Object frame: every object is centred at the centre of its axis-aligned bounding box
 (``meta["centre_offset_m"]`` is that centre in the source's coordinates, so source
@@ -31,6 +33,7 @@ import os
 import shutil
 import tempfile
 import time
+import zipfile
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -44,7 +47,8 @@ from cotograsp_gym.sdf_grid import SDFGrid
 logger = logging.getLogger(__name__)
 
 # Bump when a change to the processing alters any artefact (invalidates every entry).
-PIPELINE_VERSION = 1
+# 2: sliver / warped-hole repair, CoACD budget, collision fidelity in meta (issue 15).
+PIPELINE_VERSION = 2
 CACHE_FORMAT = 1
 POOL_POINTS = 8192
 _TOOLS = ("numpy", "scipy", "trimesh", "manifold3d", "libigl", "coacd")
@@ -106,7 +110,12 @@ def finish_object(
     pool_points: int = POOL_POINTS,
 ) -> ProcessedObject:
     """Centre a repaired mesh and its pieces, and compute every derived artefact."""
-    from cotograsp_gym.mesh_processing import hull_volume_m3, mass_properties, sample_surface
+    from cotograsp_gym.mesh_processing import (
+        collision_fidelity_m,
+        hull_volume_m3,
+        mass_properties,
+        sample_surface,
+    )
     from cotograsp_gym.sdf_grid import build_sdf_grid, sdf_error_m
 
     started = time.perf_counter()
@@ -120,6 +129,7 @@ def finish_object(
     pool, normals = sample_surface(vertices, faces, pool_points, seed)
     sdf = build_sdf_grid(vertices, faces)
     errors = sdf_error_m(sdf, vertices, faces, pool, normals, seed=seed)
+    errors.update(collision_fidelity_m(vertices, faces, pieces, seed=seed))
     meta = dict(meta)
     meta.update(
         {
@@ -190,8 +200,15 @@ def build_generated(
 
 
 def mesh_file_parameters(units: str, decomposition: str, max_pieces: int) -> dict[str, Any]:
-    """Processing parameters that enter a mesh file's key."""
-    return {"units": units, "decomposition": decomposition, "max_pieces": int(max_pieces)}
+    """Processing parameters that enter a mesh file's key (CoACD's budget included)."""
+    from cotograsp_gym.mesh_processing import CoacdBudget
+
+    return {
+        "units": units,
+        "decomposition": decomposition,
+        "max_pieces": int(max_pieces),
+        "coacd_budget": CoacdBudget().as_dict(),
+    }
 
 
 def build_from_file(
@@ -214,6 +231,7 @@ def build_from_file(
         InvalidMeshError: naming ``source_name`` (default: the file name) and the problem.
     """
     from cotograsp_gym.mesh_processing import (
+        CoacdBudget,
         InvalidMeshError,
         closed_convex_parts,
         convex_decomposition,
@@ -226,6 +244,7 @@ def build_from_file(
     source = source_name or path.name
     raw_vertices, raw_faces = read_mesh_file(path, source)
     scale, units_note = units_scale(float(np.ptp(raw_vertices, axis=0).max()), units, source)
+    units_warning = units_note if units == "auto" and scale != 1.0 else ""
     raw_vertices = raw_vertices * scale
     vertices, faces, report = repair_mesh(raw_vertices, raw_faces, source=source)
     pieces = None
@@ -244,8 +263,10 @@ def build_from_file(
     meta = {
         "source": {"type": "file", "file": source, "scale": scale},
         "units_note": units_note,
+        "units_warning": units_warning,
         "repair_notes": report.notes,
         "decomposition": method if len(pieces) > 1 else "hull",
+        "coacd_budget": CoacdBudget().as_dict() if method == "coacd" else None,
         "build_time_s": time.perf_counter() - started,
     }
     return finish_object(key, vertices, faces, pieces, meta)
@@ -260,7 +281,13 @@ def entry_dir(root: Path, key: str) -> Path:
 
 
 def save(processed: ProcessedObject, root: Path) -> Path:
-    """Write an entry atomically (temporary folder, then rename); returns its folder."""
+    """Write an entry atomically (temporary folder, then rename); returns its folder.
+
+    An existing folder for the key that is not a readable entry (a truncated
+    ``arrays.npz`` or ``meta.json``, a folder left by a killed writer) is moved aside and
+    replaced; a readable one written meanwhile by a concurrent builder is kept (same key,
+    same content).
+    """
     final = entry_dir(root, processed.key)
     final.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{processed.key}-", dir=final.parent))
@@ -279,25 +306,78 @@ def save(processed: ProcessedObject, root: Path) -> Path:
             sdf_spacing_m=np.array(processed.sdf.spacing_m),
         )
         (staging / "meta.json").write_text(json.dumps(processed.meta, indent=1, sort_keys=True))
-        try:
-            os.replace(staging, final)
-        except OSError:
-            if not (final / "meta.json").is_file():  # not a finished concurrent writer
-                raise
+        for _attempt in range(5):  # each failure is a concurrent writer's step; 5 is ample
+            try:
+                os.replace(staging, final)
+                break
+            except OSError:
+                if _readable(final):
+                    break  # a concurrent builder finished this entry
+                _move_aside(final)
+        else:
+            raise OSError(f"could not put the cache entry {final} in place")
     finally:
         if staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
     return final
 
 
+def _readable(folder: Path) -> bool:
+    try:
+        CacheEntry(folder)
+    except (ValueError, OSError, KeyError, zipfile.BadZipFile, EOFError):
+        return False
+    return True
+
+
+def _move_aside(folder: Path) -> None:
+    """Rename a bad entry folder to a hidden name and delete it (gone: nothing to do)."""
+    trash = folder.parent / f".{folder.name}-bad-{os.getpid()}-{time.monotonic_ns()}"
+    try:
+        os.replace(folder, trash)
+    except FileNotFoundError:
+        return
+    logger.warning("replacing the unreadable cache entry %s", folder)
+    shutil.rmtree(trash, ignore_errors=True)
+
+
+ARRAY_NAMES = (
+    "mesh_vertices_m",
+    "mesh_faces",
+    "piece_vertices_m",
+    "piece_sizes",
+    "pool_points_m",
+    "pool_normals",
+    "sdf_values_m",
+    "sdf_origin_m",
+    "sdf_spacing_m",
+)
+
+
 class CacheEntry:
-    """A cache entry on disk, read lazily: meta and pieces at once, the rest on demand."""
+    """A cache entry on disk, read lazily: meta and pieces at once, the rest on demand.
+
+    Opening checks the whole entry: ``meta.json`` parses and names this key and format,
+    and ``arrays.npz`` is a complete zip (every member's CRC checked) holding every array.
+
+    Raises:
+        ValueError, OSError, KeyError, zipfile.BadZipFile: an unreadable entry.
+    """
 
     def __init__(self, folder: Path):
         self.folder = Path(folder)
         self.meta: dict[str, Any] = json.loads((self.folder / "meta.json").read_text())
+        if not isinstance(self.meta, dict):
+            raise ValueError(f"{self.folder}: meta.json is not an object")
         if self.meta.get("format") != CACHE_FORMAT or self.meta.get("key") != self.folder.name:
             raise ValueError(f"{self.folder}: not a cache entry of format {CACHE_FORMAT}")
+        with zipfile.ZipFile(self.folder / "arrays.npz") as archive:
+            missing = sorted({f"{n}.npy" for n in ARRAY_NAMES} - set(archive.namelist()))
+            if missing:
+                raise ValueError(f"{self.folder}: arrays.npz lacks {missing}")
+            bad = archive.testzip()
+            if bad is not None:
+                raise ValueError(f"{self.folder}: arrays.npz member {bad} is corrupt")
 
     def arrays(self, *names: str) -> tuple[NDArray[Any], ...]:
         """The named arrays of ``arrays.npz`` (pickles refused)."""
@@ -321,12 +401,13 @@ class CacheEntry:
 
 
 def open_entry(root: Path, key: str) -> CacheEntry | None:
-    """The entry for ``key`` if it exists and is readable, else None (a miss)."""
+    """The entry for ``key`` if it exists and is readable, else None (a miss: the caller
+    rebuilds it and :func:`save` replaces the bad folder)."""
     folder = entry_dir(root, key)
-    if not (folder / "meta.json").is_file():
+    if not folder.exists():
         return None
     try:
         return CacheEntry(folder)
-    except (ValueError, OSError) as error:
-        logger.warning("ignoring unreadable cache entry %s (%s)", folder, error)
+    except (ValueError, OSError, KeyError, zipfile.BadZipFile, EOFError) as error:
+        logger.warning("rebuilding unreadable cache entry %s (%s)", folder, error)
         return None

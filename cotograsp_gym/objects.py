@@ -33,6 +33,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import sys
 import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -343,12 +344,16 @@ class ObjectSet:
     Attributes:
         name: set name ("default", "folder:scans", ...).
         objects: the objects, in the set's order.
-        skipped: objects that failed validation, with reasons.
+        skipped: objects that failed validation, and files of a folder meant as meshes
+            that are not loaded (another format, a dangling link, a colliding name), with
+            reasons.
+        ignored: folder sets: ``(file, reason)`` of the other files (textures, notes).
     """
 
     name: str
     objects: tuple[ObjectSpec, ...]
     skipped: tuple[SkippedObject, ...] = ()
+    ignored: tuple[tuple[str, str], ...] = ()
 
 
 def _primitive_set(set_name: str) -> dict[str, ObjectSpec]:
@@ -427,6 +432,19 @@ def _miss(object_id: str, set_name: str) -> AssetNotFoundError:
     )
 
 
+def _reopen(object_id: str, folder: Path):
+    """The entry just written to ``folder``; a clear error if it cannot be read back."""
+    from cotograsp_gym import object_cache
+
+    entry = object_cache.open_entry(folder.parent.parent, folder.name)
+    if entry is None:
+        raise CoToGraspError(
+            f"object {object_id!r}: the cache entry just written to {folder} cannot be read "
+            "back (a full disk or a cache folder shared with another version?)"
+        )
+    return entry
+
+
 def _generated_key(set_name: str, name: str) -> str:
     from cotograsp_gym import object_cache
 
@@ -452,8 +470,8 @@ def _generated_object(set_name: str, name: str, root: Path, build: bool) -> Mesh
         if not build:
             raise _miss(object_id, set_name)
         logger.info("building %s into the object cache %s", object_id, root)
-        object_cache.save(object_cache.build_generated(key, name, kind, params, seed), root)
-        cached = object_cache.open_entry(root, key)
+        folder = object_cache.save(object_cache.build_generated(key, name, kind, params, seed), root)
+        cached = _reopen(object_id, folder)
     spec = _spec_from_entry(object_id, entry.get("description", ""), cached)
     _OBJECT_MEMO[(object_id, str(root), key)] = spec
     return spec
@@ -462,54 +480,131 @@ def _generated_object(set_name: str, name: str, root: Path, build: bool) -> Mesh
 # ------------------------------------------------------------------ folder sets
 
 
-def folder_meshes(folder: str | os.PathLike[str]) -> dict[str, Path]:
-    """Mesh files of a folder set: name -> path.
+# Formats that are 3D meshes but are not read (a file of one of these is listed as skipped).
+OTHER_MESH_SUFFIXES = (
+    ".off", ".glb", ".gltf", ".fbx", ".dae", ".3ds", ".3mf", ".blend", ".wrl", ".x3d",
+    ".vtk", ".step", ".stp", ".iges", ".igs", ".usd", ".usda", ".usdc", ".usdz", ".xyz",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class FolderScan:
+    """What a mesh folder holds (:func:`scan_folder`).
+
+    Attributes:
+        meshes: object name -> mesh file, sorted by name.
+        skipped: ``(name, file relative to the folder, reason)`` for every file that is
+            meant as a mesh but is not loaded: another 3D format, a dangling symbolic
+            link, a name that collides beyond repair.
+        ignored: ``(file, reason)`` for the other, non-hidden files (textures, materials,
+            notes): listed, never counted as skipped objects.
+    """
+
+    meshes: dict[str, Path]
+    skipped: tuple[tuple[str, str, str], ...] = ()
+    ignored: tuple[tuple[str, str], ...] = ()
+
+
+def scan_folder(folder: str | os.PathLike[str]) -> FolderScan:
+    """The mesh files of a folder set, and every other file with why it is not loaded.
 
     Files directly in the folder are named by their stem. A sub-folder (searched two
     levels deep, as ``NAME/textured.obj`` or ``NAME/google_16k/textured.obj``) holding
     one mesh names it by the sub-folder; holding several, by ``<sub-folder>-<stem>``.
-    Hidden files and folders are ignored. Order: sorted by name.
+    Where two files would get one name (``cup.obj`` and ``cup.stl``), each of them is
+    named by its path inside the folder instead, extension kept, with ``/`` as ``-``
+    (``cup.obj``, ``cup.stl``); a file whose name still collides is skipped with a
+    reason. Hidden files and folders are ignored. Order: sorted by name.
+
+    Raises:
+        AssetNotFoundError: the folder does not exist (or is not a folder).
     """
     from cotograsp_gym.mesh_processing import MESH_SUFFIXES
 
     folder = Path(folder)
     if not folder.is_dir():
-        raise AssetNotFoundError(f"object folder {str(folder)!r} does not exist")
+        what = "is a file, not a folder" if folder.exists() else "does not exist"
+        raise AssetNotFoundError(f"object folder {str(folder)!r} {what}")
+    skipped: list[tuple[str, str, str]] = []
+    ignored: list[tuple[str, str]] = []
+    candidates: list[tuple[str, Path]] = []  # (preferred name, path)
 
-    def is_mesh(path: Path) -> bool:
-        return (
-            path.is_file()
-            and path.suffix.lower() in MESH_SUFFIXES
-            and not path.name.startswith(".")
-        )
+    def relative(path: Path) -> str:
+        return path.relative_to(folder).as_posix()
 
-    found: dict[str, Path] = {}
+    def hidden(path: Path) -> bool:
+        return any(part.startswith(".") for part in path.relative_to(folder).parts)
 
-    def add(name: str, path: Path) -> None:
-        if name in found:
-            name = f"{name}-{path.suffix.lower()[1:]}"
-        if name in found:
-            raise CoToGraspError(f"{folder}: two meshes would both be named {name!r}")
-        found[name] = path
+    def sort_out(paths: list[Path]) -> list[Path]:
+        """The readable meshes of ``paths``; the rest go to skipped / ignored."""
+        meshes = []
+        for path in paths:
+            suffix = path.suffix.lower()
+            if path.is_symlink() and not path.exists():
+                target = os.readlink(path)
+                skipped.append(
+                    (path.stem, relative(path), f"dangling symbolic link (to {target!r}, which does not exist)")
+                )
+            elif not path.is_file():
+                continue
+            elif suffix in MESH_SUFFIXES:
+                meshes.append(path)
+            elif suffix in OTHER_MESH_SUFFIXES:
+                skipped.append(
+                    (
+                        path.stem,
+                        relative(path),
+                        f"mesh format {suffix!r} is not read; formats read: "
+                        f"{', '.join(MESH_SUFFIXES)} (convert it, e.g. with trimesh)",
+                    )
+                )
+            else:
+                ignored.append((relative(path), f"not a mesh file ({suffix or 'no extension'})"))
+        return meshes
 
     for path in sorted(folder.iterdir()):
         if path.name.startswith("."):
             continue
-        if is_mesh(path):
-            add(path.stem, path)
-        elif path.is_dir():
-            inside = sorted(
-                p
-                for p in (*path.glob("*"), *path.glob("*/*"))
-                if is_mesh(p)
-                and not any(part.startswith(".") for part in p.relative_to(path).parts)
+        if path.is_dir():
+            inside = sort_out(
+                sorted(p for p in (*path.glob("*"), *path.glob("*/*")) if not hidden(p))
             )
             if len(inside) == 1:
-                add(path.name, inside[0])
+                candidates.append((path.name, inside[0]))
             else:
-                for mesh in inside:
-                    add(f"{path.name}-{mesh.stem}", mesh)
-    return dict(sorted(found.items()))
+                candidates.extend((f"{path.name}-{mesh.stem}", mesh) for mesh in inside)
+        else:
+            candidates.extend((p.stem, p) for p in sort_out([path]))
+
+    preferred: dict[str, list[Path]] = {}
+    for name, path in candidates:
+        preferred.setdefault(name, []).append(path)
+    found: dict[str, Path] = {}
+    for name, paths in preferred.items():
+        if len(paths) == 1 and name not in found:
+            found[name] = paths[0]
+    for name, paths in preferred.items():
+        if len(paths) == 1 and found.get(name) == paths[0]:
+            continue
+        for path in paths:  # colliding: each is named by its path inside the folder
+            unique = relative(path).replace("/", "-")
+            if unique in found or unique in preferred:
+                other = found.get(unique) or preferred[unique][0]
+                skipped.append(
+                    (unique, relative(path), f"its name {unique!r} is already taken by {relative(other)!r}; rename the file")
+                )
+            else:
+                found[unique] = path
+    return FolderScan(dict(sorted(found.items())), tuple(skipped), tuple(ignored))
+
+
+def folder_meshes(folder: str | os.PathLike[str]) -> dict[str, Path]:
+    """Mesh files of a folder set: name -> path (the naming rule of :func:`scan_folder`).
+
+    Raises:
+        AssetNotFoundError: the folder does not exist.
+    """
+    return scan_folder(folder).meshes
 
 
 def _folder_set_name(folder: Path) -> str:
@@ -517,9 +612,11 @@ def _folder_set_name(folder: Path) -> str:
 
 
 def _register_folder(folder: Path) -> str:
+    given = folder
     folder = folder.expanduser().resolve()
     if not folder.is_dir():
-        raise AssetNotFoundError(f"object folder {str(folder)!r} does not exist")
+        what = "is a file, not a folder of meshes" if folder.exists() else "does not exist"
+        raise AssetNotFoundError(f"object folder {str(given)!r} {what}")
     name = _folder_set_name(folder)
     known = _FOLDERS.get(name)
     if known is not None and known != folder:
@@ -569,8 +666,7 @@ def _mesh_object(
         processed = object_cache.build_from_file(
             key, path, units, decomposition, max_pieces, source_name=source_name
         )
-        object_cache.save(processed, root)
-        cached = object_cache.open_entry(root, key)
+        cached = _reopen(object_id, object_cache.save(processed, root))
     spec = _spec_from_entry(object_id, description or f"mesh {source_name or path.name}", cached)
     _OBJECT_MEMO[(object_id, str(root), key)] = spec
     return spec
@@ -583,12 +679,13 @@ def _open_folder_set(
 
     set_name = _register_folder(folder)
     folder = _FOLDERS[set_name]
+    scan = scan_folder(folder)
     objects, skipped = [], []
-    for name, path in folder_meshes(folder).items():
+    for name, path in scan.meshes.items():
         if names is not None and name not in names:
             continue
         object_id = f"{set_name}/{name}"
-        relative = str(path.relative_to(folder))
+        relative = path.relative_to(folder).as_posix()
         try:
             objects.append(
                 _mesh_object(
@@ -600,7 +697,11 @@ def _open_folder_set(
             skipped.append(SkippedObject(object_id, relative, error.problem))
         except AssetNotFoundError:  # build=False and not cached
             skipped.append(SkippedObject(object_id, relative, "not in the object cache"))
-    return ObjectSet(set_name, tuple(objects), tuple(skipped))
+    for name, relative, reason in scan.skipped:
+        if names is None or name in names:
+            logger.warning("skipping %s/%s (%s): %s", set_name, name, relative, reason)
+            skipped.append(SkippedObject(f"{set_name}/{name}", relative, reason))
+    return ObjectSet(set_name, tuple(objects), tuple(skipped), scan.ignored)
 
 
 # ------------------------------------------------------------------ pybullet (optional)
@@ -683,6 +784,8 @@ def open_object_set(
     build: bool = True,
     units: str = "auto",
     decomposition: str = "auto",
+    workers: int = 1,
+    progress: bool | None = None,
 ) -> ObjectSet:
     """A set's usable objects and the skipped ones.
 
@@ -690,6 +793,10 @@ def open_object_set(
         set_name: a set name (:func:`available_object_sets`) or a folder of meshes.
         cache_dir: object cache root (default: ``COTOGRASP_CACHE``, else the user cache).
         build: build missing cache entries (else a miss raises ``AssetNotFoundError``).
+        workers: with ``build``, build the missing entries first in this many processes
+            (:func:`build_object_set`, with a tqdm bar where ``progress``); 1: build each
+            missing entry here, on first use.
+        progress: draw the build's progress bar (default: when stderr is a terminal).
         units: folder sets only: "auto", "m", "cm" or "mm" (see
             :func:`cotograsp_gym.mesh_processing.units_scale`).
         decomposition: folder sets only: "auto", "coacd", "parts" or "hull" (see
@@ -697,8 +804,13 @@ def open_object_set(
 
     Raises:
         UnknownObjectError: unknown set name, listing the valid ones.
+        AssetNotFoundError: a folder that does not exist.
     """
     root = cache_root(cache_dir)
+    if isinstance(set_name, str):
+        _refuse_missing_folder(set_name)
+    if build and workers != 1 and (set_name not in _SETS):
+        build_object_set(set_name, root, workers, units, decomposition, progress=progress)
     if not isinstance(set_name, str) or _is_path(set_name):
         return _open_folder_set(Path(set_name), root, build, units, decomposition)
     if set_name in _SETS:
@@ -776,7 +888,12 @@ def get_object(
 
     Raises:
         UnknownObjectError: listing the valid ids, with a close match.
+        AssetNotFoundError: ``object_id`` is a path (of a folder that does not exist, or
+            of a file): "object folder ... does not exist", not a list of every id.
     """
+    if not isinstance(object_id, str):
+        raise TypeError(f"object id must be a string, not {type(object_id).__name__}")
+    _refuse_missing_folder(object_id)
     set_name, _, name = object_id.rpartition("/")
     set_name = set_name or "primitives"
     if set_name in _SETS:
@@ -803,6 +920,37 @@ def get_object(
     return _mesh_object(object_id, path, root, build, source_name=str(path.relative_to(folder)))
 
 
+def _looks_like_path(text: str) -> bool:
+    """Whether a string that is no set name or id of a known set is meant as a path."""
+    from cotograsp_gym.mesh_processing import MESH_SUFFIXES
+
+    set_name = text.rpartition("/")[0]
+    if set_name in available_object_sets() or set_name in ("", "primitives"):
+        return False
+    # "defualt/mug_01" stays an unknown id (a typo); "data/scans/cup" (a set name with a
+    # slash), "/data/scans", "./scans" or "scans/cup.stl" are paths.
+    return (
+        text.startswith(("/", "./", "../", "~"))
+        or "/" in set_name
+        or Path(text).suffix.lower() in (*MESH_SUFFIXES, *OTHER_MESH_SUFFIXES)
+    )
+
+
+def _refuse_missing_folder(text: str) -> None:
+    """Raise a short, plain error if ``text`` is a path that is not a folder of meshes."""
+    if text in available_object_sets() or not _looks_like_path(text):
+        return
+    path = Path(text).expanduser()
+    if path.is_dir():
+        return
+    if path.is_file():
+        raise AssetNotFoundError(
+            f"object folder {text!r} is a file, not a folder; give the folder that holds "
+            f"the mesh ({str(path.parent)!r}) and its id 'folder:{path.parent.name}/<name>'"
+        )
+    raise AssetNotFoundError(f"object folder {text!r} does not exist")
+
+
 def resolve_objects(
     objects: str | os.PathLike[str] | ObjectSpec | Iterable[Any],
 ) -> tuple[ObjectSpec, ...]:
@@ -817,6 +965,7 @@ def resolve_objects(
             return load_object_set(objects)
         if _is_path(objects) and Path(objects).expanduser().is_dir():
             return load_object_set(objects)
+        _refuse_missing_folder(objects)
         return (get_object(objects),)
     resolved: list[ObjectSpec] = []
     for item in objects:
@@ -835,12 +984,14 @@ class BuildRecord:
         seconds: wall time to build (or load) it.
         cached: it was already in the cache.
         error: why it was skipped ("" if it was built).
+        warning: what to check although it was built (a guessed unit), else "".
     """
 
     id: str
     seconds: float
     cached: bool
     error: str = ""
+    warning: str = ""
 
 
 def build_object_set(
@@ -849,16 +1000,35 @@ def build_object_set(
     workers: int = 1,
     units: str = "auto",
     decomposition: str = "auto",
+    progress: bool | None = None,
 ) -> list[BuildRecord]:
     """Build (or load) every object of a set into the cache; per-object times and errors.
 
+    The function to call for parallel builds (``build-cache --workers``, the harness's
+    first use of a set through :func:`open_object_set`'s ``workers``).
+
     Args:
-        workers: processes to build with (the SDF query is already 2-threaded, so 1-2 is
-            right on a 2-core machine).
+        set_name: a set name or a folder of meshes.
+        workers: processes building at once (each object is built by one process; the
+            exact-distance queries inside use libigl's own threads). 1 builds here.
+        units, decomposition: folder sets (see :func:`open_object_set`).
+        progress: draw a tqdm bar on stderr (default: only when stderr is a terminal).
+
+    Returns:
+        One :class:`BuildRecord` per object in the set's order, then one per folder file
+        that is skipped before building (another format, a dangling link, a colliding
+        name).
+
+    Raises:
+        ValueError: ``workers`` is not a positive integer.
+        UnknownObjectError / AssetNotFoundError: unknown set, missing folder.
     """
     import time
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
 
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, not {workers!r}")
     root = str(cache_root(cache_dir))
     if isinstance(set_name, os.PathLike) or (isinstance(set_name, str) and _is_path(set_name)):
         set_name = _register_folder(Path(set_name))
@@ -872,15 +1042,50 @@ def build_object_set(
         return [
             BuildRecord(o.id, seconds / max(1, len(opened.objects)), False) for o in opened.objects
         ] + [BuildRecord(s.id, 0.0, False, s.reason) for s in opened.skipped]
+    unloaded: list[BuildRecord] = []
     if folder is not None:
-        ids = [f"{set_name}/{n}" for n in folder_meshes(folder)]
+        scan = scan_folder(folder)
+        ids = [f"{set_name}/{n}" for n in scan.meshes]
+        unloaded = [BuildRecord(f"{set_name}/{n}", 0.0, False, r) for n, _f, r in scan.skipped]
     else:
-        ids = [o for o in _subset_ids(set_name)]
+        ids = list(_subset_ids(set_name))
     jobs = [(object_id, root, folder, units, decomposition) for object_id in ids]
-    if workers <= 1:
-        return [_build_one(job) for job in jobs]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(_build_one, jobs))
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = _progress_bar(len(jobs), f"building {set_name}", show)
+    records: dict[str, BuildRecord] = {}
+    try:
+        if workers == 1 or len(jobs) <= 1:
+            for job in jobs:
+                records[job[0]] = _build_one(job)
+                bar.update(1)
+        else:
+            # spawn, not fork: the parent may hold torch / OpenMP threads that fork breaks.
+            with ProcessPoolExecutor(
+                max_workers=min(workers, len(jobs)), mp_context=get_context("spawn")
+            ) as pool:
+                futures = {pool.submit(_build_one, job): job[0] for job in jobs}
+                for future in as_completed(futures):
+                    records[futures[future]] = future.result()
+                    bar.update(1)
+    finally:
+        bar.close()
+    return [records[object_id] for object_id in ids] + unloaded
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress_bar(total: int, description: str, show: bool):
+    if not show or total == 0:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=description, unit="object", file=sys.stderr)
 
 
 def _subset_ids(set_name: str) -> list[str]:
@@ -906,19 +1111,25 @@ def _build_one(job: tuple[str, str, str | None, str, str]) -> BuildRecord:
         if folder is None:
             key = _generated_key(set_name, name)
             cached = object_cache.open_entry(Path(root), key) is not None
-            _generated_object(set_name, name, Path(root), True)
+            spec = _generated_object(set_name, name, Path(root), True)
         else:
             _register_folder(Path(folder))
             path = folder_meshes(folder)[name]
             relative = str(path.relative_to(folder))
             key = _mesh_key(path, units, decomposition, 24, relative)
             cached = object_cache.open_entry(Path(root), key) is not None
-            _mesh_object(
+            spec = _mesh_object(
                 object_id, path, Path(root), True, units, decomposition, source_name=relative
             )
     except InvalidMeshError as error:
         return BuildRecord(object_id, time.perf_counter() - started, False, error.problem)
-    return BuildRecord(object_id, time.perf_counter() - started, cached)
+    except Exception as error:  # a library failure on one object must not stop the set
+        logger.exception("building %s failed", object_id)
+        reason = f"build failed: {type(error).__name__}: {error}"
+        return BuildRecord(object_id, time.perf_counter() - started, False, reason)
+    return BuildRecord(
+        object_id, time.perf_counter() - started, cached, warning=spec.meta.get("units_warning", "")
+    )
 
 
 def add_object_body(

@@ -7,7 +7,7 @@ reference/assets.md 6 measured trimesh at ~160 us), a trilinear lookup in this g
 
 - Nodes are spaced :func:`grid_spacing_m` apart (1 mm for objects up to 6.4 cm, growing to
   2 mm at 12.8 cm and beyond) over the object's box grown by :data:`GRID_MARGIN_M`.
-- Exact signed distances (libigl, pseudonormal sign; negative inside) are computed on a
+- Exact signed distances (libigl: exact distance, winding-number sign; negative inside) are computed on a
   4x coarser lattice first and, on the fine lattice, only for the nodes within
   :data:`EXACT_BAND_M` of the surface; farther nodes take the coarse lattice's trilinear
   value (a few mm off at most, where nothing touches).
@@ -121,15 +121,27 @@ class SDFGrid:
 def exact_signed_distance_m(
     vertices_m: NDArray[np.float64], faces: NDArray[np.int64], points_m: NDArray[np.float64]
 ) -> NDArray[np.float64]:
-    """(N,) exact signed distance to a watertight mesh (libigl; negative inside)."""
+    """(N,) exact signed distance of (N, 3) points to a watertight mesh (negative inside).
+
+    The magnitude is libigl's exact point-to-triangle distance; the sign is libigl's
+    fast winding number (inside where it exceeds 1/2). This equals libigl's
+    ``signed_distance`` with its default (exact winding number) sign to 1e-15 m on
+    synthetic 16k-face scans, in 3.2 s instead of 8.5 s for 100k points (measured for
+    issue 15 on a shared, loaded 2-core machine); the pseudonormal sign is
+    faster still but wrong 0.04-1 % of the time, up to 6 cm from the surface, on noisy
+    scans whose triangles fold.
+    """
     import igl
 
-    distance = igl.signed_distance(
-        np.ascontiguousarray(points_m, dtype=np.float64),
-        np.ascontiguousarray(vertices_m, dtype=np.float64),
-        np.ascontiguousarray(faces, dtype=np.int64),
-    )[0]
-    return np.asarray(distance, dtype=np.float64)
+    points = np.ascontiguousarray(points_m, dtype=np.float64).reshape(-1, 3)
+    vertices = np.ascontiguousarray(vertices_m, dtype=np.float64)
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    if len(points) == 0:
+        return np.zeros(0)
+    squared = igl.point_mesh_squared_distance(points, vertices, faces)[0]
+    winding = np.asarray(igl.fast_winding_number(vertices, faces, points), dtype=np.float64)
+    distance = np.sqrt(np.maximum(np.asarray(squared, dtype=np.float64), 0.0))
+    return np.where(winding > 0.5, -distance, distance)
 
 
 def build_sdf_grid(
