@@ -165,18 +165,15 @@ def test_quick_objects_are_processed_and_cached(quick_cache, quick_objects):
         assert meta["sdf_error_inside_max_m"] < 1.5e-3
 
 
-def test_cache_hit_is_fast_and_identical(quick_cache, quick_objects):
-    import time
-
+def test_cache_hit_is_identical(quick_cache, quick_objects):
+    """(Its speed is measured by benchmarks/bench_objects.py, not asserted here.)"""
     from cotograsp_gym import objects as objects_module
 
     memo = dict(objects_module._OBJECT_MEMO)
     objects_module._OBJECT_MEMO.clear()
     try:
-        started = time.perf_counter()
         records = build_object_set("default-quick", cache_dir=quick_cache)
         assert all(r.cached and not r.error for r in records)
-        assert time.perf_counter() - started < 5.0
         fresh = get_object("default/mug_01", cache_dir=quick_cache)
         old = next(o for o in quick_objects if o.id == "default/mug_01")
         assert fresh is not old
@@ -218,9 +215,8 @@ def test_surface_pool_on_the_surface_with_outward_normals(quick_objects):
         assert np.median(agree) > 0.99, obj.id
 
 
-def test_sdf_grid_accuracy_and_speed(quick_objects):
-    import time
-
+def test_sdf_grid_accuracy(quick_objects):
+    """(Query speed is measured by benchmarks/bench_objects.py, not asserted here.)"""
     obj = next(o for o in quick_objects if o.id == "default/mug_01")
     vertices, faces = obj.mesh
     points, normals = obj.surface_pool
@@ -235,12 +231,6 @@ def test_sdf_grid_accuracy_and_speed(quick_objects):
     far = np.array([[0.3, 0.0, 0.0], [0.0, -0.4, 0.1]])
     excess = obj.signed_distance_m(far) - exact_signed_distance_m(vertices, faces, far)
     assert np.all(excess >= -1e-9) and np.all(excess < 0.01)
-    many = rng.uniform(-0.1, 0.1, (50_000, 3))
-    obj.signed_distance_m(many)
-    started = time.perf_counter()
-    for _ in range(5):
-        obj.signed_distance_m(many)
-    assert (time.perf_counter() - started) / 5 < 0.05  # ~5 ms here; generous for CI
 
 
 def test_sdf_grid_of_a_plane_is_exact():
