@@ -595,13 +595,36 @@ def _manifest_lines(manifest: dict[str, Any] | None) -> list[str]:
         return ["_(no manifest.json)_", ""]
     lines = []
     for key in sorted(manifest):
-        if VOLATILE_KEY.search(key):
+        if VOLATILE_KEY.search(key) or key == "skipped_objects":  # its own section
             continue
         value = manifest[key]
         if isinstance(value, dict):
             value = {k: v for k, v in value.items() if not VOLATILE_KEY.search(str(k))}
         text = value if isinstance(value, str) else json.dumps(value, sort_keys=True)
         lines.append(f"- **{key}**: `{text}`")
+    return lines + [""]
+
+
+def _skipped_object_lines(manifest: dict[str, Any] | None) -> list[str]:
+    """A "Skipped objects" section: each object of ``--objects`` that was not run, with
+    its file and reason (manifest ``skipped_objects``); nothing without a manifest."""
+    if manifest is None:
+        return []
+    skipped = manifest.get("skipped_objects") or []
+    lines = ["## Skipped objects", ""]
+    if not skipped:
+        return lines + ["None: every object of `--objects` was used.", ""]
+    lines += [
+        f"{len(skipped)} object(s) of `--objects` could not be used and are in no table:",
+        "",
+        "| object | file | reason |",
+        "| --- | --- | --- |",
+    ]
+    for item in skipped:
+        item = item if isinstance(item, dict) else {"id": str(item)}
+        cells = [str(item.get(key, "")) for key in ("id", "file", "reason")]
+        cells = [cell.replace("|", "\\|").replace("\n", " ") for cell in cells]
+        lines.append("| " + " | ".join(cells) + " |")
     return lines + [""]
 
 
@@ -691,8 +714,10 @@ def write_report(
     ):
         written.append(_write_csv(tables[key], run_dir / f"{key}.csv"))
 
+    manifest = load_manifest(run_dir)
     lines = [f"# Benchmark report: {run_dir.name}", "", "## Run", ""]
-    lines += _manifest_lines(load_manifest(run_dir))
+    lines += _manifest_lines(manifest)
+    lines += _skipped_object_lines(manifest)
     protocols = sorted({str(p) for p in frame["protocol"] if not metrics._is_missing(p)})
     lines += [
         f"- episodes: {len(frame)} ({int((~frame['ok']).sum())} with an error status)",

@@ -468,23 +468,30 @@ def _non_manifold_error(source: str, edges: int) -> InvalidMeshError:
     )
 
 
+def _face_components(faces: NDArray[np.int64], n_vertices: int) -> NDArray[np.int64]:
+    """(F,) connected-component label of each triangle (triangles sharing vertices)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rows = np.repeat(np.arange(len(faces)), 3)
+    incidence = coo_matrix(
+        (np.ones(rows.size), (rows, faces.ravel())), shape=(len(faces), n_vertices)
+    )
+    _count, label = connected_components(incidence.T @ incidence, directed=False)
+    return label[faces[:, 0]]
+
+
 def _split(mesh) -> list:
     """Connected parts (sharing vertices) of a trimesh, as unprocessed trimeshes.
 
     (trimesh's own ``split`` may close small holes on the way, hiding what was repaired.)
     """
     import trimesh
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
 
     faces = np.asarray(mesh.faces)
     n = len(mesh.vertices)
-    rows = np.repeat(np.arange(len(faces)), 3)
-    incidence = coo_matrix((np.ones(rows.size), (rows, faces.ravel())), shape=(len(faces), n))
-    count, label = connected_components(incidence.T @ incidence, directed=False)
-    del count
+    face_label = _face_components(faces, n)
     parts = []
-    face_label = label[faces[:, 0]]
     for component in np.unique(face_label):
         part_faces = faces[face_label == component]
         keep = np.unique(part_faces)
@@ -744,6 +751,8 @@ def collision_fidelity_m(
     import igl
     from scipy.spatial import ConvexHull
 
+    from cotograsp_gym.sdf_grid import exact_signed_distance_m
+
     rng = np.random.default_rng(seed)
     hulls = [ConvexHull(np.asarray(p, float)) for p in pieces]
     areas = np.array([h.area for h in hulls])
@@ -760,7 +769,7 @@ def collision_fidelity_m(
         outer &= (owner == i) | ~inside
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
-    bulge = np.maximum(igl.signed_distance(np.ascontiguousarray(points[outer]), v, f)[0], 0.0)
+    bulge = np.maximum(exact_signed_distance_m(v, f, points[outer]), 0.0)
     surface, _ = sample_surface(v, f, n, int(rng.integers(2**31)))
     gap = np.full(len(surface), np.inf)
     for hull in hulls:
@@ -784,18 +793,25 @@ def collision_fidelity_m(
 
 
 def closed_convex_parts(
-    vertices: NDArray[np.float64], faces: NDArray[np.int64], min_convexity: float = 0.9
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    min_convexity: float = 0.9,
+    max_parts: int = DEFAULT_MAX_PIECES,
 ) -> list[NDArray[np.float64]] | None:
     """Hull vertices of each part if a raw mesh is a union of closed, convex parts.
 
     Meshes exported from a convex decomposition (pybullet's ``random_urdfs``: one closed
     V-HACD part after another) are already decomposed: their parts are the collision
-    pieces. Returns None unless there are >= 2 parts, each closed with convexity >=
-    ``min_convexity``.
+    pieces. Returns None unless there are 2 to ``max_parts`` parts, each closed with
+    convexity >= ``min_convexity`` (an STL's unshared per-face vertices make every
+    triangle a part: None at once).
     """
     import trimesh
 
-    mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces, np.int64), process=False)
+    faces = np.asarray(faces, np.int64)
+    if not 2 <= len(np.unique(_face_components(faces, len(vertices)))) <= max_parts:
+        return None
+    mesh = trimesh.Trimesh(np.asarray(vertices, float), faces, process=False)
     parts = _split(mesh)  # by the file's own connectivity: parts may touch at vertices
     if len(parts) < 2:
         return None

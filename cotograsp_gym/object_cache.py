@@ -129,6 +129,7 @@ def finish_object(
     pool, normals = sample_surface(vertices, faces, pool_points, seed)
     sdf = build_sdf_grid(vertices, faces)
     errors = sdf_error_m(sdf, vertices, faces, pool, normals, seed=seed)
+    measured = time.perf_counter()
     errors.update(collision_fidelity_m(vertices, faces, pieces, seed=seed))
     meta = dict(meta)
     meta.update(
@@ -154,6 +155,11 @@ def finish_object(
             **errors,
         }
     )
+    meta["stage_time_s"] = {
+        **meta.get("stage_time_s", {}),
+        "sdf_grid": measured - started,
+        "collision_fidelity": time.perf_counter() - measured,
+    }
     meta["build_time_s"] = meta.get("build_time_s", 0.0) + time.perf_counter() - started
     return ProcessedObject(
         key=key,
@@ -249,14 +255,14 @@ def build_from_file(
     vertices, faces, report = repair_mesh(raw_vertices, raw_faces, source=source)
     pieces = None
     if decomposition in ("auto", "parts"):
-        pieces = closed_convex_parts(raw_vertices, raw_faces)
+        pieces = closed_convex_parts(raw_vertices, raw_faces, max_parts=max_pieces)
         if pieces is None and decomposition == "parts":
             raise InvalidMeshError(
-                source, "decomposition 'parts': not a union of closed convex parts"
+                source,
+                f"decomposition 'parts': not a union of 2-{max_pieces} closed convex parts",
             )
-        if pieces is not None and len(pieces) > max_pieces:
-            pieces = None  # too many: decompose the fused mesh instead
     method = "parts"
+    repaired = time.perf_counter()
     if pieces is None:
         method = "coacd" if decomposition in ("auto", "parts") else decomposition
         pieces = convex_decomposition(vertices, faces, method=method, max_pieces=max_pieces)
@@ -268,6 +274,10 @@ def build_from_file(
         "decomposition": method if len(pieces) > 1 else "hull",
         "coacd_budget": CoacdBudget().as_dict() if method == "coacd" else None,
         "build_time_s": time.perf_counter() - started,
+        "stage_time_s": {
+            "read_repair": repaired - started,
+            "decomposition": time.perf_counter() - repaired,
+        },
     }
     return finish_object(key, vertices, faces, pieces, meta)
 

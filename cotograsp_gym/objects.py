@@ -853,6 +853,8 @@ def load_object_set(
     """
     if isinstance(set_name, str) and set_name in _SETS:
         return _analytic_set(set_name)
+    if isinstance(set_name, str):
+        _refuse_missing_folder(set_name)
     if not isinstance(set_name, str) or _is_path(set_name):
         set_name = _register_folder(Path(set_name))
     if set_name not in available_object_sets():

@@ -6,6 +6,7 @@ parallel builds. No downloaded files: every mesh is made here with trimesh / num
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,10 @@ from cotograsp_gym.mesh_processing import (
 from cotograsp_gym.objects import build_object_set, open_object_set
 
 SPHERE_R_M = 0.03
+_BENCH_FILE = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_objects.py"
+_spec = importlib.util.spec_from_file_location("cotograsp_bench_objects", _BENCH_FILE)
+_BENCH = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_BENCH)
 
 
 def _sphere() -> trimesh.Trimesh:
@@ -102,25 +107,9 @@ def test_largest_part_with_only_60_percent_of_the_area_is_still_an_error():
 
 
 def _strip_hole(mesh: trimesh.Trimesh, edges: int) -> tuple[np.ndarray, np.ndarray]:
-    """Faces of ``mesh`` without a strip of ``edges - 2`` adjacent triangles (a hole of
-    ``edges`` boundary edges), and the hole's boundary vertices."""
-    faces = np.asarray(mesh.faces)
-    adjacency = {}
-    for a, b in mesh.face_adjacency:
-        adjacency.setdefault(int(a), []).append(int(b))
-        adjacency.setdefault(int(b), []).append(int(a))
-    strip, used = [0], set(faces[0].tolist())
-    while len(strip) < edges - 2:
-        for nxt in adjacency[strip[-1]]:
-            new = set(faces[nxt].tolist()) - used
-            # each new triangle adds one vertex the strip does not touch yet
-            if nxt not in strip and len(new) == 1:
-                strip.append(nxt)
-                used |= new
-                break
-        else:  # pragma: no cover - an icosphere always has a way on
-            raise AssertionError("strip got stuck")
-    return np.delete(faces, strip, axis=0), np.array(sorted(used))
+    """Faces without a strip leaving a hole of ``edges`` edges, and its boundary vertices
+    (the benchmark's scan generator cuts its holes the same way)."""
+    return _BENCH.cut_strip_hole(mesh, edges, start=0)
 
 
 @pytest.mark.parametrize("edges", [4, 6, 8])
