@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from cotograsp_gym.errors import AssetNotFoundError
+from cotograsp_gym.errors import AssetNotFoundError, UnknownObjectError
 from cotograsp_gym.objects import (
     GENERATED_SET_FILES,
     MeshObjectSpec,
@@ -168,6 +169,8 @@ def _list(set_name: str | None, cache_dir: str | None) -> int:
         _print_row(obj)
     for skipped in opened.skipped:
         print(f"{skipped.id:32s} SKIPPED: {skipped.reason}")
+    for file, reason in opened.ignored:
+        print(f"{'(ignored) ' + file:32s} {reason}")
     return 0
 
 
@@ -228,6 +231,8 @@ def _build(
         state = "cached" if record.cached else "built"
         if record.error:
             state, failed = f"SKIPPED: {record.error}", failed + 1
+        elif record.warning:
+            state += f"; CHECK: {record.warning}"
         print(f"{record.id:40s} {record.seconds:7.2f} s  {state}")
     built = sum(1 for r in records if not r.cached and not r.error)
     print(
@@ -235,6 +240,8 @@ def _build(
         f"{failed} skipped) in {total:.1f} s; cache {cache_root(cache_dir)}"
     )
     opened = open_object_set(set_name, cache_dir=cache_dir, build=False, units=units)
+    for file, reason in opened.ignored:
+        print(f"ignored {file}: {reason}")
     name = opened.name.replace(":", "_").replace("/", "_")
     out = Path(sheet) if sheet else cache_root(cache_dir) / "sheets" / f"{name}.png"
     contact_sheet(opened.objects, out, title=f"object set {opened.name} ({len(opened.objects)})")
@@ -256,12 +263,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     show.add_argument("--out", default=None, help="PNG file to draw the object into")
     build = commands.add_parser("build-cache", help="build a set into the cache, draw its sheet")
     build.add_argument("set", help="a set name or a folder of meshes")
-    build.add_argument("--workers", type=int, default=1)
+    build.add_argument(
+        "--workers", type=int, default=1, help="processes building at once (a tqdm bar shows progress)"
+    )
     build.add_argument("--sheet", default=None, help="contact sheet PNG path")
     build.add_argument("--units", default="auto", help="folder sets: auto, m, cm or mm")
     args = parser.parse_args(argv)
-    if args.command == "list":
-        return _list(args.set, args.cache_dir)
-    if args.command == "show":
-        return _show(args.id, args.out, args.cache_dir)
-    return _build(args.set, args.workers, args.sheet, args.cache_dir, args.units)
+    if args.command == "build-cache" and args.workers < 1:
+        parser.error(f"--workers must be >= 1, not {args.workers}")
+    try:
+        if args.command == "list":
+            return _list(args.set, args.cache_dir)
+        if args.command == "show":
+            return _show(args.id, args.out, args.cache_dir)
+        return _build(args.set, args.workers, args.sheet, args.cache_dir, args.units)
+    except (AssetNotFoundError, UnknownObjectError) as error:  # one line, no traceback
+        print(f"error: {error}", file=sys.stderr)
+        return 2

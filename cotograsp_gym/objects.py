@@ -1051,10 +1051,18 @@ def build_object_set(
         unloaded = [BuildRecord(f"{set_name}/{n}", 0.0, False, r) for n, _f, r in scan.skipped]
     else:
         ids = list(_subset_ids(set_name))
-    jobs = [(object_id, root, folder, units, decomposition) for object_id in ids]
+    records: dict[str, BuildRecord] = {}
+    jobs = []
+    for object_id in ids:
+        job = (object_id, root, folder, units, decomposition)
+        meta = _cached_meta(job)
+        if meta is not None:  # no process is started for what is built
+            warning = meta.get("units_warning", "")
+            records[object_id] = BuildRecord(object_id, 0.0, True, warning=warning)
+        else:
+            jobs.append(job)
     show = sys.stderr.isatty() if progress is None else progress
     bar = _progress_bar(len(jobs), f"building {set_name}", show)
-    records: dict[str, BuildRecord] = {}
     try:
         if workers == 1 or len(jobs) <= 1:
             for job in jobs:
@@ -1098,6 +1106,25 @@ def _subset_ids(set_name: str) -> list[str]:
     catalogue = _generated_catalogue(parent)
     names = catalogue["subsets"][subset] if subset else list(catalogue["entries"])
     return [f"{parent}/{n}" for n in names]
+
+
+def _cached_meta(job: tuple[str, str, str | None, str, str]) -> dict[str, Any] | None:
+    """The metadata of a build job's entry if it is readable in the cache, else None."""
+    from cotograsp_gym import object_cache
+    from cotograsp_gym.mesh_processing import InvalidMeshError
+
+    object_id, root, folder, units, decomposition = job
+    set_name, _, name = object_id.rpartition("/")
+    try:
+        if folder is None:
+            key = _generated_key(set_name, name)
+        else:
+            path = folder_meshes(folder)[name]
+            key = _mesh_key(path, units, decomposition, 24, None)
+    except InvalidMeshError:
+        return None  # the build records why
+    entry = object_cache.open_entry(Path(root), key)
+    return None if entry is None else entry.meta
 
 
 def _build_one(job: tuple[str, str, str | None, str, str]) -> BuildRecord:

@@ -196,3 +196,11 @@ def test_a_mistyped_set_name_still_lists_the_choices():
 
     with pytest.raises(UnknownObjectError, match="did you mean 'default/mug_01'"):
         get_object("defualt/mug_01")
+
+
+def test_build_cache_of_a_missing_folder_prints_one_line(tmp_path, capsys):
+    from cotograsp_gym.object_figures import main
+
+    assert main(["--cache-dir", str(tmp_path), "build-cache", "/no/such/scans"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "error: object folder '/no/such/scans' does not exist"
