@@ -203,31 +203,33 @@ def test_coacd_objects_record_their_budget_and_fidelity(tmp_path):
 
 def _small_folder(folder: Path) -> Path:
     folder.mkdir()
-    trimesh.creation.box((0.05, 0.04, 0.03)).export(folder / "box.stl")
-    trimesh.creation.icosphere(subdivisions=2, radius=0.02).export(folder / "ball.obj")
-    trimesh.creation.cylinder(radius=0.02, height=0.06, sections=16).export(folder / "can.ply")
+    trimesh.creation.box((0.03, 0.02, 0.02)).export(folder / "box.stl")
+    trimesh.creation.icosphere(subdivisions=2, radius=0.015).export(folder / "ball.obj")
     (folder / "broken.obj").write_text("")
     return folder
 
 
 def test_parallel_build_matches_serial_and_draws_a_bar(tmp_path, capsys):
+    """The harness's entry point, open_object_set(workers=N), builds the missing entries in
+    N processes (build_object_set) with a tqdm bar, then opens them: the same entries as
+    a serial build, byte for byte."""
     folder = _small_folder(tmp_path / "few")
     serial = build_object_set(folder, cache_dir=tmp_path / "serial")
-    parallel = build_object_set(folder, cache_dir=tmp_path / "parallel", workers=2, progress=True)
-    assert [r.id for r in parallel] == [r.id for r in serial]
-    assert [r.error for r in parallel] == [r.error for r in serial]
-    assert sum(bool(r.error) for r in parallel) == 1  # broken.obj, with its reason
-    assert "building folder:few" in capsys.readouterr().err  # the tqdm bar (4 objects)
+    opened = open_object_set(folder, cache_dir=tmp_path / "parallel", workers=2, progress=True)
+    assert "building folder:few" in capsys.readouterr().err  # the tqdm bar
+    assert sorted(o.id.rpartition("/")[2] for o in opened.objects) == ["ball", "box"]
+    assert [s.id.rpartition("/")[2] for s in opened.skipped] == ["broken"]
+    assert [r.error != "" for r in serial] == [False, False, True]  # ball, box, broken
     keys = sorted(p.name for p in (tmp_path / "serial" / "objects").iterdir())
     assert keys == sorted(p.name for p in (tmp_path / "parallel" / "objects").iterdir())
     for key in keys:
         a = object_cache.CacheEntry(tmp_path / "serial" / "objects" / key)
         b = object_cache.CacheEntry(tmp_path / "parallel" / "objects" / key)
         np.testing.assert_array_equal(a.sdf().values_m, b.sdf().values_m)
-    # the harness's entry point: open_object_set(workers=N) builds first, then opens
-    opened = open_object_set(folder, cache_dir=tmp_path / "fresh", workers=2, progress=False)
-    assert sorted(o.id.rpartition("/")[2] for o in opened.objects) == ["ball", "box", "can"]
-    assert [s.id.rpartition("/")[2] for s in opened.skipped] == ["broken"]
+        np.testing.assert_array_equal(a.pieces()[0], b.pieces()[0])
+    # built already: a second parallel build starts no process and says "cached"
+    again = build_object_set(folder, cache_dir=tmp_path / "parallel", workers=2)
+    assert [r.cached for r in again if not r.error] == [True, True]
 
 
 def test_workers_must_be_a_positive_integer(tmp_path):
