@@ -20,6 +20,7 @@ and every fourth a 4-8 edge warped hole, the failure types of issue 15.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import subprocess
 import sys
@@ -79,11 +80,15 @@ def _scan_shape(kind: str, rng: np.random.Generator):
             for x in (-1.5, -0.5, 0.5, 1.5)
             for y in (-0.5, 0.5)
         ]
-        hollow = mf.Manifold.cube((0.06 * s, 0.028 * s, 0.02 * s), True).translate((0, 0, -0.004 * s))
+        hollow = mf.Manifold.cube((0.06 * s, 0.028 * s, 0.02 * s), True).translate(
+            (0, 0, -0.004 * s)
+        )
         return mf.Manifold.batch_boolean([body, *studs], mf.OpType.Add) - hollow
     if kind == "drill":
         a = mf.Manifold.cube((0.16 * s, 0.05 * s, 0.06 * s), True)
-        b = mf.Manifold.cube((0.04 * s, 0.045 * s, 0.12 * s), True).translate((-0.03 * s, 0, -0.08 * s))
+        b = mf.Manifold.cube((0.04 * s, 0.045 * s, 0.12 * s), True).translate(
+            (-0.03 * s, 0, -0.08 * s)
+        )
         c = mf.Manifold.cylinder(0.05 * s, 0.01 * s, 0.01 * s, 32).rotate((0, 90, 0))
         return a + b + c.translate((0.08 * s, 0, 0))
     if kind == "banana":
@@ -91,17 +96,20 @@ def _scan_shape(kind: str, rng: np.random.Generator):
         for i in range(7):  # a bent chain of capsule-like spheres, hulled pairwise
             angle = np.radians(-45 + 15 * i)
             centre = (0.09 * s * np.sin(angle), 0.0, 0.09 * s * (1 - np.cos(angle)))
-            pieces.append(mf.Manifold.sphere(0.018 * s * (1 - abs(i - 3) / 8), 32).translate(centre))
+            pieces.append(
+                mf.Manifold.sphere(0.018 * s * (1 - abs(i - 3) / 8), 32).translate(centre)
+            )
         return mf.Manifold.batch_boolean(
-            [mf.Manifold.batch_hull([a, b]) for a, b in zip(pieces, pieces[1:])], mf.OpType.Add
+            [mf.Manifold.batch_hull([a, b]) for a, b in itertools.pairwise(pieces)], mf.OpType.Add
         )
     if kind == "can":
         return mf.Manifold.cylinder(0.1 * s, 0.033 * s, 0.033 * s, 64)
     return mf.Manifold.cube((0.09 * s, 0.06 * s, 0.04 * s), True)  # box
 
 
-def scan_like_mesh(kind: str, seed: int, faces: int = 16_000, sliver: bool = False,
-                   hole_edges: int = 0):
+def scan_like_mesh(
+    kind: str, seed: int, faces: int = 16_000, sliver: bool = False, hole_edges: int = 0
+):
     """A trimesh of a scan-like object: ``faces`` triangles (+2 if ``sliver``), noisy.
 
     Args:
@@ -118,7 +126,8 @@ def scan_like_mesh(kind: str, seed: int, faces: int = 16_000, sliver: bool = Fal
     rng = np.random.default_rng(seed)
     solid = _scan_shape(kind, rng).to_mesh()
     mesh = trimesh.Trimesh(
-        np.asarray(solid.vert_properties)[:, :3].astype(float), np.asarray(solid.tri_verts),
+        np.asarray(solid.vert_properties)[:, :3].astype(float),
+        np.asarray(solid.tri_verts),
         process=False,
     )
     while len(mesh.faces) < 2 * faces:
@@ -128,7 +137,9 @@ def scan_like_mesh(kind: str, seed: int, faces: int = 16_000, sliver: bool = Fal
         np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32), faces
     )
     mesh = trimesh.Trimesh(vertices, triangles, process=False)
-    vertices = mesh.vertices + rng.normal(0, SCAN_NOISE_M, (len(mesh.vertices), 1)) * mesh.vertex_normals
+    vertices = (
+        mesh.vertices + rng.normal(0, SCAN_NOISE_M, (len(mesh.vertices), 1)) * mesh.vertex_normals
+    )
     triangles = np.asarray(mesh.faces)
     if hole_edges:
         mesh = trimesh.Trimesh(vertices, triangles, process=False)
@@ -198,8 +209,10 @@ def main() -> int:
         started = time.perf_counter()
         folder = write_scan_folder(Path(cache) / "scans", args.scans, args.faces)
         args.set = str(folder)
-        print(f"wrote {args.scans} synthetic scans of {args.faces} faces to {folder} "
-              f"in {time.perf_counter() - started:.1f} s")
+        print(
+            f"wrote {args.scans} synthetic scans of {args.faces} faces to {folder} "
+            f"in {time.perf_counter() - started:.1f} s"
+        )
     try:
         started = time.perf_counter()
         records = build_object_set(args.set, cache_dir=cache, workers=args.workers)
@@ -234,7 +247,9 @@ def main() -> int:
             )
             for stage in ("read_repair", "decomposition", "sdf_grid", "collision_fidelity"):
                 spent = [objects[r.id].meta["stage_time_s"].get(stage, 0.0) for r in built]
-                print(f"  stage {stage:18s} median {np.median(spent):6.2f} s, max {max(spent):6.2f} s")
+                print(
+                    f"  stage {stage:18s} median {np.median(spent):6.2f} s, max {max(spent):6.2f} s"
+                )
         print(f"skipped: {sum(bool(r.error) for r in records)} of {len(records)}")
         print(
             f"\nfrom scratch: {scratch_s:.1f} s for {len(records)} objects "

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cotograsp_gym.errors import InvalidMeshError  # noqa: F401  (raised here; defined with the other errors)
+from cotograsp_gym.errors import InvalidMeshError  # raised here; defined with the other errors
 
 logger = logging.getLogger(__name__)
 
@@ -666,7 +666,9 @@ def decimate_mesh(
     out_v, out_f = np.asarray(out_v, float), np.asarray(out_f, np.int64)
     _, counts = _edge_use(out_f) if len(out_f) else (None, np.array([1]))
     if len(out_f) < 4 or np.any(counts != 2):
-        logger.info("decimation to %d faces did not stay closed; CoACD gets the full mesh", max_faces)
+        logger.info(
+            "decimation to %d faces did not stay closed; CoACD gets the full mesh", max_faces
+        )
         return vertices, faces
     return out_v, out_f
 
@@ -759,7 +761,9 @@ def collision_fidelity_m(
     counts = np.maximum(1, np.round(n * areas / areas.sum())).astype(int)
     samples, owner = [], []
     for i, (hull, count) in enumerate(zip(hulls, counts)):
-        points, _ = sample_surface(hull.points, hull.simplices, int(count), int(rng.integers(2**31)))
+        points, _ = sample_surface(
+            hull.points, hull.simplices, int(count), int(rng.integers(2**31))
+        )
         samples.append(points)
         owner.append(np.full(len(points), i))
     points, owner = np.concatenate(samples), np.concatenate(owner)

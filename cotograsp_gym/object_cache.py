@@ -378,7 +378,8 @@ class CacheEntry:
         self.folder = Path(folder)
         self.meta: dict[str, Any] = json.loads((self.folder / "meta.json").read_text())
         if not isinstance(self.meta, dict):
-            raise ValueError(f"{self.folder}: meta.json is not an object")
+            # ValueError like every other unreadable-entry case (open_entry catches them)
+            raise ValueError(f"{self.folder}: meta.json is not an object")  # noqa: TRY004
         if self.meta.get("format") != CACHE_FORMAT or self.meta.get("key") != self.folder.name:
             raise ValueError(f"{self.folder}: not a cache entry of format {CACHE_FORMAT}")
         with zipfile.ZipFile(self.folder / "arrays.npz") as archive:

@@ -264,7 +264,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     build = commands.add_parser("build-cache", help="build a set into the cache, draw its sheet")
     build.add_argument("set", help="a set name or a folder of meshes")
     build.add_argument(
-        "--workers", type=int, default=1, help="processes building at once (a tqdm bar shows progress)"
+        "--workers",
+        type=int,
+        default=1,
+        help="processes building at once (a tqdm bar shows progress)",
     )
     build.add_argument("--sheet", default=None, help="contact sheet PNG path")
     build.add_argument("--units", default="auto", help="folder sets: auto, m, cm or mm")

@@ -470,7 +470,9 @@ def _generated_object(set_name: str, name: str, root: Path, build: bool) -> Mesh
         if not build:
             raise _miss(object_id, set_name)
         logger.info("building %s into the object cache %s", object_id, root)
-        folder = object_cache.save(object_cache.build_generated(key, name, kind, params, seed), root)
+        folder = object_cache.save(
+            object_cache.build_generated(key, name, kind, params, seed), root
+        )
         cached = _reopen(object_id, folder)
     spec = _spec_from_entry(object_id, entry.get("description", ""), cached)
     _OBJECT_MEMO[(object_id, str(root), key)] = spec
@@ -543,7 +545,11 @@ def scan_folder(folder: str | os.PathLike[str]) -> FolderScan:
             if path.is_symlink() and not path.exists():
                 target = os.readlink(path)
                 skipped.append(
-                    (path.stem, relative(path), f"dangling symbolic link (to {target!r}, which does not exist)")
+                    (
+                        path.stem,
+                        relative(path),
+                        f"dangling symbolic link (to {target!r}, which does not exist)",
+                    )
                 )
             elif not path.is_file():
                 continue
@@ -554,8 +560,10 @@ def scan_folder(folder: str | os.PathLike[str]) -> FolderScan:
                     (
                         path.stem,
                         relative(path),
-                        f"mesh format {suffix!r} is not read; formats read: "
-                        f"{', '.join(MESH_SUFFIXES)} (convert it, e.g. with trimesh)",
+                        (
+                            f"mesh format {suffix!r} is not read; formats read: "
+                            f"{', '.join(MESH_SUFFIXES)} (convert it, e.g. with trimesh)"
+                        ),
                     )
                 )
             else:
@@ -591,7 +599,11 @@ def scan_folder(folder: str | os.PathLike[str]) -> FolderScan:
             if unique in found or unique in preferred:
                 other = found.get(unique) or preferred[unique][0]
                 skipped.append(
-                    (unique, relative(path), f"its name {unique!r} is already taken by {relative(other)!r}; rename the file")
+                    (
+                        unique,
+                        relative(path),
+                        f"its name {unique!r} is already taken by {relative(other)!r}; rename the file",
+                    )
                 )
             else:
                 found[unique] = path

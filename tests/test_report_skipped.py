@@ -23,9 +23,16 @@ def _run(folder: Path, manifest: dict) -> str:
 
 def test_summary_lists_skipped_objects_with_file_and_reason(tmp_path):
     skipped = [
-        {"id": "folder:scans/mug", "file": "mug/nontextured.stl",
-         "reason": "a hole of 12 edges whose boundary is far from flat | not repaired"},
-        {"id": "folder:scans/teapot", "file": "teapot.off", "reason": "mesh format '.off' is not read"},
+        {
+            "id": "folder:scans/mug",
+            "file": "mug/nontextured.stl",
+            "reason": "a hole of 12 edges whose boundary is far from flat | not repaired",
+        },
+        {
+            "id": "folder:scans/teapot",
+            "file": "teapot.off",
+            "reason": "mesh format '.off' is not read",
+        },
     ]
     summary = _run(tmp_path / "run", {"protocol": "paper", "skipped_objects": skipped})
     section = summary.split("## Skipped objects", 1)[1].split("\n## ", 1)[0]

@@ -73,8 +73,13 @@ def test_sliver_that_collapses_on_merging_is_not_reported_as_the_mesh():
     base = len(ball.vertices)
     # Three near-zero-area triangles on one edge of a loose sliver: non-manifold there only.
     sliver_v = np.array(
-        [[0.1, 0.1, 0.1], [0.1005, 0.1, 0.1], [0.1002, 0.1, 0.10001], [0.1002, 0.10001, 0.1],
-         [0.1002, 0.09999, 0.1]]
+        [
+            [0.1, 0.1, 0.1],
+            [0.1005, 0.1, 0.1],
+            [0.1002, 0.1, 0.10001],
+            [0.1002, 0.10001, 0.1],
+            [0.1002, 0.09999, 0.1],
+        ]
     )
     sliver_f = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]]) + base
     out_v, out_f, report = repair_mesh(
@@ -149,8 +154,11 @@ def test_warped_hole_of_more_edges_keeps_a_clear_error():
 def test_stl_with_duplicated_vertices_per_face_loads(tmp_path, encoding):
     ball = _sphere()
     path = tmp_path / "scan.stl"
-    path.write_bytes(trimesh.exchange.stl.export_stl(ball) if encoding == "binary" else
-                     trimesh.exchange.stl.export_stl_ascii(ball).encode())
+    path.write_bytes(
+        trimesh.exchange.stl.export_stl(ball)
+        if encoding == "binary"
+        else trimesh.exchange.stl.export_stl_ascii(ball).encode()
+    )
     vertices, faces = read_mesh_file(path)
     assert len(vertices) == 3 * len(faces)  # STL: every face has its own three vertices
     out_v, out_f, report = repair_mesh(vertices, faces, source="scan.stl")

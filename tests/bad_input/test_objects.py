@@ -110,7 +110,7 @@ def test_a_name_that_still_collides_skips_only_that_file(tmp_path):
     _box(folder / "x" / "z.stl")
     scan = scan_folder(folder)
     assert set(scan.meshes) == {"x-y.stl", "x-z"}
-    ((name, file, reason),) = scan.skipped  # the first in sorted order keeps the name
+    ((_name, file, reason),) = scan.skipped  # the first in sorted order keeps the name
     kept = scan.meshes["x-y.stl"].relative_to(folder).as_posix()
     assert {file, kept} == {"x/y.stl", "x-y.stl"}
     assert f"already taken by {kept!r}" in reason and "rename the file" in reason
