@@ -429,10 +429,15 @@ def _repair(vertices, faces, source, merge_digits):
         raw_parts = [p for q in raw_parts if len(q.faces) for p in _split(q)]
         if len(raw_parts) < 2:
             raise _non_manifold_error(source, bad_edges)
-        parts = _drop_slivers(raw_parts, len(faces), report, source)
+        try:
+            parts = _drop_slivers(raw_parts, len(faces), report, source)
+        except InvalidMeshError:
+            parts = []
         still = sum(_non_manifold_edges(np.asarray(p.faces)) for p in parts)
-        if still:
-            raise _non_manifold_error(source, still)
+        if still or not parts or not all(p.is_watertight for p in parts):
+            # Not a union of closed parts (an STL's unshared triangles are one open part
+            # each): the merged mesh's non-manifold edges are the problem to name.
+            raise _non_manifold_error(source, still or bad_edges)
         report.add(f"cleaned {len(raw_parts)} index-separate parts apart")
 
     closed = []

@@ -167,6 +167,22 @@ def test_stl_with_duplicated_vertices_per_face_loads(tmp_path, encoding):
     assert _volume(out_v, out_f) == pytest.approx(ball.volume, rel=1e-5)
 
 
+def test_non_manifold_stl_names_the_problem_not_its_triangles(tmp_path):
+    """An STL has no shared vertices: cleaning its 'parts' apart (for exported
+    decompositions) would see one sliver per triangle; the error must name the edges."""
+    box = trimesh.creation.box((0.04, 0.04, 0.04))
+    fin = trimesh.Trimesh(
+        np.vstack([box.vertices, [[0.0, 0.0, 0.08]]]),
+        np.vstack([box.faces, [[int(box.faces[0][0]), int(box.faces[0][1]), 8]]]),
+        process=False,
+    )
+    path = tmp_path / "fin.stl"
+    fin.export(path)
+    vertices, faces = read_mesh_file(path)
+    with pytest.raises(InvalidMeshError, match="fin.stl: non-manifold: 1 edges shared"):
+        repair_mesh(vertices, faces, source="fin.stl")
+
+
 # ------------------------------------------------------------------ CoACD budget
 
 
