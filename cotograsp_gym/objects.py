@@ -17,15 +17,20 @@ Sets (:func:`available_object_sets`, :func:`open_object_set`):
   level, as YCB-style ``NAME/textured.obj`` layouts): set ``folder:<folder name>``, ids
   ``folder:<folder name>/<mesh name>``. Units, repair and bad-mesh rules are those of
   :mod:`cotograsp_gym.mesh_processing`; a bad mesh is skipped with its reason
-  (:attr:`ObjectSet.skipped`), never stopping the others.
+  (:attr:`ObjectSet.skipped`), never stopping the others, and so are files of other mesh
+  formats, dangling links and names that collide beyond repair (:func:`scan_folder`);
+  other files are listed in :attr:`ObjectSet.ignored`. A path that is not a folder is
+  an ``AssetNotFoundError`` saying so.
 - ``pybullet``: a curated list of ``pybullet_data/random_urdfs`` shapes
   (``objects/pybullet.toml``), only if the optional ``pybullet`` package is installed.
 
 Mesh objects (:class:`MeshObjectSpec`, pieces :class:`MeshPiece`) are processed once and
 cached by content (:mod:`cotograsp_gym.object_cache`): the first use of an object builds
 its entry (seconds), later uses read it. ``python -m cotograsp_gym.objects build-cache SET``
-builds a whole set ahead of time and draws its contact sheet; ``list`` and ``show`` print
-what is there (:mod:`cotograsp_gym.object_figures`).
+builds a whole set ahead of time (``--workers N`` processes, a tqdm bar; in code
+:func:`build_object_set`, or :func:`open_object_set` with ``workers``) and draws its
+contact sheet; ``list`` and ``show`` print what is there
+(:mod:`cotograsp_gym.object_figures`).
 """
 
 from __future__ import annotations
