@@ -459,7 +459,7 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         args.attempts = QUICK["attempts"] if args.quick else DEFAULT_ATTEMPTS
     if args.attempts < 1:
         parser.error("--attempts must be >= 1")
-    args.object_ids, args.skipped_objects = _object_ids(args.objects)
+    args.object_ids, args.skipped_objects = _object_ids(args.objects, args.workers)
     args.object_ids = run_folder.unique(args.object_ids, "--objects")  # one key per episode
     if not args.object_ids:
         skipped = f" ({len(args.skipped_objects)} skipped, see their reasons above)" if args.skipped_objects else ""
@@ -504,16 +504,17 @@ def _is_object_folder(spec: str) -> bool:
     return spec not in available_object_sets() and Path(spec).expanduser().is_dir()
 
 
-def _object_ids(spec: str) -> tuple[list[str], list[dict[str, str]]]:
+def _object_ids(spec: str, workers: int = 1) -> tuple[list[str], list[dict[str, str]]]:
     """(usable object ids, skipped objects with their reasons) of ``--objects``.
 
     A set name or a folder of meshes opens the whole set (bad meshes are skipped with a
-    reason, never stopping the run); otherwise a comma list of ids.
+    reason, never stopping the run; objects not yet in the cache are built in ``workers``
+    processes); otherwise a comma list of ids.
     """
     from cotograsp_gym.objects import available_object_sets, get_object, load_object_set, open_object_set
 
     if spec in available_object_sets() or _is_object_folder(spec):
-        opened = open_object_set(spec)
+        opened = open_object_set(spec, workers=workers)
         load_object_set(spec)  # registers a folder's ids in this process
         skipped = [{"id": s.id, "file": s.file, "reason": s.reason} for s in opened.skipped]
         return [o.id for o in opened.objects], skipped
