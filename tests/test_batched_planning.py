@@ -72,10 +72,11 @@ def test_deal_hands_each_request_its_count_without_repeats():
 
 
 BATCHED = {
-    # planner: constructor keywords that keep the test fast (the batching logic is the same)
+    # planner: constructor keywords that keep the test fast (the batching logic is the same).
+    # goag keeps the default loop over plan(): its pooled unit was measured slower
+    # (results/reference/throughput)
     "random": {},
     "dfc": {"n_iter": 20},
-    "goag": {"max_rounds": 2},
     "cotograsp": {"max_rounds": 2},
 }
 

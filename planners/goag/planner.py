@@ -20,7 +20,7 @@ time split of the last call in ms per returned grasp.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
-from planners.base import Planner, PlanRequest, deal, unit_seed
+from planners.base import Planner
 from planners.goag.model import checkpoint_path, train_command
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.force_closure import check_label_force_closure
@@ -133,14 +133,3 @@ class GOAGPlanner(Planner):
         self.last_timing_ms = {k: 1000.0 * v / per for k, v in timing.items()}
         self.last_timing_ms["total"] = sum(self.last_timing_ms.values())
         return grasps
-
-    def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
-        """All requests of a unit (one object) as one :meth:`plan` call for all their grasps
-        (unconditioned: the requests differ only in their seeds), dealt to the requests in
-        an order drawn from the unit's seed."""
-        requests = list(requests)
-        wanted = [max(0, int(r.n)) for r in requests]
-        if sum(wanted) == 0:
-            return [[] for _ in requests]
-        seed = unit_seed(requests)
-        return deal(self.plan(requests[0].obs, n=sum(wanted), seed=seed), wanted, seed)
