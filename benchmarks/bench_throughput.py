@@ -10,7 +10,7 @@ with the machine description):
    (ms per grasp).
 2. **Planning**: per planner x hand, planner seconds per grasp for a unit of 21 topologies x
    1 attempt and of 21 x ``--attempts`` (``plan_unit``), against ``plan()`` one request at a
-   time (timed on the first ``--single`` requests of the unit, seconds per grasp).
+   time (timed on ``--single`` requests spread over the unit's templates, seconds per grasp).
 3. **Harness end to end** (optional, ``--harness``): ``benchmarks/run.py --quick`` with the
    given planners and ``--workers 2``: grasps/s over the whole run.
 
@@ -136,10 +136,12 @@ def planning_rows(planner_names: list[str], hands: list[str], attempts: int, n_s
                 start = time.perf_counter()
                 planner.plan_unit(requests)
                 times[n_attempts] = (time.perf_counter() - start) / len(requests)
+            # spread over the unit's templates (the first requests would all be m1's)
+            sample = requests[:: max(1, len(requests) // n_single)][:n_single]
             start = time.perf_counter()
-            for request in requests[:n_single]:
+            for request in sample:
                 planner.plan(request.obs, n=1, seed=request.seed)
-            single = (time.perf_counter() - start) / n_single
+            single = (time.perf_counter() - start) / len(sample)
             rows.append(f"| {name} | {hand_id} | {times[1]:.3f} | {times[attempts]:.3f} | {single:.3f} | {single / times[attempts]:.1f} |")
             print(rows[-1], flush=True)
     return rows
