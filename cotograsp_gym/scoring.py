@@ -47,6 +47,9 @@ from cotograsp_gym.squeeze import SqueezeRule
 from cotograsp_gym.topology import TopologyConfig, TopologyResult, classify
 
 STAGES = ("check", "close", "shake", "post", "zones")
+# ours: grasps per physics batch. The shake keeps every state of 6 K trajectories: at 64
+# grasps, Shadow bench (500 steps) holds ~95 MB, paper ~48 MB; a 21 x 20 unit would be 0.6 GB
+MAX_BATCH_GRASPS = 64
 
 
 @dataclass(frozen=True)
@@ -141,6 +144,15 @@ class GraspScorer:
         if not grasps:
             self.last_timings_s = dict.fromkeys(STAGES, 0.0)
             return []
+        if len(grasps) > MAX_BATCH_GRASPS:  # bounded memory; scores do not depend on the batch
+            scores, totals = [], dict.fromkeys(STAGES, 0.0)
+            for begin in range(0, len(grasps), MAX_BATCH_GRASPS):
+                part = grasps[begin : begin + MAX_BATCH_GRASPS]
+                scores += self.score(part)
+                for stage, seconds in self.last_timings_s.items():
+                    totals[stage] += seconds * len(part)
+            self.last_timings_s = {stage: seconds / len(grasps) for stage, seconds in totals.items()}
+            return scores
         results = self.shake.run_batch(grasps)
         start = time.perf_counter()
         # One zone query for every state of the batch: K planned states + 6 per shaken grasp.

@@ -207,3 +207,19 @@ def test_early_stop_keeps_every_bench_verdict():
     result = paper.score([_grasp(case)])[0].physics
     assert result.final_states is not None
     assert list(result.displacement_m) == pytest.approx(case["info"]["displacement_per_direction_m"], abs=1e-12)
+
+
+def test_a_batch_larger_than_the_memory_cap_is_scored_in_chunks(monkeypatch):
+    """Batches above MAX_BATCH_GRASPS are split; the scores are those of one batch."""
+    from cotograsp_gym import scoring
+
+    cases = [c for c in _golden("allegro", "paper") if c["object"] == "primitives/can"]
+    scorer = GraspScorer(load_hand("allegro"), get_object("primitives/can"), "paper")
+    whole = scorer.score([_grasp(c) for c in cases])
+    monkeypatch.setattr(scoring, "MAX_BATCH_GRASPS", 5)
+    split = scorer.score([_grasp(c) for c in cases])
+    assert len(split) == len(whole) == len(cases)
+    for a, b in zip(whole, split):
+        assert a.success == b.success and a.zones_held == b.zones_held and a.zones_pre == b.zones_pre
+        assert np.array_equal(a.physics.displacement_m, b.physics.displacement_m, equal_nan=True)
+    assert set(scorer.last_timings_s) == set(scoring.STAGES)
