@@ -300,25 +300,40 @@ class ShakeTest:
         expected = start_time_s + states.shape[1] * dt
         return np.abs(states[:, -1, 0] - expected) > 0.5 * dt
 
+    def _rollout(
+        self, initial: NDArray[np.float64], controls: NDArray[np.float64], control_spec: int, nstep: int | None = None
+    ) -> NDArray[np.float64]:
+        """(B, nstep, nstate) states of B trajectories from ``initial`` (B, nstate) under
+        ``controls`` (B, nstep or 1, ncontrol), each from a zero solver warm start (so a
+        trajectory does not depend on the others of its call), on this test's threads."""
+        states, _ = _rollout_pool(len(self.thread_data)).rollout(
+            self.model, self.thread_data, initial, controls, control_spec=control_spec, nstep=nstep,
+            initial_warmstart=np.zeros((len(initial), self.model.nv)),
+        )
+        return states
+
     def _planned_check(self, grasps: Sequence[Grasp]) -> tuple[NDArray[np.float64], NDArray[np.float64], list]:
         """Penetration at each planned grasp and its state.
 
         Returns:
-            penetration_m (K,), planned_states (K, nstate), and per grasp the
-            (pregrasp, planned, squeeze) joint targets (each (n_joints,)).
+            penetration_m (K,), planned_states (K, nstate), the palm targets (K, 7)
+            (position, quaternion), and per grasp the (pregrasp, planned, squeeze) joint
+            targets (each (n_joints,)).
         """
         data, s = self.data, self.scene
         penetration = np.zeros(len(grasps))
         planned_states = np.empty((len(grasps), self.nstate))
+        mocaps = np.empty((len(grasps), 7))
         targets = []
         for k, grasp in enumerate(grasps):
             pregrasp, planned, squeeze = self.squeeze.targets(self.hand, grasp.joint_angles_rad)
             targets.append((pregrasp, planned, squeeze))
             self.set_grasp_state(data, grasp, planned)
+            mocaps[k] = np.concatenate(self._mocap_pose)
             mujoco.mj_forward(self.model, data)
             penetration[k] = hand_object_penetration_m(s, data)
             mujoco.mj_getState(self.model, data, planned_states[k], self.STATE_SPEC)
-        return penetration, planned_states, targets
+        return penetration, planned_states, mocaps, targets
 
     def run(self, grasp: Grasp) -> ShakeResult:
         """Score one grasp (see the module docstring); ``run_batch([grasp])[0]``."""
@@ -350,7 +365,7 @@ class ShakeTest:
         n = len(grasps)
         timings = dict.fromkeys(("check", "close", "shake", "post"), 0.0)
         start = time.perf_counter()
-        penetration, planned_states, targets = self._planned_check(grasps)
+        penetration, planned_states, grasp_mocaps, targets = self._planned_check(grasps)
         results: list[ShakeResult | None] = [None] * n
         for k in range(n):
             if penetration[k] > protocol.max_initial_penetration_m:
@@ -365,12 +380,11 @@ class ShakeTest:
         ramp_squeeze = np.arange(1, n_squeeze + 1)[:, None] / n_squeeze
         initial_states = np.empty((len(active), self.nstate))
         close_controls = np.empty((len(active), n_close + n_squeeze, self._n_close_control))
-        mocaps = np.empty((len(active), 7))
+        mocaps = grasp_mocaps[active]
         for row, k in enumerate(active):
             pregrasp, planned, squeeze = targets[k]
             self.set_grasp_state(data, grasps[k], pregrasp)
             mujoco.mj_getState(self.model, data, initial_states[row], self.STATE_SPEC)
-            mocaps[row] = np.concatenate(self._mocap_pose)
             joint_targets = np.concatenate(
                 [pregrasp + ramp_close * (planned - pregrasp), planned + ramp_squeeze * (squeeze - planned)]
             )
@@ -380,14 +394,7 @@ class ShakeTest:
             close_controls[row, :, self.model.nu :] = mocaps[row]
         settled_all = np.empty((0, self.nstate))
         if active:
-            close_states, _ = _rollout_pool(len(self.thread_data)).rollout(
-                self.model,
-                self.thread_data,
-                initial_states,
-                close_controls,
-                control_spec=self.CONTROL_SPEC_CLOSE,
-                initial_warmstart=np.zeros((len(active), self.model.nv)),
-            )
+            close_states = self._rollout(initial_states, close_controls, self.CONTROL_SPEC_CLOSE)
             settled_all = close_states[:, -1].copy()
             close_reset = self._reset_happened(close_states, initial_states[:, 0])
             del close_states
@@ -421,15 +428,7 @@ class ShakeTest:
                 np.stack([initial_states[row] if protocol.displacement_from_initial else settled_all[row] for row, _ in shaken]),
             )
         elif shaken:
-            states, _ = _rollout_pool(len(self.thread_data)).rollout(
-                self.model,
-                self.thread_data,
-                shake_initial,
-                shake_controls,
-                control_spec=self.CONTROL_SPEC_SHAKE,
-                nstep=n_hold,
-                initial_warmstart=np.zeros((len(shake_initial), self.model.nv)),
-            )
+            states = self._rollout(shake_initial, shake_controls, self.CONTROL_SPEC_SHAKE, n_hold)
             shake_reset = self._reset_happened(states, shake_initial[:, 0])
             trajectories = [states[i * n_dir : (i + 1) * n_dir] for i in range(len(shaken))]
         timings["shake"] = time.perf_counter() - start
@@ -448,9 +447,7 @@ class ShakeTest:
         active_set = set(active)
         for k, result in enumerate(results):
             result.planned_state = planned_states[k]
-            result.mocap_pose = np.concatenate(
-                [grasps[k].translation_m, rotation_to_quat(grasps[k].rotation)]
-            )
+            result.mocap_pose = grasp_mocaps[k]
             stages = ["check"] + (["close"] if k in active_set else []) + (["shake", "post"] if k in shaken_set else [])
             result.timings_s = {stage: timings[stage] / counts[stage] for stage in stages}
         return results
@@ -492,11 +489,7 @@ class ShakeTest:
         while done_steps < n_hold and len(alive):
             steps = min(chunk, n_hold - done_steps)
             rows = (alive[:, None] * n_dir + np.arange(n_dir)).reshape(-1)
-            states, _ = _rollout_pool(len(self.thread_data)).rollout(
-                self.model, self.thread_data, current[rows], controls[rows],
-                control_spec=self.CONTROL_SPEC_SHAKE, nstep=steps,
-                initial_warmstart=np.zeros((len(rows), self.model.nv)),
-            )
+            states = self._rollout(current[rows], controls[rows], self.CONTROL_SPEC_SHAKE, steps)
             reset[rows] |= self._reset_happened(states, current[rows, 0])
             current[rows] = states[:, -1]
             done_steps += steps
