@@ -190,14 +190,6 @@ def _finite_or_none(value: float) -> float | None:
     return float(value) if value is not None and np.isfinite(value) else None
 
 
-def _grasp_record(grasp) -> dict[str, Any]:
-    return {
-        "rotation": grasp.rotation.tolist(),
-        "translation_m": grasp.translation_m.tolist(),
-        "joint_angles_rad": grasp.joint_angles_rad.tolist(),
-    }
-
-
 def _scored_record(record: dict[str, Any], episode: Episode, info: dict[str, Any]) -> dict[str, Any]:
     requested = episode.topology
     record.update(
@@ -276,7 +268,7 @@ def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]
             record["status"] = "planner_error"
             record["error"] = f"RuntimeError: planner {episode.planner} returned no grasp"
             continue
-        record["grasp"] = _grasp_record(answer[0])
+        record["grasp"] = answer[0].to_record()
         todo.append(i)
         grasps.append(answer[0])
     try:

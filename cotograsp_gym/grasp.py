@@ -171,6 +171,11 @@ class Grasp:
             proper rotation (orthonormal, det +1, within 1e-6).
         translation_m: (3,) palm position in the object frame, metres.
         joint_angles_rad: (J,) joint angles in the hand's joint order, radians.
+        pregrasp_joints_rad: optional (J,) joint targets the hand starts the approach from
+            (DexGraspBench / BODex / Dexonomy grasp format); None lets the protocol's
+            squeeze rule make them (:mod:`cotograsp_gym.squeeze`).
+        squeeze_joints_rad: optional (J,) joint targets the hand squeezes to after reaching
+            the grasp; None lets the protocol's squeeze rule make them.
 
     Raises:
         ValueError: naming the bad field and its expected shape.
@@ -179,6 +184,8 @@ class Grasp:
     rotation: NDArray[np.float64]
     translation_m: NDArray[np.float64]
     joint_angles_rad: NDArray[np.float64]
+    pregrasp_joints_rad: NDArray[np.float64] | None = None
+    squeeze_joints_rad: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         rotation = _float_array(self.rotation, "rotation", (3, 3))
@@ -193,6 +200,51 @@ class Grasp:
         object.__setattr__(self, "rotation", _readonly(rotation))
         object.__setattr__(self, "translation_m", _readonly(translation))
         object.__setattr__(self, "joint_angles_rad", _readonly(joints))
+        for name in ("pregrasp_joints_rad", "squeeze_joints_rad"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _readonly(_float_array(value, name, (len(joints),))))
+
+    def to_record(self) -> dict[str, list]:
+        """JSON-ready dict of the grasp (the episode records' ``grasp`` field); the planner
+        targets appear only when given."""
+        record = {
+            "rotation": self.rotation.tolist(),
+            "translation_m": self.translation_m.tolist(),
+            "joint_angles_rad": self.joint_angles_rad.tolist(),
+        }
+        for name in ("pregrasp_joints_rad", "squeeze_joints_rad"):
+            if getattr(self, name) is not None:
+                record[name] = getattr(self, name).tolist()
+        return record
+
+    @classmethod
+    def from_record(cls, record: dict) -> Grasp:
+        """The grasp of a :meth:`to_record` dict (JSON data; never executes anything).
+
+        Raises:
+            ValueError: naming a missing or malformed field.
+        """
+        if not isinstance(record, dict):
+            raise ValueError(f"a grasp record must be a JSON object, got {type(record).__name__}")
+        missing = [k for k in ("rotation", "translation_m", "joint_angles_rad") if k not in record]
+        if missing:
+            raise ValueError(f"grasp record lacks {missing}; it has {sorted(record)}")
+        return cls(
+            record["rotation"], record["translation_m"], record["joint_angles_rad"],
+            record.get("pregrasp_joints_rad"), record.get("squeeze_joints_rad"),
+        )
+
+    @property
+    def has_planner_targets(self) -> bool:
+        """Whether the planner supplied its own pregrasp or squeeze targets."""
+        return self.pregrasp_joints_rad is not None or self.squeeze_joints_rad is not None
+
+    def with_targets(
+        self, pregrasp_joints_rad: ArrayLike | None, squeeze_joints_rad: ArrayLike | None
+    ) -> Grasp:
+        """This grasp with the given planner-supplied pregrasp / squeeze targets ((J,) or None)."""
+        return Grasp(self.rotation, self.translation_m, self.joint_angles_rad, pregrasp_joints_rad, squeeze_joints_rad)
 
     @property
     def n_joints(self) -> int:
@@ -205,7 +257,17 @@ class Grasp:
             and np.allclose(self.rotation, other.rotation, rtol=0.0, atol=atol)
             and np.allclose(self.translation_m, other.translation_m, rtol=0.0, atol=atol)
             and np.allclose(self.joint_angles_rad, other.joint_angles_rad, rtol=0.0, atol=atol)
+            and all(
+                _optional_close(getattr(self, name), getattr(other, name), atol)
+                for name in ("pregrasp_joints_rad", "squeeze_joints_rad")
+            )
         )
+
+
+def _optional_close(a: NDArray[np.float64] | None, b: NDArray[np.float64] | None, atol: float) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return bool(np.allclose(a, b, rtol=0.0, atol=atol))
 
 
 @dataclass(frozen=True, eq=False)
@@ -216,6 +278,8 @@ class GraspBatch:
         rotations: (B, 3, 3) proper rotations (palm orientations in the object frame).
         translations_m: (B, 3) palm positions in the object frame, metres.
         joint_angles_rad: (B, J) joint angles, radians.
+        pregrasp_joints_rad / squeeze_joints_rad: optional (B, J) planner-supplied targets
+            (see :class:`Grasp`); None when the batch's grasps carry none.
 
     Raises:
         ValueError: naming the bad field, its expected shape and, for rotations, the bad
@@ -225,6 +289,8 @@ class GraspBatch:
     rotations: NDArray[np.float64]
     translations_m: NDArray[np.float64]
     joint_angles_rad: NDArray[np.float64]
+    pregrasp_joints_rad: NDArray[np.float64] | None = None
+    squeeze_joints_rad: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         rotations = _float_array(self.rotations, "rotations", ("B", 3, 3))
@@ -241,6 +307,16 @@ class GraspBatch:
         object.__setattr__(self, "rotations", _readonly(rotations))
         object.__setattr__(self, "translations_m", _readonly(translations))
         object.__setattr__(self, "joint_angles_rad", _readonly(joints))
+        for name in ("pregrasp_joints_rad", "squeeze_joints_rad"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _readonly(_float_array(value, name, joints.shape)))
+
+    def _targets(self, index: int | slice):
+        return tuple(
+            None if getattr(self, name) is None else getattr(self, name)[index]
+            for name in ("pregrasp_joints_rad", "squeeze_joints_rad")
+        )
 
     @property
     def n_joints(self) -> int:
@@ -259,7 +335,8 @@ class GraspBatch:
         """``batch[i]`` is the i-th :class:`Grasp`; ``batch[a:b]`` a sub-batch."""
         if isinstance(index, slice):
             return GraspBatch(
-                self.rotations[index], self.translations_m[index], self.joint_angles_rad[index]
+                self.rotations[index], self.translations_m[index], self.joint_angles_rad[index],
+                *self._targets(index),
             )
         if isinstance(index, bool) or not isinstance(index, (int, np.integer)):
             raise TypeError(f"GraspBatch indices are ints or slices, got {type(index).__name__}")
@@ -267,7 +344,8 @@ class GraspBatch:
         if not -n <= index < n:
             raise IndexError(f"grasp index {index} out of range for a batch of {n}")
         return Grasp(
-            self.rotations[index], self.translations_m[index], self.joint_angles_rad[index]
+            self.rotations[index], self.translations_m[index], self.joint_angles_rad[index],
+            *self._targets(index),
         )
 
     def __iter__(self) -> Iterator[Grasp]:
@@ -286,10 +364,20 @@ class GraspBatch:
         counts = sorted({g.n_joints for g in grasps})
         if len(counts) > 1:
             raise ValueError(f"grasps have different joint counts {counts}; one hand per batch")
+        targets = []
+        for name in ("pregrasp_joints_rad", "squeeze_joints_rad"):
+            given = [getattr(g, name) is not None for g in grasps]
+            if any(given) and not all(given):
+                raise ValueError(
+                    f"grasps {[i for i, g in enumerate(given) if not g]} have no {name} but others do; "
+                    "a batch carries planner targets for every grasp or for none"
+                )
+            targets.append(np.stack([getattr(g, name) for g in grasps]) if all(given) else None)
         return cls(
             np.stack([g.rotation for g in grasps]),
             np.stack([g.translation_m for g in grasps]),
             np.stack([g.joint_angles_rad for g in grasps]),
+            *targets,
         )
 
     def to_grasps(self) -> list[Grasp]:

@@ -326,7 +326,7 @@ class ShakeTest:
         mocaps = np.empty((len(grasps), 7))
         targets = []
         for k, grasp in enumerate(grasps):
-            pregrasp, planned, squeeze = self.squeeze.targets(self.hand, grasp.joint_angles_rad)
+            pregrasp, planned, squeeze = self.joint_targets(grasp)
             targets.append((pregrasp, planned, squeeze))
             self.set_grasp_state(data, grasp, planned)
             mocaps[k] = np.concatenate(self._mocap_pose)
@@ -334,6 +334,21 @@ class ShakeTest:
             penetration[k] = hand_object_penetration_m(s, data)
             mujoco.mj_getState(self.model, data, planned_states[k], self.STATE_SPEC)
         return penetration, planned_states, mocaps, targets
+
+    def joint_targets(
+        self, grasp: Grasp
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Pregrasp, planned and squeeze joint targets (each (n_joints,), within the limits)
+        of one grasp: the planner's own pregrasp / squeeze where the grasp carries them
+        (:attr:`Grasp.pregrasp_joints_rad`, :attr:`Grasp.squeeze_joints_rad`), the squeeze
+        rule's otherwise."""
+        pregrasp, planned, squeeze = self.squeeze.targets(self.hand, grasp.joint_angles_rad)
+        lower, upper = self.hand.joint_lower_rad, self.hand.joint_upper_rad
+        if grasp.pregrasp_joints_rad is not None:
+            pregrasp = np.clip(grasp.pregrasp_joints_rad, lower, upper)
+        if grasp.squeeze_joints_rad is not None:
+            squeeze = np.clip(grasp.squeeze_joints_rad, lower, upper)
+        return pregrasp, planned, squeeze
 
     def run(self, grasp: Grasp) -> ShakeResult:
         """Score one grasp (see the module docstring); ``run_batch([grasp])[0]``."""

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import pickle
 
 import numpy as np
@@ -309,3 +310,22 @@ def test_codec_is_hand_agnostic():
         grasp = codec.decode(codec.action_space.sample())
         assert np.all(grasp.joint_angles_rad >= limits[:, 0])
         assert np.all(grasp.joint_angles_rad <= limits[:, 1])
+
+
+def test_planner_targets_round_trip_through_records_and_batches():
+    rotation, t, q = np.eye(3), np.array([0.0, 0.0, 0.1]), np.zeros(4)
+    plain = Grasp(rotation, t, q)
+    assert not plain.has_planner_targets and "squeeze_joints_rad" not in plain.to_record()
+    supplied = plain.with_targets(None, np.full(4, 0.1))
+    assert supplied.has_planner_targets and supplied.pregrasp_joints_rad is None
+    back = Grasp.from_record(json.loads(json.dumps(supplied.to_record())))
+    assert back.allclose(supplied) and not back.allclose(plain)
+    batch = GraspBatch.from_grasps([supplied, supplied])
+    assert batch.squeeze_joints_rad.shape == (2, 4) and batch.pregrasp_joints_rad is None
+    assert batch[1].allclose(supplied) and batch[0:1][0].allclose(supplied)
+    with pytest.raises(ValueError, match="squeeze_joints_rad"):
+        GraspBatch.from_grasps([supplied, plain])
+    with pytest.raises(ValueError, match="squeeze_joints_rad"):
+        plain.with_targets(None, np.zeros(3))
+    with pytest.raises(ValueError, match="joint_angles_rad"):
+        Grasp.from_record({"rotation": rotation.tolist(), "translation_m": t.tolist()})

@@ -345,3 +345,21 @@ def test_bench_judges_the_worst_displacement_over_the_hold_from_the_initial_pose
         assert from_settled.displacement_m[direction] == pytest.approx(moved.max(), abs=1e-6)
     plus_z = DIRECTION_NAMES.index("+z")
     assert result.displacement_m[plus_z] > at_end.displacement_m[plus_z] + 1e-4
+
+
+def test_planner_supplied_targets_replace_the_rule_and_change_the_rollout():
+    name = NAMES[0]
+    test, grasp = reference_test(name), reference_grasp(name)
+    rule_pregrasp, planned, rule_squeeze = test.joint_targets(grasp)
+    own = grasp.with_targets(planned, planned)  # the planner asks for no approach and no squeeze
+    pregrasp, planned_again, squeeze = test.joint_targets(own)
+    np.testing.assert_array_equal(pregrasp, planned)
+    np.testing.assert_array_equal(squeeze, planned)
+    np.testing.assert_array_equal(planned_again, planned)
+    assert not np.allclose(rule_squeeze, planned)  # the rule would have squeezed
+    beyond = grasp.with_targets(None, test.hand.joint_upper_rad + 1.0)  # clipped to the limits
+    np.testing.assert_array_equal(test.joint_targets(beyond)[2], test.hand.joint_upper_rad)
+    np.testing.assert_array_equal(test.joint_targets(beyond)[0], rule_pregrasp)
+    held = test.run(own)
+    if held.settled_state is not None:
+        assert not np.allclose(held.settled_state, reference_result(name).settled_state)
