@@ -122,6 +122,15 @@ def dec(x: Any, digits: int = 4) -> str:
     return f"{float(x):.{digits}f}" if _finite(x) else ""
 
 
+def pct_interval(x: Any, low: Any, high: Any) -> str:
+    """A percentage with its 95 % interval, e.g. "6.90 [4.52, 9.38]"; "" if undefined."""
+    if not _finite(x):
+        return ""
+    if not (_finite(low) and _finite(high)):
+        return pct(x)
+    return f"{pct(x)} [{pct(low)}, {pct(high)}]"
+
+
 def integer(x: Any) -> str:
     return str(int(x)) if _finite(x) else ""
 
@@ -266,7 +275,9 @@ def _table_aware(name: str, summary: pd.DataFrame) -> pd.DataFrame:
         "SR Avg. Topo. (%)",
         "SR Avg. Obj. (%)",
         "H_SR",
-        "TC (%)",
+        "TC / attempt (%) [95% CI]",
+        "TC paper (%) [95% CI]",
+        "TC_core (%)",
         "H_TC",
         "SR Top-5 (%)",
         "Coverage (%)",
@@ -282,7 +293,9 @@ def _table_aware(name: str, summary: pd.DataFrame) -> pd.DataFrame:
             "SR Avg. Topo. (%)": pct(r["SR_avg_topo"]),
             "SR Avg. Obj. (%)": pct(r["SR_avg_obj"]),
             "H_SR": dec(r["H_SR"]),
-            "TC (%)": pct(r["TC"]),
+            "TC / attempt (%) [95% CI]": pct_interval(r["TC"], r["TC_lo"], r["TC_hi"]),
+            "TC paper (%) [95% CI]": pct_interval(r["TC_paper"], r["TC_paper_lo"], r["TC_paper_hi"]),
+            "TC_core (%)": pct(r["TC_core"]),
             "H_TC": dec(r["H_TC"]),
             "SR Top-5 (%)": pct(r["SR_top5"]),
             "Coverage (%)": pct(r["coverage"]),
@@ -294,7 +307,7 @@ def _table_aware(name: str, summary: pd.DataFrame) -> pd.DataFrame:
 
 
 def _table_tc_stages(name: str, summary: pd.DataFrame) -> pd.DataFrame:
-    columns = ["Filter", "Method", "Hand", "Physics", "H_SR", "TC (%)", "H_TC", "TC_success (%)"]
+    columns = ["Filter", "Method", "Hand", "Physics", "H_SR", "TC (%)", "H_TC", "TC_paper (%)", "TC_core (%)"]
     rows = []
     for r in summary.to_dict("records"):
         if r["n_topologies"] == 0:
@@ -308,7 +321,8 @@ def _table_tc_stages(name: str, summary: pd.DataFrame) -> pd.DataFrame:
                 "H_SR": dec(r["H_SR"]),
                 "TC (%)": pct(r["TC"]),
                 "H_TC": dec(r["H_TC"]),
-                "TC_success (%)": pct(r["TC_success"]),
+                "TC_paper (%)": pct(r["TC_paper"]),
+                "TC_core (%)": pct(r["TC_core"]),
             }
         )
         rows.append(
@@ -320,7 +334,8 @@ def _table_tc_stages(name: str, summary: pd.DataFrame) -> pd.DataFrame:
                 "H_SR": dec(r["H_SR"]),
                 "TC (%)": pct(r["TC_pre"]),
                 "H_TC": dec(r["H_TC_pre"]),
-                "TC_success (%)": "",
+                "TC_paper (%)": "",
+                "TC_core (%)": pct(r["TC_core_pre"]),
             }
         )
     return pd.DataFrame(rows, columns=columns)
@@ -334,7 +349,7 @@ def _tables_per_topology(name: str, data: pd.DataFrame) -> tuple[pd.DataFrame, p
             continue
         tc = metrics.tc_per_topology(group)
         tc_pre = metrics.tc_per_topology(group, stage="pre")
-        tc_succ = metrics.tc_success_per_topology(group)
+        tc_paper = metrics.tc_paper_per_topology(group)
         conditioned = group[group["requested_topology"].notna()]
         counts = conditioned.groupby("requested_topology").agg(
             attempts=("success", "size"),
@@ -368,7 +383,7 @@ def _tables_per_topology(name: str, data: pd.DataFrame) -> tuple[pd.DataFrame, p
                     "SR (%)": pct(sr[topology]),
                     "TC (%)": pct(tc[topology]),
                     "TC pre (%)": pct(tc_pre[topology]),
-                    "TC_success (%)": pct(tc_succ[topology]),
+                    "TC_paper (%)": pct(tc_paper[topology]),
                 }
             )
     long_columns = [
@@ -384,7 +399,7 @@ def _tables_per_topology(name: str, data: pd.DataFrame) -> tuple[pd.DataFrame, p
         "SR (%)",
         "TC (%)",
         "TC pre (%)",
-        "TC_success (%)",
+        "TC_paper (%)",
     ]
     return (
         pd.DataFrame(
@@ -647,15 +662,20 @@ _NOTES = {
     "table_aware": (
         "SR per group = mean of the group's per-topology SR; Avg. Topo. / Avg. Obj. = mean of the "
         "per-topology / per-object SR; H_SR = entropy of the requested topologies of successful "
-        "grasps; TC = mean over topologies of effective / attempted; Top-5 = mean SR of the 5 "
-        "best topologies; coverage = share of objects with >= 1 success, per topology."
+        "grasps; TC / attempt = mean over topologies of effective / attempted (ours: failed "
+        "attempts count); TC paper = mean over topologies of effective / successful, 0 for a "
+        "topology without success (the paper's reported TC, reference 8.1); TC_core = successes "
+        "touching every template zone (extra zones allowed) per attempt; [95% CI] = "
+        "topology-stratified bootstrap; Top-5 = mean SR of the 5 best topologies; coverage = "
+        "share of objects with >= 1 success, per topology."
     ),
     "per_topology_sr": "",
     "tc_stages": (
         "pre: label of the planner's grasp before simulation (all attempts; H_TC over ok "
         "grasps); post: label after the shake test (effective = success and label == requested). "
-        "TC_success = matched / successful per topology (the reference code's TC, for "
-        "comparison)."
+        "TC_paper = matched / successful per topology (the paper's reported TC); TC_core = "
+        "every template zone touched (extra zones allowed), post: by a success, pre: at the "
+        "planned grasp."
     ),
     "convexity": (
         "c = V_obj / V_hull; SR retained = SR(c < 0.4) / SR(c > 0.9); objects without a "

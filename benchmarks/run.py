@@ -148,6 +148,7 @@ def _planner(episode: Episode):
 
 def _base_record(episode: Episode, protocol: str) -> dict[str, Any]:
     from cotograsp_gym.hands import load_hand
+    from cotograsp_gym.shake import get_protocol
     from cotograsp_gym.taxonomy import get_topology
 
     import planners
@@ -165,6 +166,9 @@ def _base_record(episode: Episode, protocol: str) -> dict[str, Any]:
         "attempt": episode.attempt,
         "seed": episode.seed,
         "protocol": protocol,
+        "squeeze_rule": get_protocol(protocol).squeeze.rule,
+        "squeeze_source": None,
+        "pregrasp_source": None,
         "status": "ok",
         "error": None,
         "is_success": False,
@@ -191,8 +195,13 @@ def _finite_or_none(value: float) -> float | None:
 
 
 def _scored_record(record: dict[str, Any], episode: Episode, info: dict[str, Any]) -> dict[str, Any]:
-    requested = episode.topology
-    record.update(
+    record.update(scored_fields(episode.topology, info))
+    return record
+
+
+def scored_fields(requested: str | None, info: dict[str, Any]) -> dict[str, Any]:
+    """The scoring fields of an episode record from the env's ``info`` of its grasp."""
+    return dict(
         is_success=bool(info["is_success"]),
         failure_reason=info["failure_reason"],
         topology_label=info["topology_label"],
@@ -206,8 +215,9 @@ def _scored_record(record: dict[str, Any], episode: Episode, info: dict[str, Any
         displacement_m=_finite_or_none(info["displacement_m"]),
         rotation_rad=_finite_or_none(info["rotation_rad"]),
         penetration_m=_finite_or_none(info["penetration_m"]),
+        squeeze_source=info["squeeze_source"],
+        pregrasp_source=info["pregrasp_source"],
     )
-    return record
 
 
 def _failed(records: list[dict[str, Any]], stage: str, error: Exception) -> list[dict[str, Any]]:
@@ -529,25 +539,34 @@ def headline(out: Path) -> str:
     def ent(value: str) -> str:
         return f"{float(value):6.3f}" if value not in ("", "nan") else "     -"
 
-    lines = [f"{'planner':26s} {'hand':8s} {'grasps':>6s} {'SR %':>6s} {'TC %':>6s} {'H_SR':>6s} {'H_TC':>6s} {'s/grasp':>8s}"]
+    def interval(name: str, r: dict) -> str:
+        if r.get(f"{name}_lo", "") in ("", "nan"):
+            return f"{pct(r[name])}              "
+        return f"{pct(r[name])} [{100 * float(r[name + '_lo']):4.1f}, {100 * float(r[name + '_hi']):4.1f}]"
+
+    lines = [
+        f"{'planner':26s} {'hand':8s} {'grasps':>6s} {'SR %':>6s} {'TC/attempt % [95% CI]':>21s} "
+        f"{'TC paper % [95% CI]':>21s} {'H_SR':>6s} {'H_TC':>6s} {'s/grasp':>8s}"
+    ]
     for r in sorted(rows, key=lambda r: (r["hand"], r["planner"])):
         conditioned = r["conditioned"] == "True"
+        blank = f"{'-':>21s}"
         lines.append(
             f"{r['planner']:26s} {r['hand']:8s} {int(float(r['n_episodes'])):6d} {pct(r['SR'])} "
-            f"{pct(r['TC']) if conditioned else '     -'} {ent(r['H_SR']) if conditioned else '     -'} "
+            f"{interval('TC', r) if conditioned else blank} {interval('TC_paper', r) if conditioned else blank} "
+            f"{ent(r['H_SR']) if conditioned else '     -'} "
             f"{ent(r['H_TC'])} {float(r['speed_s']) if r['speed_s'] not in ('', 'nan') else float('nan'):8.3f}"
         )
-    lines.append("TC = type-compliant successes per attempt; H_* normalised entropies; s/grasp = planner "
-                 "seconds per grasp in the harness (summary.md has every table)")
+    lines.append("TC/attempt = type-compliant successes per attempt (ours); TC paper = type-compliant / "
+                 "successful per topology (the paper's reported TC); [95% CI] topology-stratified "
+                 "bootstrap; H_* normalised entropies; s/grasp = planner seconds per grasp in the harness "
+                 "(summary.md has every table)")
     return "\n".join(lines)
 
 
 def main(argv: Iterable[str] | None = None) -> int:
     args = parse_args(argv)
-    out: Path = args.out
-    if out.exists() and any(out.iterdir()) and not args.resume:
-        raise SystemExit(f"{out} exists and is not empty: pass --resume to continue it or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+    out: Path = run_folder.open_out(args.out, args.resume)
     with run_folder.RunFolderLock(out):  # one writer per run folder (a second one is refused)
         return _run_locked(args)
 

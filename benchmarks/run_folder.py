@@ -110,6 +110,14 @@ def read_episode_file(path: Path) -> EpisodeFile:
     return found
 
 
+def open_out(out: Path, resume: bool) -> Path:
+    """Make the run folder ``out``; one that holds anything needs ``resume`` (else exit)."""
+    if out.exists() and any(out.iterdir()) and not resume:
+        raise SystemExit(f"{out} exists and is not empty: pass --resume to continue it or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def read_records(path: Path) -> list[dict[str, Any]]:
     """Complete records of an episodes file; cut lines and non-record lines are dropped."""
     return read_episode_file(path).records

@@ -273,6 +273,29 @@ def max_hand_object_force_n(scene: GraspScene, data: mujoco.MjData) -> float:
     return largest
 
 
+def max_hand_link_net_force_n(scene: GraspScene, data: mujoco.MjData) -> float:
+    """Largest net contact force on one hand link at ``data`` (after mj_forward): every
+    contact of the link (with the object or another link) summed as a world-frame vector,
+    as Isaac Gym's net contact force tensor reads it (reference 7.2)."""
+    model = scene.model
+    hand_bodies = {int(model.geom_bodyid[g]) for g in scene.hand_geoms}
+    net = {body: np.zeros(3) for body in hand_bodies}
+    local = np.zeros(6)
+    for c in range(data.ncon):
+        contact = data.contact[c]
+        b1, b2 = int(model.geom_bodyid[contact.geom1]), int(model.geom_bodyid[contact.geom2])
+        if b1 not in net and b2 not in net:
+            continue
+        mujoco.mj_contactForce(model, data, c, local)
+        # the contact frame's rows are its axes in world coordinates; the force acts on geom2
+        world = contact.frame.reshape(3, 3).T @ local[:3]
+        if b2 in net:
+            net[b2] += world
+        if b1 in net:
+            net[b1] -= world
+    return max((float(np.linalg.norm(f)) for f in net.values()), default=0.0)
+
+
 def held_zones(per_direction: list[frozenset[int]], min_share: float = 0.5) -> frozenset[int]:
     """Post-physics zones: those touching at the end of at least ``min_share`` of the directions.
 

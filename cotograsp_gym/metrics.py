@@ -36,13 +36,22 @@ Where the paper and the issue differ, both are available and clearly named:
   as the reference code computes them (reference section 8.2) and the issue asks. The paper's
   formulas (Sec. 4.2) normalise the per-topology SR and TC instead: :func:`h_sr_paper`,
   :func:`h_tc_paper`. With equal attempts per topology ``h_sr == h_sr_paper``.
-- ``TC`` (:func:`topology_compliance`) is the paper's mean of Effective_m / Attempt_m;
-  ``TC_success`` (:func:`tc_success`) is the reference code's matched / successful per
-  topology (a topology with no success counts 0, as there; reference section 8.1).
+- ``TC`` (:func:`topology_compliance`) is our headline: the mean of Effective_m / Attempt_m
+  (type-compliant successes per attempt, the paper's Sec. 4.2 formula); ``TC_paper``
+  (:func:`tc_paper`) is the number the paper reports (17.18 %), as its reference code
+  computes it: matched / successful per topology (a topology with no success counts 0;
+  reference section 8.1), which ignores failed attempts.
+- ``TC_core`` (:func:`tc_core`) is the relaxed compliance the paper asks for (Supp. Mat. I,
+  "whether the intended core contacts were actually achieved"): a success that touches every
+  zone of the requested template, extra zones allowed, per attempt; ``stage="pre"`` reads
+  the planned grasp's zones.
+- Intervals (``*_lo`` / ``*_hi`` columns of :func:`summarise`) are 95 %: Wilson for SR, a
+  topology-stratified bootstrap for the TC family (:mod:`cotograsp_gym.intervals`).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -51,7 +60,8 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-from cotograsp_gym.errors import UnknownTopologyError
+from cotograsp_gym import intervals
+from cotograsp_gym.errors import UnknownNameError, UnknownTopologyError
 from cotograsp_gym.taxonomy import FUNCTIONAL_GROUPS, get_topology
 
 UNKNOWN = "unknown"  # label of a grasp matching no template well enough (cotograsp_gym.topology)
@@ -101,6 +111,8 @@ _COLUMNS: dict[str, Any] = {
     "planner_time_s": None,
     "sim_time_s": None,
     "protocol": None,
+    "achieved_zones": None,
+    "achieved_zones_pre": None,
 }
 
 
@@ -154,6 +166,8 @@ def as_frame(records: Records) -> pd.DataFrame:
     - ``success``: ``ok and is_success`` (a failed status is never a success);
     - ``effective``: ``success and topology_match`` (the paper's Effective_m);
     - ``match_pre``: ``topology_match_pre`` as 1.0 / 0.0, NaN where the record lacks it;
+    - ``core``: ``success`` and every zone of the requested template in ``achieved_zones``;
+    - ``core_pre``: every template zone in ``achieved_zones_pre`` (1.0 / 0.0; NaN if absent);
     - ``convexity``: ``object_convexity`` as float (NaN when null).
 
     Rows are sorted by ``episode_key`` (made up from the other keys where missing) and a key
@@ -223,10 +237,37 @@ def as_frame(records: Records) -> pd.DataFrame:
     frame["match_pre"] = [
         np.nan if _is_missing(x) else float(bool(x)) for x in frame["topology_match_pre"]
     ]
+    frame["core"] = frame["success"] & np.asarray(
+        [_covers(z, h, t) for z, h, t in zip(frame["achieved_zones"], frame["hand"], frame["requested_topology"])],
+        dtype=bool,
+    )
+    frame["core_pre"] = [
+        float(_covers(z, h, t)) if isinstance(z, (list, tuple)) else np.nan
+        for z, h, t in zip(frame["achieved_zones_pre"], frame["hand"], frame["requested_topology"])
+    ]
     frame["convexity"] = pd.to_numeric(frame["object_convexity"], errors="coerce").astype(float)
     frame["planner_time_s"] = pd.to_numeric(frame["planner_time_s"], errors="coerce").astype(float)
     frame.attrs["cotograsp_normalised"] = True
     return frame
+
+
+@functools.lru_cache(maxsize=None)
+def _template_zones(hand: str, topology: str) -> frozenset[int] | None:
+    """The requested template's zones on ``hand`` (None: unknown hand or topology)."""
+    from cotograsp_gym.hands import load_hand
+
+    try:
+        return frozenset(load_hand(hand).template_zones(topology))
+    except (UnknownNameError, KeyError):
+        return None
+
+
+def _covers(zones: Any, hand: str, topology: Any) -> bool:
+    """Whether ``zones`` touch every zone of the requested template (False without one)."""
+    if _is_missing(topology) or not isinstance(zones, (list, tuple)):
+        return False
+    template = _template_zones(hand, str(topology))
+    return bool(template) and template <= {int(z) for z in zones}
 
 
 def _conditioned_rows(frame: pd.DataFrame) -> pd.DataFrame:
@@ -379,22 +420,63 @@ def topology_compliance(records: Records, *, stage: Stage = "post") -> float:
     return _mean(tc_per_topology(records, stage=stage))
 
 
-def tc_success_per_topology(records: Records) -> pd.Series:
-    """Reference-code TC per topology (reference section 8.1): matched / successful, where
-    matched = successes whose post-physics label is the requested topology. A topology with
-    no success is 0 (not NaN), as the reference counts it."""
+def tc_paper_per_topology(records: Records) -> pd.Series:
+    """The paper's reported TC per topology, as its reference code computes it (reference
+    section 8.1): matched / successful, where matched = successes whose post-physics label is
+    the requested topology. A topology with no success is 0 (not NaN), as there."""
     frame = _conditioned_rows(as_frame(records))
     if frame.empty:
-        return pd.Series(dtype=float, name="TC_success")
+        return pd.Series(dtype=float, name="TC_paper")
     grouped = frame.groupby("requested_topology")[["success", "effective"]].sum()
     rates = (grouped["effective"] / grouped["success"].where(grouped["success"] > 0)).fillna(0.0)
-    return rates.reindex(_sorted_topologies(rates.index)).astype(float).rename("TC_success")
+    return rates.reindex(_sorted_topologies(rates.index)).astype(float).rename("TC_paper")
 
 
-def tc_success(records: Records) -> float:
-    """Reference-code TC: mean over requested topologies of matched / successful (0 for a
-    topology without success). Not the paper's TC: it ignores failed attempts."""
-    return _mean(tc_success_per_topology(records))
+def tc_paper(records: Records) -> float:
+    """The paper's reported TC (17.18 % for CoToGrasp on Shadow): mean over requested
+    topologies of matched / successful (0 for a topology without success). It ignores failed
+    attempts, so a planner that succeeds rarely but in type scores high."""
+    return _mean(tc_paper_per_topology(records))
+
+
+def tc_core_per_topology(records: Records, *, stage: Stage = "post") -> pd.Series:
+    """TC_core per requested topology: share of attempts whose grasp touches every zone of
+    the template (extra zones allowed); ``post`` also needs the grasp to succeed and reads
+    the held zones, ``pre`` reads the planned grasp's zones (paper Supp. Mat. I)."""
+    frame = _conditioned_rows(as_frame(records))
+    if frame.empty:
+        return pd.Series(dtype=float, name="TC_core")
+    if stage not in ("post", "pre"):
+        raise ValueError(f"stage must be 'post' or 'pre', got {stage!r}")
+    column = frame["core"].astype(float) if stage == "post" else frame["core_pre"]
+    grouped = frame.assign(_hit=column).groupby("requested_topology")["_hit"]
+    rates = grouped.sum(min_count=1).fillna(0.0) / grouped.size()
+    rates[grouped.count() == 0] = math.nan
+    return rates.reindex(_sorted_topologies(rates.index)).astype(float).rename("TC_core")
+
+
+def tc_core(records: Records, *, stage: Stage = "post") -> float:
+    """TC_core: mean over requested topologies of :func:`tc_core_per_topology`."""
+    return _mean(tc_core_per_topology(records, stage=stage))
+
+
+def compliance_intervals(records: Records) -> dict[str, tuple[float, float]]:
+    """95 % intervals of SR (Wilson) and of TC, TC_paper, TC_core (bootstrap stratified by
+    requested topology; :mod:`cotograsp_gym.intervals`). TC-family intervals are NaN for
+    unconditioned records."""
+    frame = as_frame(records)
+    result = {"SR": intervals.wilson_interval(int(frame["success"].sum()), len(frame))}
+    conditioned = _conditioned_rows(frame)
+    by_topology = [group for _, group in conditioned.groupby("requested_topology", sort=True)]
+    columns = {
+        "TC": (["effective"], intervals.hit_rate),
+        "TC_paper": (["success", "effective"], intervals.matched_per_success),
+        "TC_core": (["core"], intervals.hit_rate),
+    }
+    for name, (fields, rate) in columns.items():
+        strata = [group[fields].to_numpy(dtype=float) for group in by_topology]
+        result[name] = intervals.stratified_bootstrap_interval(strata, rate)
+    return result
 
 
 # --------------------------------------------------------------------------- entropies
@@ -732,9 +814,19 @@ SUMMARY_COLUMNS = (
     "coverage",
     "H_SR",
     "H_SR_paper",
+    "SR_lo",
+    "SR_hi",
     "TC",
+    "TC_lo",
+    "TC_hi",
     "TC_pre",
-    "TC_success",
+    "TC_paper",
+    "TC_paper_lo",
+    "TC_paper_hi",
+    "TC_core",
+    "TC_core_lo",
+    "TC_core_hi",
+    "TC_core_pre",
     "H_TC",
     "H_TC_pre",
     "H_TC_paper",
@@ -754,6 +846,7 @@ def summarise_group(records: Records) -> dict[str, Any]:
     groups = sr_per_group(frame)
     shares = label_shares(frame)
     div = diversity(frame)
+    bounds = compliance_intervals(frame)
     sizes = {int(n) for n in frame["n_templates"] if not _is_missing(n)}
     return {
         "conditioned": bool(frame["conditioned"].all()) if len(frame) else False,
@@ -777,7 +870,10 @@ def summarise_group(records: Records) -> dict[str, Any]:
         "H_SR_paper": h_sr_paper(frame),
         "TC": topology_compliance(frame),
         "TC_pre": topology_compliance(frame, stage="pre"),
-        "TC_success": tc_success(frame),
+        "TC_paper": tc_paper(frame),
+        "TC_core": tc_core(frame),
+        "TC_core_pre": tc_core(frame, stage="pre"),
+        **{f"{name}_{end}": value for name, pair in bounds.items() for end, value in zip(("lo", "hi"), pair)},
         "H_TC": h_tc(frame),
         "H_TC_pre": h_tc(frame, stage="pre"),
         "H_TC_paper": h_tc_paper(frame),

@@ -35,6 +35,9 @@ class PhysicsOptions:
         impratio: friction-to-normal impedance ratio (10, with the elliptic cone, as above).
         noslip_iterations: MuJoCo's no-slip solver iterations (0 = off, MuJoCo's default;
             DexGraspBench uses 2, reference/anchors.md 1.2).
+        hand_kp / hand_kv: where set, every hand position actuator gets this stiffness
+            (N m / rad) and damping (N m s / rad) in place of the hand model's own; the
+            actuators' force limits are kept.
     """
 
     timestep_s: float = 0.002
@@ -42,6 +45,8 @@ class PhysicsOptions:
     cone: int = int(mujoco.mjtCone.mjCONE_ELLIPTIC)
     impratio: float = 10.0
     noslip_iterations: int = 0
+    hand_kp: float | None = None
+    hand_kv: float | None = None
 
     def apply(self, spec: mujoco.MjSpec) -> None:
         spec.option.timestep = self.timestep_s
@@ -221,6 +226,15 @@ def compile_grasp_scene(
                 geom.solref = list(material.hand_solref)
             if material.hand_solimp is not None:
                 geom.solimp = list(material.hand_solimp) + list(geom.solimp)[3:]
+    if physics.hand_kp is not None or physics.hand_kv is not None:
+        for actuator in spec.actuators:
+            if not actuator.name.startswith(hand.prefix):
+                continue
+            if physics.hand_kp is not None:  # position actuator: force = kp (ctrl - q) - kv qdot
+                actuator.gainprm[0] = physics.hand_kp
+                actuator.biasprm[1] = -physics.hand_kp
+            if physics.hand_kv is not None:
+                actuator.biasprm[2] = -physics.hand_kv
     for pair in spec.pairs:  # hand-hand pairs of the MJCF get the same material
         pair.friction = list(material.friction) + [material.friction[1], material.friction[2]]
     model = spec.compile()

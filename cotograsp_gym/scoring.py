@@ -88,7 +88,7 @@ class GraspScorer:
         hand: the hand.
         obj: the object (:class:`cotograsp_gym.objects.ObjectSpec`).
         protocol: preset name or :class:`ShakeProtocol`.
-        squeeze: the squeeze rule.
+        squeeze: a squeeze rule in place of the protocol's own (None: the protocol's).
         contact: how zones are read.
         topology: the Tversky classification settings.
         n_threads: threads of the rollouts.
@@ -115,7 +115,7 @@ class GraspScorer:
         self.contact = contact or ContactConfig()
         self.topology = topology or TopologyConfig()
         self.shake = ShakeTest(
-            hand, obj, self.protocol, squeeze or SqueezeRule(), n_threads=n_threads, early_stop=early_stop
+            hand, obj, self.protocol, squeeze, n_threads=n_threads, early_stop=early_stop
         )
         self.handprint = handprint if handprint is not None else load_handprint(hand, kind="dense")
         self.last_timings_s: dict[str, float] = {}
@@ -170,7 +170,10 @@ class GraspScorer:
             if result.settled_state is not None:
                 data = self.shake.contact_data(result.settled_state, result.mocap_pose)
                 mujoco_zones = mujoco_contact_zones(self.scene, data, self.handprint)
-            held = held_zones(list(per_direction))
+            if self.protocol.sequential_directions:  # the reference reads the contacts at the end
+                held = per_direction[-1] if per_direction else frozenset()
+            else:
+                held = held_zones(list(per_direction))
             scores.append(
                 GraspScore(
                     physics=result,

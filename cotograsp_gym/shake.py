@@ -4,19 +4,25 @@ One grasp is scored in three phases, all on one compiled :class:`GraspScene`:
 
 1. **Planned grasp check.** The hand is put at the planned grasp (palm at (R, t), joints Q)
    and MuJoCo's hand-object penetration is measured; deeper than
-   ``max_initial_penetration_m`` fails with reason ``"penetration"``.
+   ``max_initial_penetration_m`` fails with reason ``"penetration"``. The joint targets
+   (pregrasp, grasp, squeeze) are made here: the planner's own where the grasp carries them,
+   else the protocol's squeeze rule (:mod:`cotograsp_gym.squeeze`; the contact rules read
+   which bodies touch the object at this state).
 2. **Close and squeeze** (one open-loop rollout): the hand starts at the pregrasp joints
    with the palm at the grasp pose, the joint targets move linearly pregrasp -> grasp over
    ``close_s`` and grasp -> squeeze over ``squeeze_s`` (two separate stages, as
-   DexGraspBench; :mod:`cotograsp_gym.squeeze`).
-3. **Shake** (one batched ``mujoco.rollout`` over the six directions, from the settled
-   state): a constant force ``force_n`` on the object along +x, +y, +z, -x, -y, -z (world =
-   object frame) for ``hold_s`` each, targets held at the squeeze.
+   DexGraspBench). With no pregrasp opening and no squeeze this is the authors' settle.
+3. **Shake**, targets held at the squeeze: a constant force ``force_n`` on the object along
+   +x, +y, +z, -x, -y, -z (world = object frame) for ``hold_s`` each, either as six
+   trajectories from the settled state in one batched ``mujoco.rollout`` or, where
+   ``sequential_directions`` is set (the authors' Isaac protocol, reference 7.2), as one
+   trajectory with the six phases one after another and no reset.
 
-A grasp succeeds if, in every direction, the object moved at most ``max_displacement_m``
-(and rotated at most ``max_rotation_rad`` where set) and no hand-object contact force
-exceeds ``max_contact_force_n`` (where set). A non-finite state or MuJoCo's bad-acceleration
-warning is a failure with reason ``"unstable_simulation"``, never an exception.
+A grasp succeeds if the object moved at most ``max_displacement_m`` (and rotated at most
+``max_rotation_rad`` where set) and no contact force exceeds ``max_contact_force_n`` (where
+set): per direction for parallel directions; start to end (and at the last step) for
+sequential ones. A non-finite state or a simulator reset is a failure with reason
+``"unstable_simulation"``, never an exception.
 
 Protocols are named presets (:data:`PROTOCOLS`), versioned with the env.
 """
@@ -24,7 +30,7 @@ Protocols are named presets (:data:`PROTOCOLS`), versioned with the env.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -33,6 +39,7 @@ from numpy.typing import NDArray
 
 from cotograsp_gym.contacts import (
     hand_object_penetration_m,
+    max_hand_link_net_force_n,
     max_hand_object_force_n,
 )
 from cotograsp_gym.errors import UnknownNameError
@@ -40,6 +47,7 @@ from cotograsp_gym.geometry import quat_to_matrix
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import HandSpec
 from cotograsp_gym.scene import ContactMaterial, GraspScene, PhysicsOptions, build_grasp_scene
+from cotograsp_gym.planned_contacts import PlannedContactReader
 from cotograsp_gym.squeeze import SqueezeRule
 
 DIRECTIONS = np.array(
@@ -49,6 +57,7 @@ DIRECTION_NAMES = ("+x", "+y", "+z", "-x", "-y", "-z")
 # ours: 10x the fastest free flight of any preset (bench: 1 N on 0.1 kg for 2 s = 20 m/s), so
 # a dropped object is a "displacement" failure and only a blow-up exceeds it.
 MAX_OBJECT_SPEED_M_S = 200.0
+CONTACT_FORCE_RULES = ("per_contact", "link_net")
 # ours: shake chunk of the early-stopping scorer (ShakeTest(early_stop=True)); 50 steps at 4 ms
 EARLY_STOP_CHUNK_S = 0.2
 
@@ -72,11 +81,19 @@ class ShakeProtocol:
         max_displacement_m: largest allowed object displacement per direction.
         max_rotation_rad: largest allowed object rotation per direction (None: not checked).
         max_contact_force_n: largest allowed hand-object contact force (None: not checked).
-        max_initial_penetration_m: deepest allowed penetration at the planned grasp.
+        max_initial_penetration_m: deepest allowed penetration at the planned grasp (None:
+            no pre-filter).
         judge_over_trajectory: True judges the worst displacement over the hold; False the
             displacement at its end.
         displacement_from_initial: True measures from the object's initial pose; False from
             its pose after the squeeze.
+        squeeze: the squeeze rule that makes the joint targets of grasps that carry none.
+        sequential_directions: True runs the six directions as consecutive phases of one
+            trajectory (judged start to end); False as six trajectories from the settled state.
+        contact_force_rule: "per_contact" (largest hand-object contact force) or "link_net"
+            (largest net contact force on one hand link, every contact of the link summed).
+        object_density_kg_m3: where set, the object's mass is this density times its
+            volume (``object_mass_kg`` is then unused).
     """
 
     name: str
@@ -90,12 +107,35 @@ class ShakeProtocol:
     max_displacement_m: float
     max_rotation_rad: float | None
     max_contact_force_n: float | None
-    max_initial_penetration_m: float
+    max_initial_penetration_m: float | None
     judge_over_trajectory: bool
     displacement_from_initial: bool
+    squeeze: SqueezeRule = field(default_factory=SqueezeRule)
+    sequential_directions: bool = False
+    contact_force_rule: str = "per_contact"
+    object_density_kg_m3: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.contact_force_rule not in CONTACT_FORCE_RULES:
+            raise ValueError(
+                f"contact_force_rule {self.contact_force_rule!r} not in {list(CONTACT_FORCE_RULES)}"
+            )
 
     def steps(self, duration_s: float) -> int:
+        """Simulation steps of a stage (at least one; none for a zero-length stage)."""
+        if duration_s == 0:
+            return 0
         return max(1, int(round(duration_s / self.physics.timestep_s)))
+
+    def object_mass_for(self, obj) -> float:
+        """The object's mass under this protocol, kg."""
+        if self.object_density_kg_m3 is None:
+            return self.object_mass_kg
+        return float(self.object_density_kg_m3 * obj.volume_m3)
+
+    def with_squeeze(self, squeeze: SqueezeRule) -> ShakeProtocol:
+        """This protocol with another squeeze rule (same name: the rule is recorded apart)."""
+        return replace(self, squeeze=squeeze)
 
 
 PROTOCOLS: dict[str, ShakeProtocol] = {
@@ -118,6 +158,40 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         max_initial_penetration_m=0.01,  # DexGraspBench pre-filter, 1 cm (anchors 1.4)
         judge_over_trajectory=False,  # reference: start vs end displacement
         displacement_from_initial=False,  # reference: start = after the settle
+    ),
+    # The authors' Isaac validation as MuJoCo allows (reference 7.1-7.2; issue 16): no
+    # approach and no squeeze, stiff position servos hold the planned joints, a settle,
+    # then the six 0.05 N phases one after another without resets, judged start to end.
+    "reference": ShakeProtocol(
+        name="reference",
+        # Isaac drives every DoF in position mode with stiffness 10,000 / damping 200 (per
+        # rad); PhysX drives are implicit, and so is MuJoCo's actuator damping under
+        # implicitfast: with kv 200 the hold is a first-order lag of kv / kp = 20 ms, stable
+        # at dt 4 ms (0 unstable of the quick reference grasps, results/reference/protocols).
+        # The force limits stay the hand models' (Isaac applies the URDF effort limits to
+        # its drives): the hold presses at most with the actuators' forcerange.
+        physics=PhysicsOptions(timestep_s=0.004, hand_kp=10_000.0, hand_kv=200.0),
+        material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),  # mu 3 (reference 7.1)
+        object_mass_kg=0.1,  # unused: density below
+        object_density_kg_m3=500.0,  # reference 7.1: density 500, mass from the mesh volume
+        force_n=0.05,  # reference 7.2: constant 0.05 N
+        close_s=0.0,  # no approach: the hand starts at the planned joints (reference 7.2)
+        # reference 7.2: 10 settle steps at 1/60 s. The settle is the squeeze stage: with the
+        # preset's rule (none) the targets stay at the plan; a planner-supplied squeeze is
+        # ramped in over it rather than jumped to at the shake's start.
+        squeeze_s=10 / 60,
+        hold_s=1.0,  # reference 7.2: 60 steps at 60 Hz per phase
+        max_displacement_m=0.02,  # reference 7.2: start-to-end displacement <= 2 cm
+        max_rotation_rad=None,
+        max_contact_force_n=500.0,  # reference 7.2: no link net contact force > 500 N
+        # none: the reference has no penetration pre-filter (its 500 N rule is the guard)
+        max_initial_penetration_m=None,
+        judge_over_trajectory=False,
+        displacement_from_initial=False,  # start = after the settle (reference 7.2)
+        # reference 7.2: use_controller=False, targets = the planned q; no pregrasp
+        squeeze=SqueezeRule(rule="none", pregrasp_open_rad=0.0),
+        sequential_directions=True,  # reference 7.2: six phases, no reset
+        contact_force_rule="link_net",  # reference 7.2: net contact force per link, last step
     ),
     # DexGraspBench main "fc" protocol (anchors 1.2, 1.4, 10).
     "bench": ShakeProtocol(
@@ -172,6 +246,9 @@ class ShakeResult:
             the batch's time divided by its size.
         planned_state: full-physics state at the planned grasp (joints clipped to limits).
         mocap_pose: (7,) the palm target (position, quaternion) of the grasp.
+        squeeze_source: where the squeeze targets came from: "planner" (the grasp's own)
+            or the name of the squeeze rule that made them.
+        pregrasp_source: "planner" or "rule", likewise for the pregrasp targets.
     """
 
     success: bool
@@ -185,6 +262,8 @@ class ShakeResult:
     timings_s: dict[str, float] = field(default_factory=dict)
     planned_state: NDArray[np.float64] | None = None
     mocap_pose: NDArray[np.float64] | None = None
+    squeeze_source: str = ""
+    pregrasp_source: str = ""
 
 
 def _quat_angle_rad(q0: NDArray[np.float64], q1: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -218,7 +297,8 @@ class ShakeTest:
         hand: the hand.
         obj: the object (:class:`cotograsp_gym.objects.ObjectSpec`).
         protocol: preset name or :class:`ShakeProtocol`.
-        squeeze: the squeeze rule (the same for every planner).
+        squeeze: a squeeze rule in place of the protocol's own (the same for every planner;
+            grasps that carry their own targets keep them).
         n_threads: threads of the batched close and shake rollouts (a batch of K grasps is
             K close trajectories, then 6 K shake trajectories, spread over these threads).
         early_stop: stop shaking a grasp once it has failed, for protocols judged over the
@@ -237,11 +317,16 @@ class ShakeTest:
         self.hand = hand
         self.obj = obj
         self.protocol = get_protocol(protocol)
-        self.squeeze = squeeze or SqueezeRule()
+        self.squeeze = squeeze if squeeze is not None else self.protocol.squeeze
         self.scene: GraspScene = build_grasp_scene(
-            hand, obj, self.protocol.physics, self.protocol.material, self.protocol.object_mass_kg
+            hand, obj, self.protocol.physics, self.protocol.material, self.protocol.object_mass_for(obj)
         )
         model = self.scene.model
+        # (n_joints,) stiffness of each joint's actuator in this scene (protocols may override
+        # the hand model's gains), for the squeeze rules' dq = torque / kp
+        self.kp = np.array(hand.actuator_kp, dtype=np.float64)
+        self.kp[self.scene.actuator_joint] = model.actuator_gainprm[: len(self.scene.actuator_joint), 0]
+        self._contact_reader: PlannedContactReader | None = None
         self.model = model
         self.data = mujoco.MjData(model)
         self.n_threads = int(n_threads)
@@ -326,24 +411,46 @@ class ShakeTest:
         mocaps = np.empty((len(grasps), 7))
         targets = []
         for k, grasp in enumerate(grasps):
-            pregrasp, planned, squeeze = self.joint_targets(grasp)
-            targets.append((pregrasp, planned, squeeze))
+            planned = np.clip(grasp.joint_angles_rad, self.hand.joint_lower_rad, self.hand.joint_upper_rad)
             self.set_grasp_state(data, grasp, planned)
             mocaps[k] = np.concatenate(self._mocap_pose)
             mujoco.mj_forward(self.model, data)
+            targets.append(self.joint_targets(grasp, data))
             penetration[k] = hand_object_penetration_m(s, data)
             mujoco.mj_getState(self.model, data, planned_states[k], self.STATE_SPEC)
         return penetration, planned_states, mocaps, targets
 
+    def planned_contacts(self, data: mujoco.MjData):
+        """:class:`~cotograsp_gym.squeeze.PlannedContacts` of ``data`` (the hand at a planned
+        grasp, after ``mj_forward``), within the squeeze rule's contact distance."""
+        if self._contact_reader is None:
+            self._contact_reader = PlannedContactReader(self.scene)
+        return self._contact_reader.read(data, self.squeeze.contact_distance_m)
+
     def joint_targets(
-        self, grasp: Grasp
+        self, grasp: Grasp, data: mujoco.MjData | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Pregrasp, planned and squeeze joint targets (each (n_joints,), within the limits)
         of one grasp: the planner's own pregrasp / squeeze where the grasp carries them
         (:attr:`Grasp.pregrasp_joints_rad`, :attr:`Grasp.squeeze_joints_rad`), the squeeze
-        rule's otherwise."""
-        pregrasp, planned, squeeze = self.squeeze.targets(self.hand, grasp.joint_angles_rad)
+        rule's otherwise.
+
+        Args:
+            grasp: the grasp.
+            data: this test's data with the hand at the planned grasp (after ``mj_forward``);
+                the contact rules read the touching bodies off it (made here if not given).
+        """
+        rule, contacts = self.squeeze, None
         lower, upper = self.hand.joint_lower_rad, self.hand.joint_upper_rad
+        if rule.needs_contacts and grasp.squeeze_joints_rad is not None:
+            rule = replace(rule, rule="none")  # the planner's squeeze replaces the rule's anyway
+        elif rule.needs_contacts:
+            if data is None:
+                data = self.data
+                self.set_grasp_state(data, grasp, np.clip(grasp.joint_angles_rad, lower, upper))
+                mujoco.mj_forward(self.model, data)
+            contacts = self.planned_contacts(data)
+        pregrasp, planned, squeeze = rule.targets(self.hand, grasp.joint_angles_rad, contacts, self.kp)
         if grasp.pregrasp_joints_rad is not None:
             pregrasp = np.clip(grasp.pregrasp_joints_rad, lower, upper)
         if grasp.squeeze_joints_rad is not None:
@@ -383,7 +490,8 @@ class ShakeTest:
         penetration, planned_states, grasp_mocaps, targets = self._planned_check(grasps)
         results: list[ShakeResult | None] = [None] * n
         for k in range(n):
-            if penetration[k] > protocol.max_initial_penetration_m:
+            limit_m = protocol.max_initial_penetration_m
+            if limit_m is not None and penetration[k] > limit_m:
                 results[k] = ShakeResult(False, "penetration", float(penetration[k]))
         timings["check"] = time.perf_counter() - start
 
@@ -437,7 +545,12 @@ class ShakeTest:
             shake_controls[rows, 0, :nu] = self._ctrl(targets[k][2])
             shake_controls[rows, 0, nu : nu + nx] = xfrc
             shake_controls[rows, 0, nu + nx :] = mocaps[row]
-        if shaken and self.early_stop and protocol.judge_over_trajectory:
+        if shaken and protocol.sequential_directions:
+            trajectories, shake_reset = self._shake_sequential(
+                np.stack([settled_all[row] for row, _ in shaken]),
+                shake_controls[::n_dir, 0], xfrc, n_hold,
+            )
+        elif shaken and self.early_stop and protocol.judge_over_trajectory:
             trajectories, shake_reset = self._shake_early_stop(
                 shake_initial, shake_controls, n_hold,
                 np.stack([initial_states[row] if protocol.displacement_from_initial else settled_all[row] for row, _ in shaken]),
@@ -463,9 +576,38 @@ class ShakeTest:
         for k, result in enumerate(results):
             result.planned_state = planned_states[k]
             result.mocap_pose = grasp_mocaps[k]
+            result.squeeze_source = "planner" if grasps[k].squeeze_joints_rad is not None else self.squeeze.rule
+            result.pregrasp_source = "planner" if grasps[k].pregrasp_joints_rad is not None else "rule"
             stages = ["check"] + (["close"] if k in active_set else []) + (["shake", "post"] if k in shaken_set else [])
             result.timings_s = {stage: timings[stage] / counts[stage] for stage in stages}
         return results
+
+    def _shake_sequential(
+        self,
+        settled: NDArray[np.float64],
+        held_controls: NDArray[np.float64],
+        xfrc: NDArray[np.float64],
+        n_hold: int,
+    ) -> tuple[list[NDArray[np.float64]], NDArray[np.bool_]]:
+        """The six directions as consecutive phases of one trajectory per grasp (no reset
+        between them, reference 7.2).
+
+        Args:
+            settled: (G, nstate) settled states.
+            held_controls: (G, ncontrol) shake control rows (their force part is replaced).
+            xfrc: (6, 6 nbody) applied-force rows of the six directions.
+            n_hold: steps per phase.
+
+        Returns:
+            Per grasp its (6, n_hold, nstate) states (phase d = row d), and (6 G,) reset
+            flags (a grasp's reset flags all of its six rows).
+        """
+        n_dir, nu, nx = len(DIRECTIONS), self.model.nu, xfrc.shape[1]
+        controls = np.repeat(held_controls[:, None], n_dir * n_hold, axis=1)  # (G, 6 n_hold, nc)
+        controls[:, :, nu : nu + nx] = np.repeat(xfrc, n_hold, axis=0)[None]
+        states = self._rollout(settled, controls, self.CONTROL_SPEC_SHAKE)
+        reset = np.repeat(self._reset_happened(states, settled[:, 0]), n_dir)
+        return [own.reshape(n_dir, n_hold, -1) for own in states], reset
 
     def _shake_early_stop(
         self,
@@ -532,7 +674,8 @@ class ShakeTest:
         held_ctrl: NDArray[np.float64],
         penetration: float,
     ) -> ShakeResult:
-        """The verdict of one grasp from its six shake trajectories (6, n_hold, nstate).
+        """The verdict of one grasp from its six shake trajectories (6, n_hold, nstate)
+        (for sequential directions: its six consecutive phases).
 
         Contact forces at the end of each direction are read with the controls held during
         the shake (``held_ctrl``, the squeeze targets): actuator forces, and so the contact
@@ -553,15 +696,18 @@ class ShakeTest:
         else:
             displacement, rotation = moved[:, -1], turned[:, -1]
         final_states = states[:, -1].copy()
+        # sequential phases are judged start to end (the last phase's end), as the reference
+        judged = slice(-1, None) if protocol.sequential_directions else slice(None)
+        force_of = max_hand_link_net_force_n if protocol.contact_force_rule == "link_net" else max_hand_object_force_n
         largest_force = 0.0
         if protocol.max_contact_force_n is not None:
-            for final in final_states:
+            for final in final_states[judged]:
                 data = self.contact_data(final, mocap, held_ctrl)
-                largest_force = max(largest_force, max_hand_object_force_n(s, data))
+                largest_force = max(largest_force, force_of(s, data))
         reason = None
-        if np.any(displacement > protocol.max_displacement_m):
+        if np.any(displacement[judged] > protocol.max_displacement_m):
             reason = "displacement"
-        elif protocol.max_rotation_rad is not None and np.any(rotation > protocol.max_rotation_rad):
+        elif protocol.max_rotation_rad is not None and np.any(rotation[judged] > protocol.max_rotation_rad):
             reason = "rotation"
         elif protocol.max_contact_force_n is not None and largest_force > protocol.max_contact_force_n:
             reason = "contact_force"

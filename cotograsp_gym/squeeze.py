@@ -1,19 +1,35 @@
-"""The squeeze rule: pregrasp -> grasp -> squeeze joint targets from one grasp.
+"""Squeeze rules: pregrasp -> grasp -> squeeze joint targets from one planned grasp.
 
 Position-controlled hands hold nothing if the target is the grasp itself: the fingers stop
 where the planner put them and press with no force (0 % success measured without a squeeze,
-reference/anchors.md 10). One rule, the same for every planner and both hands:
+reference/anchors.md 10). How the squeeze is made is a protocol choice, and the field does
+not agree on it (reference/anchors_squeeze_and_speed.md 2), so it is a named rule:
 
-- **pregrasp** = grasp with every closing joint opened by ``pregrasp_open_rad`` (0.2 rad),
-  so the fingers start clear of the surface they are meant to touch;
-- **grasp** = the planner's joint vector;
-- **squeeze** = grasp with every closing joint driven ``squeeze_torque_nm / kp`` further
-  closed, so that a blocked joint presses with ``squeeze_torque_nm`` whatever the hand's
-  actuator gain ("squeeze force ~ kp dq", reference/anchors.md 9, BODex#26).
+- ``uniform``: every closing joint is driven ``squeeze_torque_nm / kp`` further closed, so a
+  blocked joint presses with ``squeeze_torque_nm`` whatever the hand's actuator gain
+  ("squeeze force ~ kp dq", reference/anchors.md 9, BODex#26). Fingers that touch nothing
+  close too, and may invent contacts the planner never planned.
+- ``contact-chain``: the same step, but only on the closing joints of kinematic chains
+  (palm -> body) that end in a hand body touching the object at the planned grasp (within
+  ``contact_distance_m``); the other fingers hold their planned joints (Dexonomy's choice of
+  joints, anchors_squeeze_and_speed.md 2).
+- ``contact-normal`` (ours, in the spirit of Dexonomy's ``tau = sum J^T f, dq = tau / kp``):
+  each touching body's closest point is pushed along the object's inward normal with a force
+  ``w_b * contact_force_n``; the weights w_b >= 0 come from a small non-negative least
+  squares that balances the contact wrench (net force and torque about the contacts'
+  centroid near zero) while staying close to 1, in place of Dexonomy's contact-force QP; the
+  joint step is ``J^T f / kp``, so only joints upstream of touching bodies move, each by what
+  its contacts ask.
+- ``none``: squeeze = grasp (the fingers hold the planned joints).
 
-Closing directions come from ``hands/<id>/hand.toml`` ``[squeeze.closing_direction]``
-(abduction and thumb-rotation joints are left alone). Targets are clipped to joint limits;
-the palm pose is not changed. Pure numpy.
+Every rule opens the pregrasp the same way: every closing joint opened by
+``pregrasp_open_rad`` (0 gives no approach: the hand starts at the grasp). Closing directions
+come from ``hands/<id>/hand.toml`` ``[squeeze.closing_direction]`` (abduction and
+thumb-rotation joints are left alone by ``uniform`` / ``contact-chain``). Targets are clipped
+to the joint limits; the palm pose is not changed. A planner may supply its own pregrasp and
+squeeze (:attr:`cotograsp_gym.grasp.Grasp.squeeze_joints_rad`); the shake test then uses
+those instead. Pure numpy (and scipy's NNLS); the contacts come from
+:func:`cotograsp_gym.contacts.planned_contacts`.
 """
 
 from __future__ import annotations
@@ -22,51 +38,163 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import nnls
 
+from cotograsp_gym.errors import UnknownNameError
 from cotograsp_gym.hands import HandSpec
+
+SQUEEZE_RULES = ("uniform", "contact-chain", "contact-normal", "none")
+CONTACT_RULES = ("contact-chain", "contact-normal")
+# ours: weight of "stay near w = 1" against "balance the wrench" in the contact-normal NNLS;
+# small, so balance wins where it can, large enough that a lone contact keeps a force.
+BALANCE_REGULARISER = 0.1
+# ours: torques of the balance are divided by the contacts' spread, floored at 1 cm so that
+# contacts bunched on one fingertip do not make the torque rows dominate.
+MIN_CONTACT_SPREAD_M = 0.01
+
+
+class UnknownSqueezeRuleError(UnknownNameError):
+    kind = "squeeze rule"
+
+
+@dataclass(frozen=True)
+class PlannedContacts:
+    """Hand bodies near the object at the planned grasp, one closest point each.
+
+    Attributes:
+        points_m: (C, 3) closest points on the hand, world (= object) frame.
+        normals: (C, 3) unit directions from the hand point toward the object (the object's
+            inward surface normal there).
+        distances_m: (C,) signed hand-object distances (negative: penetrating).
+        chain_joints: (C, n_joints) bool, the hand joints on each body's chain palm -> body.
+        point_jacobians: (C, 3, n_joints) translational Jacobians of the points w.r.t. the
+            hand joints (world frame).
+    """
+
+    points_m: NDArray[np.float64]
+    normals: NDArray[np.float64]
+    distances_m: NDArray[np.float64]
+    chain_joints: NDArray[np.bool_]
+    point_jacobians: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return len(self.points_m)
+
+    @property
+    def touching_joints(self) -> NDArray[np.bool_]:
+        """(n_joints,) joints upstream of at least one touching body."""
+        if not len(self):
+            return np.zeros(self.chain_joints.shape[1], dtype=bool)
+        return self.chain_joints.any(axis=0)
+
+    def balanced_weights(self) -> NDArray[np.float64]:
+        """(C,) non-negative force weights that balance the pushing wrench (see module doc).
+
+        Minimises ``|sum_b w_b g_b|^2 + r |w - 1|^2`` over w >= 0, with g_b = [n_b,
+        (p_b - centroid) x n_b / spread] and r = :data:`BALANCE_REGULARISER`.
+        """
+        count = len(self)
+        if count == 0:
+            return np.zeros(0)
+        centroid = self.points_m.mean(axis=0)
+        arms = self.points_m - centroid
+        spread = max(MIN_CONTACT_SPREAD_M, float(np.sqrt((arms**2).sum(axis=1).mean())))
+        wrench = np.concatenate([self.normals, np.cross(arms, self.normals) / spread], axis=1)  # (C, 6)
+        root = np.sqrt(BALANCE_REGULARISER)
+        matrix = np.concatenate([wrench.T, root * np.eye(count)])  # (6 + C, C)
+        target = np.concatenate([np.zeros(6), root * np.ones(count)])
+        weights, _ = nnls(matrix, target)
+        return weights
+
+    def pushing_torque_nm_per_n(self) -> NDArray[np.float64]:
+        """(n_joints,) joint torques sum_b J_b^T (w_b n_b) of one newton per unit weight."""
+        if not len(self):
+            return np.zeros(self.chain_joints.shape[1])
+        forces = self.balanced_weights()[:, None] * self.normals  # (C, 3)
+        return np.einsum("cij,ci->j", self.point_jacobians, forces)
+
+
+def check_squeeze_rule(rule: str) -> str:
+    """``rule`` if it names a squeeze rule, else :class:`UnknownSqueezeRuleError`."""
+    if rule not in SQUEEZE_RULES:
+        raise UnknownSqueezeRuleError(rule, SQUEEZE_RULES)
+    return rule
 
 
 @dataclass(frozen=True)
 class SqueezeRule:
-    """Parameters of the squeeze rule.
+    """One squeeze rule and its numbers.
 
     Attributes:
+        rule: one of :data:`SQUEEZE_RULES`.
         pregrasp_open_rad: opening of each closing joint before the approach (0.2 rad: DRO-style
-            pregrasp; enough to clear a few mm of finger penetration at a 5 cm lever).
-        squeeze_torque_nm: closing torque a blocked joint exerts at the squeeze target
-            (0.3 N m: below every finger actuator's force limit, Shadow J1 0.7245 N m; gives
-            3-6 N at the fingertip, ~5x the bench protocol's 1 N perturbation at mu 0.6).
-        enabled: False gives squeeze = grasp (the ablation).
+            pregrasp; enough to clear a few mm of finger penetration at a 5 cm lever; 0 = no
+            approach, as the authors' Isaac protocol).
+        squeeze_torque_nm: closing torque a blocked joint exerts at the squeeze target of
+            ``uniform`` / ``contact-chain`` (0.3 N m: below every finger actuator's force
+            limit, Shadow J1 0.7245 N m; gives 3-6 N at the fingertip, ~5x the bench
+            protocol's 1 N perturbation at mu 0.6).
+        contact_distance_m: a hand body closer than this to the object at the planned grasp
+            touches it (5 mm: the reference's contact threshold, reference 8.1).
+        contact_force_n: push per touching body of ``contact-normal`` at weight 1 (10 N:
+            Dexonomy scales its QP forces, pressure <= 1, by 10, anchors_squeeze_and_speed.md
+            2; on the quick reference grasps SR rose from 3 N to 10 N and no further at 30 N,
+            where the actuators' force limits bind).
     """
 
+    rule: str = "uniform"
     pregrasp_open_rad: float = 0.2
     squeeze_torque_nm: float = 0.3
-    enabled: bool = True
+    contact_distance_m: float = 0.005
+    contact_force_n: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in ("pregrasp_open_rad", "squeeze_torque_nm"):
+        check_squeeze_rule(self.rule)
+        for name in ("pregrasp_open_rad", "squeeze_torque_nm", "contact_distance_m", "contact_force_n"):
             value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
+            if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"SqueezeRule.{name} must be finite and >= 0, got {value!r}")
 
+    @property
+    def needs_contacts(self) -> bool:
+        """Whether :meth:`targets` needs the planned contacts."""
+        return self.rule in CONTACT_RULES
+
     def targets(
-        self, hand: HandSpec, joint_angles_rad: NDArray[np.float64]
+        self,
+        hand: HandSpec,
+        joint_angles_rad: NDArray[np.float64],
+        contacts: PlannedContacts | None = None,
+        kp: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """Pregrasp, grasp and squeeze joint targets.
 
         Args:
             hand: the hand.
-            joint_angles_rad: (..., n_joints) planned joint vectors.
+            joint_angles_rad: (..., n_joints) planned joint vectors; one (n_joints,) vector
+                for the contact rules.
+            contacts: the planned grasp's contacts (the contact rules need them).
+            kp: (n_joints,) actuator stiffness of the scene, N m / rad (default: the hand's).
 
         Returns:
-            pregrasp, grasp, squeeze: each (..., n_joints), within the joint limits.
+            pregrasp, grasp, squeeze: each like ``joint_angles_rad``, within the joint limits.
         """
-        q = np.clip(np.asarray(joint_angles_rad, dtype=np.float64), hand.joint_lower_rad, hand.joint_upper_rad)
+        lower, upper = hand.joint_lower_rad, hand.joint_upper_rad
+        q = np.clip(np.asarray(joint_angles_rad, dtype=np.float64), lower, upper)
+        kp = hand.actuator_kp if kp is None else np.asarray(kp, dtype=np.float64)
         direction = hand.closing_direction
         pregrasp = q - self.pregrasp_open_rad * direction
-        if self.enabled:
-            squeeze = q + (self.squeeze_torque_nm / hand.actuator_kp) * direction
+        if self.needs_contacts:
+            if contacts is None:
+                raise ValueError(f"squeeze rule {self.rule!r} needs the planned grasp's contacts")
+            if q.shape != (hand.n_joints,):
+                raise ValueError(f"squeeze rule {self.rule!r} takes one (n_joints,) grasp, got {q.shape}")
+        if self.rule == "uniform":
+            squeeze = q + (self.squeeze_torque_nm / kp) * direction
+        elif self.rule == "contact-chain":
+            squeeze = q + (self.squeeze_torque_nm / kp) * direction * contacts.touching_joints
+        elif self.rule == "contact-normal":
+            squeeze = q + self.contact_force_n * contacts.pushing_torque_nm_per_n() / kp
         else:
             squeeze = q.copy()
-        lower, upper = hand.joint_lower_rad, hand.joint_upper_rad
         return np.clip(pregrasp, lower, upper), q, np.clip(squeeze, lower, upper)

@@ -212,9 +212,44 @@ def test_tc_both_definitions():
     tc = M.tc_per_topology(records)
     assert tc.to_dict() == {"m1": 0.25, "m2": 0.0}
     assert M.topology_compliance(records) == pytest.approx(0.125)
-    tcs = M.tc_success_per_topology(records)
+    tcs = M.tc_paper_per_topology(records)
     assert tcs.to_dict() == {"m1": 0.5, "m2": 0.0}  # no success counts 0, as the reference
-    assert M.tc_success(records) == pytest.approx(0.25)
+    assert M.tc_paper(records) == pytest.approx(0.25)
+
+
+def test_tc_core_counts_successes_touching_every_template_zone():
+    from cotograsp_gym.hands import load_hand
+
+    template = list(load_hand("shadow").template_zones("m9"))
+    extra = [z for z in range(1, 23) if z not in template][:2]
+    records = [
+        rec("m9", label="m12", achieved_zones=template + extra, achieved_zones_pre=template),  # core, not TC
+        rec("m9", achieved_zones=template, achieved_zones_pre=template[:-1]),  # both; pre misses one
+        rec("m9", success=False, achieved_zones=template, achieved_zones_pre=template),  # failed
+        rec("m9", label="m12", achieved_zones=template[:-1], achieved_zones_pre=[]),  # misses a zone
+    ]
+    assert M.tc_core_per_topology(records).to_dict() == {"m9": 0.5}
+    assert M.tc_core(records, stage="pre") == pytest.approx(0.5)  # 1st and 3rd planned grasps
+    assert M.topology_compliance(records) == pytest.approx(0.25)
+    assert M.tc_paper(records) == pytest.approx(1 / 3)
+    # records without zones are never core; a record lacking the pre zones is unknown (NaN)
+    bare = rec("m9", achieved_zones=None, achieved_zones_pre=None)
+    assert M.tc_core([bare]) == 0.0 and math.isnan(M.tc_core([bare], stage="pre"))
+
+
+def test_intervals_bracket_the_point_values_and_are_deterministic():
+    records = [rec(t, success=(i % 3 != 0), label=t if i % 2 else "m12") for t in ("m1", "m2") for i in range(30)]
+    bounds = M.compliance_intervals(records)
+    row = M.summarise_group(records)
+    for name in ("SR", "TC", "TC_paper"):
+        low, high = bounds[name]
+        assert low <= row[name] <= high and high - low > 0.02, name
+    assert M.compliance_intervals(records) == bounds
+    assert (row["TC_lo"], row["TC_hi"]) == bounds["TC"]
+    # Wilson: 20 of 60, the textbook interval
+    low, high = bounds["SR"]
+    assert M.success_rate(records) == pytest.approx(40 / 60)
+    assert (low, high) == pytest.approx((0.5403, 0.7725), abs=1e-3)
 
 
 def test_tc_pre_vs_post_physics():
@@ -543,7 +578,7 @@ def test_summarise_rows_and_columns():
     for fn in (
         M.success_rate,
         M.topology_compliance,
-        M.tc_success,
+        M.tc_paper,
         M.h_sr,
         M.h_tc,
         M.coverage,
@@ -557,6 +592,6 @@ def test_summarise_rows_and_columns():
 def test_all_failed_run():
     records = [rec(t, success=False) for t in IDS[:3]] + [rec("m4", status="planner_error")]
     row = M.summarise(records).iloc[0]
-    assert row["SR"] == 0.0 and row["TC"] == 0.0 and row["TC_success"] == 0.0
+    assert row["SR"] == 0.0 and row["TC"] == 0.0 and row["TC_paper"] == 0.0
     assert math.isnan(row["H_SR"]) and math.isnan(row["H_TC"]) and math.isnan(row["div_R_rad"])
     assert math.isnan(row["share_unknown"]) and row["coverage"] == 0.0

@@ -176,9 +176,12 @@ def test_writes_tables_and_plots(tmp_path):
     assert row["SR"] == pytest.approx(metrics.success_rate(cond_shadow), abs=1e-6)
     assert row["TC"] == pytest.approx(metrics.topology_compliance(cond_shadow), abs=1e-6)
     shown = aware[(aware["Filter"] == "none") & (aware["Hand"] == "shadow")].iloc[0]
-    assert float(shown["TC (%)"]) == pytest.approx(
-        100 * metrics.topology_compliance(cond_shadow), abs=0.006
-    )
+    value, bounds = shown["TC / attempt (%) [95% CI]"].split(" [")
+    assert float(value) == pytest.approx(100 * metrics.topology_compliance(cond_shadow), abs=0.006)
+    low, high = (float(b) for b in bounds.rstrip("]").split(", "))
+    assert low <= float(value) <= high
+    paper = float(shown["TC paper (%) [95% CI]"].split(" [")[0])
+    assert paper == pytest.approx(100 * metrics.tc_paper(cond_shadow), abs=0.006)
     filtered = raw[
         (raw["Filter"] == "compatible") & (raw["planner"] == "cond") & (raw["hand"] == "shadow")
     ].iloc[0]

@@ -363,3 +363,61 @@ def test_planner_supplied_targets_replace_the_rule_and_change_the_rollout():
     held = test.run(own)
     if held.settled_state is not None:
         assert not np.allclose(held.settled_state, reference_result(name).settled_state)
+
+
+def test_contact_chain_on_a_real_grasp_squeezes_only_the_touching_fingers():
+    from cotograsp_gym.squeeze import SqueezeRule
+
+    name = "shadow_box_3cm_pinch"
+    entry = REFERENCE[name]
+    test = ShakeTest(load_hand("shadow"), get_object(entry["object"]), "paper", SqueezeRule(rule="contact-chain"))
+    grasp = reference_grasp(name)
+    pregrasp, planned, squeeze = test.joint_targets(grasp)
+    data = test.data  # joint_targets left the hand at the planned grasp
+    contacts = test.planned_contacts(data)
+    assert len(contacts) >= 2  # a pinch: at least two bodies touch
+    moved = squeeze != planned
+    closing = test.hand.closing_direction != 0
+    assert moved.any()
+    assert not np.any(moved & ~(contacts.touching_joints & closing))
+    assert np.any(closing & ~contacts.touching_joints)  # some finger is left where it was planned
+    uniform = ShakeTest(load_hand("shadow"), get_object(entry["object"]), "paper").joint_targets(grasp)
+    np.testing.assert_array_equal(pregrasp, uniform[0])
+    np.testing.assert_array_equal(squeeze[moved], uniform[2][moved])
+    assert test.run(grasp).squeeze_source == "contact-chain"
+
+
+def test_reference_protocol_settles_at_the_plan_then_shakes_six_phases_in_one_trajectory():
+    name = "allegro_can_power"
+    entry = REFERENCE[name]
+    hand, obj = load_hand("allegro"), get_object(entry["object"])
+    test = ShakeTest(hand, obj, "reference")
+    protocol = test.protocol
+    assert protocol.sequential_directions and protocol.squeeze.rule == "none"
+    np.testing.assert_allclose(test.kp, 10_000.0)  # reference 7.1 stiffness on every joint
+    body = test.scene.object_body
+    assert test.model.body_subtreemass[body] == pytest.approx(500.0 * obj.volume_m3, rel=1e-6)
+    grasp = reference_grasp(name)
+    pregrasp, planned, squeeze = test.joint_targets(grasp)
+    np.testing.assert_array_equal(pregrasp, planned)
+    np.testing.assert_array_equal(squeeze, planned)
+    result = test.run(grasp)
+    assert result.squeeze_source == "none"
+    # the same physics stepped by hand: settle at the plan, then the six phases back to back
+    data = mujoco.MjData(test.model)
+    test.set_grasp_state(data, grasp, planned)
+    n_settle = protocol.steps(protocol.close_s) + protocol.steps(protocol.squeeze_s)
+    n_hold = protocol.steps(protocol.hold_s)
+    assert protocol.steps(protocol.close_s) == 0 and n_settle == 42  # 1/6 s at 4 ms
+    for _ in range(n_settle):
+        mujoco.mj_step(test.model, data)
+    settled_pos = data.qpos[test.scene.object_qpos : test.scene.object_qpos + 3].copy()
+    data.qacc_warmstart[:] = 0.0  # the shake rollout starts from a zero warm start
+    for d, direction in enumerate(DIRECTIONS):
+        data.xfrc_applied[body, :3] = protocol.force_n * direction
+        for _ in range(n_hold):
+            mujoco.mj_step(test.model, data)
+        end_pos = data.qpos[test.scene.object_qpos : test.scene.object_qpos + 3]
+        assert result.displacement_m[d] == pytest.approx(np.linalg.norm(end_pos - settled_pos), abs=1e-6)
+    # judged start to end: the verdict reads the last phase only
+    assert result.success == bool(result.displacement_m[-1] <= protocol.max_displacement_m)

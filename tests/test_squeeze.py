@@ -19,9 +19,9 @@ def test_defaults():
     rule = SqueezeRule()
     assert rule.pregrasp_open_rad == 0.2
     assert rule.squeeze_torque_nm == 0.3
-    assert rule.enabled is True
+    assert rule.rule == "uniform" and rule.contact_distance_m == 0.005
     with pytest.raises(dataclasses.FrozenInstanceError):
-        rule.enabled = False  # type: ignore[misc]
+        rule.rule = "none"  # type: ignore[misc]
 
 
 def test_targets_lie_within_the_joint_limits(hand_id):
@@ -32,7 +32,7 @@ def test_targets_lie_within_the_joint_limits(hand_id):
     # planned joints inside, at and well beyond the limits
     q = rng.uniform(lower - span, upper + span, size=(200, hand.n_joints))
     q[0], q[1] = lower, upper
-    for rule in (SqueezeRule(), SqueezeRule(1.0, 5.0), SqueezeRule(enabled=False)):
+    for rule in (SqueezeRule(), SqueezeRule(pregrasp_open_rad=1.0, squeeze_torque_nm=5.0), SqueezeRule(rule="none")):
         targets = rule.targets(hand, q)
         assert len(targets) == 3
         for target in targets:
@@ -118,7 +118,7 @@ def test_disabled_squeeze_targets_stay_at_the_grasp(hand_id):
     hand = load_hand(hand_id)
     rng = np.random.default_rng(2)
     q = rng.uniform(hand.joint_lower_rad, hand.joint_upper_rad, size=(10, hand.n_joints))
-    pregrasp, grasp, squeeze = SqueezeRule(enabled=False).targets(hand, q)
+    pregrasp, grasp, squeeze = SqueezeRule(rule="none").targets(hand, q)
     np.testing.assert_array_equal(squeeze, grasp)
     np.testing.assert_array_equal(grasp, q)
     # the pregrasp still opens (only the squeeze is ablated)
@@ -130,7 +130,7 @@ def test_disabled_squeeze_targets_stay_at_the_grasp(hand_id):
 def test_zero_amounts_give_three_equal_targets(hand_id):
     hand = load_hand(hand_id)
     q = _centre(hand)
-    pregrasp, grasp, squeeze = SqueezeRule(0.0, 0.0).targets(hand, q)
+    pregrasp, grasp, squeeze = SqueezeRule(pregrasp_open_rad=0.0, squeeze_torque_nm=0.0).targets(hand, q)
     np.testing.assert_array_equal(pregrasp, q)
     np.testing.assert_array_equal(squeeze, q)
     np.testing.assert_array_equal(grasp, q)
@@ -166,8 +166,71 @@ def test_at_the_closing_limit_the_squeeze_is_clipped():
     assert squeeze[j] == pytest.approx(hand.joint_lower_rad[j] + 0.3, abs=1e-12)
 
 
-@pytest.mark.parametrize("field", ["pregrasp_open_rad", "squeeze_torque_nm"])
+@pytest.mark.parametrize("field", ["pregrasp_open_rad", "squeeze_torque_nm", "contact_distance_m", "contact_force_n"])
 @pytest.mark.parametrize("value", [-0.1, float("nan"), float("inf"), -float("inf")])
 def test_invalid_parameters_raise(field, value):
     with pytest.raises(ValueError, match=field):
         SqueezeRule(**{field: value})
+
+
+# ----------------------------------------------------------------- contact rules
+
+
+def _contacts(n_joints: int, chains: list[list[int]], normals, points, jacobians=None):
+    from cotograsp_gym.squeeze import PlannedContacts
+
+    chain = np.zeros((len(chains), n_joints), dtype=bool)
+    for i, joints in enumerate(chains):
+        chain[i, joints] = True
+    if jacobians is None:
+        jacobians = np.zeros((len(chains), 3, n_joints))
+    return PlannedContacts(
+        points_m=np.asarray(points, dtype=float).reshape(-1, 3),
+        normals=np.asarray(normals, dtype=float).reshape(-1, 3),
+        distances_m=np.zeros(len(chains)),
+        chain_joints=chain,
+        point_jacobians=np.asarray(jacobians, dtype=float),
+    )
+
+
+def test_contact_chain_moves_only_closing_joints_upstream_of_touching_bodies(hand_id):
+    hand = load_hand(hand_id)
+    q = _centre(hand)
+    closing = np.flatnonzero(hand.closing_direction != 0)
+    chain = [int(closing[0]), int(closing[1]), int(np.flatnonzero(hand.closing_direction == 0)[0])]
+    contacts = _contacts(hand.n_joints, [chain], [[1.0, 0.0, 0.0]], [[0.0, 0.0, 0.0]])
+    rule = SqueezeRule(rule="contact-chain")
+    pregrasp, grasp, squeeze = rule.targets(hand, q, contacts)
+    moved = np.flatnonzero(squeeze != grasp)
+    np.testing.assert_array_equal(moved, closing[:2])  # the chain's closing joints, nothing else
+    step = rule.squeeze_torque_nm / hand.actuator_kp * hand.closing_direction
+    np.testing.assert_allclose(squeeze[moved] - q[moved], step[moved], atol=1e-12)
+    # the pregrasp opens every closing joint, as the uniform rule does
+    np.testing.assert_array_equal(pregrasp, SqueezeRule().targets(hand, q)[0])
+    # no touching body: nothing is squeezed
+    nothing = _contacts(hand.n_joints, [], np.zeros((0, 3)), np.zeros((0, 3)))
+    np.testing.assert_array_equal(rule.targets(hand, q, nothing)[2], q)
+    with pytest.raises(ValueError, match="needs the planned grasp's contacts"):
+        rule.targets(hand, q)
+
+
+def test_contact_normal_step_is_jacobian_transpose_force_over_kp():
+    hand = load_hand("allegro")  # kp 10 on every joint
+    q = _centre(hand)
+    n = hand.n_joints
+    jacobians = np.zeros((2, 3, n))
+    jacobians[0, 0, 1] = 0.05  # joint 1 moves contact 0 along +x at 5 cm per rad
+    jacobians[1, 0, 5] = -0.04  # joint 5 moves contact 1 along -x
+    contacts = _contacts(n, [[1], [5]], [[1.0, 0, 0], [-1.0, 0, 0]], [[-0.03, 0, 0], [0.03, 0, 0]], jacobians)
+    weights = contacts.balanced_weights()
+    np.testing.assert_allclose(weights, weights[0])  # opposed pushes balance at equal weights
+    assert 0.9 < weights[0] <= 1.0
+    rule = SqueezeRule(rule="contact-normal", contact_force_n=2.0)
+    _, grasp, squeeze = rule.targets(hand, q, contacts)
+    expected = np.zeros(n)
+    expected[1] = 2.0 * weights[0] * 0.05 / 10.0
+    expected[5] = 2.0 * weights[1] * 0.04 / 10.0
+    np.testing.assert_allclose(squeeze - grasp, expected, atol=1e-12)
+    # a lone push cannot balance: its force shrinks but does not vanish
+    alone = _contacts(n, [[1]], [[1.0, 0, 0]], [[0.0, 0, 0]], jacobians[:1])
+    assert 0.0 < alone.balanced_weights()[0] < 0.5

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -23,7 +23,7 @@ from cotograsp_gym.hands import HandSpec, load_hand
 from cotograsp_gym.objects import ObjectSpec, UnknownObjectError, resolve_objects
 from cotograsp_gym.scoring import GraspScore, GraspScorer
 from cotograsp_gym.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
-from cotograsp_gym.squeeze import SqueezeRule
+from cotograsp_gym.squeeze import SqueezeRule, check_squeeze_rule
 from cotograsp_gym.taxonomy import get_topology
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
 
@@ -32,6 +32,9 @@ from cotograsp_gym.topology import TopologyConfig, classify, tversky
 JOINT_LIMIT_TOLERANCE_RAD = 1e-4
 OBSERVED_POINTS = 2048  # object surface points per observation (issue 4: 2048 served)
 POINT_BOUND_M = 1.0  # observation bound on object-frame coordinates (objects are <= 25 cm)
+# DexGraspBench penetration pre-filter, 1 cm (anchors 1.4): the penetration reward's scale
+# where a protocol has no pre-filter (reference)
+PENETRATION_SCALE_M = 0.01
 
 
 @dataclass(frozen=True)
@@ -152,7 +155,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
         render_mode: str | None = None,
         contact_distance_m: float = ContactConfig.contact_distance_m,
         contact_mode: str = "distance",
-        squeeze: bool = True,
+        squeeze: bool | str = True,
         n_points: int = OBSERVED_POINTS,
         n_threads: int = 1,
     ):
@@ -176,7 +179,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
         self.render_mode = render_mode
         self.contact_config = ContactConfig(validation.real("contact_distance_m", contact_distance_m), contact_mode)
         self.topology_config = TopologyConfig()
-        self.squeeze_rule = SqueezeRule(enabled=validation.flag("squeeze", squeeze))
+        self.squeeze_rule = self._resolve_squeeze(squeeze)
         self.n_points = validation.whole_number("n_points", n_points, minimum=1)
         self.n_threads = validation.whole_number("n_threads", n_threads, minimum=1)
         self.handprint = load_handprint(self.hand, kind="dense")
@@ -222,6 +225,15 @@ class CoToGraspEnv(gym.Env, EzPickle):
         if not resolved:
             raise ValueError("topologies is empty")
         return tuple(resolved)
+
+    def _resolve_squeeze(self, squeeze: bool | str) -> SqueezeRule:
+        """The squeeze rule in effect: the protocol's (True), none (False) or a named rule
+        with the protocol's other squeeze numbers."""
+        if isinstance(squeeze, str):
+            rule = check_squeeze_rule(squeeze)
+        else:
+            rule = self.protocol.squeeze.rule if validation.flag("squeeze", squeeze) else "none"
+        return replace(self.protocol.squeeze, rule=rule)
 
     @property
     def codec(self) -> GraspCodec:
@@ -432,7 +444,8 @@ class CoToGraspEnv(gym.Env, EzPickle):
         score_pre = tversky(pre_zones, template, config.alpha, config.beta)
         match = success and post.label == topology
         w = self.reward_weights
-        penetration_share = min(result.penetration_m / self.protocol.max_initial_penetration_m, 1.0)
+        limit_m = self.protocol.max_initial_penetration_m
+        penetration_share = min(result.penetration_m / (PENETRATION_SCALE_M if limit_m is None else limit_m), 1.0)
         terms = {
             "reward_success": w.success * float(success),
             "reward_topology": w.topology * (score_post if success else 0.0),
@@ -459,16 +472,28 @@ class CoToGraspEnv(gym.Env, EzPickle):
                 name: sorted(per_direction[i]) if per_direction else []
                 for i, name in enumerate(DIRECTION_NAMES)
             },
-            "displacement_m": float(np.max(result.displacement_m[finite])) if finite.any() else float("nan"),
+            "displacement_m": self._judged_displacement_m(result.displacement_m),
             "rotation_rad": float(np.nanmax(result.rotation_rad)) if finite.any() else float("nan"),
             "displacement_per_direction_m": [float(v) for v in result.displacement_m],
             "penetration_m": float(result.penetration_m),
             "max_contact_force_n": float(result.max_contact_force_n),
             "joints_clipped": joints_clipped,
+            "squeeze_source": result.squeeze_source or self.squeeze_rule.rule,
+            "pregrasp_source": result.pregrasp_source or "rule",
             **terms,
         }
         info["reward"] = float(sum(terms.values()))
         return info
+
+    def _judged_displacement_m(self, displacement_m: np.ndarray) -> float:
+        """The displacement the verdict reads: the worst direction, or for sequential
+        directions the start-to-end one (the last phase's)."""
+        finite = np.isfinite(displacement_m)
+        if not finite.any():
+            return float("nan")
+        if self.protocol.sequential_directions:
+            return float(displacement_m[-1])
+        return float(np.max(displacement_m[finite]))
 
     def _check_grasp(self, grasp: Grasp) -> None:
         if not isinstance(grasp, Grasp):

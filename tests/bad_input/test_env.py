@@ -38,8 +38,8 @@ def far_grasp(hand, joints=None) -> Grasp:
         ({"n_points": 2.7}, "n_points must be a whole number >= 1, got 2.7"),
         ({"n_points": "64"}, "n_points must be a whole number >= 1, got '64'"),
         ({"n_threads": 0}, "n_threads must be >= 1, got 0"),
-        ({"squeeze": "no"}, "squeeze must be True or False, got 'no'"),
         ({"squeeze": 0}, "squeeze must be True or False, got 0"),
+        ({"squeeze": None}, "squeeze must be True or False, got None"),
         ({"contact_distance_m": "0.005"}, "contact_distance_m must be a real number, got '0.005'"),
     ],
 )
@@ -52,8 +52,15 @@ def test_item9_constructor_counts_and_flags_are_not_coerced(kwargs, said):
 
 def test_item9_whole_valued_counts_are_accepted():
     env = CoToGraspEnv(hand="shadow", objects=OBJECT, max_attempts=2.0, n_points=np.int64(16), squeeze=np.bool_(False))
-    assert (env.max_attempts, env.n_points, env.squeeze_rule.enabled) == (2, 16, False)
+    assert (env.max_attempts, env.n_points, env.squeeze_rule.rule) == (2, 16, "none")
     assert type(env.max_attempts) is int and type(env.n_points) is int
+
+
+def test_an_unknown_squeeze_rule_names_the_valid_ones():
+    from cotograsp_gym.squeeze import UnknownSqueezeRuleError
+
+    with pytest.raises(UnknownSqueezeRuleError, match="unknown squeeze rule 'no'; valid choices: contact-chain, contact-normal, none, uniform"):
+        CoToGraspEnv(hand="shadow", objects=OBJECT, squeeze="no")
 
 
 def test_item9_a_complex_action_is_rejected_not_truncated(env):

@@ -1,0 +1,293 @@
+"""Re-score recorded grasps under other protocols and squeeze rules (no re-planning).
+
+    python benchmarks/rescore.py --records results/reference/acceptance/episodes.jsonl \\
+        --protocols paper,reference,bench --squeeze-rules uniform,contact-chain,contact-normal,none \\
+        [--planners all] [--attempts 0,1] [--workers 2] --out results/reference/protocols
+
+Every recorded grasp (records with a grasp; planner-supplied pregrasp / squeeze targets
+kept) is scored again in ``CoToGrasp-v0`` under each (protocol, squeeze rule) pair, with the
+same requested topology. Each pair gets its own run folder ``<out>/<protocol>__<rule>/``
+with an ``episodes.jsonl`` of the re-scored records (the original record with the scoring
+fields replaced and ``protocol``, ``squeeze_rule``, ``squeeze_source`` set) and the usual
+report (``benchmarks/report.py``). Work goes unit by unit ((pair, planner, hand, object)),
+appended as each finishes, so a killed run resumes where it stopped (``--resume``).
+
+``<out>/comparison.md`` / ``comparison.csv`` then lay the pairs side by side per planner x
+hand: SR, TC per attempt, TC as the paper defines it, TC_core, and two measures of what the
+squeeze does to the planned grasp:
+
+- **kept**: of the grasps whose planned (pre-physics) label is the requested topology, the
+  share that succeed with that label (the planner's type survives the protocol);
+- **made by the squeeze**: of the successful grasps, the share whose planned grasp touched
+  fewer than two zones (label "none"): grasps the protocol invented rather than held.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+import run_folder
+from run import scored_fields
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+_ENVS: dict[tuple, Any] = {}
+
+
+def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
+    from cotograsp_gym.shake import PROTOCOLS
+    from cotograsp_gym.squeeze import SQUEEZE_RULES
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--records", type=Path, required=True, help="an episodes.jsonl of a benchmark run")
+    parser.add_argument("--protocols", default="paper", help=f"comma list of {sorted(PROTOCOLS)}")
+    parser.add_argument(
+        "--squeeze-rules", default="uniform",
+        help=f"comma list of {list(SQUEEZE_RULES)}, 'own' (each protocol's) or 'barycentre' (the CoToGrasp planner's Q_s*)",
+    )
+    parser.add_argument("--planners", default="all", help="comma list of planners in the records, or all")
+    parser.add_argument("--attempts", default="all", help="comma list of attempt indices to keep, or all")
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--resume", action="store_true")
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    args.protocols = _choices("protocol", args.protocols, sorted(PROTOCOLS))
+    args.squeeze_rules = _choices("squeeze rule", args.squeeze_rules, [*SQUEEZE_RULES, "own", PLANNER_SQUEEZE])
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    if not args.records.is_file():
+        parser.error(f"--records {args.records} is not a file")
+    return args
+
+
+def _choices(kind: str, text: str, valid: Sequence[str]) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in items if t not in valid]
+    if bad or not items:
+        raise SystemExit(f"unknown {kind} {bad or text!r}; valid: {', '.join(valid)}")
+    return items
+
+
+def pair_name(protocol: str, rule: str) -> str:
+    return f"{protocol}__{rule}"
+
+
+def _rule_of(protocol: str, rule: str) -> str:
+    from cotograsp_gym.shake import get_protocol
+
+    return get_protocol(protocol).squeeze.rule if rule in ("own", PLANNER_SQUEEZE) else rule
+
+
+# a pseudo-rule of this tool: conditioned grasps carry the CoToGrasp planner's Q_s* (the
+# requested template's zones moved toward the object's surface centroid; planners.cotograsp.
+# squeezed) as their planner-supplied squeeze, scored under the protocol
+PLANNER_SQUEEZE = "barycentre"
+_SQUEEZERS: dict[str, Any] = {}
+
+
+def _with_planner_squeeze(records: list[dict[str, Any]], grasps: list, env) -> list:
+    from planners.cotograsp.squeezed import BarycentreSqueeze
+
+    hand = env.hand
+    if hand.id not in _SQUEEZERS:
+        _SQUEEZERS[hand.id] = BarycentreSqueeze(hand)
+    centre = env.current_object.surface_pool[0].mean(axis=0)
+    return [
+        _SQUEEZERS[hand.id].supply(g, hand.template_zones(r["requested_topology"]), centre)
+        for g, r in zip(grasps, records)
+    ]
+
+
+def _env(hand: str, obj: str, protocol: str, rule: str):
+    import gymnasium as gym
+
+    key = (hand, obj, protocol, rule)
+    if key not in _ENVS:
+        _ENVS.clear()  # one object at a time per worker: scenes are cached apart
+        _ENVS[key] = gym.make("CoToGrasp-v0", hand=hand, objects=[obj], protocol=protocol, squeeze=_rule_of(protocol, rule)).unwrapped
+    return _ENVS[key]
+
+
+def rescore_unit(unit: tuple[str, str, list[dict[str, Any]]]) -> tuple[str, list[dict[str, Any]]]:
+    """Score one unit's recorded grasps under (protocol, rule); returns (pair, records).
+    Never raises: a failure becomes each record's ``status`` ("sim_error")."""
+    from cotograsp_gym.grasp import Grasp
+
+    protocol, rule, records = unit
+    first = records[0]
+    out = [dict(r, protocol=protocol, squeeze_rule=_rule_of(protocol, rule)) for r in records]
+    try:
+        env = _env(first["hand"], first["object"], protocol, rule)
+        env.reset(seed=0, options={"object": first["object"]})
+        grasps = [Grasp.from_record(r["grasp"]) for r in records]
+        if rule == PLANNER_SQUEEZE:
+            grasps = _with_planner_squeeze(records, grasps, env)
+        topologies = [r["requested_topology"] or env.hand.topology_ids[0] for r in records]
+        start = time.perf_counter()
+        infos = env.score_grasps(grasps, topologies)
+        seconds = (time.perf_counter() - start) / len(grasps)
+    except Exception as error:  # recorded, the run goes on
+        for record in out:
+            record.update(status="sim_error", error=f"{type(error).__name__}: {error}", is_success=False)
+        return pair_name(protocol, rule), out
+    for record, info in zip(out, infos):
+        record.update(scored_fields(record["requested_topology"], info), sim_time_s=seconds)
+    return pair_name(protocol, rule), out
+
+
+def _select(records: list[dict[str, Any]], args: argparse.Namespace) -> list[dict[str, Any]]:
+    chosen = [r for r in records if r.get("status") == "ok" and isinstance(r.get("grasp"), dict)]
+    if args.planners != "all":
+        wanted = set(args.planners.split(","))
+        missing = wanted - {r["planner"] for r in chosen}
+        if missing:
+            raise SystemExit(f"planners {sorted(missing)} have no grasps in {args.records}")
+        chosen = [r for r in chosen if r["planner"] in wanted]
+    if args.attempts != "all":
+        keep = {int(a) for a in args.attempts.split(",")}
+        chosen = [r for r in chosen if r.get("attempt") in keep]
+    return chosen
+
+
+def plan_units(records: list[dict[str, Any]], args: argparse.Namespace) -> list[tuple[str, str, list[dict[str, Any]]]]:
+    """Units (protocol, rule, records of one planner x hand x object) not yet on file."""
+    units = []
+    for protocol in args.protocols:
+        for rule in args.squeeze_rules:
+            done = {r["episode_key"] for r in run_folder.read_records(args.out / pair_name(protocol, rule) / "episodes.jsonl")}
+            groups: dict[tuple, list[dict[str, Any]]] = {}
+            for record in records:
+                if rule == PLANNER_SQUEEZE and record.get("requested_topology") is None:
+                    continue  # Q_s* moves the requested template's zones: conditioned grasps only
+                if record["episode_key"] not in done:
+                    groups.setdefault((record["planner"], record["hand"], record["object"]), []).append(record)
+            units += [(protocol, rule, group) for _, group in sorted(groups.items())]
+    return units
+
+
+def comparison(out: Path, pairs: Sequence[str]) -> pd.DataFrame:
+    """One row per (pair, planner, hand) of the re-scored runs under ``out``."""
+    from cotograsp_gym import metrics
+
+    rows = []
+    for pair in pairs:
+        records = run_folder.read_records(out / pair / "episodes.jsonl")
+        if not records:
+            continue
+        frame = metrics.as_frame(records)
+        protocol, _, rule = pair.partition("__")
+        for (planner, hand), group in frame.groupby(["planner", "hand"], sort=True):
+            summary = metrics.summarise_group(group.copy())
+            planned = group[group["match_pre"] == 1.0]
+            successes = group[group["success"]]
+            rows.append({
+                "protocol": protocol,
+                "squeeze_rule": rule,
+                "planner": planner,
+                "hand": hand,
+                "grasps": len(group),
+                "SR": summary["SR"],
+                "TC": summary["TC"],
+                "TC_lo": summary["TC_lo"],
+                "TC_hi": summary["TC_hi"],
+                "TC_paper": summary["TC_paper"],
+                "TC_paper_lo": summary["TC_paper_lo"],
+                "TC_paper_hi": summary["TC_paper_hi"],
+                "TC_core": summary["TC_core"],
+                "planned_compliant": len(planned),
+                "kept": float(planned["effective"].mean()) if len(planned) else float("nan"),
+                "made_by_squeeze": float((successes["topology_label_pre"] == "none").mean()) if len(successes) else float("nan"),
+                "unstable": int((group["failure_reason"] == "unstable_simulation").sum()),
+            })
+    return pd.DataFrame(rows)
+
+
+def write_comparison(out: Path, pairs: Sequence[str], command: str) -> Path:
+    from report import pct, pct_interval
+
+    table = comparison(out, pairs)
+    table.to_csv(out / "comparison.csv", index=False, float_format="%.6g")
+    lines = [
+        "# Protocols x squeeze rules: the same recorded grasps, re-scored",
+        "",
+        f"Command: `{command}`",
+        "",
+        "SR over attempts; TC / attempt = type-compliant successes per attempt (ours); TC paper = "
+        "type-compliant / successful per topology (the paper's TC); TC_core = successes touching "
+        "every template zone; kept = share of planned-compliant grasps (pre-physics label = "
+        "requested) that succeed with that label; made by squeeze = share of successes whose "
+        "planned grasp touched < 2 zones; [95% CI] topology-stratified bootstrap.",
+        "",
+    ]
+    for (planner, hand), group in table.groupby(["planner", "hand"], sort=True):
+        lines += [f"## {planner}, {hand}", "",
+                  "| protocol | squeeze | grasps | SR (%) | TC / attempt (%) [95% CI] | TC paper (%) [95% CI] | TC_core (%) | kept (%) of planned-compliant | made by squeeze (%) | unstable |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in group.to_dict("records"):
+            lines.append(
+                f"| {r['protocol']} | {r['squeeze_rule']} | {r['grasps']} | {pct(r['SR'])} | "
+                f"{pct_interval(r['TC'], r['TC_lo'], r['TC_hi'])} | {pct_interval(r['TC_paper'], r['TC_paper_lo'], r['TC_paper_hi'])} | "
+                f"{pct(r['TC_core'])} | {pct(r['kept'])} (of {r['planned_compliant']}) | {pct(r['made_by_squeeze'])} | {r['unstable']} |"
+            )
+        lines.append("")
+    path = out / "comparison.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    args = parse_args(argv)
+    out: Path = run_folder.open_out(args.out, args.resume)
+    records = _select(run_folder.read_records(args.records), args)
+    if not records:
+        raise SystemExit(f"no scored grasps to re-score in {args.records} for these filters")
+    pairs = [pair_name(p, r) for p in args.protocols for r in args.squeeze_rules]
+    for pair in pairs:
+        (out / pair).mkdir(exist_ok=True)
+    units = plan_units(records, args)
+    command = " ".join(["python", "benchmarks/rescore.py", *(argv if argv is not None else sys.argv[1:])])
+    (out / "command.txt").write_text(command + "\n")
+    print(f"{len(records)} grasps x {len(pairs)} pairs; {sum(len(u[2]) for u in units)} scorings to do in {len(units)} units")
+    start = time.perf_counter()
+    done = 0
+    with multiprocessing.get_context("spawn").Pool(args.workers) if args.workers > 1 else _Inline() as pool:
+        for pair, scored in pool.imap_unordered(rescore_unit, units):
+            with open(out / pair / "episodes.jsonl", "a") as sink:
+                for record in scored:
+                    sink.write(json.dumps(record) + "\n")
+            done += len(scored)
+            rate = done / max(time.perf_counter() - start, 1e-9)
+            print(f"\r{done} scored ({rate:.1f}/s)", end="", flush=True)
+    print()
+    from report import write_report
+
+    for pair in pairs:
+        write_report(out / pair, plots=False)
+    print(write_comparison(out, pairs, command).read_text())
+    return 0
+
+
+class _Inline:
+    """A one-process stand-in for ``multiprocessing.Pool`` (``--workers 1``)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def imap_unordered(self, function, items):
+        return map(function, items)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
