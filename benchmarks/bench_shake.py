@@ -1,6 +1,6 @@
 """Benchmark of grasp scoring: shake-test throughput and the per-stage time split.
 
-For each hand and protocol preset, scores ``--grasps`` grasps through ``CoToGrasp-v0``'s
+For each hand and protocol preset, scores ``--grasps`` grasps through ``CoToGrasp-v1``'s
 ``step_grasp`` (the full env step: penetration check, close + squeeze rollout, batched
 six-direction shake, zone reading, classification) and prints grasps/s with the six
 directions rolled out on 1 thread and on 2 threads, plus where the time goes; then the

@@ -5,7 +5,7 @@
         [--planners all] [--attempts 0,1] [--workers 2] --out results/reference/protocols
 
 Every recorded grasp (records with a grasp; planner-supplied pregrasp / squeeze targets
-kept) is scored again in ``CoToGrasp-v0`` under each (protocol, squeeze rule) pair, with the
+kept) is scored again in ``CoToGrasp-v1`` under each (protocol, squeeze rule) pair, with the
 same requested topology. Each pair gets its own run folder ``<out>/<protocol>__<rule>/``
 with an ``episodes.jsonl`` of the re-scored records (the original record with the scoring
 fields replaced and ``protocol``, ``squeeze_rule``, ``squeeze_source`` set) and the usual
@@ -113,7 +113,7 @@ def _env(hand: str, obj: str, protocol: str, rule: str):
     key = (hand, obj, protocol, rule)
     if key not in _ENVS:
         _ENVS.clear()  # one object at a time per worker: scenes are cached apart
-        _ENVS[key] = gym.make("CoToGrasp-v0", hand=hand, objects=[obj], protocol=protocol, squeeze=_rule_of(protocol, rule)).unwrapped
+        _ENVS[key] = gym.make("CoToGrasp-v1", hand=hand, objects=[obj], protocol=protocol, squeeze=_rule_of(protocol, rule)).unwrapped
     return _ENVS[key]
 
 
@@ -153,8 +153,14 @@ def _select(records: list[dict[str, Any]], args: argparse.Namespace) -> list[dic
             raise SystemExit(f"planners {sorted(missing)} have no grasps in {args.records}")
         chosen = [r for r in chosen if r["planner"] in wanted]
     if args.attempts != "all":
+        # an unconditioned planner's attempt index runs over attempts x topologies: it keeps
+        # the same share, by its index modulo the conditioned attempts per pair
         keep = {int(a) for a in args.attempts.split(",")}
-        chosen = [r for r in chosen if r.get("attempt") in keep]
+        per_pair = 1 + max((r["attempt"] for r in chosen if r.get("requested_topology") is not None), default=0)
+        chosen = [
+            r for r in chosen
+            if (r["attempt"] if r.get("requested_topology") is not None else r["attempt"] % per_pair) in keep
+        ]
     return chosen
 
 

@@ -1,4 +1,4 @@
-"""The benchmark harness: planners x hands x objects x topologies, scored in CoToGrasp-v0.
+"""The benchmark harness: planners x hands x objects x topologies, scored in CoToGrasp-v1.
 
     python benchmarks/run.py --planners all [--hands shadow,allegro] [--objects SET|ID,...]
         [--topologies all|m1,m4] [--attempts 20] [--protocol paper] [--seed 0]

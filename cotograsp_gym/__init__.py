@@ -1,6 +1,6 @@
 """cotograsp-gym: contact-topology-conditioned dexterous grasping in MuJoCo.
 
-Importing this package registers ``CoToGrasp-v0`` with Gymnasium (a name and an entry-point
+Importing this package registers ``CoToGrasp-v1`` (and the older ``CoToGrasp-v0``) with Gymnasium (a name and an entry-point
 string; nothing else is loaded) and has no other side effect: public names resolve lazily
 (PEP 562), so
 ``python -m cotograsp_gym.hands`` does not import its module twice, and torch is never
@@ -41,11 +41,17 @@ __all__ = sorted(_EXPORTS)
 
 
 def _register_envs() -> None:
-    """Register ``CoToGrasp-v0`` with Gymnasium (an entry-point string: nothing is loaded)."""
+    """Register ``CoToGrasp-v1`` and ``CoToGrasp-v0`` with Gymnasium (entry-point strings:
+    nothing is loaded)."""
     from gymnasium.envs.registration import register, registry
 
-    if "CoToGrasp-v0" not in registry:
-        register(id="CoToGrasp-v0", entry_point="cotograsp_gym.envs.cotograsp_env:CoToGraspEnv")
+    if "CoToGrasp-v1" not in registry:
+        register(id="CoToGrasp-v1", entry_point="cotograsp_gym.envs.cotograsp_env:CoToGraspEnv")
+    if "CoToGrasp-v0" not in registry:  # v0's scores: every protocol squeezed "uniform"
+        register(
+            id="CoToGrasp-v0", entry_point="cotograsp_gym.envs.cotograsp_env:CoToGraspEnv",
+            kwargs={"squeeze": "uniform"},
+        )
     if "CoToGraspRefine-v0" not in registry:  # planners.rl (torch): loaded only by gym.make
         register(id="CoToGraspRefine-v0", entry_point="planners.rl.refine_env:CoToGraspRefineEnv")
 

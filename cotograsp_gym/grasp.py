@@ -11,7 +11,7 @@ A grasp is the palm pose in the object frame plus the hand's joint angles:
 The palm frame is the hand frame (:mod:`cotograsp_gym.hands`), so a point p_palm of the hand
 sits at R @ p_palm + t in the object frame.
 
-The action of ``CoToGrasp-v0`` is a flat float32 vector in [-1, 1]^(3 + 6 + J), decoded by
+The action of ``CoToGrasp-v1`` is a flat float32 vector in [-1, 1]^(3 + 6 + J), decoded by
 :class:`GraspCodec`:
 
 - ``action[0:3]``: translation, t = a * translation_scale * extent_m (per axis);

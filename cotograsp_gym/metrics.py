@@ -2,7 +2,7 @@
 
 An *episode record* is one line of ``results/<run-id>/episodes.jsonl``, written by
 ``benchmarks/run.py``: one grasp attempt of one planner on one object, for one requested
-topology (``None`` for unconditioned planners), scored by ``CoToGrasp-v0``. Every function
+topology (``None`` for unconditioned planners), scored by ``CoToGrasp-v1``. Every function
 here takes either a sequence of such mappings or the normalised frame :func:`as_frame` makes
 of them, and returns plain floats, ``pandas.Series`` or ``pandas.DataFrame``.
 

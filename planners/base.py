@@ -25,7 +25,7 @@ class PlanRequest:
     """One request of a unit: grasps for one observation.
 
     Attributes:
-        obs: a ``CoToGrasp-v0`` observation (all requests of a unit are of one object).
+        obs: a ``CoToGrasp-v1`` observation (all requests of a unit are of one object).
         seed: the request's seed (the harness's episode seed).
         n: number of grasps wanted.
     """
@@ -79,7 +79,7 @@ class Planner(ABC):
         """Up to ``n`` grasps for one observation (deterministic for a given seed).
 
         Args:
-            obs: a ``CoToGrasp-v0`` observation.
+            obs: a ``CoToGrasp-v1`` observation.
             n: number of grasps wanted.
             seed: seed of every random choice this call makes.
 

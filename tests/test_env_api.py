@@ -1,4 +1,4 @@
-"""``CoToGrasp-v0``: the Gymnasium API, determinism, info, rewards and input errors."""
+"""``CoToGrasp-v1``: the Gymnasium API, determinism, info, rewards and input errors."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import cotograsp_gym  # noqa: F401  (registers CoToGrasp-v0)
+import cotograsp_gym  # noqa: F401  (registers CoToGrasp-v1)
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv, RewardWeights
 from cotograsp_gym.errors import UnknownHandError, UnknownObjectError, UnknownTopologyError
 from cotograsp_gym.grasp import Grasp
@@ -107,7 +107,7 @@ def _assert_info_valid(info: dict) -> None:
 
 
 def test_registered_and_made_by_gymnasium():
-    env = gym.make("CoToGrasp-v0", hand="allegro", objects="primitives/can")
+    env = gym.make("CoToGrasp-v1", hand="allegro", objects="primitives/can")
     try:
         assert isinstance(env.unwrapped, CoToGraspEnv)
         assert env.action_space.shape == (25,)
@@ -175,7 +175,7 @@ def test_pickle_round_trip_resets_and_steps_like_the_original():
     assert step_a[1:4] == step_b[1:4]
     assert json.dumps(step_a[4]) == json.dumps(step_b[4])
     # the pickled wrapper made by gym.make works too
-    wrapped = gym.make("CoToGrasp-v0", hand="allegro", objects="can")
+    wrapped = gym.make("CoToGrasp-v1", hand="allegro", objects="can")
     clone = pickle.loads(pickle.dumps(wrapped))
     (obs_a, _), (obs_b, _) = wrapped.reset(seed=0), clone.reset(seed=0)
     _assert_same_observation(obs_a, obs_b)
@@ -471,7 +471,7 @@ def test_action_at_the_box_bounds_is_accepted():
 
 
 def test_unknown_hand_lists_and_suggests():
-    makers = (lambda: CoToGraspEnv(hand="shadwo"), lambda: gym.make("CoToGrasp-v0", hand="shadwo"))
+    makers = (lambda: CoToGraspEnv(hand="shadwo"), lambda: gym.make("CoToGrasp-v1", hand="shadwo"))
     for make in makers:
         with pytest.raises(UnknownHandError) as caught:
             make()
@@ -557,7 +557,7 @@ def test_step_before_reset_raises_reset_needed(hand_id):
         env.step_grasp(_far_grasp(env.hand))
     with pytest.raises(gym.error.ResetNeeded):
         env.codec  # noqa: B018
-    wrapped = gym.make("CoToGrasp-v0", hand=hand_id)
+    wrapped = gym.make("CoToGrasp-v1", hand=hand_id)
     with pytest.raises(gym.error.ResetNeeded):
         wrapped.step(action)
 
@@ -581,3 +581,16 @@ def test_invalid_constructor_arguments():
 
 def test_load_hand_is_shared():
     assert _env("shadow").hand is load_hand("shadow")
+
+
+def test_v1_squeezes_touching_fingers_on_paper_and_v0_keeps_the_uniform_rule():
+    import gymnasium as gym
+
+    current = gym.make("CoToGrasp-v1", hand="allegro", objects="primitives/can").unwrapped
+    with pytest.warns(DeprecationWarning, match="out of date"):  # Gymnasium's note on old versions
+        old = gym.make("CoToGrasp-v0", hand="allegro", objects="primitives/can").unwrapped
+    assert current.squeeze_rule.rule == "contact-chain" and old.squeeze_rule.rule == "uniform"
+    bench = gym.make("CoToGrasp-v1", hand="allegro", objects="primitives/can", protocol="bench").unwrapped
+    assert bench.squeeze_rule.rule == "uniform"
+    reference = gym.make("CoToGrasp-v1", hand="allegro", objects="primitives/can", protocol="reference").unwrapped
+    assert reference.squeeze_rule.rule == "none" and reference.squeeze_rule.pregrasp_open_rad == 0.0

@@ -13,7 +13,7 @@ SCRIPT = """
 import json, numpy as np, gymnasium as gym, cotograsp_gym
 from cotograsp_gym.grasp import Grasp
 record = [g for g in json.load(open(sys_path))["grasps"] if g["hand"] == "shadow"][0]
-env = gym.make("CoToGrasp-v0", objects=[record["object"]], render_mode="rgb_array")
+env = gym.make("CoToGrasp-v1", objects=[record["object"]], render_mode="rgb_array")
 env.reset(seed=0)
 grasp = Grasp(np.array(record["rotation"]), np.array(record["translation_m"]), np.array(record["joint_angles_rad"]))
 env.unwrapped.step_grasp(grasp)

@@ -23,6 +23,7 @@ from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.objects import get_object
 from cotograsp_gym.scoring import GraspScorer
+from cotograsp_gym.squeeze import SqueezeRule
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "engine_golden.json").read_text())["cases"]
 CASES = [(hand, protocol) for hand in ("shadow", "allegro") for protocol in ("paper", "bench")]
@@ -58,7 +59,8 @@ def _differences(expected: dict, actual: dict, ignore=NOT_FROZEN) -> list[str]:
 @lru_cache(maxsize=None)
 def _env(hand: str, protocol: str, n_threads: int) -> CoToGraspEnv:
     objects = sorted({c["object"] for c in _golden(hand, protocol)})
-    return CoToGraspEnv(hand=hand, objects=objects, protocol=protocol, n_threads=n_threads)
+    # the golden file holds env v0's scores: the uniform squeeze of both protocols then
+    return CoToGraspEnv(hand=hand, objects=objects, protocol=protocol, n_threads=n_threads, squeeze="uniform")
 
 
 def test_golden_covers_every_failure_kind():
@@ -137,7 +139,7 @@ def test_contact_force_check_uses_the_held_controls():
     scorer = GraspScorer(load_hand("allegro"), get_object("primitives/can"), "paper")
     result = scorer.score([_grasp(case)])[0].physics
     shake = scorer.shake
-    _, _, squeeze = shake.squeeze.targets(shake.hand, _grasp(case).joint_angles_rad)
+    _, _, squeeze = shake.joint_targets(_grasp(case))
     from cotograsp_gym.contacts import max_hand_object_force_n
 
     forces = [
@@ -203,7 +205,7 @@ def test_early_stop_keeps_every_bench_verdict():
         assert [s.success for s in scores] == [c["info"]["is_success"] for c in group]
         assert [s.physics.failure_reason is None for s in scores] == [c["info"]["is_success"] for c in group]
     case = next(c for c in _golden("allegro", "paper") if c["info"]["failure_reason"] == "displacement")
-    paper = GraspScorer(hand, get_object(case["object"]), "paper", early_stop=True)
+    paper = GraspScorer(hand, get_object(case["object"]), "paper", SqueezeRule(rule="uniform"), early_stop=True)
     result = paper.score([_grasp(case)])[0].physics
     assert result.final_states is not None
     assert list(result.displacement_m) == pytest.approx(case["info"]["displacement_per_direction_m"], abs=1e-12)

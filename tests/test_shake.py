@@ -162,7 +162,7 @@ def test_batched_rollout_matches_plain_mj_step(name):
     test, grasp, result = reference_test(name), reference_grasp(name), reference_result(name)
     assert result.settled_state is not None
     protocol = test.protocol
-    _, _, squeeze = test.squeeze.targets(test.hand, grasp.joint_angles_rad)
+    _, _, squeeze = test.joint_targets(grasp)
     data = mujoco.MjData(test.model)
     test.set_grasp_state(data, grasp, squeeze)  # mocap at the grasp pose
     mujoco.mj_setState(test.model, data, result.settled_state, ShakeTest.STATE_SPEC)
@@ -306,7 +306,7 @@ def hold_trajectory(test: ShakeTest, grasp: Grasp, settled: np.ndarray, directio
     """Object positions and rotation angles (from identity) at every step of one direction's
     hold, stepped with plain mj_step (independent of the batched rollout)."""
     protocol = test.protocol
-    _, _, squeeze = test.squeeze.targets(test.hand, grasp.joint_angles_rad)
+    _, _, squeeze = test.joint_targets(grasp)
     data = mujoco.MjData(test.model)
     test.set_grasp_state(data, grasp, squeeze)
     mujoco.mj_setState(test.model, data, settled, ShakeTest.STATE_SPEC)

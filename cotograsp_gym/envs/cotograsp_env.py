@@ -107,9 +107,11 @@ class CoToGraspEnv(gym.Env, EzPickle):
     categories), ``topology_label_pre``, ``topology_match``, ``tversky`` (post-physics score
     against the requested template), ``tversky_pre``, ``topology_ties``, ``achieved_zones``
     and ``achieved_zones_pre`` (sorted zone lists), ``achieved_zones_mujoco`` (MuJoCo's own
-    contacts after the squeeze), ``displacement_m`` / ``rotation_rad`` (worst direction) and
+    contacts after the squeeze), ``displacement_m`` / ``rotation_rad`` (worst direction; for
+    the sequential ``reference`` protocol the judged start-to-end displacement) and
     ``displacement_per_direction_m``, ``penetration_m``, ``max_contact_force_n``,
-    ``failure_reason`` (None if successful), ``object``, ``requested_topology``,
+    ``failure_reason`` (None if successful), ``squeeze_source``, ``pregrasp_source``,
+    ``object``, ``requested_topology``,
     ``attempt``, ``joints_clipped`` (names of the grasp's joints beyond their limits by more
     than ``JOINT_LIMIT_TOLERANCE_RAD``, which the simulation holds at the limit) and the
     ``reward_*`` terms. Per-stage wall times of the last grasp are in
@@ -118,13 +120,18 @@ class CoToGraspEnv(gym.Env, EzPickle):
     ## Arguments
     - ``hand``: "shadow" or "allegro".
     - ``objects``: a set name ("primitives"), an object id, or a list of ids.
-    - ``protocol``: "paper" (default) or "bench" (:mod:`cotograsp_gym.shake`).
+    - ``protocol``: "paper" (default), "reference" (the authors' Isaac protocol as MuJoCo
+      allows) or "bench" (DexGraspBench) (:mod:`cotograsp_gym.shake`).
     - ``topologies``: template ids to draw from (default: the hand's whole library).
     - ``reward_weights``: dict overriding :class:`RewardWeights`.
     - ``max_attempts``: grasps per episode.
     - ``render_mode``: None or "rgb_array" (needs ``MUJOCO_GL=egl`` on a headless machine).
     - ``contact_distance_m``, ``contact_mode`` ("distance" | "aligned"): zone reading.
-    - ``squeeze``: False disables the squeeze (the ablation: targets stay at the grasp).
+    - ``squeeze``: True (the protocol's squeeze rule), False (rule "none": targets stay at
+      the grasp) or a rule name: "uniform", "contact-chain", "contact-normal", "none"
+      (:mod:`cotograsp_gym.squeeze`). A grasp carrying its own ``squeeze_joints_rad`` /
+      ``pregrasp_joints_rad`` is replayed with them; info says which (``squeeze_source``:
+      "planner" or the rule, ``pregrasp_source``: "planner" or "rule").
     - ``n_points``: observed object points; ``n_threads``: threads of the shake rollout.
 
     ## Batch scoring
@@ -140,6 +147,14 @@ class CoToGraspEnv(gym.Env, EzPickle):
       as controls (before, the pregrasp controls left in the scratch data were used, a bug);
       no verdict changed on the 96 frozen grasps of ``tests/data/engine_golden.json``, and
       every other info key is identical.
+    - v1, 2026-12-16: squeeze rules are a protocol field, and ``paper`` now squeezes only
+      the fingers that touch the object at the planned grasp (``contact-chain``; it kept the
+      planned type at least as often as ``uniform`` on the recorded acceptance grasps at the
+      same SR, results/reference/protocols/); ``bench`` keeps ``uniform``. New protocol
+      ``reference`` (the authors' Isaac validation). ``squeeze`` takes a rule name. Grasps may
+      carry planner-supplied pregrasp / squeeze targets. Info gains ``squeeze_source`` and
+      ``pregrasp_source``. ``gymnasium.make("CoToGrasp-v0")`` still gives v0's scores (the
+      ``uniform`` rule on every protocol).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
