@@ -46,8 +46,8 @@ from cotograsp_gym.errors import UnknownNameError
 from cotograsp_gym.geometry import quat_to_matrix
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import HandSpec
-from cotograsp_gym.scene import ContactMaterial, GraspScene, PhysicsOptions, build_grasp_scene
 from cotograsp_gym.planned_contacts import PlannedContactReader
+from cotograsp_gym.scene import ContactMaterial, GraspScene, PhysicsOptions, build_grasp_scene
 from cotograsp_gym.squeeze import SqueezeRule
 
 DIRECTIONS = np.array(
@@ -133,10 +133,6 @@ class ShakeProtocol:
             return self.object_mass_kg
         return float(self.object_density_kg_m3 * obj.volume_m3)
 
-    def with_squeeze(self, squeeze: SqueezeRule) -> ShakeProtocol:
-        """This protocol with another squeeze rule (same name: the rule is recorded apart)."""
-        return replace(self, squeeze=squeeze)
-
 
 PROTOCOLS: dict[str, ShakeProtocol] = {
     # The method paper's protocol (reference 7.1-7.2; DESIGN 5), in MuJoCo.
@@ -172,7 +168,8 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         # Isaac drives every DoF in position mode with stiffness 10,000 / damping 200 (per
         # rad); PhysX drives are implicit, and so is MuJoCo's actuator damping under
         # implicitfast: with kv 200 the hold is a first-order lag of kv / kp = 20 ms, stable
-        # at dt 4 ms (0 unstable of the quick reference grasps, results/reference/protocols).
+        # at dt 4 ms (0 unstable of 6,888 re-scored acceptance grasps,
+        # results/reference/protocols/reference).
         # The force limits stay the hand models' (Isaac applies the URDF effort limits to
         # its drives): the hold presses at most with the actuators' forcerange.
         physics=PhysicsOptions(timestep_s=0.004, hand_kp=10_000.0, hand_kv=200.0),
