@@ -2,9 +2,9 @@
 
 Importing this package registers ``CoToGrasp-v0`` with Gymnasium (a name and an entry-point
 string; nothing else is loaded) and has no other side effect: public names resolve lazily
-(PEP 562), so
-``python -m cotograsp_gym.hands`` does not import its module twice, and torch is never
-imported here (only :mod:`cotograsp_gym.kinematics` needs it).
+(PEP 562), so importing the package loads none of its modules and never torch (only
+:mod:`cotograsp_gym.kinematics` needs it). The command line is ``python -m cotograsp_gym``
+(:mod:`cotograsp_gym.__main__`).
 """
 
 from __future__ import annotations

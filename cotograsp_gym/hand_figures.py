@@ -1,7 +1,7 @@
-"""Figures and the command line of :mod:`cotograsp_gym.hands`.
+"""Figures of :mod:`cotograsp_gym.hands` and the ``hands`` command of ``python -m cotograsp_gym``.
 
-``python -m cotograsp_gym.hands list`` prints the installed hands.
-``python -m cotograsp_gym.hands show HAND --out FILE.png [--pose open] [--kind dense]`` draws
+``python -m cotograsp_gym hands list`` prints the installed hands.
+``python -m cotograsp_gym hands show HAND --out FILE.png [--pose open] [--kind dense]`` draws
 the labelled handprint seen from the palm side and from the thumb side, one colour per zone.
 """
 
@@ -89,8 +89,8 @@ def draw_handprint(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m cotograsp_gym.hands``."""
-    parser = argparse.ArgumentParser(prog="python -m cotograsp_gym.hands")
+    """Entry point of ``python -m cotograsp_gym hands``."""
+    parser = argparse.ArgumentParser(prog="python -m cotograsp_gym hands")
     commands = parser.add_subparsers(dest="command", required=True)
     commands.add_parser("list", help="print the installed hands")
     show = commands.add_parser("show", help="draw a labelled handprint to a PNG")

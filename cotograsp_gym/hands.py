@@ -10,7 +10,7 @@ hand's template library: zones per contact topology) and a ``README.md``.
 subtree with :meth:`HandSpec.attach`. The palm frame is the hand frame: a grasp's (R, t) is
 the palm pose in the object frame.
 
-Run ``python -m cotograsp_gym.hands show shadow --out shadow.png`` to draw a labelled handprint.
+Run ``python -m cotograsp_gym hands show shadow --out shadow.png`` to draw a labelled handprint.
 """
 
 from __future__ import annotations
@@ -460,14 +460,3 @@ def load_hand(hand_id: str) -> HandSpec:
         model_edits=MappingProxyType(meta.get("model_edits", {})),
         closing_direction=np.array([closing[j] for j in joint_names], dtype=np.float64),
     )
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m cotograsp_gym.hands``: see :mod:`cotograsp_gym.hand_figures`."""
-    from cotograsp_gym.hand_figures import main as figures_main
-
-    return figures_main(argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

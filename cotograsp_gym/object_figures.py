@@ -1,10 +1,10 @@
-"""Pictures and the command line of :mod:`cotograsp_gym.objects`.
+"""Pictures of :mod:`cotograsp_gym.objects` and the ``objects`` command of ``python -m cotograsp_gym``.
 
-``python -m cotograsp_gym.objects list [SET]`` prints the sets, or one set's objects with
+``python -m cotograsp_gym objects list [SET]`` prints the sets, or one set's objects with
 their size, convexity and pieces (built objects only; nothing is built).
-``python -m cotograsp_gym.objects show ID [--out FILE.png]`` prints one object's
+``python -m cotograsp_gym objects show ID [--out FILE.png]`` prints one object's
 processing record (building it if needed) and can draw it.
-``python -m cotograsp_gym.objects build-cache SET [--workers N] [--sheet FILE.png]`` builds
+``python -m cotograsp_gym objects build-cache SET [--workers N] [--sheet FILE.png]`` builds
 a set (a name or a mesh folder) into the cache, prints each object's time and outcome,
 and draws a contact sheet of the set (default ``<cache root>/sheets/<set>.png``).
 
@@ -250,8 +250,8 @@ def _build(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m cotograsp_gym.objects``."""
-    parser = argparse.ArgumentParser(prog="python -m cotograsp_gym.objects")
+    """Entry point of ``python -m cotograsp_gym objects``."""
+    parser = argparse.ArgumentParser(prog="python -m cotograsp_gym objects")
     parser.add_argument(
         "--cache-dir", default=None, help="object cache root (else $COTOGRASP_CACHE)"
     )

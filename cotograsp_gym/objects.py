@@ -26,7 +26,7 @@ Sets (:func:`available_object_sets`, :func:`open_object_set`):
 
 Mesh objects (:class:`MeshObjectSpec`, pieces :class:`MeshPiece`) are processed once and
 cached by content (:mod:`cotograsp_gym.object_cache`): the first use of an object builds
-its entry (seconds), later uses read it. ``python -m cotograsp_gym.objects build-cache SET``
+its entry (seconds), later uses read it. ``python -m cotograsp_gym objects build-cache SET``
 builds a whole set ahead of time (``--workers N`` processes, a tqdm bar; in code
 :func:`build_object_set`, or :func:`open_object_set` with ``workers``) and draws its
 contact sheet; ``list`` and ``show`` print what is there
@@ -436,7 +436,7 @@ def _read_only(array: NDArray[Any]) -> NDArray[Any]:
 def _miss(object_id: str, set_name: str) -> AssetNotFoundError:
     return AssetNotFoundError(
         f"object {object_id!r} is not in the object cache and building was not allowed; run "
-        f"`python -m cotograsp_gym.objects build-cache {set_name}`"
+        f"`python -m cotograsp_gym objects build-cache {set_name}`"
     )
 
 
@@ -1229,14 +1229,3 @@ def add_object_body(
             rgba=list(OBJECT_RGBA),
         )
     return body
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m cotograsp_gym.objects``: see :mod:`cotograsp_gym.object_figures`."""
-    from cotograsp_gym.object_figures import main as figures_main
-
-    return figures_main(argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

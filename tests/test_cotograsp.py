@@ -16,7 +16,7 @@ from planners.cotograsp.model import (
     build_model, checkpoint_path, conditioned_features, cotograsp_config, projected_features, template_batch_loss,
 )
 from planners.cotograsp.planner import CoToGraspPlanner, label_consistent, label_mismatch
-from planners.cotograsp.train import project_template_labels, template_membership
+from planners.cotograsp.training_data import project_template_labels, template_membership
 from planners.pipeline.aligned import project_labels
 from planners.pipeline.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from planners.pipeline.handprint_data import generate_handprint_dataset

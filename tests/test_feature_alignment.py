@@ -26,7 +26,7 @@ from planners.cotograsp.feature_alignment import (
     uniform_partners,
 )
 from planners.cotograsp.model import cotograsp_config
-from planners.cotograsp.train import project_template_labels, template_membership
+from planners.cotograsp.training_data import project_template_labels, template_membership
 from planners.pipeline.nets import ContactMapCVAE
 from planners.pipeline.pose_sampling import random_rotations
 

@@ -35,6 +35,7 @@ import torch
 
 from cotograsp_gym.hands import load_hand
 from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
+from planners.cotograsp.training_data import prepare
 from planners.pipeline.checkpoint import load_checkpoint
 
 # grid of background thresholds (ours); on the stage-3 checkpoints 0.9 (Shadow, 77 % consistency
@@ -138,8 +139,6 @@ def main(argv=None) -> int:
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    from planners.cotograsp.train import prepare
-
     path = args.checkpoint or checkpoint_path(args.hand).with_suffix("")
     model, metadata = load_checkpoint(path, train_command(args.hand))
     run = metadata["args"]

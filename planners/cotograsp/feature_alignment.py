@@ -17,7 +17,7 @@ Protocol (ours; the paper gives only the table, not the procedure):
    points with outward normals, object frame) with seed ``seed + i`` and asks the
    ``cotograsp`` planner (all checks on, loading the same checkpoint) for one grasp with
    the same seed. The **planned** grasp (after joint optimisation, before any simulation) is used.
-2. **Hand domain** (what the network saw in training, ``train.prepare``): the 2048-point
+2. **Hand domain** (what the network saw in training, ``training_data.prepare``): the 2048-point
    learning handprint posed at the grasp's joints (palm frame, outward normals); the
    network input is its first N_P points (the FPS order, as in training); the W labels are
    ``project_labels(posed 2048-point handprint, zones=T)`` (the training targets of T).

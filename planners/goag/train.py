@@ -14,31 +14,22 @@ reported after each epoch. Writes ``checkpoints/<hand>.pt`` + ``<hand>.json``.
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
-import sys
 import time
-from pathlib import Path
 
-import numpy as np
 import torch
 
-from planners.goag.model import CHECKPOINT_DIR, build_model
+from planners.goag.model import CHECKPOINT_DIR, build_model, goag_config
 from planners.pipeline.aligned import project_labels
-from planners.pipeline.checkpoint import save_checkpoint
-from planners.pipeline.handprint_data import generate_handprint_dataset
-from planners.pipeline.workspace import build_workspace, workspace_hash
+from planners.pipeline.training import (
+    add_training_arguments,
+    label_metrics,
+    prepare_handprints,
+    seed_everything,
+    train_epochs,
+    write_checkpoint,
+)
 
-
-def label_metrics(predicted: torch.Tensor, target: torch.Tensor) -> dict[str, float]:
-    """Accuracy over W, contact IoU (label > 0) and zone accuracy on true-contact points."""
-    contact_p, contact_t = predicted > 0, target > 0
-    union = (contact_p | contact_t).sum().item()
-    return {
-        "accuracy": float((predicted == target).float().mean()),
-        "contact_iou": float((contact_p & contact_t).sum().item() / max(1, union)),
-        "zone_accuracy_on_contacts": float((predicted[contact_t] == target[contact_t]).float().mean()) if contact_t.any() else 0.0,
-    }
+LABEL_CHUNK = 64  # ours: handprints per label-projection call (memory bound)
 
 
 @torch.no_grad()
@@ -61,39 +52,21 @@ def evaluate(model, inputs, labels, batch: int, generator: torch.Generator) -> d
     return out
 
 
+def _project_all_zones(points, normals, zones, workspace):
+    return project_labels(points, normals, zones, workspace).to(torch.int16)
+
+
 def prepare(hand: str, n_configs: int, held_out: int, n_workspace: int, n_input: int, seed: int):
-    dataset = generate_handprint_dataset(hand, n_configs, seed)
-    points, normals, zones = dataset.pose()
-    n_train = n_configs - held_out
-    workspace = build_workspace(points[:n_train].numpy(), n_workspace, seed)
-    w = torch.as_tensor(workspace)
-    labels = torch.cat([
-        project_labels(points[s : s + 64], normals[s : s + 64], zones, w).to(torch.int16)
-        for s in range(0, n_configs, 64)
-    ])
-    inputs = torch.cat([points[:, :n_input], normals[:, :n_input]], dim=-1).contiguous()
-    return dataset, workspace, inputs, labels, n_train
+    """Data set, W, inputs (n, N_P, 6), labels (n, N_W) of every zone, n_train."""
+    return prepare_handprints(hand, n_configs, held_out, n_workspace, n_input, seed, _project_all_zones, LABEL_CHUNK)
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--hand", default="shadow")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--size", default="small", choices=("small", "paper"))
-    parser.add_argument("--configs", type=int, default=2400, help="handprints generated (paper 10000)")
-    parser.add_argument("--held-out", type=int, default=200)
-    parser.add_argument("--epochs", type=int, default=4)
-    parser.add_argument("--batch", type=int, default=16)
-    parser.add_argument("--lr", type=float, default=1e-3, help="paper 1e-5 (50 epochs of 210k samples)")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=None, help="checkpoint path without suffix")
+    add_training_arguments(parser, configs=2400, held_out=200, epochs=4, batch=16)
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    np.random.seed(args.seed)
+    seed_everything(args)
     started = time.time()
-    from planners.goag.model import goag_config
-
     config = goag_config(args.hand, args.size)
     dataset, workspace, inputs, labels, n_train = prepare(
         args.hand, args.configs, args.held_out, config.n_workspace, config.n_input_points, args.seed
@@ -106,50 +79,15 @@ def main(argv=None) -> int:
     eval_generator = torch.Generator().manual_seed(args.seed + 1)
     train_x, train_y = inputs[:n_train], labels[:n_train]
     test_x, test_y = inputs[n_train:], labels[n_train:]
-    history = []
-    step = 0
     train_started = time.time()
-    for epoch in range(args.epochs):
-        order = torch.randperm(n_train, generator=generator)
-        losses = []
-        for start in range(0, n_train - args.batch + 1, args.batch):
-            index = order[start : start + args.batch]
-            loss, parts = model.loss(train_x[index], train_y[index].long())
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            losses.append(parts)
-            step += 1
-            if step % 25 == 0:
-                print(f"epoch {epoch} step {step} loss {parts['loss']:.4f} ce {parts['ce']:.4f} kl {parts['kl']:.3f} ({time.time() - train_started:.0f} s)", flush=True)
-        record = {"epoch": epoch + 1, "step": step, "seconds": round(time.time() - train_started, 1)}
-        for key in ("loss", "ce", "kl"):
-            record[f"train_{key}"] = float(np.mean([p[key] for p in losses]))
-        record.update(evaluate(model, test_x, test_y, 32, eval_generator))
-        history.append(record)
-        print(json.dumps(record), flush=True)
+    history = train_epochs(
+        model, optimiser, n_train, args.batch, args.epochs, generator,
+        batch_loss=lambda index: model.loss(train_x[index], train_y[index].long()),
+        evaluate=lambda: evaluate(model, test_x, test_y, 32, eval_generator),
+    )
     out = args.out or CHECKPOINT_DIR / args.hand
-    command = "python -m planners.goag.train " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
-    metadata = {
-        "planner": "goag",
-        "hand": args.hand,
-        "seed": args.seed,
-        "size": args.size,
-        "command": command,
-        "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        "data_hash": dataset.content_hash,
-        "n_configs": len(dataset),
-        "n_train": n_train,
-        "n_held_out": args.held_out,
-        "data_seconds": round(data_seconds, 1),
-        "train_seconds": round(time.time() - train_started, 1),
-        "torch": torch.__version__,
-        "metrics": history[-1] if history else {},
-        "history": history,
-    }
-    save_checkpoint(model, out, metadata)
-    assert metadata and workspace_hash(workspace)
-    print(f"wrote {Path(out).with_suffix('.pt')} ({time.time() - started:.0f} s total)")
+    write_checkpoint(model, out, "goag", args, argv, dataset, n_train, data_seconds, time.time() - train_started, history)
+    print(f"wrote {out.with_suffix('.pt')} ({time.time() - started:.0f} s total)")
     return 0
 
 

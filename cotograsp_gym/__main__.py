@@ -1,0 +1,33 @@
+"""The command line of cotograsp-gym (one entry point, so no library module imports its CLI).
+
+    python -m cotograsp_gym hands list | show HAND --out FILE.png [--pose open] [--kind dense]
+    python -m cotograsp_gym objects list [SET] | show ID [--out FILE.png] | build-cache SET ...
+
+``hands`` is :func:`cotograsp_gym.hand_figures.main`, ``objects`` is
+:func:`cotograsp_gym.object_figures.main`; each prints its own ``--help``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+COMMANDS = ("hands", "objects")
+USAGE = "usage: python -m cotograsp_gym {hands,objects} ... (each takes --help)"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Dispatch ``argv`` (default ``sys.argv[1:]``) to the hands or objects command line."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in COMMANDS:
+        print(USAGE, file=sys.stderr)
+        return 2
+    if argv[0] == "hands":
+        from cotograsp_gym.hand_figures import main as command
+    else:
+        from cotograsp_gym.object_figures import main as command
+    return command(argv[1:])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
