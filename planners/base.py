@@ -67,7 +67,12 @@ class Planner(ABC):
     conditioned: bool = True  # whether plan() uses the requested topology
 
     def __init__(self, hand: str | HandSpec):
-        self.hand = hand if isinstance(hand, HandSpec) else load_hand(hand)
+        self.hand = self.resolve_hand(hand)
+
+    @staticmethod
+    def resolve_hand(hand: str | HandSpec) -> HandSpec:
+        """The spec of a hand id (a spec is returned as is)."""
+        return hand if isinstance(hand, HandSpec) else load_hand(hand)
 
     @classmethod
     def supports(cls, hand_id: str) -> bool:

@@ -54,4 +54,4 @@ def test_plan_returns_a_grasp():
     assert len(grasps) == 1 and grasps[0].joint_angles_rad.shape == (planner.hand.n_joints,)
     again = planner.plan(obs, n=1, seed=0)
     assert np.allclose(again[0].joint_angles_rad, grasps[0].joint_angles_rad)
-    assert set(planner.last_timing_ms) >= {"pose_sampling", "network", "checks", "optimisation", "total"}
+    assert set(planner.last_timing_ms) >= {"pose_sampling", "network", "label_check", "force_closure", "optimisation", "total"}

@@ -36,12 +36,12 @@ import torch
 from cotograsp_gym.hands import load_hand
 from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
 from planners.cotograsp.training_data import prepare
+from planners.pipeline.candidates import LABEL_TOLERANCE
 from planners.pipeline.checkpoint import load_checkpoint
 
 # grid of background thresholds (ours); on the stage-3 checkpoints 0.9 (Shadow, 77 % consistency
 # vs 4 % argmax) and 0.93 (Allegro, 61 % vs 0.8 %) won, inside the grid
 THRESHOLD_GRID = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.98)
-LABEL_TOLERANCE = 1  # paper / reference 6.4: at most one missing or extra zone
 
 
 def decode_labels(logits: torch.Tensor, background_threshold: float | None = None) -> torch.Tensor:
