@@ -148,65 +148,30 @@ def _planner(episode: Episode):
 
 def _base_record(episode: Episode, protocol: str) -> dict[str, Any]:
     from cotograsp_gym.hands import load_hand
+    from cotograsp_gym.records import EpisodeRecord
     from cotograsp_gym.taxonomy import get_topology
 
     import planners
 
-    return {
-        "episode_key": episode.key,
-        "planner": episode.planner,
-        "conditioned": bool(planners.planner_class(episode.planner).conditioned),
-        "hand": episode.hand,
-        "n_templates": len(load_hand(episode.hand).library),
-        "object": episode.object,
-        "object_convexity": None,
-        "requested_topology": episode.topology,
-        "group": get_topology(episode.topology).group if episode.topology else None,
-        "attempt": episode.attempt,
-        "seed": episode.seed,
-        "protocol": protocol,
-        "status": "ok",
-        "error": None,
-        "is_success": False,
-        "failure_reason": None,
-        "topology_label": "none",
-        "topology_ties": [],
-        "topology_label_pre": "none",
-        "topology_match": False,
-        "topology_match_pre": False,
-        "tversky": 0.0,
-        "achieved_zones": [],
-        "achieved_zones_pre": [],
-        "displacement_m": None,
-        "rotation_rad": None,
-        "penetration_m": None,
-        "grasp": None,
-        "planner_time_s": None,
-        "sim_time_s": None,
-    }
-
-
-def _finite_or_none(value: float) -> float | None:
-    return float(value) if value is not None and np.isfinite(value) else None
+    return EpisodeRecord(
+        episode_key=episode.key,
+        planner=episode.planner,
+        conditioned=bool(planners.planner_class(episode.planner).conditioned),
+        hand=episode.hand,
+        n_templates=len(load_hand(episode.hand).library),
+        object=episode.object,
+        requested_topology=episode.topology,
+        group=get_topology(episode.topology).group if episode.topology else None,
+        attempt=episode.attempt,
+        seed=episode.seed,
+        protocol=protocol,
+    ).to_json_dict()
 
 
 def _scored_record(record: dict[str, Any], episode: Episode, info: dict[str, Any]) -> dict[str, Any]:
-    requested = episode.topology
-    record.update(
-        is_success=bool(info["is_success"]),
-        failure_reason=info["failure_reason"],
-        topology_label=info["topology_label"],
-        topology_ties=list(info["topology_ties"]),
-        topology_label_pre=info["topology_label_pre"],
-        topology_match=bool(requested is not None and info["topology_match"]),
-        topology_match_pre=bool(requested is not None and info["topology_label_pre"] == requested),
-        tversky=float(info["tversky"]) if requested is not None else None,
-        achieved_zones=info["achieved_zones"],
-        achieved_zones_pre=info["achieved_zones_pre"],
-        displacement_m=_finite_or_none(info["displacement_m"]),
-        rotation_rad=_finite_or_none(info["rotation_rad"]),
-        penetration_m=_finite_or_none(info["penetration_m"]),
-    )
+    from cotograsp_gym.records import score_fields
+
+    record.update(score_fields(info, episode.topology))
     return record
 
 
@@ -232,6 +197,7 @@ def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]
     Args:
         unit: (the unit's episodes in plan order, keys already on file).
     """
+    from cotograsp_gym.records import finite_or_none
     from planners.base import PlanRequest
 
     episodes, done = unit
@@ -248,7 +214,7 @@ def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]
             obs, reset_info = env.reset(seed=episode.seed, options=options)
             requests.append(PlanRequest(obs, episode.seed, 1))
             topologies.append(reset_info["requested_topology"])
-            record["object_convexity"] = _finite_or_none(getattr(env.current_object, "convexity", 1.0))
+            record["object_convexity"] = finite_or_none(getattr(env.current_object, "convexity", 1.0))
         stage = "planner_error"
         planner = _planner(episodes[0])
         start = time.perf_counter()
@@ -334,6 +300,7 @@ def _versions() -> dict[str, str]:
 
 
 def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None:
+    from cotograsp_gym.records import SCHEMA_VERSION
     from cotograsp_gym.shake import get_protocol
 
     manifest_path = out / "manifest.json"
@@ -345,6 +312,7 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
         "git_sha": _git_sha(),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
         "n_episodes_planned": n_episodes,
+        "record_schema_version": SCHEMA_VERSION,
         "skipped_objects": args.skipped_objects,
         "skipped_planner_hands": getattr(args, "skipped_planner_hands", []),
         "started_utc": previous.get("started_utc", datetime.now(timezone.utc).isoformat(timespec="seconds")),

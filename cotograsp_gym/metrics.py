@@ -52,6 +52,7 @@ import numpy as np
 import pandas as pd
 
 from cotograsp_gym.errors import UnknownTopologyError
+from cotograsp_gym.records import reader_defaults
 from cotograsp_gym.taxonomy import FUNCTIONAL_GROUPS, get_topology
 
 UNKNOWN = "unknown"  # label of a grasp matching no template well enough (cotograsp_gym.topology)
@@ -71,37 +72,8 @@ CompatibilityScope = Literal["all", "planner"]
 Stage = Literal["post", "pre"]
 Records = pd.DataFrame | Iterable[Mapping[str, Any]]  # episode records or as_frame()'s frame
 
-_COLUMNS: dict[str, Any] = {
-    # column -> default for a record that lacks the key
-    "episode_key": None,
-    "planner": "?",
-    "conditioned": None,
-    "hand": "?",
-    "n_templates": None,
-    "object": "?",
-    "object_convexity": None,
-    "requested_topology": None,
-    "group": None,
-    "attempt": None,
-    "seed": None,
-    "status": "ok",
-    "error": None,
-    "is_success": False,
-    "failure_reason": None,
-    "topology_label": NONE,
-    "topology_ties": None,
-    "topology_label_pre": None,
-    "topology_match": False,
-    "topology_match_pre": None,
-    "tversky": None,
-    "displacement_m": None,
-    "rotation_rad": None,
-    "penetration_m": None,
-    "grasp": None,
-    "planner_time_s": None,
-    "sim_time_s": None,
-    "protocol": None,
-}
+# column -> default for a record that lacks the key (the record schema's reader defaults)
+_COLUMNS: dict[str, Any] = reader_defaults()
 
 
 # --------------------------------------------------------------------------- records

@@ -1,0 +1,142 @@
+"""The episode record: one scored grasp attempt, as a line of ``episodes.jsonl``.
+
+One schema for every writer and reader of records: the benchmark harness
+(``benchmarks/run.py``) writes :class:`EpisodeRecord` dicts, :func:`score_fields` turns the
+env's score ``info`` into the record's score fields (the harness and the RL evaluations,
+``planners/rl/cases.py``, both use it), and :mod:`cotograsp_gym.metrics` fills a key that an
+older record lacks with :func:`reader_defaults`. Adding a field is one line here: its
+type, the value a fresh record starts with (``default``) and, through :func:`read_as`, the
+value a reader assumes when an older file lacks it.
+
+The JSON form (:meth:`EpisodeRecord.to_json_dict`) has exactly the field names below; the
+schema's version (:data:`SCHEMA_VERSION`) is written to the run's ``manifest.json``, not to
+each line. Units are in the names (``_m`` metres, ``_rad`` radians, ``_s`` seconds).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from cotograsp_gym.topology import NONE
+
+SCHEMA_VERSION = 1  # version 1: the fields of the harness as of issue 17
+
+_NO_DEFAULT = object()  # read_as: a reader adds no column for this field
+_UNSET = object()  # read_as: the reader's default is the field's own default
+
+
+def read_as(default: Any = None, *, when_missing: Any = _UNSET, factory=None, optional: bool = False):
+    """A schema field.
+
+    Args:
+        default: a fresh record's value (``factory`` instead for a list).
+        when_missing: what a reader assumes when a record lacks the key (default: ``default``;
+            :data:`_NO_DEFAULT`: the reader leaves it out).
+        optional: the writer adds the key only once it has a value (not in a fresh record).
+    """
+    metadata = {"when_missing": when_missing, "optional": optional}
+    if factory is not None:
+        return dataclasses.field(default_factory=factory, metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+@dataclasses.dataclass(kw_only=True)
+class EpisodeRecord:
+    """One grasp attempt of one planner on one object (see the module docstring).
+
+    A fresh record (before planning) has ``status`` "ok", no grasp and no score; the harness
+    then sets ``grasp``, the timings and the score fields, or an error ``status``.
+    """
+
+    # --- what was asked (the episode)
+    episode_key: str | None = None  # "planner|hand|object|topology or -|attempt"
+    planner: str = read_as("?")
+    conditioned: bool | None = None  # None when missing: inferred from requested_topology
+    hand: str = read_as("?")
+    n_templates: int | None = None  # the hand's library size M (entropies)
+    object: str = read_as("?")
+    object_convexity: float | None = None  # V_obj / V_hull
+    requested_topology: str | None = None  # None for unconditioned planners
+    group: str | None = None  # the requested topology's functional group
+    attempt: int | None = None
+    seed: int | None = None
+    protocol: str | None = None  # the shake-test protocol name
+    # --- how it went
+    status: str = "ok"  # "ok" or the stage that failed: object_error, planner_error, sim_error
+    error: str | None = None
+    is_success: bool = False  # the shake test held the object
+    failure_reason: str | None = None
+    topology_label: str = NONE  # post-physics label (cotograsp_gym.topology.classify)
+    topology_ties: list[str] = read_as(factory=list, when_missing=None)
+    topology_label_pre: str = read_as(NONE, when_missing=None)  # label before the shake
+    topology_match: bool = False
+    topology_match_pre: bool = read_as(False, when_missing=None)
+    tversky: float | None = read_as(0.0, when_missing=None)  # None for unconditioned planners
+    achieved_zones: list[int] = read_as(factory=list, when_missing=_NO_DEFAULT)
+    achieved_zones_pre: list[int] = read_as(factory=list, when_missing=_NO_DEFAULT)
+    displacement_m: float | None = None
+    rotation_rad: float | None = None
+    penetration_m: float | None = None
+    grasp: dict[str, Any] | None = None  # cotograsp_gym.grasp.Grasp.to_record()
+    planner_time_s: float | None = None  # wall clock: the unit's planning seconds per episode
+    sim_time_s: float | None = None  # wall clock: the unit's scoring seconds per scored grasp
+    planner_batch_size: int | None = read_as(None, when_missing=_NO_DEFAULT, optional=True)
+    traceback: str | None = read_as(None, when_missing=_NO_DEFAULT, optional=True)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The record as written: every field, except optional ones still unset."""
+        out = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.metadata.get("optional") and value is None:
+                continue
+            out[f.name] = list(value) if isinstance(value, list) else value
+        return out
+
+
+FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(EpisodeRecord))
+WALL_CLOCK_FIELDS = ("planner_time_s", "sim_time_s")  # differ between identical runs
+
+
+def reader_defaults() -> dict[str, Any]:
+    """Field -> the value a reader assumes when a record lacks it (schema order)."""
+    out = {}
+    for f in dataclasses.fields(EpisodeRecord):
+        missing = f.metadata.get("when_missing", _UNSET)
+        if missing is _NO_DEFAULT:
+            continue
+        if missing is _UNSET:
+            missing = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        out[f.name] = missing
+    return out
+
+
+def finite_or_none(value: Any) -> float | None:
+    """``value`` as a float, None for None, NaN or an infinity (JSON has neither)."""
+    return float(value) if value is not None and math.isfinite(value) else None
+
+
+def score_fields(info: Mapping[str, Any], requested_topology: str | None) -> dict[str, Any]:
+    """The score fields of a record from the env's score ``info`` (``score_grasps``).
+
+    Without a requested topology the match fields are False and ``tversky`` None.
+    """
+    requested = requested_topology
+    return {
+        "is_success": bool(info["is_success"]),
+        "failure_reason": info["failure_reason"],
+        "topology_label": info["topology_label"],
+        "topology_ties": list(info["topology_ties"]),
+        "topology_label_pre": info["topology_label_pre"],
+        "topology_match": bool(requested is not None and info["topology_match"]),
+        "topology_match_pre": bool(requested is not None and info["topology_label_pre"] == requested),
+        "tversky": float(info["tversky"]) if requested is not None else None,
+        "achieved_zones": info["achieved_zones"],
+        "achieved_zones_pre": info["achieved_zones_pre"],
+        "displacement_m": finite_or_none(info["displacement_m"]),
+        "rotation_rad": finite_or_none(info["rotation_rad"]),
+        "penetration_m": finite_or_none(info["penetration_m"]),
+    }
