@@ -46,8 +46,6 @@ def _register_envs() -> None:
 
     if "CoToGrasp-v0" not in registry:
         register(id="CoToGrasp-v0", entry_point="cotograsp_gym.envs.cotograsp_env:CoToGraspEnv")
-    if "CoToGraspRefine-v0" not in registry:  # planners.rl (torch): loaded only by gym.make
-        register(id="CoToGraspRefine-v0", entry_point="planners.rl.refine_env:CoToGraspRefineEnv")
 
 
 _register_envs()

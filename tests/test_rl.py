@@ -4,6 +4,9 @@ the weights-only policy round trip and the cotograsp-rl planner. Tiny budgets th
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,7 +34,7 @@ SMALL = {"objects": ["primitives/box_5cm"], "n_points": 256}
 
 @pytest.fixture(scope="module")
 def env():
-    e = gym.make("CoToGraspRefine-v0", **SMALL)
+    e = gym.make(ENV_ID, **SMALL)
     yield e
     e.close()
 
@@ -171,7 +174,17 @@ def test_train_smoke_and_planner(tmp_path):
 
 def test_registered():
     assert "cotograsp-rl" in planners.available()
-    assert "CoToGraspRefine-v0" in gym.registry
+    assert ENV_ID == "planners.rl:CoToGraspRefine-v0" and "CoToGraspRefine-v0" in gym.registry
+
+
+def test_refine_env_is_registered_by_planners_rl_not_by_cotograsp_gym():
+    code = ("import gymnasium, cotograsp_gym\n"
+            "before = 'CoToGraspRefine-v0' in gymnasium.registry\n"
+            "env = gymnasium.make('planners.rl:CoToGraspRefine-v0', hand='shadow', objects=['primitives/box_5cm'])\n"
+            "print(before, type(env.unwrapped).__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).resolve().parent.parent)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "CoToGraspRefineEnv"]
 
 
 def test_statistics():
@@ -269,12 +282,12 @@ def test_failing_proposal_source_falls_back_to_the_template():
         def propose(self, obs, topology, rng):
             raise RuntimeError("no pose")
 
-    e = gym.make("CoToGraspRefine-v0", proposals=NoPose(), **SMALL)
+    e = gym.make(ENV_ID, proposals=NoPose(), **SMALL)
     try:
         _, info = e.reset(seed=0)
         assert info["proposal_fallback"] is True
         assert len(e.unwrapped.proposal.target_points) > 0
     finally:
         e.close()
-    _, info = gym.make("CoToGraspRefine-v0", **SMALL).reset(seed=0)
+    _, info = gym.make(ENV_ID, **SMALL).reset(seed=0)
     assert info["proposal_fallback"] is False

@@ -15,27 +15,13 @@ sign-test p-value), since both controllers see the same starts. Writes ``records
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import time
-import zlib
 from pathlib import Path
 
 import numpy as np
 
+from planners.rl.cases import add_case_arguments, open_run, run_cases, wilson, write_summary
 from planners.rl.train import HELD_OUT
-
-Z95 = 1.959963984540054
-
-
-def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """95 % Wilson score interval of k successes in n trials."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def sign_test_p(b: int, c: int) -> float:
@@ -46,40 +32,6 @@ def sign_test_p(b: int, c: int) -> float:
     k = min(b, c)
     tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
     return min(1.0, 2 * tail)
-
-
-def episode_seed(seed: int, object_id: str, hand, topology: str) -> int:
-    """The seed of one (seed, object, topology) case: the same proposal wherever it is used
-    (this evaluation, :mod:`planners.rl.headroom`)."""
-    return int(np.random.SeedSequence([seed, zlib.crc32(object_id.encode()), hand.library_index[topology]]).generate_state(1)[0])
-
-
-def iter_cases(env, proposals, seeds, objects, topologies):
-    """Yield ``(seed, object, topology, obs, proposal)`` for every case, ``env`` reset to it
-    and one proposal drawn from the case's :func:`episode_seed`."""
-    for seed in seeds:
-        for obj in objects:
-            for topology in topologies:
-                case_seed = episode_seed(seed, obj, env.hand, topology)
-                obs, _ = env.reset(seed=case_seed, options={"object": obj, "topology": topology})
-                yield seed, obj, topology, obs, proposals.propose(obs, topology, np.random.default_rng(case_seed))
-
-
-def log_record(log, records: list[dict], keys: dict, info: dict, **extra) -> None:
-    """One scored grasp: ``keys`` (object, topology, seed, controller) + the score fields of
-    the inner env's ``info`` + ``extra``, appended to ``records`` and written as a JSONL line."""
-    record = {**keys, "is_success": bool(info["is_success"]), "topology_match": bool(info["topology_match"]),
-              "tversky": float(info["tversky"]), "topology_label": info["topology_label"], **extra}
-    records.append(record)
-    log.write(json.dumps(record) + "\n")
-    log.flush()
-
-
-def write_summary(out: Path, summary: dict, meta: dict, text: str) -> None:
-    """``summary.json`` (meta + summary) and ``summary.md`` (text) in ``out``; prints the text."""
-    (out / "summary.json").write_text(json.dumps({"meta": meta, **summary}, indent=2) + "\n")
-    (out / "summary.md").write_text(text)
-    print(text)
 
 
 def summarise(records: list[dict]) -> dict:
@@ -135,48 +87,30 @@ def markdown(summary: dict, meta: dict) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--hand", default="shadow")
+    add_case_arguments(parser, seeds=[100, 101], proposals="template")
     parser.add_argument("--policy", default=None, help="policy.pt (default: the committed checkpoint)")
-    parser.add_argument("--objects", nargs="+", default=list(HELD_OUT))
-    parser.add_argument("--topologies", nargs="+", default=None, help="default: the hand's whole library")
-    parser.add_argument("--seeds", nargs="+", type=int, default=[100, 101])
-    parser.add_argument("--proposals", default="template", choices=("template", "cotograsp"),
-                        help="where both controllers start (planners.rl.proposals)")
-    parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
-
-    import torch
-
-    torch.set_num_threads(1)
-    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+    run = open_run(args, parser)
     from planners.rl.planner import default_policy_path, load_policy, refine
-    from planners.rl.proposals import PROPOSAL_SOURCES
 
     policy_path = Path(args.policy) if args.policy else default_policy_path(args.hand)
-    env = CoToGraspEnv(hand=args.hand, objects=args.objects)
-    policy, _ = load_policy(policy_path, env.hand)
-    optimiser = JointOptimiser(env.hand, OptimiserConfig(clones=1))
-    proposals = PROPOSAL_SOURCES[args.proposals](env.hand)
-    topologies = args.topologies or list(env.hand.topology_ids)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    records: list[dict] = []
-    start = time.time()
-    with open(out / "records.jsonl", "w") as log:
-        for seed, obj, topology, obs, proposal in iter_cases(env, proposals, args.seeds, args.objects, topologies):
-            for controller, pol in (("plain", None), ("rl", policy)):
-                grasps, stats = refine(optimiser, obs, [proposal], pol)
-                info = env.score_grasps([grasps[0]])[0]
-                energy = stats["final_energy"]
-                total = sum(optimiser.config.weights[t] * float(energy[t][0]) for t in energy)
-                log_record(log, records, {"object": obj, "topology": topology, "seed": seed, "controller": controller}, info,
-                           final_energy_total=total, mean_action=[float(v) for v in stats["actions"].mean(axis=(0, 1))])
+    policy, _ = load_policy(policy_path, run.hand)
+    weights = run.optimiser.config.weights
+
+    def grasps_of_case(seed, obj, topology, obs, proposal):
+        out = {}
+        for controller, pol in (("plain", None), ("rl", policy)):
+            grasps, stats = refine(run.optimiser, obs, [proposal], pol)
+            energy = stats["final_energy"]
+            out[controller] = (grasps[0], {"final_energy_total": sum(weights[t] * float(energy[t][0]) for t in energy),
+                                           "mean_action": [float(v) for v in stats["actions"].mean(axis=(0, 1))]})
+        return out
+
+    records, seconds = run_cases(run, args, grasps_of_case)
     summary = summarise(records)
-    meta = {"objects": args.objects, "seeds": args.seeds, "n_topologies": len(topologies), "policy": str(policy_path),
-            "proposals": args.proposals,
-            "wall_time_s": round(time.time() - start, 1)}
-    write_summary(out, summary, meta, markdown(summary, meta))
+    meta = {"objects": args.objects, "seeds": args.seeds, "n_topologies": len(run.topologies), "policy": str(policy_path),
+            "proposals": args.proposals, "wall_time_s": round(seconds, 1)}
+    write_summary(args.out, summary, meta, markdown(summary, meta))
     return 0
 
 

@@ -22,13 +22,10 @@ Writes ``records.jsonl`` (one line per scored grasp), ``summary.json`` and ``sum
 from __future__ import annotations
 
 import argparse
-import time
-from pathlib import Path
 
 import numpy as np
 
-from planners.rl.evaluate import episode_seed, iter_cases, log_record, wilson, write_summary
-from planners.rl.train import HELD_OUT
+from planners.rl.cases import add_case_arguments, episode_seed, open_run, run_cases, wilson, write_summary
 
 # ours: one axis at a time, at the ends of the action range that kept the optimiser stable
 # (weights x4 / x0.25 on one term, step size x2 / x0.5), and press a = 1/3 (+0.05 rad over the
@@ -105,58 +102,34 @@ def markdown(summary: dict, meta: dict) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--hand", default="shadow")
-    parser.add_argument("--objects", nargs="+", default=list(HELD_OUT))
-    parser.add_argument("--topologies", nargs="+", default=None, help="default: the hand's whole library")
-    parser.add_argument("--seeds", nargs="+", type=int, default=[100])
-    parser.add_argument("--proposals", default="cotograsp", choices=("template", "cotograsp"))
+    add_case_arguments(parser, seeds=[100], proposals="cotograsp")
     parser.add_argument("--jitter-rad", type=float, default=JITTER_RAD)
-    parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     if not np.isfinite(args.jitter_rad) or args.jitter_rad < 0:
         parser.error(f"--jitter-rad must be finite and >= 0, got {args.jitter_rad}")
-
-    import torch
-
-    torch.set_num_threads(1)
-    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+    run = open_run(args, parser)
     from cotograsp_gym.grasp import Grasp
-    from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
     from planners.rl.planner import refine
-    from planners.rl.proposals import PROPOSAL_SOURCES
 
-    env = CoToGraspEnv(hand=args.hand, objects=args.objects)
-    hand = env.hand
-    topologies = args.topologies or list(hand.topology_ids)
-    bad = sorted(set(topologies) - set(hand.topology_ids))
-    if bad:
-        parser.error(f"unknown topologies {bad} for {hand.id}; valid: {', '.join(hand.topology_ids)}")
-    optimiser = JointOptimiser(hand, OptimiserConfig(clones=1))
-    proposals = PROPOSAL_SOURCES[args.proposals](hand)
+    hand = run.hand
     controllers = {name: ConstantController(a) for name, a in CONSTANT_ACTIONS.items()}
     n_jitter = len(CONSTANT_ACTIONS) - 1
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    records: list[dict] = []
-    start = time.time()
-    with open(out / "records.jsonl", "w") as log:
-        for seed, obj, topology, obs, proposal in iter_cases(env, proposals, args.seeds, args.objects, topologies):
-            grasps = {name: refine(optimiser, obs, [proposal], c)[0][0] for name, c in controllers.items()}
-            jitter_rng = np.random.default_rng([episode_seed(seed, obj, hand, topology), 1])
-            plain = grasps["plain"]
-            for k in range(n_jitter):
-                q = plain.joint_angles_rad + jitter_rng.normal(0.0, args.jitter_rad, hand.n_joints)
-                q = np.clip(q, hand.joint_lower_rad, hand.joint_upper_rad)
-                grasps[f"jitter_{k}"] = Grasp(plain.rotation, plain.translation_m, q)
-            names = list(grasps)
-            infos = env.score_grasps([grasps[name] for name in names])  # one batch per case
-            for name, info in zip(names, infos):
-                log_record(log, records, {"object": obj, "topology": topology, "seed": seed, "controller": name},
-                           info)
+
+    def grasps_of_case(seed, obj, topology, obs, proposal):
+        grasps = {name: refine(run.optimiser, obs, [proposal], c)[0][0] for name, c in controllers.items()}
+        jitter_rng = np.random.default_rng([episode_seed(seed, obj, hand, topology), 1])
+        plain = grasps["plain"]
+        for k in range(n_jitter):
+            q = plain.joint_angles_rad + jitter_rng.normal(0.0, args.jitter_rad, hand.n_joints)
+            q = np.clip(q, hand.joint_lower_rad, hand.joint_upper_rad)
+            grasps[f"jitter_{k}"] = Grasp(plain.rotation, plain.translation_m, q)
+        return {name: (grasp, {}) for name, grasp in grasps.items()}
+
+    records, seconds = run_cases(run, args, grasps_of_case)
     summary = summarise(records)
-    meta = {"hand": hand.id, "objects": args.objects, "seeds": args.seeds, "n_topologies": len(topologies),
-            "proposals": args.proposals, "jitter_rad": args.jitter_rad, "wall_time_s": round(time.time() - start, 1)}
-    write_summary(out, summary, meta, markdown(summary, meta))
+    meta = {"hand": hand.id, "objects": args.objects, "seeds": args.seeds, "n_topologies": len(run.topologies),
+            "proposals": args.proposals, "jitter_rad": args.jitter_rad, "wall_time_s": round(seconds, 1)}
+    write_summary(args.out, summary, meta, markdown(summary, meta))
     return 0
 
 

@@ -28,10 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
+from planners.rl import REFINE_ENV_ID
+
 HELD_OUT = ("primitives/can", "primitives/ball_4cm", "primitives/flat_box")  # ours: one per shape family
 TRAIN_OBJECTS = ("primitives/box_5cm", "primitives/box_3cm", "primitives/jar", "primitives/ball_7cm",
                  "primitives/marker", "primitives/bar")
-ENV_ID = "cotograsp_gym:CoToGraspRefine-v0"  # the module prefix makes gym.make import cotograsp_gym (subprocesses)
+ENV_ID = f"planners.rl:{REFINE_ENV_ID}"  # the module prefix makes gym.make import planners.rl, which registers it (subprocesses)
 INFO_KEYWORDS = ("is_success", "tversky", "topology_match")
 LOG_STD_INIT = -1.0  # ours: std 0.37 at start: explore around the plain optimiser (a = 0)
 
@@ -60,8 +62,6 @@ def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: s
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
-
-    import cotograsp_gym  # noqa: F401  (registers CoToGraspRefine-v0)
 
     vec_cls = SubprocVecEnv if vec == "subproc" and n_envs > 1 else DummyVecEnv
     kwargs = {"start_method": "forkserver"} if vec_cls is SubprocVecEnv else None
@@ -190,7 +190,7 @@ def main(argv=None) -> int:
         "command": "python -m planners.rl.train " + " ".join(sys.argv[1:] if argv is None else argv),
         "algo": args.algo, "hand": args.hand, "seed": args.seed, "timesteps": int(model.num_timesteps),
         "n_envs": args.n_envs, "vec_env": args.vec, "wall_time_s": round(wall, 1),
-        "algo_settings": settings, "env_id": "CoToGraspRefine-v0", "env_kwargs": make_env_kwargs(args.hand, objects, args.proposals, press, reward_weights),
+        "algo_settings": settings, "env_id": REFINE_ENV_ID, "env_kwargs": make_env_kwargs(args.hand, objects, args.proposals, press, reward_weights),
         "max_wall_s": args.max_wall_s,
         "held_out_objects": list(HELD_OUT),
         "observation_dim": int(model.observation_space.shape[0]), "action_dim": int(model.action_space.shape[0]),
