@@ -37,7 +37,7 @@ from cotograsp_gym.paths import gymnasium_robotics_hand_dir, hands_dir
 from cotograsp_gym.taxonomy import get_topology
 
 _UPSTREAM_MODEL_DIRS = {"gymnasium_robotics": gymnasium_robotics_hand_dir}
-REQUIRED_FILES = ("hand.toml", "zones.toml", "topologies.toml", "README.md")
+REQUIRED_FILES = ("hand.toml", "zones.toml", "topologies.toml", "planning.toml", "README.md")
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,49 @@ class Zone:
     index: int
     name: str
     description: str
+
+
+@dataclass(frozen=True, eq=False)
+class PlanningFacts:
+    """What the planners need to know about a hand (``hands/<id>/planning.toml``).
+
+    Attributes:
+        palm_zones: Gonzalez's palm zones (the DFC "digits" candidates leave them out).
+        palm_offset_m: how far outside the object's convex hull palm poses put the palm
+            reference point (reference 6.3).
+        distal_centre_m: (3,) centre of the ball truncating a distal sub-workspace, palm frame
+            (reference 6.2).
+        distal_radius_m: that ball's radius.
+        distal_min_height_m: the lowest height along the finger axis a distal sub-workspace keeps.
+        dfc_self_penetration_weight: DexGraspNet's w_spen for this hand.
+        dfc_starting_temperature: DexGraspNet's annealing T_0 for this hand.
+    """
+
+    palm_zones: frozenset[int]
+    palm_offset_m: float
+    distal_centre_m: NDArray[np.float64]
+    distal_radius_m: float
+    distal_min_height_m: float
+    dfc_self_penetration_weight: float
+    dfc_starting_temperature: float
+
+
+def _planning_facts(data: Mapping[str, Any], zone_indices: set[int], source: str) -> PlanningFacts:
+    try:
+        facts = PlanningFacts(
+            palm_zones=frozenset(int(z) for z in data["palm_zones"]),
+            palm_offset_m=float(data["palm_offset_m"]),
+            distal_centre_m=np.asarray(data["distal_filter"]["centre_m"], dtype=np.float64),
+            distal_radius_m=float(data["distal_filter"]["radius_m"]),
+            distal_min_height_m=float(data["distal_filter"]["min_height_m"]),
+            dfc_self_penetration_weight=float(data["dfc"]["self_penetration_weight"]),
+            dfc_starting_temperature=float(data["dfc"]["starting_temperature"]),
+        )
+    except (KeyError, TypeError, ValueError) as error:
+        raise HandDataError(f"{source}: missing or malformed entry ({error})") from error
+    if facts.distal_centre_m.shape != (3,) or not facts.palm_zones <= zone_indices:
+        raise HandDataError(f"{source}: distal_filter.centre_m must be 3 numbers and palm_zones defined zones")
+    return facts
 
 
 @dataclass(frozen=True)
@@ -104,6 +147,7 @@ class HandSpec:
         palmar_filters: one filter per body group selecting the palmar side.
         library: topology id -> sorted zone indices (the hand's templates).
         library_index: topology id -> per-hand class index 0..len(library)-1.
+        planning: the facts the planners use (:class:`PlanningFacts`).
         closing_direction: (n_joints,) +1 / -1 where increasing / decreasing the angle closes
             the hand onto an object, 0 for joints the squeeze rule leaves alone.
     """
@@ -126,6 +170,7 @@ class HandSpec:
     library_index: Mapping[str, int]
     model_edits: Mapping[str, Any]
     closing_direction: NDArray[np.float64]
+    planning: PlanningFacts
 
     # ----------------------------------------------------------------------------- model
 
@@ -459,4 +504,5 @@ def load_hand(hand_id: str) -> HandSpec:
         library_index=MappingProxyType(library_index),
         model_edits=MappingProxyType(meta.get("model_edits", {})),
         closing_direction=np.array([closing[j] for j in joint_names], dtype=np.float64),
+        planning=_planning_facts(load_toml(folder / "planning.toml"), {z.index for z in zones}, f"{hand_id}/planning.toml"),
     )

@@ -51,7 +51,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
-from cotograsp_gym.errors import UnknownTopologyError
+from cotograsp_gym.errors import UnknownHandError, UnknownTopologyError
 from cotograsp_gym.records import reader_defaults
 from cotograsp_gym.taxonomy import FUNCTIONAL_GROUPS, get_topology
 
@@ -59,9 +59,18 @@ UNKNOWN = "unknown"  # label of a grasp matching no template well enough (cotogr
 NONE = "none"  # label of a grasp touching fewer than 2 zones (cotograsp_gym.topology)
 APART = (UNKNOWN, NONE)  # labels counted apart from the entropies
 
-# Library sizes M when a record lacks ``n_templates``: hands/<hand>/topologies.toml
-# (Shadow has all 21 topologies; Allegro lacks m6, reference section 3.1).
-LIBRARY_SIZE = {"shadow": 21, "allegro": 20}
+
+def library_size(hand_id: str) -> float:
+    """The library size M of an installed hand (``HandSpec.library``), for records that lack
+    ``n_templates``; NaN for a hand that is not installed. Imports :mod:`cotograsp_gym.hands`
+    (MuJoCo) only when called."""
+    from cotograsp_gym.hands import load_hand
+
+    try:
+        return len(load_hand(str(hand_id)).library)
+    except UnknownHandError:
+        return np.nan
+
 
 TOP_K = 5  # paper Sec. 4.3: "Top-5 average" of the per-topology SR
 CONVEXITY_LOW = 0.4  # paper Supp. Mat. I: non-convex objects, c = V_obj / V_hull < 0.4
@@ -119,7 +128,7 @@ def as_frame(records: Records) -> pd.DataFrame:
     """Episode records as a normalised frame (a frame already normalised is returned as is).
 
     Missing keys get defaults (``status`` "ok", ``is_success`` False, labels "none",
-    numbers NaN, ``n_templates`` from :data:`LIBRARY_SIZE`, ``group`` from the taxonomy,
+    numbers NaN, ``n_templates`` from :func:`library_size`, ``group`` from the taxonomy,
     ``conditioned`` = a topology was requested). Added columns:
 
     - ``ok``: ``status == "ok"``;
@@ -177,7 +186,7 @@ def as_frame(records: Records) -> pd.DataFrame:
         for c, t in zip(frame["conditioned"], frame["requested_topology"])
     ]
     frame["n_templates"] = [
-        LIBRARY_SIZE.get(h, np.nan) if _is_missing(n) else int(n)
+        library_size(h) if _is_missing(n) else int(n)
         for n, h in zip(frame["n_templates"], frame["hand"])
     ]
     frame["topology_label"] = [NONE if _is_missing(x) else str(x) for x in frame["topology_label"]]

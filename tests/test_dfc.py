@@ -104,7 +104,7 @@ def test_energy_terms_are_named_and_weighted(shadow_energy64):
     assert terms._fields == ("total", "fc", "dis", "pen", "spen", "joints")
     w = shadow_energy64.weights
     assert w == EnergyWeights(100.0, 100.0, 10.0, 1.0)  # DexGraspNet main branch
-    assert EnergyWeights.for_hand("allegro").w_spen == 30.0  # DexGraspNet allegro branch
+    assert EnergyWeights.for_hand(load_hand("allegro")).w_spen == 30.0  # DexGraspNet allegro branch
     weighted = (
         terms.fc
         + w.w_dis * terms.dis

@@ -203,20 +203,52 @@ def test_self_collision_check_and_sampling(hand_id):
     np.testing.assert_array_equal(samples, again)
 
 
-def test_hand_names_live_only_in_hand_folders_and_hands_py():
-    """No Python module hard-codes a body or joint name of a hand (aesthetics A4)."""
-    from pathlib import Path
-
-    import cotograsp_gym
+def _hand_fact_offenders(root, files):
+    """Files under ``root`` that hard-code a hand fact: a quoted joint or palm body name, a
+    branch or table keyed on a hand id, or a literal integer range (zone ranges)."""
+    from cotograsp_gym.hands import available_hands
 
     names = set()
-    for hand_id in EXPECTED:
+    for hand_id in available_hands():
         hand = load_hand(hand_id)
         names |= set(hand.joint_names) | {hand.model_name(hand.palm_body)}
-    package = Path(cotograsp_gym.__file__).parent
-    pattern = re.compile("|".join(re.escape(f'"{n}"') for n in names))
-    offenders = [p.name for p in package.rglob("*.py") if pattern.search(p.read_text())]
-    assert offenders == []
+    quoted_ids = "|".join(rf"[\"']{re.escape(h)}[\"']" for h in available_hands())
+    patterns = {
+        "joint or body name": re.compile("|".join(re.escape(f'"{n}"') for n in sorted(names))),
+        "hand-id branch": re.compile(rf"(==|!=)\s*({quoted_ids})|({quoted_ids})\s*(==|!=|:)|\bin\s*[(\[{{][^)\]}}]*({quoted_ids})"),
+        "literal range": re.compile(r"range\(\s*\d+\s*,\s*\d+\s*\)"),
+    }
+    offenders = []
+    for path in files:
+        text = path.read_text()
+        offenders += [f"{path.relative_to(root)}: {kind}" for kind, pattern in patterns.items() if pattern.search(text)]
+    return offenders
+
+
+def _guarded_files(root):
+    """cotograsp_gym/ except hands.py (which reads the hand folders), planners/ (with metrics.py
+    in cotograsp_gym/)."""
+    files = [p for p in sorted((root / "cotograsp_gym").rglob("*.py")) if p.name != "hands.py"]
+    return files + sorted((root / "planners").rglob("*.py"))
+
+
+def test_hand_facts_live_only_in_hand_folders():
+    """No module of cotograsp_gym/ (hands.py reads the folders) or planners/ hard-codes a body
+    or joint name, a hand-id branch or table, or a zone range (aesthetics A4, issue 17)."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    assert _hand_fact_offenders(root, _guarded_files(root)) == []
+
+
+def test_hand_fact_guard_finds_each_kind(tmp_path):
+    (tmp_path / "bad.py").write_text(
+        'PALM_ZONES = range(1, 8)\nW = {"shadow": 21, "allegro": 20}\n'
+        'def f(hand_id):\n    return hand_id == "allegro"\nJ = "robot0:FFJ3"\n'
+    )
+    (tmp_path / "good.py").write_text('def f(hand="shadow", n=3):\n    return range(1, n + 1)\n')
+    found = _hand_fact_offenders(tmp_path, [tmp_path / "bad.py", tmp_path / "good.py"])
+    assert found == ["bad.py: joint or body name", "bad.py: hand-id branch", "bad.py: literal range"]
 
 
 def test_import_does_not_pull_torch():

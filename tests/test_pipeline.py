@@ -16,7 +16,7 @@ from planners.pipeline.aligned import aligned_distance, aligned_min, knn_project
 from planners.pipeline.force_closure import check_label_force_closure, force_closure_quality
 from planners.pipeline.handprint_data import HandprintDataset, generate_handprint_dataset
 from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-from planners.pipeline.pose_sampling import PALM_CLEARANCE_M, PALM_OFFSET_M, PoseSampler
+from planners.pipeline.pose_sampling import PALM_CLEARANCE_M, PoseSampler
 from planners.pipeline.workspace import build_workspace, morton_order, workspace_hash
 
 
@@ -124,7 +124,8 @@ def test_palm_sampler_faces_the_object(sampler):
     palm_point = poses.rotations @ sampler.hand.palm_contact_point_m + poses.translations
     palm_normal = poses.rotations @ sampler.hand.palm_normal
     distance = np.linalg.norm(palm_point, axis=1)
-    assert np.all(distance > 0.035 + PALM_OFFSET_M - 2e-3) and np.all(distance < 0.035 + PALM_OFFSET_M + 2e-3)
+    offset = sampler.hand.planning.palm_offset_m
+    assert np.all(distance > 0.035 + offset - 2e-3) and np.all(distance < 0.035 + offset + 2e-3)
     assert np.all(np.einsum("ki,ki->k", palm_normal, -palm_point / distance[:, None]) > 0.99)  # toward the centre
 
 

@@ -41,6 +41,7 @@ import numpy as np
 import torch
 
 from cotograsp_gym.handprint import Handprint
+from cotograsp_gym.hands import HandSpec
 from cotograsp_gym.kinematics import HandKinematics
 from planners.common.hand_geometry import (
     HandSpheres,
@@ -72,7 +73,7 @@ class EnergyWeights:
     """Weights of the energy terms (E_fc has weight 1).
 
     Defaults are DexGraspNet's main-branch (Shadow) weights (anchors 3.1);
-    :meth:`for_hand` gives the allegro branch's w_spen = 30 for Allegro.
+    :meth:`for_hand` takes the hand's w_spen from its folder (the allegro branch's 30 for Allegro).
     """
 
     w_dis: float = 100.0  # DexGraspNet main and allegro branch
@@ -81,9 +82,9 @@ class EnergyWeights:
     w_joints: float = 1.0  # DexGraspNet main and allegro branch
 
     @classmethod
-    def for_hand(cls, hand_id: str) -> EnergyWeights:
-        """DexGraspNet's weights for the hand (allegro branch for Allegro)."""
-        return cls(w_spen=30.0) if hand_id == "allegro" else cls()
+    def for_hand(cls, hand: HandSpec) -> EnergyWeights:
+        """DexGraspNet's weights for the hand: its w_spen from the hand folder (``planning.toml``)."""
+        return cls(w_spen=hand.planning.dfc_self_penetration_weight)
 
 
 class EnergyTerms(NamedTuple):
@@ -171,7 +172,7 @@ class GraspEnergy:
         self.hand = kinematics.hand
         self.sdf = sdf
         self.sphere_sdf = sphere_sdf if sphere_sdf is not None else GridPointCloudSDF(sdf)
-        self.weights = weights or EnergyWeights.for_hand(self.hand.id)
+        self.weights = weights or EnergyWeights.for_hand(self.hand)
         dtype, device = kinematics.dtype, kinematics.device
         self.spheres = spheres if spheres is not None else HandSpheres(kinematics)
         self.candidate_body = torch.as_tensor(

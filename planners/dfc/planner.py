@@ -31,6 +31,7 @@ import torch
 
 from cotograsp_gym.grasp import Grasp, rotation_from_6d
 from cotograsp_gym.handprint import Handprint, load_handprint
+from cotograsp_gym.hands import HandSpec
 from cotograsp_gym.kinematics import HandKinematics
 from planners.base import Planner, PlanRequest, deal, unit_seed
 from planners.common.hand_geometry import HandSpheres, PointCloudSDF
@@ -42,7 +43,6 @@ from planners.dfc.optimizer import AnnealingConfig, OptimizationResult, anneal
 # on default-quick / Shadow (40 grasps) batch 16 gave SR 70 % and 32 gave 75 %, at 1.2 s and
 # 1.6 s per plan on one core (README, "Choosing the defaults"). DexGraspNet: 500 per object.
 BATCH_SIZE = 32
-PALM_ZONES = range(1, 8)  # DESIGN 3: palm zones are 1..7 on both hands
 CACHE_SIZE = 16  # ours: plan() results kept per planner (observation, n, seed)
 # plan_unit: rows optimised per requested grasp (the N lowest-energy of 32 N are kept), the
 # same selection as plan()'s best 1 of BATCH_SIZE. Measured (Allegro, 4 quick objects x 20
@@ -131,12 +131,12 @@ class DFCPlanner(Planner):
         if int(n_contacts) < 1:
             raise ValueError(f"n_contacts must be >= 1, got {n_contacts!r}")
         self.batch_size = int(batch_size)
-        annealing = annealing or self.default_annealing(self.hand.id)
+        annealing = annealing or self.default_annealing(self.hand)
         if n_iter is not None:
             annealing = _replace(annealing, n_iter=int(n_iter))
         self.annealing = annealing
         self.init = init or InitConfig()
-        self.weights = weights or EnergyWeights.for_hand(self.hand.id)
+        self.weights = weights or EnergyWeights.for_hand(self.hand)
         self.n_contacts = int(n_contacts)
         self.device = torch.device(device) if device is not None else default_device()
         self.dtype = dtype
@@ -150,20 +150,17 @@ class DFCPlanner(Planner):
         self.unit_oversample = int(unit_oversample)
 
     @staticmethod
-    def default_annealing(hand_id: str) -> AnnealingConfig:
-        """DexGraspNet's optimiser settings for the hand (allegro branch for Allegro)."""
-        if hand_id == "allegro":
-            # DexGraspNet allegro branch: starting_temperature 3 (switch_possibility 0.1, our
-            # default for both hands).
-            return AnnealingConfig(starting_temperature=3.0)
-        return AnnealingConfig()
+    def default_annealing(hand: HandSpec) -> AnnealingConfig:
+        """DexGraspNet's optimiser settings for the hand: its starting temperature from the
+        hand folder (``planning.toml``; switch probability 0.1, our default for both hands)."""
+        return AnnealingConfig(starting_temperature=hand.planning.dfc_starting_temperature)
 
     def _candidates(self, kind: CandidateSet) -> Handprint:
         handprint = load_handprint(self.hand, kind="learning")
         if kind == "handprint":
             return handprint
         if kind == "digits":
-            return handprint.subset(np.flatnonzero(~np.isin(handprint.zone, list(PALM_ZONES))))
+            return handprint.subset(np.flatnonzero(~np.isin(handprint.zone, sorted(self.hand.planning.palm_zones))))
         raise ValueError(f"contact_candidates must be 'handprint' or 'digits', got {kind!r}")
 
     # ---------------------------------------------------------------- optimisation

@@ -7,7 +7,8 @@ point p at R^T (p - t) in the palm frame.
 - **Palm topologies** (:meth:`PoseSampler.palm`): a point p sampled by area on the object's
   convex hull with the outward face normal n; the palm normal faces -n (toward the object's
   interior), the finger axis is turned to a random tangent direction, and the palm
-  reference point sits ``PALM_OFFSET_M`` (0.5 cm + 1 cm clearance) outside the hull.
+  reference point sits the hand's ``planning.palm_offset_m`` (Shadow: 0.5 cm + 1 cm
+  clearance) outside the hull.
 - **Distal / precision topologies** (:meth:`PoseSampler.distal`): the template's
   sub-workspace (every handprint point of the data set whose zone is in the template,
   5 mm voxels), truncated by a radial, a half-space (in front of the palm) and a height
@@ -35,17 +36,12 @@ from cotograsp_gym.kinematics import hand_kinematics
 from planners.common.hand_geometry import HandSpheres
 from planners.pipeline.handprint_data import generate_handprint_dataset
 
-PALM_OFFSET_M = 0.015  # reference 6.3 (Shadow): 0.5 cm + 1 cm clearance outside the hull
 PALM_CLEARANCE_M = 0.01  # paper supp. E: 1 cm between the object and the palm
 VOXEL_M = 0.005  # reference 6.2: sub-workspace voxel size
 MAX_ATTEMPTS_PER_POSE = 50  # ours: bound on rejection sampling
 N_WORKSPACE_CONFIGS = 400  # ours: configurations whose handprints make the sub-workspaces
-# reference 6.2 filters, in each hand's palm frame (both hands' frames match the reference's
-# URDF frames: Shadow palm normal -y, fingers +z; Allegro palm normal +x, fingers +z)
-DISTAL_FILTERS = {
-    "shadow": {"centre_m": (0.01, 0.0, 0.1), "radius_m": 0.08, "min_height_m": 0.07},
-    "allegro": {"centre_m": (0.0, 0.025, 0.0), "radius_m": 0.11, "min_height_m": -0.01},
-}
+# The palm offset and the reference 6.2 distal filters are hand facts: HandSpec.planning
+# (hands/<id>/planning.toml).
 
 
 def rotation_facing(hand, outward: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
@@ -109,7 +105,6 @@ class PoseSampler:
         self.hand = hand if isinstance(hand, HandSpec) else load_hand(hand)
         self.n_configs, self.seed = int(n_configs), int(seed)
         self.max_attempts_per_pose = int(max_attempts_per_pose)
-        self.filters = DISTAL_FILTERS[self.hand.id]
         handprint = load_handprint(self.hand, "learning")
         self.palm_zones = frozenset(int(z) for z in np.unique(handprint.zone[handprint.body_index == 0]) if z > 0)
 
@@ -143,10 +138,10 @@ class PoseSampler:
 
     def filter_mask(self, points: NDArray[np.float64]) -> NDArray[np.bool_]:
         """Radial, half-space (in front of the palm) and height filters (reference 6.2)."""
-        f = self.filters
-        radial = np.linalg.norm(points - np.asarray(f["centre_m"]), axis=1) < f["radius_m"]
+        f = self.hand.planning
+        radial = np.linalg.norm(points - f.distal_centre_m, axis=1) < f.distal_radius_m
         front = points @ self.hand.palm_normal >= 0.0
-        high = points @ self.hand.finger_axis >= f["min_height_m"]
+        high = points @ self.hand.finger_axis >= f.distal_min_height_m
         return radial & front & high
 
     @cached_property
@@ -189,7 +184,7 @@ class PoseSampler:
         outward = hull.equations[face, :3]
         rotations = np.stack([self._rotation_facing(o, rng) for o in outward])
         palm_point = self.hand.palm_contact_point_m
-        translations = p + PALM_OFFSET_M * outward - rotations @ palm_point
+        translations = p + self.hand.planning.palm_offset_m * outward - rotations @ palm_point
         return Poses(rotations, translations)
 
     def distal(self, object_points: NDArray[np.float64], zones, n: int, rng: np.random.Generator) -> Poses:
