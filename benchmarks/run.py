@@ -41,8 +41,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import run_folder
-from run_folder import read_records  # importable from here, as before
+
+from benchmarks import run_folder
+from benchmarks.run_folder import read_records  # importable from here, as before
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = REPO_ROOT / "results"
@@ -357,7 +358,6 @@ def _execute_ray(
 
     @ray.remote(num_cpus=1)
     def remote_unit(unit) -> list[dict[str, Any]]:
-        sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
         if _WORKER_CACHE.get("protocol") != protocol:
             _worker_setup(protocol, objects_spec)
         return run_unit(unit)
@@ -554,9 +554,8 @@ def _run_locked(args: argparse.Namespace) -> int:
     if args.skipped_objects:
         print(f"{len(args.skipped_objects)} objects skipped (listed in manifest.json)")
     if not args.no_report:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
         try:
-            from report import write_report
+            from benchmarks.report import write_report
         except ImportError as error:
             print(f"report skipped: {error}")
         else:
@@ -566,11 +565,16 @@ def _run_locked(args: argparse.Namespace) -> int:
     return 1 if failed or args.skipped_objects else 0
 
 
-if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
+def cli(argv: list[str] | None = None) -> int:
+    """The command line: :func:`main`, with a user error (an unknown name, a busy or
+    mismatched run folder) as one line instead of a traceback."""
     from cotograsp_gym.errors import CoToGraspError
 
     try:
-        raise SystemExit(main())
-    except CoToGraspError as error:  # an unknown name, a busy or mismatched run folder: one line
-        raise SystemExit(f"{Path(__file__).name}: error: {error}") from None
+        return main(argv)
+    except CoToGraspError as error:
+        raise SystemExit(f"run.py: error: {error}") from None
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())

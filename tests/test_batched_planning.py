@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +10,6 @@ import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from planners.base import Planner, PlanRequest, deal, unit_seed
 
-BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 OBJECT = "primitives/box_5cm"
 
 
@@ -106,11 +103,8 @@ def test_batched_plan_unit_answers_every_request_deterministically(name):
 def test_harness_replans_a_partly_done_unit_whole(monkeypatch):
     """A unit with some episodes on file is planned complete (same grasps as an untouched
     run) and returns only the missing episodes."""
-    sys.path.insert(0, str(BENCHMARKS))
-    try:
-        import run as harness
-    finally:
-        sys.path.remove(str(BENCHMARKS))
+    from benchmarks import run as harness
+
     args = harness.parse_args(["--planners", "random", "--hands", "allegro", "--objects", OBJECT,
                                "--topologies", "m3,m21", "--attempts", "3", "--out", "/nonexistent/x"])
     episodes = harness.plan_episodes(args)

@@ -110,10 +110,9 @@ def test_bad_arguments_name_the_valid_choices(tmp_path):
 
 
 @pytest.fixture
-def harness(monkeypatch):
-    """benchmarks/run.py imported in this process (sys.path restored afterwards)."""
-    monkeypatch.syspath_prepend(str(RUN.parent))
-    import run
+def harness():
+    """benchmarks/run.py imported in this process (the benchmarks package)."""
+    from benchmarks import run
 
     return run
 

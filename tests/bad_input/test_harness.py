@@ -3,7 +3,6 @@ reproduces one reported case and asserts the new behaviour. Add a case as one mo
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import signal
@@ -22,11 +21,9 @@ ONE = ["--planners", "template", "--hands", "shadow", "--objects", "primitives/b
 
 @pytest.fixture(scope="module")
 def harness():
-    """benchmarks/run.py and benchmarks/run_folder.py as modules, sys.path left as it was."""
-    with pytest.MonkeyPatch.context() as patch:
-        patch.syspath_prepend(str(BENCHMARKS))
-        run = importlib.import_module("run")
-        run_folder = importlib.import_module("run_folder")
+    """benchmarks/run.py and benchmarks/run_folder.py as modules (the benchmarks package)."""
+    from benchmarks import run, run_folder
+
     return run, run_folder
 
 
@@ -77,7 +74,7 @@ def test_item3_json_lines_that_are_not_records_are_skipped_and_counted(harness, 
 
 def hold_lock(folder: Path) -> subprocess.Popen:
     """Another process holding ``folder``'s lock (as a running run would)."""
-    code = (f"import sys, time; sys.path.insert(0, {str(BENCHMARKS)!r}); import run_folder; "
+    code = ("import time; from benchmarks import run_folder; "
             f"lock = run_folder.RunFolderLock({str(folder)!r}).acquire(); print('held', flush=True); "
             "time.sleep(600)")
     holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)

@@ -1,0 +1,8 @@
+"""The benchmark harness and its measurements (a package: ``from benchmarks import run``).
+
+- :mod:`benchmarks.run`: the harness (planners x hands x objects x topologies, scored in
+  ``CoToGrasp-v0``); ``python benchmarks/run.py`` or ``python -m benchmarks.run``.
+- :mod:`benchmarks.run_folder`: the run folder (``episodes.jsonl``, the lock, ``--resume``).
+- :mod:`benchmarks.report`: the report of a run folder (tables, CSVs, plots).
+- ``bench_*.py``: timing and behaviour measurements of single parts (see ``README.md`` here).
+"""
