@@ -15,13 +15,12 @@ from cotograsp_gym.hands import load_hand
 from planners.cotograsp.model import (
     build_model, checkpoint_path, conditioned_features, cotograsp_config, projected_features, template_batch_loss,
 )
-from planners.cotograsp.planner import CoToGraspPlanner, label_consistent, label_mismatch
+from planners.cotograsp.planner import label_consistent, label_mismatch
 from planners.cotograsp.training_data import project_template_labels, template_membership
 from planners.pipeline.aligned import project_labels
 from planners.pipeline.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from planners.pipeline.handprint_data import generate_handprint_dataset
 from planners.pipeline.nets import ContactMapCVAE, count_parameters
-from planners.pipeline.optimiser import OptimiserConfig
 from planners.pipeline.workspace import build_workspace, workspace_hash
 
 VARIANTS = ("cotograsp", "cotograsp-no-label-check", "cotograsp-no-fc", "cotograsp-no-check")
@@ -171,18 +170,3 @@ def test_each_check_has_its_effect_on_a_constructed_case():
         planner = planners.planner_class(name)("shadow", model=model)
         got = {case: planner.accept(lab, frozenset(template), w, -outward)[0] for case, lab in cases.items()}
         assert got == expected[name], name
-
-
-@pytest.mark.parametrize("name", VARIANTS)
-def test_plan_returns_a_grasp(name):
-    assert name in planners.available()
-    planner = planners.make(name, hand="shadow", max_rounds=2, optimiser=OptimiserConfig(iterations=3))
-    assert planner.conditioned is True and isinstance(planner, CoToGraspPlanner)
-    normals = np.random.default_rng(0).normal(size=(1024, 3))
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    obs = {"points": normals * 0.035, "normals": normals, "topology_index": 3, "extent": np.full(3, 0.035)}
-    grasps = planner.plan(obs, n=1, seed=0)
-    assert len(grasps) == 1 and grasps[0].joint_angles_rad.shape == (planner.hand.n_joints,)
-    again = planner.plan(obs, n=1, seed=0)
-    assert np.allclose(again[0].joint_angles_rad, grasps[0].joint_angles_rad)
-    assert set(planner.last_timing_ms) >= {"pose_sampling", "network", "label_check", "force_closure", "optimisation", "total"}

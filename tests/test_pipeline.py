@@ -13,6 +13,7 @@ from cotograsp_gym.hands import load_hand
 from cotograsp_gym.kinematics import hand_kinematics
 from planners.pipeline import aligned
 from planners.pipeline.aligned import aligned_distance, aligned_min, knn_project, project_labels
+from planners.pipeline.candidates import STAGES, ContactMapPlanner, palm_frame_surface
 from planners.pipeline.force_closure import check_label_force_closure, force_closure_quality
 from planners.pipeline.handprint_data import HandprintDataset, generate_handprint_dataset
 from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
@@ -208,3 +209,38 @@ def test_optimiser_reduces_every_energy_term(sampler):
     result = full.optimise(poses.rotations, poses.translations, points, normals, targets)
     assert len(result.grasps) == 2
     assert np.all((result.joint_angles_rad >= spec.joint_lower_rad - 1e-9) & (result.joint_angles_rad <= spec.joint_upper_rad + 1e-9))
+
+
+# ------------------------------------------------------------------ the candidate pipeline
+
+CONTACT_MAP_PLANNERS = [("goag", {"candidates": 4}, False)] + [
+    (name, {}, True) for name in ("cotograsp", "cotograsp-no-label-check", "cotograsp-no-fc", "cotograsp-no-check")
+]
+
+
+@pytest.mark.parametrize("name, options, conditioned", CONTACT_MAP_PLANNERS)
+def test_contact_map_planners_plan_deterministically_with_every_stage_timed(name, options, conditioned):
+    import planners
+
+    planner = planners.make(name, hand="shadow", max_rounds=2, optimiser=OptimiserConfig(iterations=3), **options)
+    assert isinstance(planner, ContactMapPlanner) and planner.conditioned is conditioned
+    normals = np.random.default_rng(0).normal(size=(1024, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    obs = {"points": normals * 0.035, "normals": normals, "topology_index": 3, "extent": np.full(3, 0.035)}
+    grasps = planner.plan(obs, n=1, seed=0)
+    assert len(grasps) == 1 and grasps[0].joint_angles_rad.shape == (planner.hand.n_joints,)
+    again = planner.plan(obs, n=1, seed=0)
+    assert np.allclose(again[0].joint_angles_rad, grasps[0].joint_angles_rad)
+    assert set(planner.last_timing_ms) == {*STAGES, "total"}
+    assert planner.last_stats["rounds"] >= 1 and planner.last_stats["tried"] >= 1
+
+
+def test_palm_frame_surface_flips_the_normals_inward(sampler):
+    points, normals = _sphere()
+    poses = sampler.palm(points, 3, np.random.default_rng(1))
+    local, inward, surface = palm_frame_surface(poses, points, normals, 100, np.random.default_rng(2))
+    assert local.shape == inward.shape == (3, len(points), 3) and surface.shape == (3, 100, 6)
+    back = np.einsum("kij,kmj->kmi", poses.rotations, local) + poses.translations[:, None]
+    np.testing.assert_allclose(back, np.broadcast_to(points, back.shape), atol=1e-12)
+    np.testing.assert_allclose(np.einsum("kij,kmj->kmi", poses.rotations, inward), -np.broadcast_to(normals, inward.shape), atol=1e-12)
+

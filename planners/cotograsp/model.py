@@ -15,32 +15,17 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from cotograsp_gym.hands import load_hand
 from planners.pipeline.aligned import knn_project
-from planners.pipeline.nets import PAPER_CONFIG, SMALL_CPU_CONFIG, ContactMapCVAE, NetConfig
+from planners.pipeline.model_family import ModelFamily
+from planners.pipeline.nets import ContactMapCVAE
 
 CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
-CONFIGS = {"small": SMALL_CPU_CONFIG, "paper": PAPER_CONFIG}
+FAMILY = ModelFamily("cotograsp", CHECKPOINT_DIR, conditioned=True)
 
-
-def cotograsp_config(hand: str, size: str = "small") -> NetConfig:
-    """Topology-conditioned config of a hand: classes = zones + 1, topologies = its templates."""
-    if size not in CONFIGS:
-        raise ValueError(f"unknown config {size!r}; valid: {', '.join(CONFIGS)}")
-    spec = load_hand(hand)
-    return CONFIGS[size].with_(n_classes=spec.n_zones + 1, n_topologies=len(spec.topology_ids))
-
-
-def build_model(hand: str, workspace: torch.Tensor, size: str = "small") -> ContactMapCVAE:
-    return ContactMapCVAE(cotograsp_config(hand, size), workspace)
-
-
-def checkpoint_path(hand: str) -> Path:
-    return CHECKPOINT_DIR / f"{hand}.pt"
-
-
-def train_command(hand: str) -> str:
-    return f"python -m planners.cotograsp.train --hand {hand} --seed 0"
+cotograsp_config = FAMILY.config  # (hand, size) -> NetConfig: classes = zones + 1, topologies = its templates
+build_model = FAMILY.build
+checkpoint_path = FAMILY.checkpoint_path
+train_command = FAMILY.train_command
 
 
 def projected_features(model: ContactMapCVAE, surface: torch.Tensor) -> torch.Tensor:

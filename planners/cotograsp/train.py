@@ -28,11 +28,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cotograsp_gym.hands import load_hand
 from planners.cotograsp.calibration import calibrate
 from planners.cotograsp.model import CHECKPOINT_DIR, build_model, conditioned_features, cotograsp_config, projected_features, template_batch_loss
 from planners.cotograsp.training_data import prepare
 from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.training import add_training_arguments, label_metrics, seed_everything, train_epochs, write_checkpoint
+from planners.pipeline.training import add_training_arguments, label_metrics, load_training_data, train_epochs, write_checkpoint
 from planners.pipeline.workspace import workspace_hash
 
 LOSS_WINDOW_STEPS = 50  # ours: an epoch's train loss is the mean of its last 50 steps
@@ -79,15 +80,9 @@ def main(argv=None) -> int:
     parser.add_argument("--max-minutes", type=float, default=0.0, help="stop training after this long (0 = no limit)")
     parser.add_argument("--init", type=Path, default=None, help="warm start from this checkpoint (same hand, config and W)")
     args = parser.parse_args(argv)
-    seed_everything(args)
-    started = time.time()
-    config = cotograsp_config(args.hand, args.size)
-    dataset, workspace, inputs, labels, n_train = prepare(
-        args.hand, args.configs, args.held_out, config.n_workspace, config.n_input_points, args.seed
-    )
-    data_seconds = time.time() - started
-    n_templates = labels.shape[1]
-    print(f"data: {len(dataset)} handprints x {n_templates} templates, W {workspace.shape}, contact fraction {float((labels > 0).float().mean()):.3f}, {data_seconds:.0f} s", flush=True)
+    n_templates = len(load_hand(args.hand).topology_ids)
+    data = load_training_data(args, cotograsp_config(args.hand, args.size), prepare, f" x {n_templates} templates")
+    dataset, workspace, inputs, labels, n_train = data.dataset, data.workspace, data.inputs, data.labels, data.n_train
     model = build_model(args.hand, torch.as_tensor(workspace), args.size)
     init_metadata = None
     if args.init is not None:  # continue an earlier run: W must be the same one (hash checked)
@@ -130,8 +125,8 @@ def main(argv=None) -> int:
         "init": None if init_metadata is None else {key: init_metadata[key] for key in ("command", "train_seconds", "metrics", "history", "init") if key in init_metadata},
         "calibration": calibration,
     }
-    write_checkpoint(model, out, "cotograsp", args, argv, dataset, n_train, data_seconds, train_seconds, history, extra)
-    print(f"wrote {out.with_suffix('.pt')} ({time.time() - started:.0f} s total)")
+    write_checkpoint(model, out, "cotograsp", args, argv, dataset, n_train, data.data_seconds, train_seconds, history, extra)
+    print(f"wrote {out.with_suffix('.pt')} ({time.time() - data.started:.0f} s total)")
     return 0
 
 

@@ -24,7 +24,7 @@ from planners.pipeline.training import (
     add_training_arguments,
     label_metrics,
     prepare_handprints,
-    seed_everything,
+    load_training_data,
     train_epochs,
     write_checkpoint,
 )
@@ -65,15 +65,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_training_arguments(parser, configs=2400, held_out=200, epochs=4, batch=16)
     args = parser.parse_args(argv)
-    seed_everything(args)
-    started = time.time()
-    config = goag_config(args.hand, args.size)
-    dataset, workspace, inputs, labels, n_train = prepare(
-        args.hand, args.configs, args.held_out, config.n_workspace, config.n_input_points, args.seed
-    )
-    data_seconds = time.time() - started
-    print(f"data: {len(dataset)} handprints, W {workspace.shape}, contact fraction {float((labels > 0).float().mean()):.3f}, {data_seconds:.0f} s", flush=True)
-    model = build_model(args.hand, torch.as_tensor(workspace), args.size)
+    data = load_training_data(args, goag_config(args.hand, args.size), prepare)
+    inputs, labels, n_train = data.inputs, data.labels, data.n_train
+    model = build_model(args.hand, torch.as_tensor(data.workspace), args.size)
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
     generator = torch.Generator().manual_seed(args.seed)
     eval_generator = torch.Generator().manual_seed(args.seed + 1)
@@ -86,8 +80,8 @@ def main(argv=None) -> int:
         evaluate=lambda: evaluate(model, test_x, test_y, 32, eval_generator),
     )
     out = args.out or CHECKPOINT_DIR / args.hand
-    write_checkpoint(model, out, "goag", args, argv, dataset, n_train, data_seconds, time.time() - train_started, history)
-    print(f"wrote {out.with_suffix('.pt')} ({time.time() - started:.0f} s total)")
+    write_checkpoint(model, out, "goag", args, argv, data.dataset, n_train, data.data_seconds, time.time() - train_started, history)
+    print(f"wrote {out.with_suffix('.pt')} ({time.time() - data.started:.0f} s total)")
     return 0
 
 

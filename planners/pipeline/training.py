@@ -10,6 +10,7 @@ metadata) is passed in; this module holds the rest once:
 - :func:`label_metrics`: accuracy / contact IoU / zone accuracy of label maps;
 - :func:`prepare_handprints`: data set, W, per-handprint labels and the network inputs;
 - :func:`add_training_arguments`: the command-line options both have;
+- :func:`load_training_data`: seeds, data and its one-line summary;
 - :func:`train_epochs`: the epoch / batch loop with its progress lines;
 - :func:`write_checkpoint`: the metadata both record, and the checkpoint write.
 """
@@ -22,6 +23,7 @@ import shlex
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -93,6 +95,32 @@ def add_training_arguments(parser: argparse.ArgumentParser, configs: int, held_o
     parser.add_argument("--lr", type=float, default=TRAIN_LR, help="paper 1e-5 (50 epochs of 210k samples)")
     parser.add_argument("--threads", type=int, default=TRAIN_THREADS)
     parser.add_argument("--out", type=Path, default=None, help="checkpoint path without suffix")
+
+
+@dataclass(frozen=True)
+class TrainingData:
+    """What :func:`prepare_handprints` gives, plus the wall-clock start and data seconds."""
+
+    dataset: HandprintDataset
+    workspace: np.ndarray  # (M, 3) float32 W
+    inputs: torch.Tensor  # (n, N_P, 6)
+    labels: torch.Tensor  # (n, ..., M)
+    n_train: int
+    started: float  # time.time() at the start of the run
+    data_seconds: float
+
+
+def load_training_data(args: argparse.Namespace, config, prepare: Callable, what: str = "") -> TrainingData:
+    """Seeds, then ``prepare(hand, configs, held_out, |W|, N_P, seed)``; prints one line
+    ("data: <n> handprints<what>, W ..., contact fraction ..., <s> s")."""
+    seed_everything(args)
+    started = time.time()
+    dataset, workspace, inputs, labels, n_train = prepare(
+        args.hand, args.configs, args.held_out, config.n_workspace, config.n_input_points, args.seed
+    )
+    data_seconds = time.time() - started
+    print(f"data: {len(dataset)} handprints{what}, W {workspace.shape}, contact fraction {float((labels > 0).float().mean()):.3f}, {data_seconds:.0f} s", flush=True)
+    return TrainingData(dataset, workspace, inputs, labels, n_train, started, data_seconds)
 
 
 def seed_everything(args: argparse.Namespace) -> None:

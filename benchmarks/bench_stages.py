@@ -1,13 +1,16 @@
-"""Per-stage time split of the cotograsp planner (or an ablation) in ms per grasp, no simulation.
+"""Per-stage time split of a contact-map planner (goag, cotograsp or an ablation) in ms per
+grasp, no simulation.
 
-    python benchmarks/bench_cotograsp.py --hand shadow --objects primitives --topologies m1,m7,m16 --grasps 2
+    python benchmarks/bench_stages.py --planner cotograsp --hand shadow --objects primitives --topologies m1,m7,m16 --grasps 2
+    python benchmarks/bench_stages.py --planner goag --hand shadow --objects primitives --grasps 3
 
 Plans ``--grasps`` grasps (one per call, as the benchmark harness does) for each object x
-requested topology and prints the mean time per stage (pose sampling, network, label check,
-force closure, optimisation, total), the wall time per call, the mean number of rounds and
-the fraction of calls that found a candidate passing the checks (the rest fall back), and
-the median and 90th percentile of the total and wall times (calls that exhaust their rounds
-make the mean much larger than the median).
+requested topology (an unconditioned planner: each object, ``--topologies`` ignored), after
+one warm-up call that builds the caches, and prints the mean time per stage (pose sampling,
+network, label check, force closure, optimisation, total), the wall time per call, the mean
+number of rounds and the fraction of calls that found a candidate passing the checks (the
+rest fall back), and the median and 90th percentile of the total and wall times (calls that
+exhaust their rounds make the mean much larger than the median).
 """
 
 from __future__ import annotations
@@ -41,7 +44,12 @@ def main(argv=None) -> int:
         ids = [get_object(item.strip()).id for item in args.objects.split(",") if item.strip()]
     planner = planners.make(args.planner, hand=args.hand)
     hand = planner.hand
-    topologies = hand.topology_ids if args.topologies == "all" else [t for t in args.topologies.split(",") if t in hand.library]
+    if not planner.conditioned:  # goag: the requested topology is not read
+        topologies = [hand.topology_ids[0]]
+    elif args.topologies == "all":
+        topologies = hand.topology_ids
+    else:
+        topologies = [t for t in args.topologies.split(",") if t in hand.library]
     # warm-up: the sub-workspace caches are built once per template (not counted)
     rows = []
     for object_id in ids:
@@ -62,7 +70,8 @@ def main(argv=None) -> int:
         env.close()
     summary = {k: round(float(np.mean([r[k] for r in rows])), 3) for k in rows[0]}
     spread = {f"{k}_p{q}": round(float(np.percentile([r[k] for r in rows], q)), 1) for k in ("total", "wall") for q in (50, 90)}
-    print(json.dumps({"planner": args.planner, "hand": args.hand, "objects": ids, "topologies": list(topologies),
+    print(json.dumps({"planner": args.planner, "hand": args.hand, "objects": ids,
+                      "topologies": list(topologies) if planner.conditioned else None,
                       "calls": len(rows), "threads": args.threads, "ms_per_grasp": summary, "ms_per_grasp_percentiles": spread}, indent=2))
     return 0
 
