@@ -1,4 +1,8 @@
-"""Gymnasium environments of cotograsp-gym (registered by ``import cotograsp_gym``)."""
+"""Gymnasium environments of cotograsp-gym (registered by ``import cotograsp_gym``).
+
+:mod:`cotograsp_gym.envs.dm_env_adapter` gives ``CoToGrasp-v0`` as a ``dm_env.Environment``
+(imported on its own: dm_env is not loaded here).
+"""
 
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv, RewardWeights
 
