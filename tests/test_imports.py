@@ -9,6 +9,7 @@ strongly connected component of more than one module (or a module importing itse
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -122,6 +123,10 @@ def test_nothing_below_imports_upward():
               if (m.startswith("cotograsp_gym") and not d.startswith("cotograsp_gym"))
               or (m.startswith("planners") and d.startswith("benchmarks"))]
     assert upward == []
+    # nor names them in a string (a Gymnasium entry point is "module:Class", which no import sees)
+    strings = [(m, path.name) for m, path in module_files().items() if m.startswith("cotograsp_gym")
+               and re.search(r"[\"'](planners|benchmarks)[.:]", path.read_text())]
+    assert strings == []
 
 
 @pytest.mark.parametrize("args, expected", [(["hands", "list"], "shadow:"), (["objects", "list"], "default-quick")])
