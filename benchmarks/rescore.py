@@ -35,8 +35,8 @@ from typing import Any
 
 import pandas as pd
 
-import run_folder
-from run import scored_fields
+from benchmarks import run_folder
+from cotograsp_gym.records import score_fields
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -140,7 +140,7 @@ def rescore_unit(unit: tuple[str, str, list[dict[str, Any]]]) -> tuple[str, list
             record.update(status="sim_error", error=f"{type(error).__name__}: {error}", is_success=False)
         return pair_name(protocol, rule), out
     for record, info in zip(out, infos):
-        record.update(scored_fields(record["requested_topology"], info), sim_time_s=seconds)
+        record.update(score_fields(info, record["requested_topology"]), sim_time_s=seconds)
     return pair_name(protocol, rule), out
 
 
@@ -218,7 +218,7 @@ def comparison(out: Path, pairs: Sequence[str]) -> pd.DataFrame:
 
 
 def write_comparison(out: Path, pairs: Sequence[str], command: str) -> Path:
-    from report import pct, pct_interval
+    from benchmarks.report import pct, pct_interval
 
     table = comparison(out, pairs)
     table.to_csv(out / "comparison.csv", index=False, float_format="%.6g")
@@ -274,7 +274,7 @@ def main(argv: Iterable[str] | None = None) -> int:
             rate = done / max(time.perf_counter() - start, 1e-9)
             print(f"\r{done} scored ({rate:.1f}/s)", end="", flush=True)
     print()
-    from report import write_report
+    from benchmarks.report import write_report
 
     for pair in pairs:
         write_report(out / pair, plots=False)

@@ -1,10 +1,10 @@
 """cotograsp-gym: contact-topology-conditioned dexterous grasping in MuJoCo.
 
-Importing this package registers ``CoToGrasp-v1`` (and the older ``CoToGrasp-v0``) with Gymnasium (a name and an entry-point
-string; nothing else is loaded) and has no other side effect: public names resolve lazily
-(PEP 562), so
-``python -m cotograsp_gym.hands`` does not import its module twice, and torch is never
-imported here (only :mod:`cotograsp_gym.kinematics` needs it).
+Importing this package registers ``CoToGrasp-v1`` (and the older ``CoToGrasp-v0``) with
+Gymnasium (names and entry-point strings; nothing else is loaded) and has no other side effect: public names resolve lazily
+(PEP 562), so importing the package loads none of its modules and never torch (only
+:mod:`cotograsp_gym.kinematics` needs it). The command line is ``python -m cotograsp_gym``
+(:mod:`cotograsp_gym.__main__`).
 """
 
 from __future__ import annotations
@@ -52,8 +52,6 @@ def _register_envs() -> None:
             id="CoToGrasp-v0", entry_point="cotograsp_gym.envs.cotograsp_env:CoToGraspEnv",
             kwargs={"squeeze": "uniform"},
         )
-    if "CoToGraspRefine-v0" not in registry:  # planners.rl (torch): loaded only by gym.make
-        register(id="CoToGraspRefine-v0", entry_point="planners.rl.refine_env:CoToGraspRefineEnv")
 
 
 _register_envs()

@@ -2,7 +2,7 @@
 optimiser iterations whose step parameters the agent chooses.
 
 ## Description
-At reset the inner ``CoToGrasp-v0`` env draws an object and a requested topology; a
+At reset the inner ``CoToGrasp-v1`` env draws an object and a requested topology; a
 proposal source (:mod:`planners.rl.proposals`; default: topology-conditioned pose sampling
 with the template's zones projected onto the object) fixes the palm pose and the palm-frame
 contact targets, and the joints start at the hand's ``opt_start`` pose. Each step runs
@@ -59,7 +59,7 @@ steps); never truncated. ``info`` of the last step holds the inner env's info an
 
 ## Arguments
 ``hand``, ``objects``, ``topologies``, ``protocol``, ``reward_weights``, ``n_points``: as in
-``CoToGrasp-v0``. ``iterations_per_step``, ``shaping``, ``proposals`` (a name of
+``CoToGrasp-v1``. ``iterations_per_step``, ``shaping``, ``proposals`` (a name of
 :data:`planners.rl.proposals.PROPOSAL_SOURCES`, "template" or "cotograsp", or a
 proposal-source object), ``press`` (the 7th action dimension; False: 6-D), ``torch_threads`` (torch threads set at construction; 1 for
 vectorised envs, None leaves it). No rendering (``render_mode`` must be None).
