@@ -250,7 +250,44 @@ def write_comparison(out: Path, pairs: Sequence[str], command: str) -> Path:
     return path
 
 
+def summarise_folders(root: Path, planners: Sequence[str] | None = None) -> Path:
+    """``<root>/summary.md``: the ``comparison.csv`` of every re-scoring folder under ``root``
+    in one table per (planner, hand), protocols and rules side by side."""
+    from benchmarks.report import pct, pct_interval
+
+    tables = [pd.read_csv(path) for path in sorted(root.glob("*/comparison.csv"))]
+    if not tables:
+        raise SystemExit(f"no */comparison.csv under {root}")
+    table = pd.concat(tables, ignore_index=True)
+    if planners:
+        table = table[table["planner"].isin(planners)]
+    lines = ["# Protocols x squeeze rules x planners x hands", "",
+             f"Rebuilt from {', '.join(sorted(p.parent.name for p in root.glob('*/comparison.csv')))} "
+             "(each folder's `command.txt` made it) with "
+             f"`python benchmarks/rescore.py --summarise {root}`. Columns as in each folder's comparison.md.", ""]
+    for (planner, hand), group in table.groupby(["planner", "hand"], sort=True):
+        lines += [f"## {planner}, {hand}", "",
+                  "| protocol | squeeze | grasps | SR (%) | TC / attempt (%) [95% CI] | TC paper (%) [95% CI] | TC_core (%) | kept (%) | made by squeeze (%) |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in group.to_dict("records"):
+            lines.append(
+                f"| {r['protocol']} | {r['squeeze_rule']} | {r['grasps']} | {pct(r['SR'])} | "
+                f"{pct_interval(r['TC'], r['TC_lo'], r['TC_hi'])} | {pct_interval(r['TC_paper'], r['TC_paper_lo'], r['TC_paper_hi'])} | "
+                f"{pct(r['TC_core'])} | {pct(r['kept'])} | {pct(r['made_by_squeeze'])} |"
+            )
+        lines.append("")
+    path = root / "summary.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
 def main(argv: Iterable[str] | None = None) -> int:
+    argv = list(argv) if argv is not None else sys.argv[1:]
+    if argv[:1] == ["--summarise"]:
+        if len(argv) != 2:
+            raise SystemExit("usage: rescore.py --summarise ROOT")
+        print(summarise_folders(Path(argv[1])))
+        return 0
     args = parse_args(argv)
     out: Path = run_folder.open_out(args.out, args.resume)
     records = _select(run_folder.read_records(args.records), args)
@@ -260,7 +297,7 @@ def main(argv: Iterable[str] | None = None) -> int:
     for pair in pairs:
         (out / pair).mkdir(exist_ok=True)
     units = plan_units(records, args)
-    command = " ".join(["python", "benchmarks/rescore.py", *(argv if argv is not None else sys.argv[1:])])
+    command = " ".join(["python", "benchmarks/rescore.py", *argv])
     (out / "command.txt").write_text(command + "\n")
     print(f"{len(records)} grasps x {len(pairs)} pairs; {sum(len(u[2]) for u in units)} scorings to do in {len(units)} units")
     start = time.perf_counter()

@@ -154,10 +154,11 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         max_initial_penetration_m=0.01,  # DexGraspBench pre-filter, 1 cm (anchors 1.4)
         judge_over_trajectory=False,  # reference: start vs end displacement
         displacement_from_initial=False,  # reference: start = after the settle
-        # Only fingers that touch squeeze: on the recorded acceptance grasps (attempts 0-1 of
-        # every planner, both hands) it keeps the planned type as often as "uniform" or more
-        # and invents fewer grasps, at the same SR within 1.2 points
-        # (results/reference/protocols/paper/comparison.md; env v1).
+        # Only fingers that touch squeeze (env v1): on the recorded acceptance grasps
+        # (attempts 0-1 of every planner, both hands; results/reference/protocols/paper) it
+        # kept the planned type as often as "uniform" or more and made fewer grasps by the
+        # squeeze alone (goag Shadow 8.2 vs 10.7 % of successes). The two differ on only 5 of
+        # 2,624 verdicts: at planned grasps almost every finger is within 5 mm of the object.
         squeeze=SqueezeRule(rule="contact-chain"),
     ),
     # The authors' Isaac validation as MuJoCo allows (reference 7.1-7.2; issue 16): no

@@ -148,9 +148,10 @@ class CoToGraspEnv(gym.Env, EzPickle):
       no verdict changed on the 96 frozen grasps of ``tests/data/engine_golden.json``, and
       every other info key is identical.
     - v1, 2026-12-16: squeeze rules are a protocol field, and ``paper`` now squeezes only
-      the fingers that touch the object at the planned grasp (``contact-chain``; it kept the
-      planned type at least as often as ``uniform`` on the recorded acceptance grasps at the
-      same SR, results/reference/protocols/); ``bench`` keeps ``uniform``. New protocol
+      the fingers that touch the object at the planned grasp (``contact-chain``; on the
+      re-scored acceptance grasps it kept the planned type at least as often as ``uniform``
+      and differed on 5 of 2,624 verdicts, results/reference/protocols/); ``bench`` keeps
+      ``uniform`` (the two gave identical verdicts on all 1,312 bench grasps). New protocol
       ``reference`` (the authors' Isaac validation). ``squeeze`` takes a rule name. Grasps may
       carry planner-supplied pregrasp / squeeze targets. Info gains ``squeeze_source`` and
       ``pregrasp_source``. ``gymnasium.make("CoToGrasp-v0")`` still gives v0's scores (the
