@@ -68,3 +68,22 @@ def test_a_palm_only_template_or_zero_step_squeezes_nothing():
     np.testing.assert_array_equal(BarycentreSqueeze(hand, 0.0).squeezed_joints(grasp, hand.template_zones("m21"), np.zeros(3)), q)
     with pytest.raises(ValueError, match="squeeze_step_m"):
         BarycentreSqueeze(hand, -0.01)
+
+
+def test_the_planner_supplies_q_s_star_only_when_asked():
+    import planners
+    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+    from planners.base import PlanRequest
+
+    env = CoToGraspEnv(hand="allegro", objects="primitives/can")
+    obs, _ = env.reset(seed=0, options={"topology": "m3"})
+    plain = planners.make("cotograsp", hand="allegro", max_rounds=1)
+    supplied = planners.make("cotograsp", hand="allegro", max_rounds=1, supply_squeeze=True)
+    a = plain.plan_unit([PlanRequest(obs, 3, 1)])[0][0]
+    b = supplied.plan_unit([PlanRequest(obs, 3, 1)])[0][0]
+    assert a.squeeze_joints_rad is None and b.squeeze_joints_rad is not None
+    assert Grasp(b.rotation, b.translation_m, b.joint_angles_rad).allclose(a)  # same grasp, plus Q_s*
+    centre = np.asarray(obs["points"], dtype=float).mean(axis=0)
+    expected = BarycentreSqueeze(load_hand("allegro")).squeezed_joints(a, load_hand("allegro").template_zones("m3"), centre)
+    np.testing.assert_allclose(b.squeeze_joints_rad, expected)
+    assert env.score_grasps([b], ["m3"])[0]["squeeze_source"] == "planner"

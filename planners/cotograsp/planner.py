@@ -35,7 +35,8 @@ counted in ``last_stats['fallback']``. Steps 1-6 are the shared candidate pipeli
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -45,6 +46,7 @@ from planners.base import PlanRequest, unit_seed
 from planners.cotograsp.calibration import background_threshold as calibrated_threshold
 from planners.cotograsp.calibration import decode_labels
 from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
+from planners.cotograsp.squeezed import BarycentreSqueeze
 from planners.pipeline.candidates import LABEL_TOLERANCE, MAX_ROUNDS, STAGES, ContactMapPlanner, label_mismatch
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.optimiser import OptimiserConfig
@@ -75,6 +77,12 @@ class CoToGraspPlanner(ContactMapPlanner):
         background_threshold: decoding rule of the label maps (``planners.cotograsp.calibration``):
             "calibrated" (default) = the tau stored in the checkpoint (argmax if none),
             None = argmax (paper), or a tau in (0, 1).
+        supply_squeeze: True attaches the paper's squeezed configuration Q_s* (supp. J,
+            :mod:`planners.cotograsp.squeezed`) to every grasp as its planner-supplied
+            squeeze; False (default) leaves the squeeze to the protocol. Off by default: on
+            the re-scored acceptance grasps (paper protocol) Q_s* raised Allegro's SR 36.9 ->
+            41.2 % and TC 8.1 -> 10.6 % but cut Shadow's SR 55.4 -> 36.9 % at an equal TC
+            (results/reference/protocols/summary.md).
     """
 
     name = "cotograsp"
@@ -83,7 +91,7 @@ class CoToGraspPlanner(ContactMapPlanner):
     def __init__(self, hand, checkpoint=None, label_check: bool = True, fc_check: bool = True,
                  candidates: int = CANDIDATES, z_samples: int = Z_SAMPLES, max_rounds: int = MAX_ROUNDS,
                  optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None,
-                 background_threshold: float | str | None = "calibrated"):
+                 background_threshold: float | str | None = "calibrated", supply_squeeze: bool = False):
         if threads:
             torch.set_num_threads(threads)
         hand = self.resolve_hand(hand)
@@ -99,6 +107,19 @@ class CoToGraspPlanner(ContactMapPlanner):
             background_threshold = calibrated_threshold(self.metadata)
         self.background_threshold = None if background_threshold is None else float(background_threshold)
         self.z_samples = int(z_samples)
+        self.squeezer = BarycentreSqueeze(self.hand) if supply_squeeze else None
+
+    def _supplied(self, grasps: list[Grasp], topology_index: int, obs: Mapping[str, Any]) -> list[Grasp]:
+        """``grasps`` with Q_s* attached when ``supply_squeeze`` is on (the object's centre
+        is its observed surface points' mean)."""
+        if self.squeezer is None:
+            return grasps
+        centre = np.asarray(obs["points"], dtype=np.float64).mean(axis=0)
+        zones = self.template_of(topology_index)
+        return [self.squeezer.supply(g, zones, centre) for g in grasps]
+
+    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
+        return self._supplied(super().plan(obs, n, seed), int(obs["topology_index"]), obs)
 
     # ------------------------------------------------------------------ pipeline parts
 
@@ -156,6 +177,7 @@ class CoToGraspPlanner(ContactMapPlanner):
         if result is not None:
             for (r, _), grasp in zip(rows, result.grasps):
                 out[r].append(grasp)
+        out = [self._supplied(grasps, t, obs) for grasps, t in zip(out, topology_of)]
         timing["optimisation"] += time.perf_counter() - t3
         self.record_timing(timing, len(rows))
         self.last_stats = {
