@@ -54,3 +54,4 @@ register("cotograsp-no-label-check", "planners.cotograsp.planner:CoToGraspNoLabe
 register("cotograsp-no-fc", "planners.cotograsp.planner:CoToGraspNoFC")
 register("cotograsp-no-check", "planners.cotograsp.planner:CoToGraspNoCheck")
 register("cotograsp-rl", "planners.rl.planner:RLPlanner")
+register("dexonomy-style", "planners.dexonomy_style.planner:DexonomyStylePlanner")

@@ -1,0 +1,1 @@
+"""The ``dexonomy-style`` planner (template-driven, type-conditioned; see planner.py)."""
