@@ -17,14 +17,13 @@ Run ``python -m cotograsp_gym.hands show shadow --out shadow.png`` to draw a lab
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
-
-import json
 
 import mujoco
 import numpy as np

@@ -11,6 +11,7 @@ import pytest
 import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from planners.base import Planner, PlanRequest, deal, unit_seed
+from planners.dexonomy_style.planner import DexonomyConfig
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 OBJECT = "primitives/box_5cm"
@@ -78,6 +79,7 @@ BATCHED = {
     "random": {},
     "dfc": {"n_iter": 20},
     "cotograsp": {"max_rounds": 2},
+    "dexonomy-style": {"config": DexonomyConfig(n_init_points=4, n_inplane=2, init_steps=5, refine_steps=5)},
 }
 
 

@@ -9,8 +9,8 @@ import torch
 import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.errors import UnknownTopologyError
-from cotograsp_gym.hands import load_hand
 from cotograsp_gym.handprint import load_handprint
+from cotograsp_gym.hands import load_hand
 from planners.base import PlanRequest
 from planners.common.grid_sdf import GridPointCloudSDF
 from planners.common.hand_geometry import PointCloudSDF
@@ -123,8 +123,7 @@ def test_squeeze_moves_only_chains_with_contacts():
     assert float(((moved - points) * inward).sum(-1)[active].sum()) > 0.0
 
 
-def test_plan_unit_answers_every_request_reproducibly(box):
-    _, obs = box
+def test_plan_unit_answers_every_request_reproducibly():
     planner = planners.make("dexonomy-style", hand="shadow", config=DexonomyConfig(n_init_points=4, n_inplane=2, init_steps=5, refine_steps=5))
     env = CoToGraspEnv(hand="shadow", objects="primitives/box_5cm")
     requests = []

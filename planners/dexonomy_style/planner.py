@@ -343,7 +343,7 @@ class DexonomyStylePlanner(Planner):
             e = (mask * (W_DIST * d**2 + 0.1 * W_NORMAL * ((on + hn) ** 2).sum(-1))).sum(1)
             e = e + W_PEN * (depth**2).sum(1) + W_SELF * self.spheres.self_penetration(s)
             e = e + W_LIMITS * joint_limit_energy(q, self.lower, self.upper) + W_TEMPLATE * ((q - q_template) ** 2).sum(1)
-            return e, h, o, on, d, depth, clearance
+            return e, h, o, on, d
 
         for _ in range(cfg.refine_steps):
             optimiser.zero_grad()
@@ -353,14 +353,18 @@ class DexonomyStylePlanner(Planner):
             with torch.no_grad():
                 q.copy_(torch.minimum(torch.maximum(q, self.lower), self.upper))
         with torch.no_grad():
-            e, h, o, on, d, depth, _ = terms(q, sdf)
+            e, h, o, on, d = terms(q, sdf)
             penetration = torch.relu(self.spheres.radii - grid(self.spheres.posed(q) @ Rt + t[:, None])).amax(1)
             distance = self._contact_distance(h, o, d)
             groups_ok = self._group_ok(distance, topo_rows)
             touching = (distance <= CONTACT_TOLERANCE_M) & tpl.mask[topo_rows]
             _, residual = solve_contact_forces(o, -on, touching, REFINE_MU)
             ok = groups_ok & (penetration <= REFINE_MAX_PENETRATION_M) & (residual <= cfg.refine_residual)
-        return q.detach(), dict(energy=e, distance=distance, groups_ok=groups_ok, penetration=penetration, residual=residual, ok=ok, o=o, on=on)
+        verdict = {
+            "energy": e, "distance": distance, "groups_ok": groups_ok, "penetration": penetration,
+            "residual": residual, "ok": ok, "o": o, "on": on,
+        }
+        return q.detach(), verdict
 
     # ------------------------------------------------------------------ stage 3: squeeze
 
@@ -483,6 +487,11 @@ class DexonomyStylePlanner(Planner):
         for row in wanted:
             idx = torch.nonzero(rows == row).flatten()
             pools[row] = idx[torch.argsort(score[idx], stable=True)].tolist()
+        lower, upper = self.hand.joint_lower_rad, self.hand.joint_upper_rad
+
+        def clip(v: torch.Tensor) -> np.ndarray:  # float32 round-off can pass a limit
+            return np.clip(v.double().numpy(), lower, upper)
+
         out, flags = [], []
         for r, row in zip(requests, request_topo):
             grasps, info = [], []
@@ -491,9 +500,7 @@ class DexonomyStylePlanner(Planner):
                 if i is None:
                     break
                 grasps.append(
-                    Grasp(R[i].double().numpy(), t[i].double().numpy(), q[i].double().numpy()).with_targets(
-                        pregrasp[i].double().numpy(), squeeze[i].double().numpy()
-                    )
+                    Grasp(R[i].double().numpy(), t[i].double().numpy(), clip(q[i])).with_targets(clip(pregrasp[i]), clip(squeeze[i]))
                 )
                 info.append(
                     {

@@ -34,12 +34,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cotograsp_gym.hands import TYPE_TEMPLATES_FILE, HandSpec, load_hand
 from cotograsp_gym.handprint import load_handprint
+from cotograsp_gym.hands import TYPE_TEMPLATES_FILE, HandSpec, load_hand
 from cotograsp_gym.kinematics import HandKinematics
 from cotograsp_gym.taxonomy import feix_types, get_topology
 from planners.common.hand_geometry import HandSpheres, joint_limit_energy
-from planners.dexonomy_style.structure import group_name, hand_structure, pose_body_points, zone_body_points
+from planners.dexonomy_style.structure import (
+    group_name,
+    hand_structure,
+    pose_body_points,
+    zone_body_points,
+)
 
 # Virtual-object radius range per Feix class (ours: household sizes; a power wrap closes on
 # 2.5-6 cm radii (cans, bottles), precision grasps on 1-4 cm features)
@@ -94,7 +99,7 @@ def fit_templates(hand: HandSpec, steps: int = FIT_STEPS) -> dict[str, dict]:
         per_topology.append((handprint, candidates))
         rows_all.append(np.array(reps))
     n_contacts = max(len(r) for r in rows_all)
-    T, J = len(topologies), hand.n_joints
+    T = len(topologies)
     body = np.zeros((T, n_contacts), dtype=np.int64)
     points = np.zeros((T, n_contacts, 3))
     normals = np.zeros((T, n_contacts, 3))
@@ -107,7 +112,7 @@ def fit_templates(hand: HandSpec, steps: int = FIT_STEPS) -> dict[str, dict]:
         normals[i, :k] = handprint.normals_body[rows]
         mask[i, :k] = 1.0
         contact_body[i, handprint.body_index[rows]] = True
-    as_t = lambda a, dtype=torch.float64: torch.as_tensor(a, dtype=dtype)  # noqa: E731
+    as_t = lambda a, dtype=torch.float64: torch.as_tensor(a, dtype=dtype)
     body_t, points_t, normals_t, mask_t = as_t(body, torch.long), as_t(points), as_t(normals), as_t(mask)
     sphere_clear = torch.where(as_t(contact_body)[:, spheres.body_index] > 0, 0.0, CLEARANCE_M)  # (T, S)
     feix = [_feix(t) for t in topologies]
@@ -235,7 +240,7 @@ def draw_sheet(hand: HandSpec, out: Path, dpi: int = 90) -> Path:
         idx = np.array([names.index(n) for n in tpl.contact_bodies])
         cps = np.einsum("kij,kj->ki", rotations[0][idx], tpl.contact_points_body_m) + positions[0][idx]
         ax = figure.add_subplot(rows, cols, k + 1, projection="3d")
-        proj = lambda x: (x @ side, x @ a, x @ b)  # noqa: E731
+        proj = lambda x: (x @ side, x @ a, x @ b)
         ax.scatter(*proj(pts[0]), s=0.3, c="0.6")
         ax.scatter(*proj(cps), s=8, c="red")
         u = np.linspace(0, 2 * np.pi, 40)
