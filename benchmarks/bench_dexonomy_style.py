@@ -82,6 +82,8 @@ def ablation(hands, objects, attempts: int) -> None:
         planner = planners.make("dexonomy-style", hand=hand_id)
         counts = np.zeros(4)
         total = 0
+        by_flag = {True: [0, 0, 0], False: [0, 0, 0]}  # fallback -> [grasps, SR, TC] (own squeeze)
+        residuals = []
         for object_id in objects:
             env, requests = _requests(hand_id, object_id, attempts)
             grasps = planner.plan_unit(requests)
@@ -89,6 +91,13 @@ def ablation(hands, objects, attempts: int) -> None:
             topologies = [planner.requested_topology(r.obs) for r, gs in zip(requests, grasps) for _ in gs]
             env.reset(seed=0, options={"object": object_id, "topology": topologies[0]})
             own = env.score_grasps(flat, topologies)
+            flags = [f for fs in planner.last_unit_flags for f in fs]
+            for f, info in zip(flags, own):
+                row = by_flag[f["fallback"]]
+                row[0] += 1
+                row[1] += bool(info["is_success"])
+                row[2] += bool(info["is_success"] and info["topology_match"])
+                residuals.append(f["qp_residual"])
             rule = env.score_grasps([g.with_targets(None, None) for g in flat], topologies)
             counts += [
                 sum(i["is_success"] for i in own),
@@ -99,6 +108,12 @@ def ablation(hands, objects, attempts: int) -> None:
             total += len(flat)
         rates = 100.0 * counts / max(total, 1)
         print(f"| {hand_id} | {total} | {rates[0]:.1f} | {rates[1]:.1f} | {rates[2]:.1f} | {rates[3]:.1f} |")
+        for fallback, (n, sr, tc) in by_flag.items():
+            if n:
+                print(f"  {hand_id} {'fallback' if fallback else 'passed filters'}: {n} grasps, SR {100 * sr / n:.1f} %, TC {100 * tc / n:.1f} %")
+        finite = np.array([r for r in residuals if np.isfinite(r)])
+        if len(finite):
+            print(f"  {hand_id} refine QP residual quartiles: {np.round(np.quantile(finite, [0.25, 0.5, 0.75]), 3).tolist()}")
 
 
 def main() -> None:

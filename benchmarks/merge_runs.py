@@ -1,0 +1,55 @@
+"""Merge finished run folders of one protocol into one folder (episodes concatenated).
+
+    python benchmarks/merge_runs.py OUT RUN_A RUN_B [...]
+
+The runs must share the protocol; an episode key (``episode_key``: planner, hand, object,
+topology, attempt) may appear in one run only. ``OUT/manifest.json`` is the first run's manifest with the
+planners of all runs in ``args`` and every run's arguments and git sha under
+``merged_from``. Then ``python benchmarks/report.py OUT`` writes the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+def merge(out: Path, runs: list[Path]) -> int:
+    manifests = [json.loads((run / "manifest.json").read_text()) for run in runs]
+    protocols = {json.dumps(m["protocol"], sort_keys=True) for m in manifests}
+    if len(protocols) != 1:
+        raise SystemExit(f"runs {', '.join(map(str, runs))} use different protocols; not merged")
+    out.mkdir(parents=True, exist_ok=True)
+    seen, lines = set(), []
+    for run in runs:
+        for line in (run / "episodes.jsonl").read_text().splitlines():
+            if not line.strip():
+                continue
+            record = json.loads(line)
+            key = record["episode_key"]
+            if key in seen:
+                raise SystemExit(f"episode {key} appears in more than one run; not merged")
+            seen.add(key)
+            lines.append(line)
+    (out / "episodes.jsonl").write_text("\n".join(lines) + "\n")
+    manifest = dict(manifests[0])
+    names = [p for m in manifests for p in m["args"]["planner_names"]]
+    manifest["args"] = dict(manifest["args"], planner_names=names, planners=",".join(names))
+    manifest["n_episodes_planned"] = sum(int(m["n_episodes_planned"]) for m in manifests)
+    manifest["merged_from"] = [
+        {"args": m["args"], "folder": run.name, "git_sha": m.get("git_sha")} for m, run in zip(manifests, runs)
+    ]
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return len(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("out", type=Path)
+    parser.add_argument("runs", type=Path, nargs="+")
+    args = parser.parse_args()
+    print(f"{merge(args.out, args.runs)} episodes -> {args.out}")
+
+
+if __name__ == "__main__":
+    main()
