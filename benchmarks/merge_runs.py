@@ -14,6 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
+
 def merge(out: Path, runs: list[Path]) -> int:
     manifests = [json.loads((run / "manifest.json").read_text()) for run in runs]
     protocols = {json.dumps(m["protocol"], sort_keys=True) for m in manifests}
