@@ -13,7 +13,8 @@ centroid divided by their largest distance from it. sum(lambda) = 1 fixes the to
 force to 1 (the scale of a zero-wrench problem is free; Dexonomy bounds it by per-contact
 pressure <= 1 and a total >= 0.1). The residual ||G lambda|| is the wrench error per unit
 total normal force. Solved by accelerated projected gradient (FISTA) with the simplex
-projection; masked contacts get no force.
+projection, for a fixed number of steps (an upper bound on the optimum, see ``ITERATIONS``);
+masked contacts get no force.
 """
 
 from __future__ import annotations
@@ -21,7 +22,12 @@ from __future__ import annotations
 import torch
 
 N_EDGES = 4  # Dexonomy's QP uses a pyramidal cone (reference anchors.md 2.2: "pyramidal cone")
-ITERATIONS = 60  # ours: on 3-40 contacts the residual after 60 FISTA steps is within 1e-3 of 200 steps
+# ours: a fixed budget, not convergence. Every iterate is feasible, so the residual after 60
+# steps is an upper bound on the optimum (filters err on the side of rejecting). Measured on
+# 500 init candidates (default/mug_01, 2026-12-16): 95th-percentile excess over a 1000-step
+# solve 0.074 Shadow / 0.057 Allegro (median residuals 0.25 / 4e-5); 200 steps: 0.017 / 0.014
+# at 3.3x the time.
+ITERATIONS = 60
 REGULARISATION = 1e-4  # ours: spreads force over equivalent contacts; 1e-4 << a 0.01 residual^2
 
 
