@@ -53,9 +53,9 @@ from planners.dexonomy_style.structure import hand_structure, pose_body_points
 
 # ---- init (Dexonomy gen_init: 1024 points x 8 in-plane rotations, Adam lr 1e-2, 100 steps, on
 # a GPU; reference anchors.md 2.2). Ours, sized for 2 CPU cores; see README "Choosing the defaults".
-N_INIT_POINTS = 24
+N_INIT_POINTS = 24  # ours: 24 x 8 = 192 candidates per topology (README, Choosing the defaults)
 N_INPLANE = 8  # Dexonomy n_init_inplane
-INIT_STEPS = 30
+INIT_STEPS = 30  # ours (Dexonomy 100): CPU budget, part of the 5.6x speed-up in the README table
 INIT_SPHERES = 64  # ours: FPS subset of the hand spheres for the init penetration term
 QP_CANDIDATES = 4  # ours: per requested grasp, init candidates (best loss first) that get the QP
 INIT_LR_ROT_RAD = 0.02  # ours: per Adam step on the axis-angle correction
@@ -70,10 +70,10 @@ INIT_MU = 0.2  # Dexonomy's conservative init friction
 INIT_RESIDUAL = 0.1  # ours: QP wrench error per unit normal force (Dexonomy 0.01 on its own scale)
 # ---- refine (Dexonomy gen_grasp: 20 x 10 MuJoCo steps with virtual springs)
 OVERSAMPLE = 2  # ours: refined candidates per requested grasp
-REFINE_STEPS = 60
-REFINE_LR_RAD = 0.01
+REFINE_STEPS = 60  # ours: 60 x 0.01 rad reaches any joint's half range (Dexonomy: 20 x 10 substeps)
+REFINE_LR_RAD = 0.01  # ours: Adam step on the joints, as the template fit (templates.py)
 W_SELF = 1.0e2  # ours: 1 cm of summed self-overlap costs 1
-W_LIMITS = 10.0
+W_LIMITS = 10.0  # ours: as the template fit; joints are also clipped after every step
 W_TEMPLATE = 0.1  # ours: weak pull back to the template joints
 CLEARANCE_M = 0.005  # ours: bodies without an annotated contact stay 5 mm off the object
 CONTACT_TOLERANCE_M = 0.002  # Dexonomy: contacts within 2 mm on every required body group

@@ -59,6 +59,7 @@ W_LIMITS = 10.0  # ours
 W_START = 0.01  # ours: weak pull to the start pose (keeps non-contact digits where they start)
 LR_JOINTS_RAD = 0.01  # ours: Adam steps ~0.01 rad
 LR_CENTRE_M = 0.002  # ours
+LR_RADIUS_RAW = 0.05  # ours: Adam step on the radius logit (sigmoid into the Feix range)
 START_OFFSET_M = 0.05  # ours: the sphere starts 5 cm in front of the palm contact point
 GENERATOR_COMMAND = "python -m planners.dexonomy_style.templates --hands shadow,allegro"
 
@@ -125,7 +126,7 @@ def fit_templates(hand: HandSpec, steps: int = FIT_STEPS) -> dict[str, dict]:
     radius_raw = torch.zeros(T, dtype=torch.float64, requires_grad=True)
     lower, upper = as_t(hand.joint_lower_rad), as_t(hand.joint_upper_rad)
     optimiser = torch.optim.Adam(
-        [{"params": [q], "lr": LR_JOINTS_RAD}, {"params": [centre], "lr": LR_CENTRE_M}, {"params": [radius_raw], "lr": 0.05}]
+        [{"params": [q], "lr": LR_JOINTS_RAD}, {"params": [centre], "lr": LR_CENTRE_M}, {"params": [radius_raw], "lr": LR_RADIUS_RAW}]
     )
 
     def energy():
