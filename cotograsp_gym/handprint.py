@@ -100,9 +100,8 @@ class Handprint:
 
 
 def hand_body_names(hand: HandSpec) -> tuple[str, ...]:
-    """Hand bodies of the standalone model (palm first), unprefixed."""
-    model = hand.standalone_model
-    return tuple(model.body(b).name.removeprefix(hand.prefix) for b in range(1, model.nbody))
+    """Hand bodies of the standalone model (palm first), unprefixed (:attr:`HandSpec.body_names`)."""
+    return hand.body_names
 
 
 def mujoco_body_poses(

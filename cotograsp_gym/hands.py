@@ -329,6 +329,12 @@ class HandSpec:
                 raise HandDataError(f"hand {self.id}: joint {names[j]} has no limits")
 
     @cached_property
+    def body_names(self) -> tuple[str, ...]:
+        """Hand bodies of the standalone model (palm first, MJCF order), unprefixed."""
+        model = self.standalone_model
+        return tuple(model.body(b).name.removeprefix(self.prefix) for b in range(1, model.nbody))
+
+    @cached_property
     def joint_limits_rad(self) -> NDArray[np.float64]:
         """(n_joints, 2) lower and upper joint limits."""
         return np.array(self.standalone_model.jnt_range, dtype=np.float64)
@@ -469,9 +475,7 @@ def _load_type_templates(hand: HandSpec) -> Mapping[str, TypeTemplate]:
             f"`python -m planners.dexonomy_style.templates --hands {hand.id}`"
         )
     data = json.loads(path.read_text())
-    from cotograsp_gym.handprint import hand_body_names  # handprint imports this module
-
-    bodies = set(hand_body_names(hand))
+    bodies = set(hand.body_names)
     if tuple(data.get("joint_order", ())) != hand.joint_names:
         raise HandDataError(f"{path}: joint_order differs from hand.toml [joints] order")
     entries = data.get("templates", {})
