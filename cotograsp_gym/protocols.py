@@ -1,0 +1,191 @@
+"""Shake-test protocols: the named presets of every number the shake test uses.
+
+A protocol fixes the simulator options, contact material, object mass, the stage lengths
+of close / squeeze / shake, the perturbing force, the success rules and the squeeze rule
+(:mod:`cotograsp_gym.squeeze`). The presets (:data:`PROTOCOLS`): ``paper`` (the method
+paper's numbers in MuJoCo), ``reference`` (the authors' Isaac validation as closely as MuJoCo
+allows) and ``bench`` (DexGraspBench's main protocol); every number names its source.
+Protocols are versioned with the env (``CoToGraspEnv``'s Version History). Pure data: the
+shake test (:mod:`cotograsp_gym.shake`) runs them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cotograsp_gym.errors import UnknownNameError
+from cotograsp_gym.scene import ContactMaterial, PhysicsOptions
+from cotograsp_gym.squeeze import SqueezeRule
+
+CONTACT_FORCE_RULES = ("per_contact", "link_net")
+
+
+class UnknownProtocolError(UnknownNameError):
+    kind = "protocol"
+
+
+@dataclass(frozen=True)
+class ShakeProtocol:
+    """All numbers of one shake-test protocol (units in the names).
+
+    Attributes:
+        name: preset name.
+        physics: simulator options.
+        material: friction, condim and hand solver parameters.
+        object_mass_kg: object mass.
+        force_n: magnitude of the perturbing force.
+        close_s / squeeze_s: durations of the pregrasp -> grasp and grasp -> squeeze stages.
+        hold_s: duration of each direction.
+        max_displacement_m: largest allowed object displacement per direction.
+        max_rotation_rad: largest allowed object rotation per direction (None: not checked).
+        max_contact_force_n: largest allowed hand-object contact force (None: not checked).
+        max_initial_penetration_m: deepest allowed penetration at the planned grasp (None:
+            no pre-filter).
+        judge_over_trajectory: True judges the worst displacement over the hold; False the
+            displacement at its end.
+        displacement_from_initial: True measures from the object's initial pose; False from
+            its pose after the squeeze.
+        squeeze: the squeeze rule that makes the joint targets of grasps that carry none.
+        sequential_directions: True runs the six directions as consecutive phases of one
+            trajectory (judged start to end); False as six trajectories from the settled state.
+        contact_force_rule: "per_contact" (largest hand-object contact force) or "link_net"
+            (largest net contact force on one hand link, every contact of the link summed).
+        object_density_kg_m3: where set, the object's mass is this density times its
+            volume (``object_mass_kg`` is then unused).
+    """
+
+    name: str
+    physics: PhysicsOptions
+    material: ContactMaterial
+    object_mass_kg: float
+    force_n: float
+    close_s: float
+    squeeze_s: float
+    hold_s: float
+    max_displacement_m: float
+    max_rotation_rad: float | None
+    max_contact_force_n: float | None
+    max_initial_penetration_m: float | None
+    judge_over_trajectory: bool
+    displacement_from_initial: bool
+    squeeze: SqueezeRule = field(default_factory=SqueezeRule)
+    sequential_directions: bool = False
+    contact_force_rule: str = "per_contact"
+    object_density_kg_m3: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.contact_force_rule not in CONTACT_FORCE_RULES:
+            raise ValueError(
+                f"contact_force_rule {self.contact_force_rule!r} not in {list(CONTACT_FORCE_RULES)}"
+            )
+
+    def steps(self, duration_s: float) -> int:
+        """Simulation steps of a stage (at least one; none for a zero-length stage)."""
+        if duration_s == 0:
+            return 0
+        return max(1, int(round(duration_s / self.physics.timestep_s)))
+
+    def object_mass_for(self, obj) -> float:
+        """The object's mass under this protocol, kg."""
+        if self.object_density_kg_m3 is None:
+            return self.object_mass_kg
+        return float(self.object_density_kg_m3 * obj.volume_m3)
+
+
+PROTOCOLS: dict[str, ShakeProtocol] = {
+    # The method paper's protocol (reference 7.1-7.2; DESIGN 5), in MuJoCo.
+    "paper": ShakeProtocol(
+        name="paper",
+        # dt 4 ms with implicitfast as DexGraspBench (the paper's Isaac run uses 1/60 s with
+        # 2 substeps); elliptic cone + impratio 10 (reference/assets.md 4).
+        physics=PhysicsOptions(timestep_s=0.004),
+        # mu = 3 for hand and object (reference 7.1); torsional/rolling: MuJoCo defaults.
+        material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),
+        object_mass_kg=0.1,  # 100 g (DESIGN 5)
+        force_n=0.05,  # 0.5 m/s^2 x 0.1 kg (reference 7.2: constant 0.05 N)
+        close_s=0.4,  # DexGraspBench stage lengths (anchors 1.4)
+        squeeze_s=0.4,
+        hold_s=1.0,  # 60 steps at 60 Hz per direction (reference 7.2)
+        max_displacement_m=0.02,  # reference 7.2
+        max_rotation_rad=None,  # the reference checks position only
+        max_contact_force_n=500.0,  # reference 7.2: no link force above 500 N
+        max_initial_penetration_m=0.01,  # DexGraspBench pre-filter, 1 cm (anchors 1.4)
+        judge_over_trajectory=False,  # reference: start vs end displacement
+        displacement_from_initial=False,  # reference: start = after the settle
+        # Only fingers that touch squeeze (env v1): on the recorded acceptance grasps
+        # (attempts 0-1 of every planner, both hands; results/reference/protocols/paper) it
+        # kept the planned type as often as "uniform" or more and made fewer grasps by the
+        # squeeze alone (goag Shadow 8.2 vs 10.7 % of successes). The two differ on only 5 of
+        # 2,624 verdicts: at planned grasps almost every finger is within 5 mm of the object.
+        squeeze=SqueezeRule(rule="contact-chain"),
+    ),
+    # The authors' Isaac validation as MuJoCo allows (reference 7.1-7.2; issue 16): no
+    # approach and no squeeze, stiff position servos hold the planned joints, a settle,
+    # then the six 0.05 N phases one after another without resets, judged start to end.
+    "reference": ShakeProtocol(
+        name="reference",
+        # Isaac drives every DoF in position mode with stiffness 10,000 / damping 200 (per
+        # rad); PhysX drives are implicit, and so is MuJoCo's actuator damping under
+        # implicitfast: with kv 200 the hold is a first-order lag of kv / kp = 20 ms, stable
+        # at dt 4 ms (0 unstable of 6,888 re-scored acceptance grasps,
+        # results/reference/protocols/reference).
+        # The force limits stay the hand models' (Isaac applies the URDF effort limits to
+        # its drives): the hold presses at most with the actuators' forcerange.
+        physics=PhysicsOptions(timestep_s=0.004, hand_kp=10_000.0, hand_kv=200.0),
+        material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),  # mu 3 (reference 7.1)
+        object_mass_kg=0.1,  # unused: density below
+        object_density_kg_m3=500.0,  # reference 7.1: density 500, mass from the mesh volume
+        force_n=0.05,  # reference 7.2: constant 0.05 N
+        close_s=0.0,  # no approach: the hand starts at the planned joints (reference 7.2)
+        # reference 7.2: 10 settle steps at 1/60 s. The settle is the squeeze stage: with the
+        # preset's rule (none) the targets stay at the plan; a planner-supplied squeeze is
+        # ramped in over it rather than jumped to at the shake's start.
+        squeeze_s=10 / 60,
+        hold_s=1.0,  # reference 7.2: 60 steps at 60 Hz per phase
+        max_displacement_m=0.02,  # reference 7.2: start-to-end displacement <= 2 cm
+        max_rotation_rad=None,
+        max_contact_force_n=500.0,  # reference 7.2: no link net contact force > 500 N
+        # none: the reference has no penetration pre-filter (its 500 N rule is the guard)
+        max_initial_penetration_m=None,
+        judge_over_trajectory=False,
+        displacement_from_initial=False,  # start = after the settle (reference 7.2)
+        # reference 7.2: use_controller=False, targets = the planned q; no pregrasp
+        squeeze=SqueezeRule(rule="none", pregrasp_open_rad=0.0),
+        sequential_directions=True,  # reference 7.2: six phases, no reset
+        contact_force_rule="link_net",  # reference 7.2: net contact force per link, last step
+    ),
+    # DexGraspBench main "fc" protocol (anchors 1.2, 1.4, 10).
+    "bench": ShakeProtocol(
+        name="bench",
+        # dt 4 ms, implicitfast, elliptic, impratio 10, noslip 2 (anchors 1.2)
+        physics=PhysicsOptions(timestep_s=0.004, noslip_iterations=2),
+        material=ContactMaterial(
+            friction=(0.6, 0.02, 0.0001),  # mu 0.6 / 0.02 (anchors 1.2)
+            condim=4,
+            hand_solref=(0.005, 1.0),  # anchors 10: hand geoms solref
+            hand_solimp=(0.5, 0.99, 0.0001),  # anchors 10: hand geoms solimp[:3]
+        ),
+        object_mass_kg=0.1,
+        force_n=1.0,  # 10 x m N (anchors 1.4)
+        close_s=0.4,
+        squeeze_s=0.4,
+        hold_s=2.0,
+        max_displacement_m=0.05,  # 5 cm
+        max_rotation_rad=float(np.deg2rad(15.0)),  # 15 deg
+        max_contact_force_n=None,
+        max_initial_penetration_m=0.01,  # > 1 cm fails
+        judge_over_trajectory=True,  # DexGraspBench early-stops on failure during the hold
+        displacement_from_initial=True,  # DexGraspBench: vs the initial object pose
+    ),
+}
+
+
+def get_protocol(protocol: str | ShakeProtocol) -> ShakeProtocol:
+    """A protocol preset by name (or pass one through)."""
+    if isinstance(protocol, ShakeProtocol):
+        return protocol
+    if protocol not in PROTOCOLS:
+        raise UnknownProtocolError(protocol, PROTOCOLS)
+    return PROTOCOLS[protocol]
