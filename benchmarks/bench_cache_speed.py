@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cotograsp_gym import objects as objects_module
 from cotograsp_gym.objects import build_object_set, load_object_set
+from cotograsp_gym.objects import sources as objects_module
 
 CACHE_HIT_BUDGET_S = 5.0  # the whole default-quick set from a warm cache
 SDF_QUERY_BUDGET_S = 0.05  # one 50k-point query (~5 ms on the development machine)

@@ -33,7 +33,6 @@ import time
 from pathlib import Path
 
 
-
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--hand", default="shadow")

@@ -16,10 +16,10 @@ import time
 import numpy as np
 import torch
 
-from cotograsp_gym.handprint import load_handprint, mujoco_body_poses
 from cotograsp_gym.hands import load_hand
-from cotograsp_gym.kinematics import HandKinematics
-from cotograsp_gym.self_collision import SelfCollisionChecker, sample_valid_joint_angles
+from cotograsp_gym.hands.handprint import load_handprint, mujoco_body_poses
+from cotograsp_gym.hands.kinematics import HandKinematics
+from cotograsp_gym.hands.self_collision import SelfCollisionChecker, sample_valid_joint_angles
 
 BATCH = 1024  # issue 2 acceptance: FK + handprint for 1024 configurations
 

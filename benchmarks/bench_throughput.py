@@ -66,7 +66,7 @@ def jittered_grasps(hand_id: str, n: int, rng: np.random.Generator):
 def scoring_rows(n_grasps: int) -> list[str]:
     from cotograsp_gym.hands import load_hand
     from cotograsp_gym.objects import get_object
-    from cotograsp_gym.scoring import GraspScorer
+    from cotograsp_gym.sim.scoring import GraspScorer
 
     rows = ["| hand | protocol | threads | grasps/s batched | grasps/s one at a time | ratio | batched + early stop (bench) | held | batched split (ms/grasp): check / close / shake / post / zones |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]

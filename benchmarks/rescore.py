@@ -44,8 +44,8 @@ _ENVS: dict[tuple, Any] = {}
 
 
 def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
-    from cotograsp_gym.shake import PROTOCOLS
-    from cotograsp_gym.squeeze import SQUEEZE_RULES
+    from cotograsp_gym.sim.shake import PROTOCOLS
+    from cotograsp_gym.sim.squeeze import SQUEEZE_RULES
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--records", type=Path, required=True, help="an episodes.jsonl of a benchmark run")
@@ -82,7 +82,7 @@ def pair_name(protocol: str, rule: str) -> str:
 
 
 def _rule_of(protocol: str, rule: str) -> str:
-    from cotograsp_gym.shake import get_protocol
+    from cotograsp_gym.sim.shake import get_protocol
 
     return get_protocol(protocol).squeeze.rule if rule in ("own", PLANNER_SQUEEZE) else rule
 

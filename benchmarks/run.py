@@ -148,12 +148,11 @@ def _planner(episode: Episode):
 
 
 def _base_record(episode: Episode, protocol: str) -> dict[str, Any]:
+    import planners
     from cotograsp_gym.hands import load_hand
     from cotograsp_gym.records import EpisodeRecord
-    from cotograsp_gym.shake import get_protocol
+    from cotograsp_gym.sim.shake import get_protocol
     from cotograsp_gym.taxonomy import get_topology
-
-    import planners
 
     return EpisodeRecord(
         episode_key=episode.key,
@@ -304,7 +303,7 @@ def _versions() -> dict[str, str]:
 
 def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None:
     from cotograsp_gym.records import SCHEMA_VERSION
-    from cotograsp_gym.shake import get_protocol
+    from cotograsp_gym.sim.shake import get_protocol
 
     manifest_path = out / "manifest.json"
     previous = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
@@ -473,7 +472,12 @@ def _object_ids(spec: str, workers: int = 1) -> tuple[list[str], list[dict[str, 
     reason, never stopping the run; objects not yet in the cache are built in ``workers``
     processes); otherwise a comma list of ids.
     """
-    from cotograsp_gym.objects import available_object_sets, get_object, load_object_set, open_object_set
+    from cotograsp_gym.objects import (
+        available_object_sets,
+        get_object,
+        load_object_set,
+        open_object_set,
+    )
 
     if spec in available_object_sets() or _is_object_folder(spec):
         opened = open_object_set(spec, workers=workers)

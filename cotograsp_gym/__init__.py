@@ -3,7 +3,7 @@
 Importing this package registers ``CoToGrasp-v1`` (and the older ``CoToGrasp-v0``) with
 Gymnasium (names and entry-point strings; nothing else is loaded) and has no other side effect: public names resolve lazily
 (PEP 562), so importing the package loads none of its modules and never torch (only
-:mod:`cotograsp_gym.kinematics` needs it). The command line is ``python -m cotograsp_gym``
+:mod:`cotograsp_gym.hands.kinematics` needs it). The command line is ``python -m cotograsp_gym``
 (:mod:`cotograsp_gym.__main__`).
 """
 
@@ -19,18 +19,18 @@ _EXPORTS = {
     "HandDataError": "cotograsp_gym.errors",
     "UnknownHandError": "cotograsp_gym.errors",
     "UnknownTopologyError": "cotograsp_gym.errors",
-    "HandSpec": "cotograsp_gym.hands",
-    "available_hands": "cotograsp_gym.hands",
-    "load_hand": "cotograsp_gym.hands",
-    "Handprint": "cotograsp_gym.handprint",
-    "load_handprint": "cotograsp_gym.handprint",
+    "HandSpec": "cotograsp_gym.hands.spec",
+    "available_hands": "cotograsp_gym.hands.spec",
+    "load_hand": "cotograsp_gym.hands.spec",
+    "Handprint": "cotograsp_gym.hands.handprint",
+    "load_handprint": "cotograsp_gym.hands.handprint",
     "Topology": "cotograsp_gym.taxonomy",
     "Grasp": "cotograsp_gym.grasp",
     "GraspBatch": "cotograsp_gym.grasp",
     "GraspCodec": "cotograsp_gym.grasp",
     "CoToGraspEnv": "cotograsp_gym.envs.cotograsp_env",
-    "ObjectSpec": "cotograsp_gym.objects",
-    "get_object": "cotograsp_gym.objects",
+    "ObjectSpec": "cotograsp_gym.objects.spec",
+    "get_object": "cotograsp_gym.objects.sets",
     "classify": "cotograsp_gym.topology",
     "get_topology": "cotograsp_gym.taxonomy",
     "topologies": "cotograsp_gym.taxonomy",

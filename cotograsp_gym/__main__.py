@@ -3,8 +3,8 @@
     python -m cotograsp_gym hands list | show HAND --out FILE.png [--pose open] [--kind dense]
     python -m cotograsp_gym objects list [SET] | show ID [--out FILE.png] | build-cache SET ...
 
-``hands`` is :func:`cotograsp_gym.hand_figures.main`, ``objects`` is
-:func:`cotograsp_gym.object_figures.main`; each prints its own ``--help``.
+``hands`` is :func:`cotograsp_gym.hands.figures.main`, ``objects`` is
+:func:`cotograsp_gym.objects.figures.main`; each prints its own ``--help``.
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(USAGE, file=sys.stderr)
         return 2
     if argv[0] == "hands":
-        from cotograsp_gym.hand_figures import main as command
+        from cotograsp_gym.hands.figures import main as command
     else:
-        from cotograsp_gym.object_figures import main as command
+        from cotograsp_gym.objects.figures import main as command
     return command(argv[1:])
 
 

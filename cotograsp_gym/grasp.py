@@ -6,9 +6,9 @@ A grasp is the palm pose in the object frame plus the hand's joint angles:
   rotation;
 - ``translation_m`` t (3,): palm-frame origin in the object frame, metres;
 - ``joint_angles_rad`` Q (J,): hinge angles in the hand's joint order
-  (:attr:`cotograsp_gym.hands.HandSpec.joint_names`), radians.
+  (:attr:`cotograsp_gym.hands.spec.HandSpec.joint_names`), radians.
 
-The palm frame is the hand frame (:mod:`cotograsp_gym.hands`), so a point p_palm of the hand
+The palm frame is the hand frame (:mod:`cotograsp_gym.hands.spec`), so a point p_palm of the hand
 sits at R @ p_palm + t in the object frame.
 
 The action of ``CoToGrasp-v1`` is a flat float32 vector in [-1, 1]^(3 + 6 + J), decoded by
@@ -35,7 +35,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
-    from cotograsp_gym.hands import HandSpec
+    from cotograsp_gym.hands.spec import HandSpec
 
 ROTATION_TOLERANCE = 1e-6  # ours: max |R^T R - I| and |det R - 1| of a valid rotation
 DEGENERATE_TOLERANCE = 1e-6  # ours: 6-D column norm / sine of the column angle below it fails
@@ -173,7 +173,7 @@ class Grasp:
         joint_angles_rad: (J,) joint angles in the hand's joint order, radians.
         pregrasp_joints_rad: optional (J,) joint targets the hand starts the approach from
             (DexGraspBench / BODex / Dexonomy grasp format); None lets the protocol's
-            squeeze rule make them (:mod:`cotograsp_gym.squeeze`).
+            squeeze rule make them (:mod:`cotograsp_gym.sim.squeeze`).
         squeeze_joints_rad: optional (J,) joint targets the hand squeezes to after reaching
             the grasp; None lets the protocol's squeeze rule make them.
 

@@ -72,9 +72,9 @@ APART = (UNKNOWN, NONE)  # labels counted apart from the entropies
 
 def library_size(hand_id: str) -> float:
     """The library size M of an installed hand (``HandSpec.library``), for records that lack
-    ``n_templates``; NaN for a hand that is not installed. Imports :mod:`cotograsp_gym.hands`
+    ``n_templates``; NaN for a hand that is not installed. Imports :mod:`cotograsp_gym.hands.spec`
     (MuJoCo) only when called."""
-    from cotograsp_gym.hands import load_hand
+    from cotograsp_gym.hands.spec import load_hand
 
     try:
         return len(load_hand(str(hand_id)).library)
@@ -233,7 +233,7 @@ def as_frame(records: Records) -> pd.DataFrame:
 @functools.lru_cache(maxsize=None)
 def _template_zones(hand: str, topology: str) -> frozenset[int] | None:
     """The requested template's zones on ``hand`` (None: unknown hand or topology)."""
-    from cotograsp_gym.hands import load_hand
+    from cotograsp_gym.hands.spec import load_hand
 
     try:
         return frozenset(load_hand(hand).template_zones(topology))

@@ -66,7 +66,7 @@ class EpisodeRecord:
     attempt: int | None = None
     seed: int | None = None
     protocol: str | None = None  # the shake-test protocol name
-    squeeze_rule: str | None = None  # the protocol's squeeze rule in effect (cotograsp_gym.squeeze)
+    squeeze_rule: str | None = None  # the protocol's squeeze rule in effect (cotograsp_gym.sim.squeeze)
     # --- how it went
     status: str = "ok"  # "ok" or the stage that failed: object_error, planner_error, sim_error
     error: str | None = None

@@ -4,7 +4,7 @@ Data lives in ``cotograsp_gym/data/topologies.toml`` and ``feix.toml``. Indices 
 fields of the data, never derived from file or dict order; the Feix -> topology map is the
 computed inverse of the topology -> Feix map. Which zones a topology touches depends on the
 hand: that per-hand library lives in ``hands/<hand>/topologies.toml`` (see
-:mod:`cotograsp_gym.hands`).
+:mod:`cotograsp_gym.hands.spec`).
 """
 
 from __future__ import annotations

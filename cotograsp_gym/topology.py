@@ -1,7 +1,7 @@
 """Contact-topology classification: the asymmetric Tversky score and the nearest template.
 
 A grasp touches a set A of hand zones (1..n_zones; 0 means "no zone" and is ignored). Each
-template T of the hand's library (:attr:`cotograsp_gym.hands.HandSpec.library`) lists the
+template T of the hand's library (:attr:`cotograsp_gym.hands.spec.HandSpec.library`) lists the
 zones its topology requires. The score of A against T is the Tversky index
 
     s(A, T) = |A & T| / (|A & T| + alpha |A - T| + beta |T - A|)
@@ -22,7 +22,7 @@ Differences from the reference code (section 8.1), on purpose:
 - the label for too few zones is ``"none"`` (lower case, like ``"unknown"``), not ``'None'``;
 - there is no rate threshold on the share of contacted points per zone (the reference's is
   0 %, i.e. off, and its loop removes list items while iterating, which would be wrong for
-  any other value); zone extraction belongs to :mod:`cotograsp_gym.contacts`;
+  any other value); zone extraction belongs to :mod:`cotograsp_gym.sim.contacts`;
 - batches are classified completely (the reference never evaluates its last partial batch).
 
 Pure numpy; no MuJoCo.

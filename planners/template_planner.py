@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint, mujoco_body_poses
+from cotograsp_gym.hands.handprint import load_handprint, mujoco_body_poses
 from planners.base import Planner
 from planners.pipeline.pose_sampling import rotation_facing
 

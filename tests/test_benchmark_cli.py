@@ -165,7 +165,7 @@ def test_exit_code_is_0_when_every_episode_ran(tmp_path, harness):
 @pytest.mark.parametrize(
     ("target", "status"),
     [("cotograsp_gym.envs.cotograsp_env.CoToGraspEnv.reset", "object_error"),
-     ("cotograsp_gym.shake.ShakeTest.run_batch", "sim_error")],
+     ("cotograsp_gym.sim.shake.ShakeTest.run_batch", "sim_error")],
 )
 def test_object_and_simulator_errors_are_recorded_with_exit_code_1(tmp_path, monkeypatch, harness, target, status):
     def broken(*_args, **_kwargs):

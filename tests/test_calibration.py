@@ -17,7 +17,7 @@ from planners.cotograsp.calibration import (
 from planners.cotograsp.model import checkpoint_path
 from planners.cotograsp.planner import CoToGraspPlanner
 from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.nets import ContactMapCVAE, SMALL_CPU_CONFIG
+from planners.pipeline.nets import SMALL_CPU_CONFIG, ContactMapCVAE
 
 
 def _logits(probabilities):

@@ -14,7 +14,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from cotograsp_gym.contacts import (
+from cotograsp_gym.grasp import Grasp, rotation_from_6d
+from cotograsp_gym.hands import load_hand
+from cotograsp_gym.hands.handprint import load_handprint, mujoco_body_poses
+from cotograsp_gym.objects import get_object
+from cotograsp_gym.sim.contacts import (
     ALIGNED_GAMMA,
     CONTACT_DISTANCE_M,
     ContactConfig,
@@ -24,11 +28,7 @@ from cotograsp_gym.contacts import (
     held_zones,
     mujoco_contact_zones,
 )
-from cotograsp_gym.grasp import Grasp, rotation_from_6d
-from cotograsp_gym.handprint import load_handprint, mujoco_body_poses
-from cotograsp_gym.hands import load_hand
-from cotograsp_gym.objects import get_object
-from cotograsp_gym.shake import ShakeTest
+from cotograsp_gym.sim.shake import ShakeTest
 
 BOX = "primitives/box_3cm"
 BOX_HALF_M = 0.015

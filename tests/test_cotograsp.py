@@ -13,7 +13,12 @@ import torch
 import planners
 from cotograsp_gym.hands import load_hand
 from planners.cotograsp.model import (
-    build_model, checkpoint_path, conditioned_features, cotograsp_config, projected_features, template_batch_loss,
+    build_model,
+    checkpoint_path,
+    conditioned_features,
+    cotograsp_config,
+    projected_features,
+    template_batch_loss,
 )
 from planners.cotograsp.planner import label_consistent, label_mismatch
 from planners.cotograsp.training_data import project_template_labels, template_membership

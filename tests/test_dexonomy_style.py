@@ -9,8 +9,8 @@ import torch
 import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.errors import UnknownTopologyError
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import load_hand
+from cotograsp_gym.hands.handprint import load_handprint
 from planners.base import PlanRequest
 from planners.common.grid_sdf import GridPointCloudSDF
 from planners.common.hand_geometry import PointCloudSDF

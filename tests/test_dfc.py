@@ -12,9 +12,10 @@ torch = pytest.importorskip("torch")
 import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import load_hand
-from cotograsp_gym.kinematics import HandKinematics
+from cotograsp_gym.hands.handprint import load_handprint
+from cotograsp_gym.hands.kinematics import HandKinematics
+from planners.common.grid_sdf import GridPointCloudSDF
 from planners.common.hand_geometry import HandSpheres, PointCloudSDF
 from planners.dfc.energy import (
     EnergyTerms,
@@ -26,7 +27,6 @@ from planners.dfc.energy import (
 from planners.dfc.initialization import InitConfig, initial_poses
 from planners.dfc.optimizer import AnnealingConfig, anneal
 from planners.dfc.planner import DFCPlanner
-from planners.common.grid_sdf import GridPointCloudSDF
 
 
 def sphere_cloud(n: int = 400, radius: float = 0.04, seed: int = 0):

@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import load_hand
-from cotograsp_gym.kinematics import hand_kinematics
+from cotograsp_gym.hands.handprint import load_handprint
+from cotograsp_gym.hands.kinematics import hand_kinematics
 from planners.cotograsp.feature_alignment import (
     STAGES,
     AlignmentCase,

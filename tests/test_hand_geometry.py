@@ -7,9 +7,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from cotograsp_gym.kinematics import HandKinematics  # noqa: E402
+from cotograsp_gym.hands.kinematics import HandKinematics  # noqa: E402
+from cotograsp_gym.hands.self_collision import SelfCollisionChecker  # noqa: E402
 from cotograsp_gym.objects import get_object  # noqa: E402
-from cotograsp_gym.self_collision import SelfCollisionChecker  # noqa: E402
 from planners.common.hand_geometry import (  # noqa: E402
     HandSpheres,
     PointCloudSDF,

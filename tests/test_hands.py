@@ -13,9 +13,9 @@ import pytest
 from cotograsp_gym import taxonomy
 from cotograsp_gym.errors import UnknownHandError, UnknownTopologyError
 from cotograsp_gym.hands import REQUIRED_FILES, available_hands, load_hand
-from cotograsp_gym.handprint import load_handprint, mujoco_body_poses
-from cotograsp_gym.scene import hand_actuator_joint_index, hand_scene_spec
-from cotograsp_gym.self_collision import SelfCollisionChecker, sample_valid_joint_angles
+from cotograsp_gym.hands.handprint import load_handprint, mujoco_body_poses
+from cotograsp_gym.hands.self_collision import SelfCollisionChecker, sample_valid_joint_angles
+from cotograsp_gym.sim.scene import hand_actuator_joint_index, hand_scene_spec
 
 EXPECTED = {"shadow": (22, 22, 21), "allegro": (16, 20, 20)}  # joints, zones, templates
 
@@ -110,7 +110,7 @@ def test_palm_follows_the_mocap_weld(hand_id):
 
 def test_torch_fk_matches_mujoco(hand_id):
     torch = pytest.importorskip("torch")
-    from cotograsp_gym.kinematics import HandKinematics
+    from cotograsp_gym.hands.kinematics import HandKinematics
 
     hand = load_hand(hand_id)
     kinematics = HandKinematics(hand)  # float32, the dtype planners use
@@ -124,7 +124,7 @@ def test_torch_fk_matches_mujoco(hand_id):
 
 def test_posed_handprint_matches_numpy_and_normals_are_unit(hand_id):
     torch = pytest.importorskip("torch")
-    from cotograsp_gym.kinematics import HandKinematics
+    from cotograsp_gym.hands.kinematics import HandKinematics
 
     hand = load_hand(hand_id)
     handprint = load_handprint(hand)
@@ -178,7 +178,7 @@ def test_handprint_is_on_the_palmar_side(hand_id):
 
 
 def test_handprint_is_deterministic(hand_id):
-    from cotograsp_gym.handprint import _sample_dense
+    from cotograsp_gym.hands.handprint import _sample_dense
 
     hand = load_hand(hand_id)
     again = _sample_dense(hand)

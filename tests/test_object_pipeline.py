@@ -16,22 +16,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from cotograsp_gym import object_cache
 from cotograsp_gym.errors import AssetNotFoundError, CoToGraspError, UnknownObjectError
 from cotograsp_gym.hands import load_hand
-from cotograsp_gym.mesh_processing import (
-    InvalidMeshError,
-    mass_properties,
-    read_mesh_file,
-    repair_mesh,
-    units_scale,
-)
-from cotograsp_gym.object_generators import generate_pieces, union_mesh
 from cotograsp_gym.objects import (
     SURFACE_POOL_POINTS,
     MeshObjectSpec,
     MeshPiece,
-    _generated_catalogue,
     add_object_body,
     available_object_sets,
     build_object_set,
@@ -41,9 +31,19 @@ from cotograsp_gym.objects import (
     open_object_set,
     resolve_objects,
 )
+from cotograsp_gym.objects import cache as object_cache
+from cotograsp_gym.objects.generators import generate_pieces, union_mesh
+from cotograsp_gym.objects.meshes import (
+    InvalidMeshError,
+    mass_properties,
+    read_mesh_file,
+    units_scale,
+)
+from cotograsp_gym.objects.repair import repair_mesh
+from cotograsp_gym.objects.sdf import build_sdf_grid, exact_signed_distance_m
+from cotograsp_gym.objects.sources import _generated_catalogue
 from cotograsp_gym.paths import CACHE_ENV_VAR, cache_root
-from cotograsp_gym.scene import ContactMaterial, PhysicsOptions, build_grasp_scene
-from cotograsp_gym.sdf_grid import build_sdf_grid, exact_signed_distance_m
+from cotograsp_gym.sim.scene import ContactMaterial, PhysicsOptions, build_grasp_scene
 
 HANDS = ("shadow", "allegro")
 DEFAULT_NAMES = list(_generated_catalogue("default")["entries"])
@@ -167,7 +167,7 @@ def test_quick_objects_are_processed_and_cached(quick_cache, quick_objects):
 
 def test_cache_hit_is_identical(quick_cache, quick_objects):
     """(Its speed is measured by benchmarks/bench_cache_speed.py, not asserted here.)"""
-    from cotograsp_gym import objects as objects_module
+    from cotograsp_gym.objects import sources as objects_module
 
     memo = dict(objects_module._OBJECT_MEMO)
     objects_module._OBJECT_MEMO.clear()
@@ -477,7 +477,7 @@ def test_units_rule():
 def test_pybullet_urdf_layout_is_read(tmp_path):
     import trimesh
 
-    from cotograsp_gym.objects import _urdf_mesh
+    from cotograsp_gym.objects.sources import _urdf_mesh
 
     folder = tmp_path / "random_urdfs" / "007"
     parts = trimesh.util.concatenate(
@@ -514,7 +514,7 @@ def test_pybullet_set_needs_the_package():
 
 
 def test_cli_build_cache_list_and_show(scans, tmp_path, capsys):
-    from cotograsp_gym.object_figures import main
+    from cotograsp_gym.objects.figures import main
 
     cache = str(tmp_path / "cache")
     sheet = tmp_path / "sheet.png"
@@ -537,7 +537,7 @@ def test_cli_build_cache_list_and_show(scans, tmp_path, capsys):
 
 def test_objects_module_imports_no_heavy_mesh_library():
     code = (
-        "import sys, cotograsp_gym, cotograsp_gym.objects\n"
+        "import sys, cotograsp_gym, cotograsp_gym.objects.sets\n"
         "heavy = [m for m in ('torch', 'trimesh', 'igl', 'coacd', 'manifold3d') if m in sys.modules]\n"
         "print(heavy)"
     )

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import load_hand
-from cotograsp_gym.kinematics import hand_kinematics
+from cotograsp_gym.hands.handprint import load_handprint
+from cotograsp_gym.hands.kinematics import hand_kinematics
 from planners.pipeline import aligned
 from planners.pipeline.aligned import aligned_distance, aligned_min, knn_project, project_labels
 from planners.pipeline.candidates import STAGES, ContactMapPlanner, palm_frame_surface

@@ -13,17 +13,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from cotograsp_gym import object_cache
-from cotograsp_gym.mesh_processing import (
-    MAX_WARPED_HOLE_EDGES,
-    InvalidMeshError,
-    collision_fidelity_m,
-    decimate_mesh,
-    mass_properties,
-    read_mesh_file,
-    repair_mesh,
-)
 from cotograsp_gym.objects import build_object_set, open_object_set
+from cotograsp_gym.objects import cache as object_cache
+from cotograsp_gym.objects.decomposition import collision_fidelity_m, decimate_mesh
+from cotograsp_gym.objects.meshes import InvalidMeshError, mass_properties, read_mesh_file
+from cotograsp_gym.objects.repair import MAX_WARPED_HOLE_EDGES, repair_mesh
 
 SPHERE_R_M = 0.03
 _BENCH_FILE = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_objects.py"

@@ -16,14 +16,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from cotograsp_gym.contacts import ContactConfig, geometric_zones, geometric_zones_batch
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import load_hand
+from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.objects import get_object
-from cotograsp_gym.scoring import GraspScorer
-from cotograsp_gym.squeeze import SqueezeRule
+from cotograsp_gym.sim.contacts import ContactConfig, geometric_zones, geometric_zones_batch
+from cotograsp_gym.sim.scoring import GraspScorer
+from cotograsp_gym.sim.squeeze import SqueezeRule
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "engine_golden.json").read_text())["cases"]
 CASES = [(hand, protocol) for hand in ("shadow", "allegro") for protocol in ("paper", "bench")]
@@ -140,7 +140,7 @@ def test_contact_force_check_uses_the_held_controls():
     result = scorer.score([_grasp(case)])[0].physics
     shake = scorer.shake
     _, _, squeeze = shake.joint_targets(_grasp(case))
-    from cotograsp_gym.contacts import max_hand_object_force_n
+    from cotograsp_gym.sim.contacts import max_hand_object_force_n
 
     forces = [
         max_hand_object_force_n(shake.scene, shake.contact_data(f, result.mocap_pose, shake._ctrl(squeeze)))
@@ -213,7 +213,7 @@ def test_early_stop_keeps_every_bench_verdict():
 
 def test_a_batch_larger_than_the_memory_cap_is_scored_in_chunks(monkeypatch):
     """Batches above MAX_BATCH_GRASPS are split; the scores are those of one batch."""
-    from cotograsp_gym import scoring
+    from cotograsp_gym.sim import scoring
 
     cases = [c for c in _golden("allegro", "paper") if c["object"] == "primitives/can"]
     scorer = GraspScorer(load_hand("allegro"), get_object("primitives/can"), "paper")

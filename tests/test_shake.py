@@ -19,12 +19,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from cotograsp_gym.contacts import geometric_zones, held_zones
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import load_hand
+from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.objects import get_object
-from cotograsp_gym.shake import (
+from cotograsp_gym.sim.contacts import geometric_zones, held_zones
+from cotograsp_gym.sim.shake import (
     DIRECTION_NAMES,
     DIRECTIONS,
     MAX_OBJECT_SPEED_M_S,
@@ -366,7 +366,7 @@ def test_planner_supplied_targets_replace_the_rule_and_change_the_rollout():
 
 
 def test_contact_chain_on_a_real_grasp_squeezes_only_the_touching_fingers():
-    from cotograsp_gym.squeeze import SqueezeRule
+    from cotograsp_gym.sim.squeeze import SqueezeRule
 
     name = "shadow_box_3cm_pinch"
     entry = REFERENCE[name]

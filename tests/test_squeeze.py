@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cotograsp_gym.hands import load_hand
-from cotograsp_gym.squeeze import SqueezeRule
+from cotograsp_gym.sim.squeeze import SqueezeRule
 
 
 def _centre(hand) -> np.ndarray:
@@ -177,7 +177,7 @@ def test_invalid_parameters_raise(field, value):
 
 
 def _contacts(n_joints: int, chains: list[list[int]], normals, points, jacobians=None):
-    from cotograsp_gym.squeeze import PlannedContacts
+    from cotograsp_gym.sim.squeeze import PlannedContacts
 
     chain = np.zeros((len(chains), n_joints), dtype=bool)
     for i, joints in enumerate(chains):

@@ -12,18 +12,18 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
-from numpy.typing import NDArray
 
 from cotograsp_gym import validation
-from cotograsp_gym.contacts import ContactConfig
-from cotograsp_gym.errors import TopologyNotInLibraryError, UnknownTopologyError
+from cotograsp_gym.errors import TopologyNotInLibraryError, UnknownObjectError, UnknownTopologyError
 from cotograsp_gym.grasp import Grasp, GraspCodec
-from cotograsp_gym.handprint import load_handprint
-from cotograsp_gym.hands import HandSpec, load_hand
-from cotograsp_gym.objects import ObjectSpec, UnknownObjectError, resolve_objects
-from cotograsp_gym.scoring import GraspScore, GraspScorer
-from cotograsp_gym.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
-from cotograsp_gym.squeeze import SqueezeRule, check_squeeze_rule
+from cotograsp_gym.hands.handprint import load_handprint
+from cotograsp_gym.hands.spec import HandSpec, load_hand
+from cotograsp_gym.objects.sets import resolve_objects
+from cotograsp_gym.objects.spec import ObjectSpec
+from cotograsp_gym.sim.contacts import ContactConfig
+from cotograsp_gym.sim.scoring import GraspScore, GraspScorer
+from cotograsp_gym.sim.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
+from cotograsp_gym.sim.squeeze import SqueezeRule, check_squeeze_rule
 from cotograsp_gym.taxonomy import get_topology
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
 
@@ -121,7 +121,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
     - ``hand``: "shadow" or "allegro".
     - ``objects``: a set name ("primitives"), an object id, or a list of ids.
     - ``protocol``: "paper" (default), "reference" (the authors' Isaac protocol as MuJoCo
-      allows) or "bench" (DexGraspBench) (:mod:`cotograsp_gym.shake`).
+      allows) or "bench" (DexGraspBench) (:mod:`cotograsp_gym.sim.shake`).
     - ``topologies``: template ids to draw from (default: the hand's whole library).
     - ``reward_weights``: dict overriding :class:`RewardWeights`.
     - ``max_attempts``: grasps per episode.
@@ -129,14 +129,14 @@ class CoToGraspEnv(gym.Env, EzPickle):
     - ``contact_distance_m``, ``contact_mode`` ("distance" | "aligned"): zone reading.
     - ``squeeze``: True (the protocol's squeeze rule), False (rule "none": targets stay at
       the grasp) or a rule name: "uniform", "contact-chain", "contact-normal", "none"
-      (:mod:`cotograsp_gym.squeeze`). A grasp carrying its own ``squeeze_joints_rad`` /
+      (:mod:`cotograsp_gym.sim.squeeze`). A grasp carrying its own ``squeeze_joints_rad`` /
       ``pregrasp_joints_rad`` is replayed with them; info says which (``squeeze_source``:
       "planner" or the rule, ``pregrasp_source``: "planner" or "rule").
     - ``n_points``: observed object points; ``n_threads``: threads of the shake rollout.
 
     ## Batch scoring
     ``env.unwrapped.score_grasps(grasps, topologies=None)`` scores K grasps of the current
-    object in one batch through the scoring engine (:mod:`cotograsp_gym.scoring`: one
+    object in one batch through the scoring engine (:mod:`cotograsp_gym.sim.scoring`: one
     rollout per stage for the batch, zones of every state in one array pass); its infos
     equal those of stepping the grasps one by one (tested), without advancing the episode.
 

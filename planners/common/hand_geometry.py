@@ -20,8 +20,8 @@ from scipy.spatial import cKDTree
 
 from cotograsp_gym.geometry import quat_to_matrix
 from cotograsp_gym.hands import HandSpec
-from cotograsp_gym.kinematics import HandKinematics
-from cotograsp_gym.self_collision import SelfCollisionChecker
+from cotograsp_gym.hands.kinematics import HandKinematics
+from cotograsp_gym.hands.self_collision import SelfCollisionChecker
 
 SDF_CHUNK_ELEMENTS = 4_000_000  # ours: max B*N*M distances held at once (16 MB in float32)
 SPHERE_SPACING_M = 0.01  # ours: sphere centres at most 1 cm apart along capsules / over boxes

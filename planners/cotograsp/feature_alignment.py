@@ -70,11 +70,11 @@ import torch
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from cotograsp_gym.contacts import CONTACT_DISTANCE_M
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
-from cotograsp_gym.kinematics import hand_kinematics
+from cotograsp_gym.hands.handprint import load_handprint
+from cotograsp_gym.hands.kinematics import hand_kinematics
+from cotograsp_gym.sim.contacts import CONTACT_DISTANCE_M
 from planners.cotograsp.model import checkpoint_path, train_command
 from planners.pipeline.aligned import knn_project, project_labels
 from planners.pipeline.checkpoint import load_checkpoint

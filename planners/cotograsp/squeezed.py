@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import HandSpec
+from cotograsp_gym.hands.handprint import load_handprint
 
 # BODex squeezes each contact ~1 cm beyond the surface (anchors_squeeze_and_speed.md 2)
 SQUEEZE_STEP_M = 0.01

@@ -44,7 +44,7 @@ import numpy as np
 import torch
 
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.kinematics import HandKinematics
+from cotograsp_gym.hands.kinematics import HandKinematics
 from planners.base import Planner, PlanRequest, unit_seed
 from planners.common.grid_sdf import GridPointCloudSDF
 from planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
@@ -82,7 +82,7 @@ REFINE_MU = 0.6  # Dexonomy's refine-filter friction
 REFINE_RESIDUAL = 0.05  # ours: QP wrench error per unit normal force (Dexonomy 0.001 on its scale)
 # ---- squeeze (Dexonomy: f = 10 x the QP wrenches, per-contact pressure <= 1)
 SQUEEZE_FORCE_N = 10.0  # Dexonomy's factor 10 on a solution whose largest contact force is 1
-PREGRASP_OPEN_RAD = 0.2  # the env's squeeze-rule pregrasp opening (cotograsp_gym/squeeze.py)
+PREGRASP_OPEN_RAD = 0.2  # the env's squeeze-rule pregrasp opening (cotograsp_gym/sim/squeeze.py)
 
 
 @dataclass(frozen=True)

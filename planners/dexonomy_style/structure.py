@@ -14,8 +14,8 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from cotograsp_gym.handprint import Handprint, hand_body_names, load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
+from cotograsp_gym.hands.handprint import Handprint, hand_body_names, load_handprint
 
 
 @dataclass(frozen=True, eq=False)

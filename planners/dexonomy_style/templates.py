@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import TYPE_TEMPLATES_FILE, HandSpec, load_hand
-from cotograsp_gym.kinematics import HandKinematics
+from cotograsp_gym.hands.handprint import load_handprint
+from cotograsp_gym.hands.kinematics import HandKinematics
 from cotograsp_gym.taxonomy import feix_types, get_topology
 from planners.common.hand_geometry import HandSpheres, joint_limit_energy
 from planners.dexonomy_style.structure import (
@@ -223,7 +223,7 @@ def draw_sheet(hand: HandSpec, out: Path, dpi: int = 90) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from cotograsp_gym.handprint import mujoco_body_poses
+    from cotograsp_gym.hands.handprint import mujoco_body_poses
 
     handprint = load_handprint(hand, kind="learning")
     templates = hand.type_templates

@@ -40,16 +40,16 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from cotograsp_gym.handprint import Handprint
 from cotograsp_gym.hands import HandSpec
-from cotograsp_gym.kinematics import HandKinematics
+from cotograsp_gym.hands.handprint import Handprint
+from cotograsp_gym.hands.kinematics import HandKinematics
+from planners.common.grid_sdf import GridPointCloudSDF
 from planners.common.hand_geometry import (
     HandSpheres,
     PointCloudSDF,
     joint_limit_energy,
     rotation_from_6d_torch,
 )
-from planners.common.grid_sdf import GridPointCloudSDF
 
 N_CONTACTS = 4  # DexGraspNet n_contact = 4 (anchors 3.1); DFC uses 5 on MANO (anchors 4.1)
 # Self-penetration pairs (:func:`self_pairs`): a sphere pair is kept for E_spen if its surfaces

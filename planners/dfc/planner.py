@@ -30,9 +30,9 @@ import numpy as np
 import torch
 
 from cotograsp_gym.grasp import Grasp, rotation_from_6d
-from cotograsp_gym.handprint import Handprint, load_handprint
 from cotograsp_gym.hands import HandSpec
-from cotograsp_gym.kinematics import HandKinematics
+from cotograsp_gym.hands.handprint import Handprint, load_handprint
+from cotograsp_gym.hands.kinematics import HandKinematics
 from planners.base import Planner, PlanRequest, deal, unit_seed
 from planners.common.hand_geometry import HandSpheres, PointCloudSDF
 from planners.dfc.energy import N_CONTACTS, EnergyTerms, EnergyWeights, GraspEnergy

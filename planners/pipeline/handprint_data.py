@@ -18,10 +18,10 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from cotograsp_gym.handprint import Handprint, load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
-from cotograsp_gym.kinematics import hand_kinematics
-from cotograsp_gym.self_collision import sample_valid_joint_angles
+from cotograsp_gym.hands.handprint import Handprint, load_handprint
+from cotograsp_gym.hands.kinematics import hand_kinematics
+from cotograsp_gym.hands.self_collision import sample_valid_joint_angles
 
 PAPER_N_CONFIGS = 10_000  # reference 4.1
 POSE_BATCH = 256  # ours: configurations posed per FK call (memory ~ 256 x 2048 x 6 floats)

@@ -32,9 +32,9 @@ import torch
 from numpy.typing import NDArray
 
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
-from cotograsp_gym.kinematics import hand_kinematics
+from cotograsp_gym.hands.handprint import load_handprint
+from cotograsp_gym.hands.kinematics import hand_kinematics
 from planners.common.grid_sdf import GridPointCloudSDF
 from planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
 

@@ -30,9 +30,9 @@ import torch
 from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, cKDTree
 
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
-from cotograsp_gym.kinematics import hand_kinematics
+from cotograsp_gym.hands.handprint import load_handprint
+from cotograsp_gym.hands.kinematics import hand_kinematics
 from planners.common.hand_geometry import HandSpheres
 from planners.pipeline.handprint_data import generate_handprint_dataset
 

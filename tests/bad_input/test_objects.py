@@ -13,8 +13,6 @@ import numpy as np
 import pytest
 import trimesh
 
-from cotograsp_gym import object_cache
-from cotograsp_gym import objects as objects_module
 from cotograsp_gym.errors import AssetNotFoundError
 from cotograsp_gym.objects import (
     build_object_set,
@@ -24,6 +22,8 @@ from cotograsp_gym.objects import (
     resolve_objects,
     scan_folder,
 )
+from cotograsp_gym.objects import cache as object_cache
+from cotograsp_gym.objects import sources as objects_module
 
 
 @pytest.fixture(autouse=True)
@@ -139,7 +139,7 @@ def test_a_10_unit_box_is_not_silently_read_as_10_mm(tmp_path):
 def test_a_guessed_millimetre_unit_warns_and_is_recorded(tmp_path, caplog):
     folder = tmp_path / "mm"
     _box(folder / "mug.stl", (120.0, 80.0, 95.0))  # only millimetres makes sense
-    with caplog.at_level(logging.WARNING, logger="cotograsp_gym.mesh_processing"):
+    with caplog.at_level(logging.WARNING, logger="cotograsp_gym.objects.meshes"):
         (mug,) = open_object_set(folder, cache_dir=tmp_path / "cache").objects
     assert 2 * mug.half_extent_m[0] == pytest.approx(0.12)
     assert "millimetres assumed" in mug.meta["units_warning"]
@@ -199,7 +199,7 @@ def test_a_mistyped_set_name_still_lists_the_choices():
 
 
 def test_build_cache_of_a_missing_folder_prints_one_line(tmp_path, capsys):
-    from cotograsp_gym.object_figures import main
+    from cotograsp_gym.objects.figures import main
 
     assert main(["--cache-dir", str(tmp_path), "build-cache", "/no/such/scans"]) == 2
     err = capsys.readouterr().err.strip()

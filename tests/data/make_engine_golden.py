@@ -8,12 +8,16 @@ batched engine; tests/test_scoring.py checks the engine against it. Usage:
 A third of the grasps get a large jitter (12 mm / 12 deg / 0.25 rad) so that penetration,
 displacement and rotation failures are covered.
 """
-import json, sys, time
+import json
+import sys
 from pathlib import Path
+
 import numpy as np
+
 REFERENCE = Path(__file__).resolve().parent / "reference_grasps.json"
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
+
 
 def jitter(hand_id, n, rng):
     records = [r for r in json.loads(REFERENCE.read_text())["grasps"] if r["hand"] == hand_id]

@@ -19,11 +19,11 @@ simulation by closing onto the object ("close until contact", GraspIt style):
 - the grasp is the hand's joint angles at the end.
 
 The planned grasp must not penetrate deeper than 1 cm (the shake test's pre-filter); the
-script checks it. It then scores each grasp with :class:`cotograsp_gym.shake.ShakeTest` under
+script checks it. It then scores each grasp with :class:`cotograsp_gym.sim.shake.ShakeTest` under
 ``paper`` (the protocol the tests assert) and ``bench`` (recorded for information only) and
 writes what it measured: success, failure reason, displacements, rotations, the pre-physics
 zones at the planned grasp, the held zones at the end of the shake (zones touching at the end
-of at least half of the six directions, :func:`cotograsp_gym.contacts.held_zones`) and the
+of at least half of the six directions, :func:`cotograsp_gym.sim.contacts.held_zones`) and the
 topology label. The measured fields are a record, not the test's expectation: the tests
 re-run the shake test themselves.
 
@@ -44,12 +44,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from cotograsp_gym.contacts import geometric_zones, hand_object_penetration_m, held_zones
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import load_handprint
 from cotograsp_gym.hands import HandSpec, load_hand
+from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.objects import get_object
-from cotograsp_gym.shake import ShakeTest
+from cotograsp_gym.sim.contacts import geometric_zones, hand_object_penetration_m, held_zones
+from cotograsp_gym.sim.shake import ShakeTest
 from cotograsp_gym.taxonomy import get_topology
 from cotograsp_gym.topology import classify
 

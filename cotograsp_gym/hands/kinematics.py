@@ -18,8 +18,8 @@ import torch
 from pytorch_kinematics import transforms as pk_transforms
 
 from cotograsp_gym.errors import HandDataError
-from cotograsp_gym.hands import HandSpec, load_hand
-from cotograsp_gym.handprint import Handprint, hand_body_names
+from cotograsp_gym.hands.handprint import Handprint, hand_body_names
+from cotograsp_gym.hands.spec import HandSpec, load_hand
 
 
 def _frame_for_body(

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cotograsp_gym.sdf_grid import SDFGrid
+from cotograsp_gym.objects.sdf import SDFGrid
 
 logger = logging.getLogger(__name__)
 
@@ -110,13 +110,9 @@ def finish_object(
     pool_points: int = POOL_POINTS,
 ) -> ProcessedObject:
     """Centre a repaired mesh and its pieces, and compute every derived artefact."""
-    from cotograsp_gym.mesh_processing import (
-        collision_fidelity_m,
-        hull_volume_m3,
-        mass_properties,
-        sample_surface,
-    )
-    from cotograsp_gym.sdf_grid import build_sdf_grid, sdf_error_m
+    from cotograsp_gym.objects.decomposition import collision_fidelity_m
+    from cotograsp_gym.objects.meshes import hull_volume_m3, mass_properties, sample_surface
+    from cotograsp_gym.objects.sdf import build_sdf_grid, sdf_error_m
 
     started = time.perf_counter()
     low, high = vertices_m.min(axis=0), vertices_m.max(axis=0)
@@ -185,8 +181,9 @@ def build_generated(
     key: str, name: str, kind: str, params: dict[str, Any], seed: int = 0
 ) -> ProcessedObject:
     """Artefacts of a built-in generated object (pieces by construction, no decomposition)."""
-    from cotograsp_gym.mesh_processing import InvalidMeshError, repair_mesh
-    from cotograsp_gym.object_generators import generate_pieces, union_mesh
+    from cotograsp_gym.objects.generators import generate_pieces, union_mesh
+    from cotograsp_gym.objects.meshes import InvalidMeshError
+    from cotograsp_gym.objects.repair import repair_mesh
 
     started = time.perf_counter()
     pieces = generate_pieces(name, kind, params, seed)
@@ -207,7 +204,7 @@ def build_generated(
 
 def mesh_file_parameters(units: str, decomposition: str, max_pieces: int) -> dict[str, Any]:
     """Processing parameters that enter a mesh file's key (CoACD's budget included)."""
-    from cotograsp_gym.mesh_processing import CoacdBudget
+    from cotograsp_gym.objects.decomposition import CoacdBudget
 
     return {
         "units": units,
@@ -236,15 +233,13 @@ def build_from_file(
     Raises:
         InvalidMeshError: naming ``source_name`` (default: the file name) and the problem.
     """
-    from cotograsp_gym.mesh_processing import (
+    from cotograsp_gym.objects.decomposition import (
         CoacdBudget,
-        InvalidMeshError,
         closed_convex_parts,
         convex_decomposition,
-        read_mesh_file,
-        repair_mesh,
-        units_scale,
     )
+    from cotograsp_gym.objects.meshes import InvalidMeshError, read_mesh_file, units_scale
+    from cotograsp_gym.objects.repair import repair_mesh
 
     started = time.perf_counter()
     source = source_name or path.name

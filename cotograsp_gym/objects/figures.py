@@ -24,15 +24,10 @@ from pathlib import Path
 import numpy as np
 
 from cotograsp_gym.errors import AssetNotFoundError, UnknownObjectError
-from cotograsp_gym.objects import (
-    GENERATED_SET_FILES,
-    MeshObjectSpec,
-    ObjectSpec,
-    available_object_sets,
-    build_object_set,
-    get_object,
-    open_object_set,
-)
+from cotograsp_gym.objects.build import build_object_set
+from cotograsp_gym.objects.sets import get_object, open_object_set
+from cotograsp_gym.objects.sources import GENERATED_SET_FILES, available_object_sets
+from cotograsp_gym.objects.spec import MeshObjectSpec, ObjectSpec
 from cotograsp_gym.paths import cache_root
 
 _VIEW_AZIMUTH_DEG = 35.0
@@ -150,7 +145,8 @@ def _list(set_name: str | None, cache_dir: str | None) -> int:
         for name in available_object_sets():
             print(name)
         return 0
-    from cotograsp_gym.objects import _generated_subsets, _subset_ids
+    from cotograsp_gym.objects.build import _subset_ids
+    from cotograsp_gym.objects.sources import _generated_subsets
 
     print(f"{'id':32s} {'size (cm)':>16s} {'c':>5s} {'pieces':>6s}  description")
     if set_name in GENERATED_SET_FILES or set_name in _generated_subsets():

@@ -2,11 +2,11 @@
 
 A protocol fixes the simulator options, contact material, object mass, the stage lengths
 of close / squeeze / shake, the perturbing force, the success rules and the squeeze rule
-(:mod:`cotograsp_gym.squeeze`). The presets (:data:`PROTOCOLS`): ``paper`` (the method
+(:mod:`cotograsp_gym.sim.squeeze`). The presets (:data:`PROTOCOLS`): ``paper`` (the method
 paper's numbers in MuJoCo), ``reference`` (the authors' Isaac validation as closely as MuJoCo
 allows) and ``bench`` (DexGraspBench's main protocol); every number names its source.
 Protocols are versioned with the env (``CoToGraspEnv``'s Version History). Pure data: the
-shake test (:mod:`cotograsp_gym.shake`) runs them.
+shake test (:mod:`cotograsp_gym.sim.shake`) runs them.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cotograsp_gym.errors import UnknownNameError
-from cotograsp_gym.scene import ContactMaterial, PhysicsOptions
-from cotograsp_gym.squeeze import SqueezeRule
+from cotograsp_gym.sim.scene import ContactMaterial, PhysicsOptions
+from cotograsp_gym.sim.squeeze import SqueezeRule
 
 CONTACT_FORCE_RULES = ("per_contact", "link_net")
 

@@ -6,7 +6,7 @@ One grasp is scored in three phases, all on one compiled :class:`GraspScene`:
    and MuJoCo's hand-object penetration is measured; deeper than
    ``max_initial_penetration_m`` fails with reason ``"penetration"``. The joint targets
    (pregrasp, grasp, squeeze) are made here: the planner's own where the grasp carries them,
-   else the protocol's squeeze rule (:mod:`cotograsp_gym.squeeze`; the contact rules read
+   else the protocol's squeeze rule (:mod:`cotograsp_gym.sim.squeeze`; the contact rules read
    which bodies touch the object at this state).
 2. **Close and squeeze** (one open-loop rollout): the hand starts at the pregrasp joints
    with the palm at the grasp pose, the joint targets move linearly pregrasp -> grasp over
@@ -24,7 +24,7 @@ set): per direction for parallel directions; start to end (and at the last step)
 sequential ones. A non-finite state or a simulator reset is a failure with reason
 ``"unstable_simulation"``, never an exception.
 
-Protocols are named presets (:mod:`cotograsp_gym.protocols`), versioned with the env.
+Protocols are named presets (:mod:`cotograsp_gym.sim.protocols`), versioned with the env.
 """
 
 from __future__ import annotations
@@ -37,24 +37,24 @@ import numpy as np
 from mujoco import rollout
 from numpy.typing import NDArray
 
-from cotograsp_gym.contacts import (
+from cotograsp_gym.geometry import quat_to_matrix
+from cotograsp_gym.grasp import Grasp
+from cotograsp_gym.hands.spec import HandSpec
+from cotograsp_gym.sim.contacts import (
     hand_object_penetration_m,
     max_hand_link_net_force_n,
     max_hand_object_force_n,
 )
-from cotograsp_gym.geometry import quat_to_matrix
-from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.hands import HandSpec
-from cotograsp_gym.planned_contacts import PlannedContactReader
-from cotograsp_gym.protocols import (  # noqa: F401  (re-exported: the shake test's protocols)
+from cotograsp_gym.sim.planned_contacts import PlannedContactReader
+from cotograsp_gym.sim.protocols import (  # noqa: F401  (re-exported: the shake test's protocols)
     CONTACT_FORCE_RULES,
     PROTOCOLS,
     ShakeProtocol,
     UnknownProtocolError,
     get_protocol,
 )
-from cotograsp_gym.scene import GraspScene, build_grasp_scene
-from cotograsp_gym.squeeze import SqueezeRule
+from cotograsp_gym.sim.scene import GraspScene, build_grasp_scene
+from cotograsp_gym.sim.squeeze import SqueezeRule
 
 DIRECTIONS = np.array(
     [[1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], dtype=np.float64
@@ -134,7 +134,7 @@ class ShakeTest:
 
     Args:
         hand: the hand.
-        obj: the object (:class:`cotograsp_gym.objects.ObjectSpec`).
+        obj: the object (:class:`cotograsp_gym.objects.spec.ObjectSpec`).
         protocol: preset name or :class:`ShakeProtocol`.
         squeeze: a squeeze rule in place of the protocol's own (the same for every planner;
             grasps that carry their own targets keep them).
@@ -260,7 +260,7 @@ class ShakeTest:
         return penetration, planned_states, mocaps, targets
 
     def planned_contacts(self, data: mujoco.MjData):
-        """:class:`~cotograsp_gym.squeeze.PlannedContacts` of ``data`` (the hand at a planned
+        """:class:`~cotograsp_gym.sim.squeeze.PlannedContacts` of ``data`` (the hand at a planned
         grasp, after ``mj_forward``), within the squeeze rule's contact distance."""
         if self._contact_reader is None:
             self._contact_reader = PlannedContactReader(self.scene)

@@ -21,9 +21,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from cotograsp_gym.handprint import Handprint
-from cotograsp_gym.objects import ObjectSpec
-from cotograsp_gym.scene import GraspScene
+from cotograsp_gym.hands.handprint import Handprint
+from cotograsp_gym.objects.spec import ObjectSpec
+from cotograsp_gym.sim.scene import GraspScene
 
 CONTACT_DISTANCE_M = 0.005  # reference contact_threshold (topology_compliance.py), 5 mm
 ALIGNED_GAMMA = 2.0  # reference aligned distance gamma (custom_bps.py), paper eq. (1)

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cotograsp_gym.errors import CoToGraspError
-from cotograsp_gym.hands import HandSpec, load_hand
+from cotograsp_gym.hands.spec import HandSpec, load_hand
 
 # Penetration a pose may have and still count as free: ~the steady-state soft-contact
 # compliance seen between touching hand geoms in MuJoCo (0.2-0.6 mm, reference/assets.md 4).

@@ -1,4 +1,4 @@
-"""Figures of :mod:`cotograsp_gym.hands` and the ``hands`` command of ``python -m cotograsp_gym``.
+"""Figures of :mod:`cotograsp_gym.hands.spec` and the ``hands`` command of ``python -m cotograsp_gym``.
 
 ``python -m cotograsp_gym hands list`` prints the installed hands.
 ``python -m cotograsp_gym hands show HAND --out FILE.png [--pose open] [--kind dense]`` draws
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cotograsp_gym.hands import HandSpec, available_hands, load_hand
-from cotograsp_gym.handprint import load_handprint, mujoco_body_poses
+from cotograsp_gym.hands.handprint import load_handprint, mujoco_body_poses
+from cotograsp_gym.hands.spec import HandSpec, available_hands, load_hand
 
 
 def _view_axes(hand: HandSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -33,17 +33,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from cotograsp_gym.contacts import (
+from cotograsp_gym.grasp import Grasp
+from cotograsp_gym.hands.handprint import Handprint, load_handprint
+from cotograsp_gym.hands.spec import HandSpec
+from cotograsp_gym.sim.contacts import (
     ContactConfig,
     geometric_zones_batch,
     held_zones,
     mujoco_contact_zones,
 )
-from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.handprint import Handprint, load_handprint
-from cotograsp_gym.hands import HandSpec
-from cotograsp_gym.shake import ShakeProtocol, ShakeResult, ShakeTest, get_protocol
-from cotograsp_gym.squeeze import SqueezeRule
+from cotograsp_gym.sim.shake import ShakeProtocol, ShakeResult, ShakeTest, get_protocol
+from cotograsp_gym.sim.squeeze import SqueezeRule
 from cotograsp_gym.topology import TopologyConfig, TopologyResult, classify
 
 STAGES = ("check", "close", "shake", "post", "zones")
@@ -86,7 +86,7 @@ class GraspScorer:
 
     Args:
         hand: the hand.
-        obj: the object (:class:`cotograsp_gym.objects.ObjectSpec`).
+        obj: the object (:class:`cotograsp_gym.objects.spec.ObjectSpec`).
         protocol: preset name or :class:`ShakeProtocol`.
         squeeze: a squeeze rule in place of the protocol's own (None: the protocol's).
         contact: how zones are read.

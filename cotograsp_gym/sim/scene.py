@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from cotograsp_gym.hands import HandSpec, load_hand
+from cotograsp_gym.hands.spec import HandSpec, load_hand
 
 MOCAP_BODY = "hand_mocap"
 WELD_NAME = "hand_weld"
@@ -207,12 +207,12 @@ def compile_grasp_scene(
 
     Args:
         hand: the hand.
-        obj: an :class:`cotograsp_gym.objects.ObjectSpec`.
+        obj: an :class:`cotograsp_gym.objects.spec.ObjectSpec`.
         physics: simulator options.
         material: contact parameters for all hand and object geoms.
         object_mass_kg: object mass (uniform density over its pieces).
     """
-    from cotograsp_gym.objects import add_object_body
+    from cotograsp_gym.objects.bodies import add_object_body
 
     spec = hand_scene_spec(hand, physics)
     add_object_body(spec, obj, OBJECT_BODY, object_mass_kg)
@@ -241,7 +241,7 @@ def compile_grasp_scene(
     body = model.body(OBJECT_BODY).id
     joint = model.body_jntadr[body]
     palm_joint = model.joint(hand.model_name("palm_free")).id
-    from cotograsp_gym.handprint import hand_body_names
+    from cotograsp_gym.hands.handprint import hand_body_names
 
     collision = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
     geom_names = [model.geom(g).name for g in range(model.ngeom)]

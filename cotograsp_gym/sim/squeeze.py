@@ -29,7 +29,7 @@ thumb-rotation joints are left alone by ``uniform`` / ``contact-chain``). Target
 to the joint limits; the palm pose is not changed. A planner may supply its own pregrasp and
 squeeze (:attr:`cotograsp_gym.grasp.Grasp.squeeze_joints_rad`); the shake test then uses
 those instead. Pure numpy (and scipy's NNLS); the contacts come from
-:func:`cotograsp_gym.contacts.planned_contacts`.
+:func:`cotograsp_gym.sim.contacts.planned_contacts`.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from scipy.optimize import nnls
 
 from cotograsp_gym.errors import UnknownNameError
-from cotograsp_gym.hands import HandSpec
+from cotograsp_gym.hands.spec import HandSpec
 
 SQUEEZE_RULES = ("uniform", "contact-chain", "contact-normal", "none")
 CONTACT_RULES = ("contact-chain", "contact-normal")

@@ -1,7 +1,7 @@
 """Which hand bodies touch the object at a planned grasp, for the contact squeeze rules.
 
 MuJoCo's contacts exist only for penetrating geoms (margin 0), so the contact rules of
-:mod:`cotograsp_gym.squeeze` read proximity with ``mj_geomDistance`` instead: for every
+:mod:`cotograsp_gym.sim.squeeze` read proximity with ``mj_geomDistance`` instead: for every
 hand collision geom, its closest object geom within ``distance_m`` (geom pairs are first
 culled by their bounding spheres). Per hand body the closest such point is kept, with the
 direction toward the object, the body's chain of hand joints (palm -> body) and the point's
@@ -14,8 +14,8 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from cotograsp_gym.scene import GraspScene
-from cotograsp_gym.squeeze import PlannedContacts
+from cotograsp_gym.sim.scene import GraspScene
+from cotograsp_gym.sim.squeeze import PlannedContacts
 
 
 class PlannedContactReader:

@@ -30,7 +30,7 @@ from cotograsp_gym.geometry import (
     quat_to_matrix,
     sample_primitive_surface,
 )
-from cotograsp_gym.hands import HandSpec, load_hand
+from cotograsp_gym.hands.spec import HandSpec, load_hand
 
 DENSE_POINTS_PER_M2 = 1.0e6  # ~1 mm mean spacing; gives 31.7k (Shadow) / 56.6k (Allegro) points before burial removal
 # A point deeper than this inside another body's collision geom at the open pose is buried

@@ -1,0 +1,416 @@
+"""Mesh repair where it is safe (:func:`repair_mesh`), and the errors where it is not.
+
+Step 3 of the mesh pipeline (:mod:`cotograsp_gym.objects.meshes`): merge vertices, drop
+collapsed, duplicate and sliver faces, fill simple holes, fuse overlapping closed parts, fix
+the winding; non-manifold edges, tangled or warped holes, several big parts and no volume
+raise :class:`~cotograsp_gym.errors.InvalidMeshError`. Lengths in metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cotograsp_gym.errors import InvalidMeshError  # raised here; defined with the other errors
+from cotograsp_gym.objects.meshes import CONVEX_ENOUGH, hull_volume_m3
+
+MERGE_DIGITS = 6  # vertices equal to 1 um (after units) are merged
+MAX_DROPPED_VOLUME_SHARE = 0.2  # dropping smaller parts is "safe" below this share
+# A loose part under 1 % of the area is a sliver and is dropped. Issue 15's YCB / ContactDB
+# slivers are 2-face parts of <= 1e-9 m^2, under 1e-6 of any graspable object's area (a 2 cm
+# cube has 2.4e-3 m^2); a real second body (issue 15's multi-part case: 40 % of the area)
+# is far above the line, and a part between is judged by the volume rule of the fusion.
+SLIVER_AREA_SHARE = 0.01
+ZERO_AREA_M2 = 1e-12  # a triangle under 1 um x 1 um (the vertex merge grid) has zero area
+HOLE_FLATNESS = 0.15  # a hole is filled if its loop is within 15 % of its size of a plane
+# Warped holes (far from a plane) are fan-filled up to 8 edges: issue 15's stapler scan has
+# a 4-edge hole 1.5 mm out of plane over 6 mm; 8 edges is the 1-ring of a scan vertex of
+# valence <= 8, the largest a missing vertex leaves.
+MAX_WARPED_HOLE_EDGES = 8
+# Warped-hole patches may hold at most 5 % of the repaired surface: the stapler's 4-edge
+# hole (6 mm across) is ~0.01 % of a 15 cm object's; a flat hole's patch is a plane cap and
+# has no such limit.
+MAX_FILL_AREA_SHARE = 0.05
+MIN_VOLUME_M3 = 1e-8  # 0.01 cm^3
+FUSE_GROWTH_M = 2e-4  # convex parts are grown by 0.2 mm before they are fused
+
+
+@dataclass
+class RepairReport:
+    """What :func:`repair_mesh` changed (human-readable notes, stored in the cache meta)."""
+
+    notes: list[str] = field(default_factory=list)
+
+    def add(self, note: str) -> None:
+        self.notes.append(note)
+
+
+# ---------------------------------------------------------------------------- repair
+
+
+def _edge_use(faces: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Unique undirected edges (E, 2) and how many triangles use each."""
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    return unique, counts
+
+
+def _boundary_loops(faces: NDArray[np.int64], source: str) -> list[list[int]]:
+    """Simple boundary loops (vertex lists) of a consistently wound open mesh.
+
+    Two holes meeting at one vertex (a pinch) are split there into two simple loops.
+    """
+    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    key = np.sort(directed, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    boundary = directed[counts[inverse.ravel()] == 1]
+    successors: dict[int, list[int]] = {}
+    incoming: dict[int, int] = {}
+    for a, b in boundary:
+        # The hole runs against the faces' winding: b -> a.
+        successors.setdefault(int(b), []).append(int(a))
+        incoming[int(a)] = incoming.get(int(a), 0) + 1
+    if any(incoming.get(v, 0) != len(out) for v, out in successors.items()) or set(incoming) - set(
+        successors
+    ):
+        raise InvalidMeshError(source, "an open boundary that is not made of closed loops")
+    loops: list[list[int]] = []
+    for start in list(successors):
+        while successors[start]:
+            # Walk unused boundary edges until back at the start (an Euler circuit of this
+            # boundary piece), cutting off a simple loop whenever a vertex repeats.
+            path: list[int] = [start]
+            position = {start: 0}
+            vertex = start
+            while successors[vertex]:
+                vertex = successors[vertex].pop()
+                if vertex in position:
+                    cut = position[vertex]
+                    loop = path[cut:]
+                    for v in loop[1:]:
+                        del position[v]
+                    del path[cut + 1 :]
+                    if len(loop) >= 3:
+                        loops.append(loop)
+                    elif len(loop) > 0 and len(loop) < 3:
+                        raise InvalidMeshError(source, "a degenerate hole of two edges")
+                else:
+                    position[vertex] = len(path)
+                    path.append(vertex)
+            if len(path) > 1:
+                raise InvalidMeshError(source, "an open boundary that is not a closed loop")
+    return loops
+
+
+def _fill_holes(mesh, report: RepairReport, source: str):
+    """Fan-fill the boundary loops of a consistently wound trimesh (a new trimesh).
+
+    A loop is filled with a fan from its centroid if it is nearly planar (within
+    :data:`HOLE_FLATNESS` of its size off its best-fit plane: any number of edges) or,
+    warped, if it has at most :data:`MAX_WARPED_HOLE_EDGES` edges (a scan's small hole:
+    the fan is a patch of a few triangles). The filled mesh is re-checked by the caller
+    (watertight) and here: the patches must hold under :data:`MAX_FILL_AREA_SHARE` of the
+    area.
+
+    Raises:
+        InvalidMeshError: a warped hole of more edges, or patches too large, naming the
+            hole's edges and size.
+    """
+    import trimesh
+
+    loops = _boundary_loops(np.asarray(mesh.faces), source)
+    if not loops:
+        return mesh
+    vertices = [np.asarray(mesh.vertices)]
+    faces = [np.asarray(mesh.faces)]
+    next_index = len(mesh.vertices)
+    warped = 0
+    warped_fan = []  # per fan triangle: is it part of a warped hole's patch
+    for loop in loops:
+        ring = np.asarray(mesh.vertices)[loop]
+        centre = ring.mean(axis=0)
+        size = float(np.max(np.linalg.norm(ring - centre, axis=1)))
+        _, _singular, rows = np.linalg.svd(ring - centre)
+        off_plane = float(np.max(np.abs((ring - centre) @ rows[2])))
+        is_warped = off_plane > HOLE_FLATNESS * max(size, 1e-12) and off_plane > 1e-4
+        if is_warped and len(loop) > MAX_WARPED_HOLE_EDGES:
+            raise InvalidMeshError(
+                source,
+                f"a hole of {len(loop)} edges whose boundary is far from flat "
+                f"({off_plane * 1000:.1f} mm out of plane over {size * 2000:.1f} mm); "
+                f"only warped holes of up to {MAX_WARPED_HOLE_EDGES} edges are filled",
+            )
+        warped += is_warped
+        vertices.append(centre[None])
+        faces.append(
+            np.array([[loop[i], loop[(i + 1) % len(loop)], next_index] for i in range(len(loop))])
+        )
+        warped_fan += [is_warped] * len(loop)
+        next_index += 1
+    filled = trimesh.Trimesh(np.concatenate(vertices), np.concatenate(faces), process=False)
+    patch_m2 = float(_face_areas_m2(filled)[len(mesh.faces) :][np.array(warped_fan)].sum())
+    if patch_m2 > MAX_FILL_AREA_SHARE * float(filled.area):
+        raise InvalidMeshError(
+            source,
+            f"warped holes too large to fill safely: {warped} hole(s) would cover "
+            f"{100 * patch_m2 / float(filled.area):.1f} % of the surface "
+            f"(at most {100 * MAX_FILL_AREA_SHARE:g} % is filled)",
+        )
+    report.add(
+        f"filled {len(loops)} hole(s) ({', '.join(str(len(loop)) for loop in loops)} edges"
+        + (f"; {warped} warped" if warped else "")
+        + ")"
+    )
+    return filled
+
+
+def repair_mesh(
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    source: str = "mesh",
+    merge_digits: int | None = MERGE_DIGITS,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], RepairReport]:
+    """A watertight, outward-wound mesh from a raw one (metres), or a clear error.
+
+    The rule, in order (see also the module docstring):
+
+    1. merge vertices equal to ``merge_digits`` decimals of a metre (an STL's per-face
+       copies of its vertices become one vertex), drop triangles with a repeated vertex
+       and duplicated triangles;
+    2. split into connected parts and drop the **slivers**: parts under
+       :data:`SLIVER_AREA_SHARE` of the total area, or made only of zero-area triangles
+       (< :data:`ZERO_AREA_M2` each). Errors from here on describe what is kept, never a
+       sliver;
+    3. refuse non-manifold edges; fill holes (:func:`_fill_holes`: flat ones of any size,
+       warped ones of up to :data:`MAX_WARPED_HOLE_EDGES` edges), then re-check that each
+       part is watertight;
+    4. fuse several closed parts (a boolean union) and keep the largest piece only if the
+       rest holds under :data:`MAX_DROPPED_VOLUME_SHARE` of the volume; else an error
+       ("several big disconnected parts");
+    5. require a volume (:data:`MIN_VOLUME_M3`, and 1e-4 of the bounding box).
+
+    Args:
+        vertices: (V, 3) in metres.
+        faces: (F, 3) triangles.
+        source: the file or object name, for messages.
+        merge_digits: merge vertices equal to this many decimals of a metre (None: no
+            merging, for meshes whose connectivity is already right, as manifold3d's
+            output, which may keep two vertices at one position where surfaces touch).
+
+    Returns:
+        vertices (V', 3), faces (F', 3), and a report of what was repaired.
+
+    Raises:
+        InvalidMeshError: degenerate, non-manifold beyond repair, several big parts, no
+            volume, a hole that cannot be filled safely.
+    """
+    # trimesh divides by the volume of flat parts on the way; those are reported below.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _repair(vertices, faces, source, merge_digits)
+
+
+def _clean(mesh, merge_digits: int | None, report: RepairReport):
+    """Merge vertices, drop collapsed and duplicate triangles (never raises; may empty)."""
+    n_vertices, n_faces = len(mesh.vertices), len(mesh.faces)
+    if merge_digits is not None:
+        mesh.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=merge_digits)
+    if len(mesh.vertices) < n_vertices:
+        report.add(f"merged {n_vertices - len(mesh.vertices)} duplicate vertices")
+    # Only collapsed triangles (a repeated vertex) go here: removing thin but real
+    # triangles of a body would open its surface (zero-area loose parts go as slivers).
+    f = np.asarray(mesh.faces)
+    mesh.update_faces((f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2]))
+    if len(mesh.faces):
+        mesh.update_faces(mesh.unique_faces())
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) < n_faces:
+        report.add(f"dropped {n_faces - len(mesh.faces)} collapsed or duplicate triangles")
+    return mesh
+
+
+def _face_areas_m2(mesh) -> NDArray[np.float64]:
+    """(F,) triangle areas."""
+    tri = np.asarray(mesh.vertices)[np.asarray(mesh.faces)]
+    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+
+
+def _drop_slivers(parts: list, n_faces: int, report: RepairReport, source: str) -> list:
+    """The parts that are not slivers (the rule of :func:`repair_mesh`, step 2).
+
+    Raises:
+        InvalidMeshError: every triangle has zero area (nothing is left).
+    """
+    areas = [_face_areas_m2(p) for p in parts]
+    total = float(sum(a.sum() for a in areas))
+    if not parts or total <= ZERO_AREA_M2 * max(1, n_faces):
+        raise InvalidMeshError(source, f"degenerate: all {n_faces} triangles have zero area")
+    kept, dropped, dropped_faces, dropped_area = [], 0, 0, 0.0
+    for part, area in zip(parts, areas):
+        if area.sum() < SLIVER_AREA_SHARE * total or np.all(area < ZERO_AREA_M2):
+            dropped, dropped_faces, dropped_area = (
+                dropped + 1,
+                dropped_faces + len(area),
+                dropped_area + float(area.sum()),
+            )
+        else:
+            kept.append(part)
+    if dropped:
+        report.add(
+            f"dropped {dropped} sliver part(s) ({dropped_faces} triangles, "
+            f"{100.0 * dropped_area / total:.3g} % of the area; rule: a loose part under "
+            f"{100 * SLIVER_AREA_SHARE:g} % of the area or of zero area)"
+        )
+    return kept
+
+
+def _non_manifold_edges(faces: NDArray[np.int64]) -> int:
+    """How many edges more than two triangles share."""
+    if len(faces) == 0:
+        return 0
+    _, counts = _edge_use(faces)
+    return int(np.sum(counts > 2))
+
+
+def _repair(vertices, faces, source, merge_digits):
+    import trimesh
+
+    report = RepairReport()
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    raw = trimesh.Trimesh(np.asarray(vertices, float), faces, process=False)
+    mesh = _clean(raw.copy(), merge_digits, report)
+    parts = _drop_slivers(_split(mesh) if len(mesh.faces) else [], len(faces), report, source)
+    bad_edges = sum(_non_manifold_edges(np.asarray(p.faces)) for p in parts)
+    if bad_edges:
+        # Separate parts whose vertices coincide (a union of parts touching at edges, as
+        # exported decompositions) become non-manifold when merged across: clean each
+        # part of the file's own connectivity on its own instead, then fuse them below.
+        report = RepairReport()
+        raw_parts = [_clean(part, merge_digits, report) for part in _split(raw)]
+        raw_parts = [p for q in raw_parts if len(q.faces) for p in _split(q)]
+        if len(raw_parts) < 2:
+            raise _non_manifold_error(source, bad_edges)
+        try:
+            parts = _drop_slivers(raw_parts, len(faces), report, source)
+        except InvalidMeshError:
+            parts = []
+        still = sum(_non_manifold_edges(np.asarray(p.faces)) for p in parts)
+        if still or not parts or not all(p.is_watertight for p in parts):
+            # Not a union of closed parts (an STL's unshared triangles are one open part
+            # each): the merged mesh's non-manifold edges are the problem to name.
+            raise _non_manifold_error(source, still or bad_edges)
+        report.add(f"cleaned {len(raw_parts)} index-separate parts apart")
+
+    closed = []
+    for part in parts:
+        trimesh.repair.fix_winding(part)
+        if not part.is_watertight:
+            part = _fill_holes(part, report, source)
+        part.fix_normals()
+        if not part.is_watertight:
+            raise InvalidMeshError(source, "not watertight after filling holes; not repaired")
+        closed.append(part)
+    if len(closed) > 1:
+        mesh = _fuse_parts(closed, report, source)
+    else:
+        mesh = closed[0]
+    volume = float(mesh.volume)
+    if volume < 0:
+        mesh.invert()
+        volume = -volume
+    extent = np.ptp(mesh.vertices, axis=0)
+    if volume < MIN_VOLUME_M3 or volume < 1e-4 * float(np.prod(extent)):
+        raise InvalidMeshError(
+            source, f"no volume: {volume * 1e6:.4g} cm^3 enclosed (a flat or collapsed mesh)"
+        )
+    if not (mesh.is_watertight and mesh.is_winding_consistent):
+        raise InvalidMeshError(source, "not watertight after repair")
+    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64), report
+
+
+def _non_manifold_error(source: str, edges: int) -> InvalidMeshError:
+    return InvalidMeshError(
+        source, f"non-manifold: {edges} edges shared by more than two triangles; not repaired"
+    )
+
+
+def _face_components(faces: NDArray[np.int64], n_vertices: int) -> NDArray[np.int64]:
+    """(F,) connected-component label of each triangle (triangles sharing vertices)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rows = np.repeat(np.arange(len(faces)), 3)
+    incidence = coo_matrix(
+        (np.ones(rows.size), (rows, faces.ravel())), shape=(len(faces), n_vertices)
+    )
+    _count, label = connected_components(incidence.T @ incidence, directed=False)
+    return label[faces[:, 0]]
+
+
+def _split(mesh) -> list:
+    """Connected parts (sharing vertices) of a trimesh, as unprocessed trimeshes.
+
+    (trimesh's own ``split`` may close small holes on the way, hiding what was repaired.)
+    """
+    import trimesh
+
+    faces = np.asarray(mesh.faces)
+    n = len(mesh.vertices)
+    face_label = _face_components(faces, n)
+    parts = []
+    for component in np.unique(face_label):
+        part_faces = faces[face_label == component]
+        keep = np.unique(part_faces)
+        remap = np.full(n, -1, dtype=np.int64)
+        remap[keep] = np.arange(len(keep))
+        parts.append(
+            trimesh.Trimesh(np.asarray(mesh.vertices)[keep], remap[part_faces], process=False)
+        )
+    return parts
+
+
+def _fuse_parts(parts: list, report: RepairReport, source: str):
+    """Union of closed parts; the largest piece of the union, if the rest is small."""
+    import manifold3d
+    import trimesh
+
+    solids = []
+    d = FUSE_GROWTH_M
+    cube = np.array([[x, y, z] for x in (-d, d) for y in (-d, d) for z in (-d, d)])
+    for part in parts:
+        vertices = np.asarray(part.vertices, float)
+        if abs(part.volume) >= CONVEX_ENOUGH * hull_volume_m3(vertices):
+            # Convex parts (of an exported decomposition) often only touch; grown by
+            # FUSE_GROWTH_M they overlap and fuse.
+            solid = manifold3d.Manifold.hull_points((vertices[:, None] + cube[None]).reshape(-1, 3))
+        else:
+            solid = manifold3d.Manifold(
+                manifold3d.Mesh(
+                    vert_properties=np.asarray(vertices, np.float32),
+                    tri_verts=np.asarray(part.faces, np.uint32),
+                )
+            )
+        if solid.status() != manifold3d.Error.NoError:
+            raise InvalidMeshError(
+                source, f"a closed part that is not a valid solid ({solid.status()})"
+            )
+        solids.append(solid)
+    union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
+    pieces = sorted(union.decompose(), key=lambda m: -m.volume())
+    total = sum(p.volume() for p in pieces)
+    largest = pieces[0]
+    share = 1.0 - largest.volume() / total if total > 0 else 1.0
+    if share > MAX_DROPPED_VOLUME_SHARE:
+        raise InvalidMeshError(
+            source,
+            f"{len(pieces)} disconnected parts; the largest holds only "
+            f"{100 * (1 - share):.0f} % of the volume, so keeping it alone is not safe",
+        )
+    report.add(f"fused {len(parts)} closed parts into {len(pieces)}")
+    if len(pieces) > 1:
+        report.add(f"kept the largest part, dropped {len(pieces) - 1} ({100 * share:.2f} % volume)")
+    mesh = largest.to_mesh()
+    return trimesh.Trimesh(
+        np.asarray(mesh.vert_properties, float)[:, :3], np.asarray(mesh.tri_verts, np.int64)
+    )
