@@ -4,14 +4,16 @@ module on first use, so importing a package loads none of its modules."""
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 
 def lazy_exports(
-    package: str, exports: Mapping[str, str]
+    package: str, modules: Mapping[str, Sequence[str]]
 ) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
-    """``(__getattr__, __dir__)`` for ``package``, resolving ``exports`` (name -> module)."""
+    """``(__getattr__, __dir__)`` for ``package``, resolving the names of ``modules``
+    (module -> the public names it defines) on first use."""
+    exports = {name: module for module, names in modules.items() for name in names}
 
     def __getattr__(name: str) -> Any:
         if name in exports:

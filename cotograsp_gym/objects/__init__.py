@@ -1,14 +1,15 @@
 """Objects: what the environment needs of an object, and where objects come from.
 
 This subpackage owns the object types (:mod:`.spec`: :class:`ObjectSpec`, its collision and
-mesh pieces, :class:`ObjectSet`), the set registry and loaders (:mod:`.sets`: primitives, the
-generated ``default`` set, mesh folders, pybullet shapes; :func:`get_object` by id), mesh
-folder scans (:mod:`.folders`), the ahead-of-time build step (:mod:`.build`), MjSpec body
-assembly (:mod:`.bodies`), the shape generators (:mod:`.generators`), mesh reading, repair and
-decomposition (:mod:`.meshes`), signed-distance grids (:mod:`.sdf`),
-the content-addressed cache (:mod:`.cache`) and the figures of the
-``python -m cotograsp_gym objects`` command (:mod:`.figures`). Object data (the TOML set
-files) lives in the separate top-level ``objects`` data package. Public names are
+mesh pieces, :class:`ObjectSet`), the set registry (:mod:`.sets`: :func:`get_object` by id,
+:func:`open_object_set`) over the set sources (:mod:`.sources`: primitives, the generated
+``default`` set, mesh folders scanned by :mod:`.folders`, pybullet shapes), the
+ahead-of-time build step (:mod:`.build`), MjSpec body assembly (:mod:`.bodies`), the shape
+generators (:mod:`.generators`, built from the convex pieces of :mod:`.pieces`), mesh
+reading, repair and decomposition (:mod:`.meshes`, :mod:`.repair`, :mod:`.decomposition`),
+signed-distance grids (:mod:`.sdf`), the content-addressed cache (:mod:`.cache`) and the
+figures of the ``python -m cotograsp_gym objects`` command (:mod:`.figures`). Object data (the
+TOML set files) lives in the separate top-level ``objects`` data package. Public names are
 re-exported lazily, so importing the subpackage loads none of its modules.
 """
 
@@ -16,29 +17,21 @@ from __future__ import annotations
 
 from cotograsp_gym._lazy import lazy_exports
 
-_EXPORTS = {
-    "SURFACE_POOL_POINTS": "cotograsp_gym.objects.spec",
-    "OBJECT_RGBA": "cotograsp_gym.objects.spec",
-    "CollisionPiece": "cotograsp_gym.objects.spec",
-    "ObjectSpec": "cotograsp_gym.objects.spec",
-    "MeshPiece": "cotograsp_gym.objects.spec",
-    "MeshObjectSpec": "cotograsp_gym.objects.spec",
-    "SkippedObject": "cotograsp_gym.objects.spec",
-    "ObjectSet": "cotograsp_gym.objects.spec",
-    "open_object_set": "cotograsp_gym.objects.sets",
-    "load_object_set": "cotograsp_gym.objects.sets",
-    "get_object": "cotograsp_gym.objects.sets",
-    "resolve_objects": "cotograsp_gym.objects.sets",
-    "GENERATED_SET_FILES": "cotograsp_gym.objects.sources",
-    "available_object_sets": "cotograsp_gym.objects.sources",
-    "OTHER_MESH_SUFFIXES": "cotograsp_gym.objects.folders",
-    "FolderScan": "cotograsp_gym.objects.folders",
-    "scan_folder": "cotograsp_gym.objects.folders",
-    "folder_meshes": "cotograsp_gym.objects.folders",
-    "BuildRecord": "cotograsp_gym.objects.build",
-    "build_object_set": "cotograsp_gym.objects.build",
-    "add_object_body": "cotograsp_gym.objects.bodies",
+_MODULES = {
+    "cotograsp_gym.objects.spec": (
+        "SURFACE_POOL_POINTS", "OBJECT_RGBA", "CollisionPiece", "ObjectSpec", "MeshPiece",
+        "MeshObjectSpec", "SkippedObject", "ObjectSet",
+    ),
+    "cotograsp_gym.objects.sets": (
+        "open_object_set", "load_object_set", "get_object", "resolve_objects",
+    ),
+    "cotograsp_gym.objects.sources": ("GENERATED_SET_FILES", "available_object_sets"),
+    "cotograsp_gym.objects.folders": (
+        "OTHER_MESH_SUFFIXES", "FolderScan", "scan_folder", "folder_meshes",
+    ),
+    "cotograsp_gym.objects.build": ("BuildRecord", "build_object_set"),
+    "cotograsp_gym.objects.bodies": ("add_object_body",),
 }
 
-__all__ = sorted(_EXPORTS)
-__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+__all__ = sorted(name for names in _MODULES.values() for name in names)
+__getattr__, __dir__ = lazy_exports(__name__, _MODULES)

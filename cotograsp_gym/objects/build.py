@@ -36,6 +36,7 @@ from cotograsp_gym.paths import cache_root
 
 logger = logging.getLogger(__name__)
 
+
 @dataclass(frozen=True)
 class BuildRecord:
     """One object's outcome in :func:`build_object_set`.

@@ -65,6 +65,7 @@ from cotograsp_gym.paths import cache_root
 
 logger = logging.getLogger(__name__)
 
+
 def open_object_set(
     set_name: str | os.PathLike[str],
     cache_dir: str | os.PathLike[str] | None = None,

@@ -37,6 +37,7 @@ from cotograsp_gym.paths import package_dir
 
 logger = logging.getLogger(__name__)
 
+
 def _primitive_set(set_name: str) -> dict[str, ObjectSpec]:
     data = load_toml(package_dir("objects") / f"{set_name}.toml")
     objects = {}
@@ -316,9 +317,6 @@ def _urdf_mesh(urdf: Path) -> tuple[Path, float]:
     if len(set(scale)) != 1:
         raise InvalidMeshError(urdf.name, f"non-uniform mesh scale {scale} is not supported")
     return urdf.parent / mesh.get("filename", ""), scale[0]
-
-
-# ------------------------------------------------------------------ the public registry
 
 
 def _is_path(name: str | os.PathLike[str]) -> bool:

@@ -296,9 +296,6 @@ class MeshObjectSpec(ObjectSpec):
         return self.entry.surface_pool()
 
 
-# ---------------------------------------------------------------------------- sets
-
-
 @dataclass(frozen=True)
 class SkippedObject:
     """An object of a set that could not be used, and why (for the benchmark's records).
