@@ -3,6 +3,8 @@
 - :mod:`benchmarks.run`: the harness (planners x hands x objects x topologies, scored in
   ``CoToGrasp-v1``); ``python benchmarks/run.py`` or ``python -m benchmarks.run``.
 - :mod:`benchmarks.run_folder`: the run folder (``episodes.jsonl``, the lock, ``--resume``).
-- :mod:`benchmarks.report`: the report of a run folder (tables, CSVs, plots).
+- :mod:`benchmarks.report`: the report of a run folder (tables, CSVs, plots), with
+  :mod:`benchmarks.report_tables`, :mod:`benchmarks.report_plots` and
+  :mod:`benchmarks.report_format`.
 - ``bench_*.py``: timing and behaviour measurements of single parts (see ``README.md`` here).
 """
