@@ -1,0 +1,46 @@
+"""Simulation: the MuJoCo side of scoring a grasp.
+
+This subpackage owns the grasp scene (:mod:`.scene`: hand, object, weld and physics options),
+the squeeze rules (:mod:`.squeeze`) and planner-supplied squeeze targets
+(:mod:`.planned_contacts`), the shake-test protocols (:mod:`.protocols`) and the shake test
+itself (:mod:`.shake`), contact reading (:mod:`.contacts`) and the scoring engine that runs
+them in stages (:mod:`.scoring`). It uses hands and objects; the pure core (taxonomy,
+topology, metrics) does not use it. Public names are re-exported lazily, so importing the
+subpackage loads none of its modules.
+"""
+
+from __future__ import annotations
+
+from cotograsp_gym._lazy import lazy_exports
+
+_MODULES = {
+    "cotograsp_gym.sim.scene": (
+        "MOCAP_BODY", "WELD_NAME", "WELD_SOLIMP", "PhysicsOptions", "hand_scene_spec",
+        "hand_joint_qpos_addresses", "hand_actuator_joint_index", "ContactMaterial",
+        "GraspScene", "OBJECT_BODY", "SCENE_CACHE_SIZE", "build_grasp_scene",
+        "compile_grasp_scene",
+    ),
+    "cotograsp_gym.sim.squeeze": (
+        "SQUEEZE_RULES", "CONTACT_RULES", "BALANCE_REGULARISER", "MIN_CONTACT_SPREAD_M",
+        "UnknownSqueezeRuleError", "PlannedContacts", "check_squeeze_rule", "SqueezeRule",
+    ),
+    "cotograsp_gym.sim.planned_contacts": ("PlannedContactReader",),
+    "cotograsp_gym.sim.protocols": (
+        "CONTACT_FORCE_RULES", "UnknownProtocolError", "ShakeProtocol", "PROTOCOLS",
+        "get_protocol",
+    ),
+    "cotograsp_gym.sim.shake": (
+        "DIRECTIONS", "DIRECTION_NAMES", "MAX_OBJECT_SPEED_M_S", "EARLY_STOP_CHUNK_S",
+        "ShakeResult", "rotation_to_quat", "ShakeTest",
+    ),
+    "cotograsp_gym.sim.contacts": (
+        "CONTACT_DISTANCE_M", "ALIGNED_GAMMA", "ContactConfig", "handprint_in_object_frame",
+        "geometric_zones", "geometric_zones_batch", "mujoco_contact_zones",
+        "hand_object_penetration_m", "max_hand_object_force_n", "max_hand_link_net_force_n",
+        "held_zones",
+    ),
+    "cotograsp_gym.sim.scoring": ("STAGES", "MAX_BATCH_GRASPS", "GraspScore", "GraspScorer"),
+}
+
+__all__ = sorted(name for names in _MODULES.values() for name in names)
+__getattr__, __dir__ = lazy_exports(__name__, _MODULES)
