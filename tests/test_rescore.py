@@ -1,0 +1,61 @@
+"""benchmarks/rescore.py: recorded grasps re-scored under other protocols and squeeze rules."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from benchmarks import rescore
+from cotograsp_gym.records import EpisodeRecord
+
+REFERENCE = json.loads((Path(__file__).parent / "data" / "reference_grasps.json").read_text())["grasps"]
+
+
+@pytest.fixture()
+def records_file(tmp_path) -> Path:
+    """Two recorded Allegro grasps (conditioned) and one unconditioned copy."""
+    lines = []
+    for i, entry in enumerate(g for g in REFERENCE if g["hand"] == "allegro"):
+        grasp = {k: entry[k] for k in ("rotation", "translation_m", "joint_angles_rad")}
+        for planner, topology in (("p", "m3"), ("u", None)):
+            record = EpisodeRecord(
+                episode_key=f"{planner}|{i}", planner=planner, hand="allegro", object=entry["object"],
+                requested_topology=topology, attempt=0, seed=i, protocol="paper", grasp=grasp, n_templates=20,
+            ).to_json_dict()
+            lines.append(json.dumps(record))
+    path = tmp_path / "episodes.jsonl"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_rescoring_writes_one_run_per_pair_and_resumes(records_file, tmp_path):
+    out = tmp_path / "rescored"
+    argv = ["--records", str(records_file), "--protocols", "paper", "--squeeze-rules", "uniform,none,barycentre", "--out", str(out)]
+    assert rescore.main(argv) == 0
+    uniform = [json.loads(line) for line in (out / "paper__uniform" / "episodes.jsonl").read_text().splitlines()]
+    assert len(uniform) == 4 and {r["squeeze_rule"] for r in uniform} == {"uniform"}
+    assert {r["squeeze_source"] for r in uniform} == {"uniform"}
+    none = [json.loads(line) for line in (out / "paper__none" / "episodes.jsonl").read_text().splitlines()]
+    assert {r["squeeze_source"] for r in none} == {"none"}
+    # Q_s* needs a requested template: only the conditioned grasps, each with the planner's squeeze
+    supplied = [json.loads(line) for line in (out / "paper__barycentre" / "episodes.jsonl").read_text().splitlines()]
+    assert len(supplied) == 2 and {r["squeeze_source"] for r in supplied} == {"planner"}
+    table = (out / "comparison.csv").read_text()
+    assert "paper,uniform,p,allegro" in table and "paper,barycentre,p,allegro" in table
+    assert (out / "command.txt").read_text().startswith("python benchmarks/rescore.py --records")
+    # a second run without --resume is refused; with it, nothing is scored twice
+    with pytest.raises(SystemExit, match="--resume"):
+        rescore.main(argv)
+    assert rescore.main([*argv, "--resume"]) == 0
+    assert len((out / "paper__uniform" / "episodes.jsonl").read_text().splitlines()) == 4
+    summary = rescore.summarise_folders(tmp_path)
+    assert "## p, allegro" in summary.read_text()
+
+
+def test_bad_choices_name_the_valid_ones(records_file, tmp_path):
+    with pytest.raises(SystemExit, match="unknown squeeze rule .*valid: uniform, contact-chain"):
+        rescore.main(["--records", str(records_file), "--squeeze-rules", "squish", "--out", str(tmp_path / "x")])
+    with pytest.raises(SystemExit, match="unknown protocol"):
+        rescore.main(["--records", str(records_file), "--protocols", "isaac", "--out", str(tmp_path / "x")])
