@@ -217,9 +217,27 @@ def comparison(out: Path, pairs: Sequence[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def write_comparison(out: Path, pairs: Sequence[str], command: str) -> Path:
+def _markdown_sections(table: pd.DataFrame) -> list[str]:
+    """Markdown lines of a comparison table: one section per (planner, hand), a row per
+    (protocol, squeeze rule)."""
     from benchmarks.report import pct, pct_interval
 
+    lines = []
+    for (planner, hand), group in table.groupby(["planner", "hand"], sort=True):
+        lines += [f"## {planner}, {hand}", "",
+                  "| protocol | squeeze | grasps | SR (%) | TC / attempt (%) [95% CI] | TC paper (%) [95% CI] | TC_core (%) | kept (%) of planned-compliant | made by squeeze (%) | unstable |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for r in group.to_dict("records"):
+            lines.append(
+                f"| {r['protocol']} | {r['squeeze_rule']} | {r['grasps']} | {pct(r['SR'])} | "
+                f"{pct_interval(r['TC'], r['TC_lo'], r['TC_hi'])} | {pct_interval(r['TC_paper'], r['TC_paper_lo'], r['TC_paper_hi'])} | "
+                f"{pct(r['TC_core'])} | {pct(r['kept'])} (of {r['planned_compliant']}) | {pct(r['made_by_squeeze'])} | {r['unstable']} |"
+            )
+        lines.append("")
+    return lines
+
+
+def write_comparison(out: Path, pairs: Sequence[str], command: str) -> Path:
     table = comparison(out, pairs)
     table.to_csv(out / "comparison.csv", index=False, float_format="%.6g")
     lines = [
@@ -234,17 +252,7 @@ def write_comparison(out: Path, pairs: Sequence[str], command: str) -> Path:
         "planned grasp touched < 2 zones; [95% CI] topology-stratified bootstrap.",
         "",
     ]
-    for (planner, hand), group in table.groupby(["planner", "hand"], sort=True):
-        lines += [f"## {planner}, {hand}", "",
-                  "| protocol | squeeze | grasps | SR (%) | TC / attempt (%) [95% CI] | TC paper (%) [95% CI] | TC_core (%) | kept (%) of planned-compliant | made by squeeze (%) | unstable |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for r in group.to_dict("records"):
-            lines.append(
-                f"| {r['protocol']} | {r['squeeze_rule']} | {r['grasps']} | {pct(r['SR'])} | "
-                f"{pct_interval(r['TC'], r['TC_lo'], r['TC_hi'])} | {pct_interval(r['TC_paper'], r['TC_paper_lo'], r['TC_paper_hi'])} | "
-                f"{pct(r['TC_core'])} | {pct(r['kept'])} (of {r['planned_compliant']}) | {pct(r['made_by_squeeze'])} | {r['unstable']} |"
-            )
-        lines.append("")
+    lines += _markdown_sections(table)
     path = out / "comparison.md"
     path.write_text("\n".join(lines))
     return path
@@ -253,8 +261,6 @@ def write_comparison(out: Path, pairs: Sequence[str], command: str) -> Path:
 def summarise_folders(root: Path, planners: Sequence[str] | None = None) -> Path:
     """``<root>/summary.md``: the ``comparison.csv`` of every re-scoring folder under ``root``
     in one table per (planner, hand), protocols and rules side by side."""
-    from benchmarks.report import pct, pct_interval
-
     tables = [pd.read_csv(path) for path in sorted(root.glob("*/comparison.csv"))]
     if not tables:
         raise SystemExit(f"no */comparison.csv under {root}")
@@ -265,17 +271,7 @@ def summarise_folders(root: Path, planners: Sequence[str] | None = None) -> Path
              f"Rebuilt from {', '.join(sorted(p.parent.name for p in root.glob('*/comparison.csv')))} "
              "(each folder's `command.txt` made it) with "
              f"`python benchmarks/rescore.py --summarise {root}`. Columns as in each folder's comparison.md.", ""]
-    for (planner, hand), group in table.groupby(["planner", "hand"], sort=True):
-        lines += [f"## {planner}, {hand}", "",
-                  "| protocol | squeeze | grasps | SR (%) | TC / attempt (%) [95% CI] | TC paper (%) [95% CI] | TC_core (%) | kept (%) | made by squeeze (%) |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for r in group.to_dict("records"):
-            lines.append(
-                f"| {r['protocol']} | {r['squeeze_rule']} | {r['grasps']} | {pct(r['SR'])} | "
-                f"{pct_interval(r['TC'], r['TC_lo'], r['TC_hi'])} | {pct_interval(r['TC_paper'], r['TC_paper_lo'], r['TC_paper_hi'])} | "
-                f"{pct(r['TC_core'])} | {pct(r['kept'])} | {pct(r['made_by_squeeze'])} |"
-            )
-        lines.append("")
+    lines += _markdown_sections(table)
     path = root / "summary.md"
     path.write_text("\n".join(lines))
     return path

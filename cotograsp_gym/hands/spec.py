@@ -318,11 +318,15 @@ class HandSpec:
         Raises:
             UnknownTopologyError: for ids outside the taxonomy or absent on this hand.
         """
+        return self.library[self._library_key(topology)]
+
+    def _library_key(self, topology: str | int) -> str:
+        """The library key of a topology id or index, or :class:`UnknownTopologyError`."""
         topology_id = get_topology(topology).id if not isinstance(topology, str) else topology
         key = topology_id.strip().lower()
         if key not in self.library:
             raise UnknownTopologyError(topology, self.library)
-        return self.library[key]
+        return key
 
     @cached_property
     def type_templates(self) -> Mapping[str, TypeTemplate]:
@@ -339,11 +343,7 @@ class HandSpec:
         Raises:
             UnknownTopologyError: for ids outside the taxonomy or absent on this hand.
         """
-        topology_id = get_topology(topology).id if not isinstance(topology, str) else topology
-        key = topology_id.strip().lower()
-        if key not in self.library:
-            raise UnknownTopologyError(topology, self.library)
-        return self.type_templates[key]
+        return self.type_templates[self._library_key(topology)]
 
 
 _SIZE_FIELDS = ("njmax", "nconmax", "nstack", "memory", "nuserdata", "nkey") + tuple(
