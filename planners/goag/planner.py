@@ -7,7 +7,10 @@ Per call (``plan(obs, n, seed)``), at most ``max_rounds`` rounds of:
    not know the requested topology (``conditioned = False``).
 2. **Network**: the object, moved into each palm frame with its normals flipped (inward, a
    negative mould of the hand), subsampled to the model's N_P points, replaces the handprint;
-   z ~ N(0, I) gives a zone label map over W.
+   z ~ N(0, I) gives a zone label map over W, decoded with the checkpoint's calibrated
+   background threshold (:mod:`planners.goag.calibration`, the same rule and grid as
+   cotograsp's, so the unconditioned comparison is not a comparison of decoding rules) or
+   argmax (the paper).
 3. **Checks**: at least two predicted zones (with no template there is no label-consistency
    check) and force closure of the per-zone barycentres snapped to the object.
 4. **Optimisation** of the accepted candidates' joints toward their predicted contacts.
@@ -24,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from planners.cotograsp.calibration import background_threshold as calibrated_threshold
+from planners.cotograsp.calibration import decode_labels
 from planners.goag.model import checkpoint_path, train_command
 from planners.pipeline.candidates import MAX_ROUNDS, ContactMapPlanner
 from planners.pipeline.checkpoint import load_checkpoint
@@ -43,19 +48,26 @@ class GOAGPlanner(ContactMapPlanner):
         max_rounds: bound on resampling rounds.
         optimiser: optimiser settings.
         threads: torch threads (None leaves the process setting).
+        background_threshold: decoding rule of the label maps: "calibrated" (default) = the
+            tau stored in the checkpoint by ``python -m planners.goag.calibration`` (argmax
+            if none), None = argmax (paper), or a tau in (0, 1).
     """
 
     name = "goag"
     conditioned = False
 
     def __init__(self, hand, checkpoint=None, candidates: int = CANDIDATES, max_rounds: int = MAX_ROUNDS,
-                 optimiser: OptimiserConfig | None = None, threads: int | None = None):
+                 optimiser: OptimiserConfig | None = None, threads: int | None = None,
+                 background_threshold: float | str | None = "calibrated"):
         if threads:
             torch.set_num_threads(threads)
         hand = self.resolve_hand(hand)
         model, metadata = load_checkpoint(checkpoint or checkpoint_path(hand.id), train_command(hand.id))
         super().__init__(hand, model, metadata, label_check=False, fc_check=True, candidates=candidates,
                          max_rounds=max_rounds, optimiser=optimiser)
+        if background_threshold == "calibrated":
+            background_threshold = calibrated_threshold(self.metadata)
+        self.background_threshold = None if background_threshold is None else float(background_threshold)
 
     def sample_poses(self, points, template_zones, k, rng) -> Poses:
         """Half palm poses, half distal poses over every finger zone (no template)."""
@@ -64,5 +76,8 @@ class GOAGPlanner(ContactMapPlanner):
 
     @torch.inference_mode()
     def predict_labels(self, surface, topology_index, generator) -> np.ndarray:
-        """(K, N_P, 6) -> (K, 1, N_W): one prior sample z ~ N(0, I) per pose."""
-        return self.model.sample(torch.as_tensor(surface, dtype=torch.float32), generator=generator).numpy()[:, None]
+        """(K, N_P, 6) -> (K, 1, N_W): one prior sample z ~ N(0, I) per pose, decoded with
+        ``background_threshold``."""
+        phi = self.model.features(torch.as_tensor(surface, dtype=torch.float32))
+        z = torch.randn(phi.shape[0], self.model.config.latent_dim, generator=generator, dtype=phi.dtype)
+        return decode_labels(self.model.decoder(phi, z), self.background_threshold).numpy()[:, None]
