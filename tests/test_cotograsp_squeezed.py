@@ -87,3 +87,42 @@ def test_the_planner_supplies_q_s_star_only_when_asked():
     expected = BarycentreSqueeze(load_hand("allegro")).squeezed_joints(a, load_hand("allegro").template_zones("m3"), centre)
     np.testing.assert_allclose(b.squeeze_joints_rad, expected)
     assert env.score_grasps([b], ["m3"])[0]["squeeze_source"] == "planner"
+
+
+@pytest.mark.parametrize("name", ["shadow_box_3cm_pinch", "allegro_box_3cm_pinch"])
+def test_template_chain_squeeze_closes_the_template_digits_and_opens_the_rest(name):
+    from planners.cotograsp.squeezed import TemplateChainSqueeze
+
+    entry = REFERENCE[name]
+    hand = load_hand(entry["hand"])
+    grasp = Grasp(entry["rotation"], entry["translation_m"], entry["joint_angles_rad"])
+    squeezer = TemplateChainSqueeze(hand)
+    zones = hand.template_zones("m3")  # index distal + thumb distal on both hands
+    q = np.clip(grasp.joint_angles_rad, hand.joint_lower_rad, hand.joint_upper_rad)
+    squeezed = squeezer.squeezed_joints(grasp, zones)
+    assert np.all(squeezed >= hand.joint_lower_rad) and np.all(squeezed <= hand.joint_upper_rad)
+    used = np.zeros(hand.n_joints, dtype=bool)
+    for zone in zones:
+        used |= squeezer.zone_chains[zone]
+    closing = (hand.closing_direction != 0) & (squeezed != np.clip(q, hand.joint_lower_rad, hand.joint_upper_rad))
+    step = (squeezed - q) * hand.closing_direction
+    assert used.any() and (~used & (hand.closing_direction != 0)).any()
+    assert np.all(step[used & closing] > 0)  # the template's digits close ...
+    assert np.all(step[~used & closing] < 0)  # ... the others open
+    np.testing.assert_array_equal(squeezed[hand.closing_direction == 0], q[hand.closing_direction == 0])
+    opened = ~used & (hand.closing_direction != 0) & (q - squeezer.retract_rad * hand.closing_direction >= hand.joint_lower_rad) & (
+        q - squeezer.retract_rad * hand.closing_direction <= hand.joint_upper_rad)
+    np.testing.assert_allclose(step[opened], -squeezer.retract_rad)
+    supplied = squeezer.supply(grasp, zones)
+    np.testing.assert_array_equal(supplied.squeeze_joints_rad, squeezed)
+    assert supplied.pregrasp_joints_rad is None
+
+
+def test_unknown_supplied_squeeze_names_the_choices():
+    from planners.cotograsp.planner import make_squeezer
+
+    hand = load_hand("allegro")
+    assert make_squeezer(hand, False) is None
+    assert type(make_squeezer(hand, True)).__name__ == "BarycentreSqueeze"
+    with pytest.raises(ValueError, match="barycentre.*template-chain"):
+        make_squeezer(hand, "tight")

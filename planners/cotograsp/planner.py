@@ -46,8 +46,8 @@ from planners.base import PlanRequest, unit_seed
 from planners.cotograsp.calibration import background_threshold as calibrated_threshold
 from planners.cotograsp.calibration import decode_labels
 from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
-from planners.cotograsp.squeezed import BarycentreSqueeze
-from planners.pipeline.candidates import LABEL_TOLERANCE, MAX_ROUNDS, STAGES, ContactMapPlanner, label_mismatch
+from planners.cotograsp.squeezed import BarycentreSqueeze, TemplateChainSqueeze
+from planners.pipeline.candidates import LABEL_TOLERANCE, MAX_ROUNDS, STAGES, ContactMapPlanner, label_mismatch, predicted_zones
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.optimiser import OptimiserConfig
 from planners.pipeline.pose_sampling import Poses
@@ -59,6 +59,20 @@ Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed
 def label_consistent(labels: np.ndarray, template_zones, tolerance: int = LABEL_TOLERANCE) -> bool:
     """The label-consistency check (paper eq.; reference type_checker_vec)."""
     return label_mismatch(labels, template_zones) <= tolerance
+
+
+SQUEEZERS = {"barycentre": BarycentreSqueeze, "template-chain": TemplateChainSqueeze}
+
+
+def make_squeezer(hand, supply_squeeze: bool | str):
+    """The planner-supplied squeeze of ``supply_squeeze``: False = none (the protocol's
+    rule), True or "barycentre" = Q_s*, "template-chain" = :class:`TemplateChainSqueeze`."""
+    if supply_squeeze is False or supply_squeeze is None:
+        return None
+    name = "barycentre" if supply_squeeze is True else supply_squeeze
+    if name not in SQUEEZERS:
+        raise ValueError(f"supply_squeeze must be False, True or one of {sorted(SQUEEZERS)}; got {supply_squeeze!r}")
+    return SQUEEZERS[name](hand)
 
 
 class CoToGraspPlanner(ContactMapPlanner):
@@ -91,7 +105,7 @@ class CoToGraspPlanner(ContactMapPlanner):
     def __init__(self, hand, checkpoint=None, label_check: bool = True, fc_check: bool = True,
                  candidates: int = CANDIDATES, z_samples: int = Z_SAMPLES, max_rounds: int = MAX_ROUNDS,
                  optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None,
-                 background_threshold: float | str | None = "calibrated", supply_squeeze: bool = False):
+                 background_threshold: float | str | None = "calibrated", supply_squeeze: bool | str = False):
         if threads:
             torch.set_num_threads(threads)
         hand = self.resolve_hand(hand)
@@ -107,7 +121,8 @@ class CoToGraspPlanner(ContactMapPlanner):
             background_threshold = calibrated_threshold(self.metadata)
         self.background_threshold = None if background_threshold is None else float(background_threshold)
         self.z_samples = int(z_samples)
-        self.squeezer = BarycentreSqueeze(self.hand) if supply_squeeze else None
+        self.squeezer = make_squeezer(self.hand, supply_squeeze)
+        self.last_candidates: list[list[dict]] = []
 
     def _supplied(self, grasps: list[Grasp], topology_index: int, obs: Mapping[str, Any]) -> list[Grasp]:
         """``grasps`` with Q_s* attached when ``supply_squeeze`` is on (the object's centre
@@ -148,7 +163,9 @@ class CoToGraspPlanner(ContactMapPlanner):
         """All requests of a unit (one object, any templates) at once: one pose-sampling /
         network / check loop over the unit's templates (each template's attempts pooled)
         that resamples only the templates still lacking candidates, then one optimisation of
-        every chosen candidate. Geometry comes from the first request's observation (all
+        every chosen candidate. ``last_candidates`` then holds, per request and returned
+        grasp, the candidate's predicted zones and whether it passed the enabled checks
+        (False: a fallback), for the compliance diagnostic (``benchmarks/compliance_stages.py``). Geometry comes from the first request's observation (all
         requests observe the same object surface)."""
         requests = list(requests)
         if not requests:
@@ -165,11 +182,18 @@ class CoToGraspPlanner(ContactMapPlanner):
         timing = dict.fromkeys(STAGES, 0.0)
         pooled, stats = self.propose_many(obs, wanted, rng, generator, timing)
         pools = {t: list(cands) for (t, _), cands in zip(wanted, pooled)}
-        chosen = []
+        # a pool lists its accepted candidates first, then the fallbacks (propose_many)
+        passed = {t: [i < st["accepted"] for i in range(len(pools[t]))] for (t, _), st in zip(wanted, stats)}
+        chosen, chosen_passed = [], []
         for request, t in zip(requests, topology_of):
             n = max(0, int(request.n))
             chosen.append(pools[t][:n])
-            pools[t] = pools[t][n:]
+            chosen_passed.append(passed[t][:n])
+            pools[t], passed[t] = pools[t][n:], passed[t][n:]
+        self.last_candidates = [
+            [{"predicted_zones": sorted(predicted_zones(c[2])), "passed_checks": bool(ok)} for c, ok in zip(cands, oks)]
+            for cands, oks in zip(chosen, chosen_passed)
+        ]
         t3 = time.perf_counter()
         rows = [(r, c) for r, cands in enumerate(chosen) for c in cands]
         out: list[list[Grasp]] = [[] for _ in requests]

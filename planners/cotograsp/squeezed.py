@@ -108,3 +108,79 @@ class BarycentreSqueeze:
         """``grasp`` carrying Q_s* as its planner-supplied squeeze (pregrasp left to the
         protocol)."""
         return grasp.with_targets(grasp.pregrasp_joints_rad, self.squeezed_joints(grasp, zones, centre_m))
+
+
+# ours: the closing step of the template's chains is the env's contact-chain step,
+# squeeze_torque_nm / kp with SqueezeRule's default 0.3 N m (cotograsp_gym.sim.squeeze)
+TEMPLATE_SQUEEZE_TORQUE_NM = 0.3
+# ours: non-template digits open by the env's pregrasp opening, 0.2 rad (SqueezeRule), about
+# 1 cm of clearance at a 5 cm lever
+RETRACT_RAD = 0.2
+
+
+class TemplateChainSqueeze:
+    """A squeeze that closes only the template's digits and opens the others (ours).
+
+    The env's ``contact-chain`` rule squeezes every chain touching the object at the
+    planned grasp, and the fingers the template does not use hold their planned joints, so
+    when the object settles during the shake they touch it: on the whole default set
+    (cotograsp, Shadow, paper protocol) the extra zones of successful precision grasps were
+    mostly little / ring / thumb-middle links the template does not name. Here the planner,
+    which knows the requested template, supplies:
+
+    - joints upstream of a finger body carrying a template zone: closed by
+      ``squeeze_torque_nm / kp`` (the env's contact-chain step);
+    - the other closing joints: opened by ``retract_rad`` (they move away from the object);
+    - abduction / thumb-rotation joints (closing direction 0): unchanged.
+
+    Palm zones move nothing (the palm pose is fixed). Pregrasp stays the protocol's.
+    """
+
+    def __init__(self, hand: HandSpec, squeeze_torque_nm: float = TEMPLATE_SQUEEZE_TORQUE_NM,
+                 retract_rad: float = RETRACT_RAD):
+        for name, value in (("squeeze_torque_nm", squeeze_torque_nm), ("retract_rad", retract_rad)):
+            if not np.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        self.hand = hand
+        self.squeeze_torque_nm, self.retract_rad = float(squeeze_torque_nm), float(retract_rad)
+
+    @cached_property
+    def zone_chains(self) -> dict[int, NDArray[np.bool_]]:
+        """zone -> (n_joints,) bool: the joints upstream of the finger bodies carrying it."""
+        model = self.hand.standalone_model
+        handprint = load_handprint(self.hand, kind="learning")
+        palm = handprint.body_names[0]
+
+        def chain(body: int) -> NDArray[np.bool_]:
+            joints = np.zeros(self.hand.n_joints, dtype=bool)
+            while body > 0:
+                for j in range(model.body_jntadr[body], model.body_jntadr[body] + model.body_jntnum[body]):
+                    joints[model.jnt_qposadr[j]] = True
+                body = model.body_parentid[body]
+            return joints
+
+        found: dict[int, NDArray[np.bool_]] = {}
+        for b, name in enumerate(handprint.body_names):
+            if name == palm:
+                continue
+            body = model.body(self.hand.model_name(name)).id
+            for zone in np.unique(handprint.zone[handprint.body_index == b]):
+                if zone > 0:
+                    found[int(zone)] = found.get(int(zone), np.zeros(self.hand.n_joints, dtype=bool)) | chain(body)
+        return found
+
+    def squeezed_joints(self, grasp: Grasp, zones) -> NDArray[np.float64]:
+        """(n_joints,) squeeze targets of one grasp for the template ``zones``, within the limits."""
+        hand = self.hand
+        q = np.clip(grasp.joint_angles_rad, hand.joint_lower_rad, hand.joint_upper_rad)
+        used = np.zeros(hand.n_joints, dtype=bool)
+        for zone in set(int(z) for z in zones):
+            used |= self.zone_chains.get(zone, False)
+        direction = hand.closing_direction
+        step = np.where(used, self.squeeze_torque_nm / hand.actuator_kp, -self.retract_rad)
+        return np.clip(q + step * direction, hand.joint_lower_rad, hand.joint_upper_rad)
+
+    def supply(self, grasp: Grasp, zones, centre_m: NDArray[np.float64] | None = None) -> Grasp:
+        """``grasp`` carrying the template-chain squeeze (pregrasp left to the protocol;
+        ``centre_m`` is unused, for the same call as :class:`BarycentreSqueeze`)."""
+        return grasp.with_targets(grasp.pregrasp_joints_rad, self.squeezed_joints(grasp, zones))
