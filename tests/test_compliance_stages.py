@@ -1,0 +1,84 @@
+"""The compliance-stages diagnostic: where the requested label is lost, and the planner's
+per-grasp candidate report it reads."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks.compliance_stages import LOST_AT, read_rows, stage_of_loss, summarise, write_summary
+from planners.pipeline.optimiser import snap_to_surface
+
+
+def test_the_first_stage_whose_label_differs_is_where_the_label_is_lost():
+    assert stage_of_loss("m3", "m4", "m3", True, "m3") == "map"
+    assert stage_of_loss("m3", "m3", "m21", True, "m3") == "optimiser"
+    assert stage_of_loss("m3", "m3", "m3", False, "m3") == "physics"
+    assert stage_of_loss("m3", "m3", "m3", True, "m21") == "physics"
+    assert stage_of_loss("m3", "m3", "m3", True, "m3") == "kept"
+
+
+def _row(topology, lost_at, passed=True, hand="allegro"):
+    labels = {"map": ("m9", "m9", "m9"), "optimiser": (topology, "m9", "m9"), "physics": (topology, topology, "m9"),
+              "kept": (topology, topology, topology)}[lost_at]
+    return {"variant": "v", "hand": hand, "object": "o", "topology": topology, "passed_checks": passed,
+            "map_label": labels[0], "pre_label": labels[1], "post_label": labels[2], "is_success": True,
+            "extra_pre": 1, "missing_pre": 2, "lost_at": lost_at}
+
+
+def test_summary_shares_add_up_per_row_and_follow_the_data():
+    rows = [_row("m3", "kept"), _row("m3", "optimiser"), _row("m3", "map", passed=False), _row("m21", "physics")]
+    _, table = summarise(rows, {"allegro": ["m3", "m21"]})
+    by_scope = {e["scope"]: e for e in table}
+    m3 = by_scope["m3"]
+    assert m3["grasps"] == 3
+    assert m3["passed_checks"] == pytest.approx(2 / 3)
+    assert m3["lost_at_kept"] == pytest.approx(1 / 3) and m3["lost_at_optimiser"] == pytest.approx(1 / 3)
+    for entry in table:
+        assert sum(entry[f"lost_at_{s}"] for s in LOST_AT) == pytest.approx(1.0)
+    assert by_scope["all"]["grasps"] == 4 and by_scope["all"]["post_match"] == pytest.approx(1 / 4)
+    assert by_scope["Power"]["lost_at_physics"] == 1.0  # m21 is a power topology
+
+
+def test_summary_rebuilds_the_same_bytes_and_a_corrupt_line_is_named(tmp_path):
+    rows = [_row("m3", "kept"), _row("m21", "physics")]
+    (tmp_path / "stages.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    first = write_summary(tmp_path)
+    assert write_summary(tmp_path) == first and (tmp_path / "stages.csv").exists()
+    with open(tmp_path / "stages.jsonl", "a") as handle:
+        handle.write("{not json\n")
+    with pytest.raises(SystemExit, match=r"stages.jsonl:3"):
+        read_rows(tmp_path / "stages.jsonl")
+
+
+def test_targets_near_the_object_snap_onto_it_and_far_ones_stay():
+    rotation = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 deg about z
+    translation = np.array([0.0, 0.0, 0.1])
+    surface = np.array([[0.0, 0.0, 0.1], [0.05, 0.0, 0.1]])  # object frame
+    local = (surface - translation) @ rotation  # the same points in the palm frame
+    targets = np.array([local[1] + [0.002, 0.0, 0.0], [0.3, 0.3, 0.3]])
+    snapped, labels = snap_to_surface(targets, np.array([4, 7]), rotation, translation, surface, 0.01)
+    np.testing.assert_allclose(snapped[0], local[1])
+    np.testing.assert_array_equal(snapped[1], targets[1])
+    assert labels.tolist() == [4, 7]
+
+
+def test_cotograsp_reports_each_grasps_candidate():
+    import planners
+    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+    from planners.base import PlanRequest
+
+    planner = planners.make("cotograsp", hand="allegro", max_rounds=1)
+    env = CoToGraspEnv(hand="allegro", objects=["primitives/box_3cm"])
+    requests = []
+    for topology in ("m3", "m21"):
+        obs, _ = env.reset(seed=0, options={"topology": topology})
+        requests.append(PlanRequest(obs, 0, 1))
+    answers = planner.plan_unit(requests)
+    assert [len(a) for a in answers] == [1, 1]
+    assert [len(c) for c in planner.last_candidates] == [1, 1]
+    for entry in (c[0] for c in planner.last_candidates):
+        assert isinstance(entry["passed_checks"], bool)
+        assert all(1 <= z <= planner.hand.n_zones for z in entry["predicted_zones"])
