@@ -81,3 +81,48 @@ def matched_per_success(resampled: NDArray[np.float64]) -> NDArray[np.float64]:
     successes = resampled[..., 0].sum(axis=-1)
     matched = resampled[..., 1].sum(axis=-1)
     return np.where(successes > 0, matched / np.maximum(successes, 1.0), 0.0)
+
+
+def bootstrap_stratum_sums(
+    strata: Sequence[NDArray[np.float64]],
+    *,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+) -> NDArray[np.float64]:
+    """Per-stratum column sums of resampled records, for statistics that are functions of
+    such sums (entropies of label counts, ratios, means over strata).
+
+    Each resample redraws, within every stratum, as many records as it has (with
+    replacement; a multinomial count per record), so stratum sizes are fixed.
+
+    Args:
+        strata: S arrays (n_s, F) of per-record columns (e.g. success, effective, label
+            weights); a stratum may be empty (its sums are 0).
+        resamples: B.
+        seed: generator seed (the same seed and strata give the same sums).
+
+    Returns:
+        (B, S, F) sums.
+    """
+    strata = [np.asarray(s, dtype=np.float64) for s in strata]
+    width = max((s.shape[1] for s in strata if s.ndim == 2), default=0)
+    out = np.zeros((resamples, len(strata), width))
+    rng = np.random.default_rng(seed)
+    for index, records in enumerate(strata):
+        if len(records) == 0:
+            continue
+        counts = rng.multinomial(len(records), np.full(len(records), 1.0 / len(records)), size=resamples)
+        out[:, index, :] = counts @ records
+    return out
+
+
+def percentile_interval(draws: NDArray[np.float64], level: float = LEVEL) -> tuple[float, float]:
+    """(low, high) percentile interval of bootstrap draws (B,), NaN draws left out;
+    (nan, nan) if none is finite."""
+    draws = np.asarray(draws, dtype=np.float64)
+    draws = draws[np.isfinite(draws)]
+    if draws.size == 0:
+        return (math.nan, math.nan)
+    tail = (1.0 - level) / 2.0
+    low, high = np.quantile(draws, [tail, 1.0 - tail])
+    return (float(low), float(high))

@@ -1,0 +1,371 @@
+"""The paper's claims (a)-(e) tested on a run's records, each with a statistic, a 95 %
+interval and a verdict computed from the data.
+
+Each claim is a list of *comparisons*: a statistic (:mod:`benchmarks.bootstrap_stats`) of
+planner A minus that of planner B (or, for claim (d), of one planner at two stages), with
+the sign the paper claims. A difference gets a percentile bootstrap interval: the records
+of each planner are redrawn within every stratum (requested topology x convexity class),
+each planner with its own deterministic seed, and the difference is taken per resample; in
+claim (d) both statistics come from the same resamples (paired). Records of one object are
+not independent, so these intervals are, if anything, narrow.
+
+A comparison is ``supported`` when its interval lies on the claimed side of 0,
+``contradicted`` when it lies on the other side, ``inconclusive`` when it contains 0, and
+``undefined`` when a planner is missing or a statistic is undefined (no success, no object
+of a convexity class). The verdict of a claim over its counted comparisons:
+
+- ``holds``: every one supported;
+- ``does not hold``: none supported (and at least one defined);
+- ``partly``: some supported, some not;
+- ``not testable``: none defined (the reason names the missing planner or data).
+
+Every comparison is also checked on the paper's own numbers where the paper prints both
+(``paper_direction``: whether the paper's point values go the claimed way).
+
+Claims are tested per (protocol, hand) on the filter of the paper's table they come from
+(``compatible``: object-topology pairs with no success in any planner left out, paper Supp.
+Mat. H; ``none``: all records).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from benchmarks import bootstrap_stats, paper_numbers
+from cotograsp_gym import intervals, metrics
+
+COTOGRASP = "cotograsp"
+UNCONDITIONED = ("dfc", "goag")  # claim (a): the paper's unconditioned baselines we have
+DEXONOMY = "dexonomy-style"
+ABLATIONS = ("cotograsp-no-check", "cotograsp-no-label-check", "cotograsp-no-fc")
+CONVEXITY_BASELINES = ("dexonomy-style", "goag", "dfc")  # claim (e): Supp. Mat. I + prose
+VERDICTS = ("holds", "does not hold", "partly", "not testable")
+# How each statistic prints (percentages or 4-decimal fractions).
+PERCENT = {"SR", "SR_avg_topo", "TC", "TC_paper", "TC_pre", "power_share", "sr_low", "sr_high", "sr_retained"}
+
+
+@dataclass
+class Comparison:
+    """One tested difference ``statistic(a) - statistic(b)`` (claimed > 0).
+
+    Attributes:
+        statistic: a name of :data:`benchmarks.bootstrap_stats.STATISTICS`.
+        a, b: planner names (``a_stage`` / ``b_stage`` name the statistics where they differ).
+        value_a, value_b: the statistics at the records (NaN if undefined).
+        difference, low, high: a - b and its 95 % interval.
+        outcome: supported / contradicted / inconclusive / undefined.
+        counted: whether the verdict counts it (else it is reported only).
+        paper_a, paper_b: the paper's numbers for a and b (as fractions), where it has both.
+        paper_direction: "yes" / "no" (the paper's point values go the claimed way), "" if
+            the paper lacks one of them.
+        reason: why a comparison is undefined.
+    """
+
+    statistic: str
+    a: str
+    b: str
+    a_statistic: str = ""
+    b_statistic: str = ""
+    value_a: float = math.nan
+    value_b: float = math.nan
+    difference: float = math.nan
+    low: float = math.nan
+    high: float = math.nan
+    outcome: str = "undefined"
+    counted: bool = True
+    paper_a: float | None = None
+    paper_b: float | None = None
+    paper_direction: str = ""
+    reason: str = ""
+
+
+@dataclass
+class Claim:
+    """A claim's comparisons and verdict for one (protocol, hand)."""
+
+    id: str
+    title: str
+    protocol: str
+    hand: str
+    filter: str
+    verdict: str = "not testable"
+    reason: str = ""
+    missing: list[str] = field(default_factory=list)
+    comparisons: list[Comparison] = field(default_factory=list)
+
+
+def _outcome(low: float, high: float) -> str:
+    if not (np.isfinite(low) and np.isfinite(high)):
+        return "undefined"
+    if low > 0:
+        return "supported"
+    if high < 0:
+        return "contradicted"
+    return "inconclusive"
+
+
+def _paper_value(planner: str, statistic: str, table: str | None) -> float | None:
+    """The paper's number of our ``planner`` for ``statistic`` in ``table`` (a fraction)."""
+    metric = {"sr_retained": "convexity.sr_retained", "sr_low": "convexity.sr_low"}.get(statistic, statistic)
+    for number in paper_numbers.load():
+        if number.planner == planner and number.metric == metric and (table is None or number.table == table):
+            return number.fraction
+    return None
+
+
+class _Tester:
+    """Samples of one (protocol, hand) per filter, and the comparisons between them."""
+
+    def __init__(self, frame: pd.DataFrame, resamples: int):
+        self.resamples = resamples
+        self.frames = {
+            "none": frame,
+            "compatible": metrics.apply_compatibility_filter(frame, scope="all"),
+        }
+        self.planners = sorted(set(frame["planner"]))
+        self._samples: dict[tuple[str, str], bootstrap_stats.Sample] = {}
+        self._draws: dict[tuple[str, str, str], tuple[float, np.ndarray]] = {}
+
+    def draws(self, filter_: str, planner: str, statistic: str) -> tuple[float, np.ndarray]:
+        key = (filter_, planner, statistic)
+        if key not in self._draws:
+            if (filter_, planner) not in self._samples:
+                frame = self.frames[filter_]
+                group = frame[frame["planner"] == planner].copy()
+                group.attrs["cotograsp_normalised"] = True
+                self._samples[(filter_, planner)] = bootstrap_stats.Sample.from_frame(planner, group)
+            self._draws[key] = self._samples[(filter_, planner)].draws(statistic, self.resamples)
+        return self._draws[key]
+
+    def compare(
+        self,
+        filter_: str,
+        statistic: str,
+        a: str,
+        b: str,
+        *,
+        b_statistic: str | None = None,
+        counted: bool = True,
+        paper_table: str | None = None,
+        paper_table_b: str | None = None,
+    ) -> Comparison:
+        """``statistic(a) - b_statistic(b)`` (b_statistic defaults to statistic; with a == b
+        the two come from the same resamples: a paired difference). The paper's numbers come
+        from ``paper_table`` (``paper_table_b`` for b where it differs)."""
+        b_statistic = b_statistic or statistic
+        out = Comparison(statistic, a, b, statistic, b_statistic, counted=counted)
+        paper_a = _paper_value(a, statistic, paper_table)
+        paper_b = _paper_value(b, b_statistic, paper_table_b or paper_table)
+        if paper_a is not None and paper_b is not None:
+            out.paper_a, out.paper_b = paper_a, paper_b
+            out.paper_direction = "yes" if paper_a > paper_b else "no"
+        missing = [p for p in dict.fromkeys((a, b)) if p not in self.planners]
+        if missing:
+            out.reason = f"missing planner {', '.join(missing)}"
+            return out
+        value_a, draws_a = self.draws(filter_, a, statistic)
+        value_b, draws_b = self.draws(filter_, b, b_statistic)
+        out.value_a, out.value_b = value_a, value_b
+        if not (np.isfinite(value_a) and np.isfinite(value_b)):
+            which = [n for n, v in ((f"{statistic} of {a}", value_a), (f"{b_statistic} of {b}", value_b)) if not np.isfinite(v)]
+            out.reason = f"undefined: {', '.join(which)}"
+            return out
+        out.difference = value_a - value_b
+        out.low, out.high = intervals.percentile_interval(draws_a - draws_b)
+        out.outcome = _outcome(out.low, out.high)
+        if out.outcome == "undefined":
+            out.reason = "no resample defines both statistics"
+        return out
+
+
+def _verdict(claim: Claim) -> None:
+    counted = [c for c in claim.comparisons if c.counted]
+    defined = [c for c in counted if c.outcome != "undefined"]
+    supported = [c for c in defined if c.outcome == "supported"]
+    if not defined:
+        claim.verdict = "not testable"
+        reasons = list(dict.fromkeys(c.reason for c in counted if c.reason))
+        claim.reason = "; ".join(reasons) or "no comparison"
+    elif len(supported) == len(counted):
+        claim.verdict = "holds"
+    elif not supported:
+        claim.verdict = "does not hold"
+    else:
+        claim.verdict = "partly"
+    if claim.verdict != "not testable":
+        undefined = [c.reason for c in counted if c.outcome == "undefined"]
+        if undefined:
+            claim.reason = "not tested: " + "; ".join(dict.fromkeys(undefined))
+
+
+def _others(pool: Sequence[str], planners: Sequence[str]) -> tuple[list[str], list[str]]:
+    """(present, missing) of ``pool`` among ``planners``."""
+    return [p for p in pool if p in planners], [p for p in pool if p not in planners]
+
+
+def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples: int = intervals.BOOTSTRAP_RESAMPLES) -> list[Claim]:
+    """Claims (a)-(e) on the records of one (protocol, hand) (a metrics frame)."""
+    tester = _Tester(frame, resamples)
+    planners = tester.planners
+    claims: list[Claim] = []
+
+    # (a) paper Table 2 (no filter): unconditioned planners collapse to power grasps.
+    a = Claim("a", "Unconditioned planners (dfc, goag) collapse to power grasps: lower H_TC "
+              "and a higher Power share than cotograsp", protocol, hand, "none")
+    present, a.missing = _others(UNCONDITIONED, planners)
+    for planner in present or list(UNCONDITIONED):
+        a.comparisons.append(tester.compare("none", "H_TC", COTOGRASP, planner, paper_table="table2"))
+        a.comparisons.append(tester.compare("none", "power_share", planner, COTOGRASP))
+    claims.append(a)
+
+    # (b) paper Tables 2 and 3: cotograsp has the highest H_TC, and a TC above Dexonomy's.
+    b = Claim("b", "cotograsp has the highest H_TC and a TC (the paper's, TC_paper) above "
+              "dexonomy-style", protocol, hand, "compatible")
+    rivals = [m["planner"] for m in paper_numbers.methods().values() if m["planner"] and m["planner"] != COTOGRASP]
+    present, b.missing = _others(rivals, planners)
+    for planner in present:
+        table = "table2" if planner in UNCONDITIONED else "table3"
+        b.comparisons.append(tester.compare("compatible", "H_TC", COTOGRASP, planner, paper_table=table))
+    b.comparisons.append(tester.compare("compatible", "TC_paper", COTOGRASP, DEXONOMY, paper_table="table3"))
+    b.comparisons.append(tester.compare("compatible", "TC", COTOGRASP, DEXONOMY, counted=False))
+    claims.append(b)
+
+    # (c) paper Table 3: the label-consistency check is the most valuable filter.
+    c = Claim("c", "The label-consistency check is the most valuable filter: cotograsp-no-check "
+              "drops SR and TC the most (vs cotograsp-no-label-check, cotograsp-no-fc)",
+              protocol, hand, "compatible")
+    _, c.missing = _others((COTOGRASP, *ABLATIONS), planners)
+    no_check, *other_ablations = ABLATIONS
+    for statistic in ("SR_avg_topo", "TC_paper"):
+        c.comparisons.append(tester.compare("compatible", statistic, COTOGRASP, no_check, paper_table="table3"))
+        for ablation in other_ablations:
+            c.comparisons.append(tester.compare("compatible", statistic, ablation, no_check, paper_table="table3"))
+        c.comparisons.append(
+            tester.compare("compatible", statistic, "cotograsp-no-fc", "cotograsp-no-label-check",
+                           counted=False, paper_table="table3")
+        )
+    claims.append(c)
+
+    # (d) paper Supp. Mat. I table: post-physics TC below pre-physics TC while H_TC rises.
+    d = Claim("d", "cotograsp's post-physics TC is below its pre-physics TC while H_TC rises",
+              protocol, hand, "compatible")
+    _, d.missing = _others((COTOGRASP,), planners)
+    d.comparisons.append(tester.compare("compatible", "TC_pre", COTOGRASP, COTOGRASP, b_statistic="TC"))
+    d.comparisons.append(tester.compare("compatible", "H_TC", COTOGRASP, COTOGRASP, b_statistic="H_TC_pre"))
+    paper_pre, paper_post = _paper_value(COTOGRASP, "TC_pre", "supp_tc"), _paper_value(COTOGRASP, "TC_paper", "supp_tc")
+    if paper_pre is not None and paper_post is not None:  # the paper's post TC is TC_paper
+        d.comparisons[0].paper_a, d.comparisons[0].paper_b = paper_pre, paper_post
+        d.comparisons[0].paper_direction = "yes" if paper_pre > paper_post else "no"
+    h_post, h_pre = _paper_value(COTOGRASP, "H_TC", "supp_tc"), _paper_value(COTOGRASP, "H_TC_pre", "supp_tc")
+    if h_post is not None and h_pre is not None:
+        d.comparisons[1].paper_a, d.comparisons[1].paper_b = h_post, h_pre
+        d.comparisons[1].paper_direction = "yes" if h_post > h_pre else "no"
+    for planner in planners:  # the other conditioned planners, for the record
+        conditioned = np.isfinite(tester.draws("compatible", planner, "TC")[0])
+        if planner != COTOGRASP and conditioned:
+            d.comparisons.append(tester.compare("compatible", "TC_pre", planner, planner, b_statistic="TC", counted=False))
+    claims.append(d)
+
+    # (e) paper Supp. Mat. I object-level table: SR retained on non-convex objects.
+    e = Claim("e", "cotograsp keeps its SR better than the baselines on non-convex objects: "
+              "SR retained = SR(c < 0.4) / SR(c > 0.9) above theirs", protocol, hand, "none")
+    present, e.missing = _others(CONVEXITY_BASELINES, planners)
+    for planner in present or [DEXONOMY]:
+        table = "text" if planner == "goag" else "supp_convexity"  # GOAG's is in the prose only
+        e.comparisons.append(
+            tester.compare("none", "sr_retained", COTOGRASP, planner, paper_table="supp_convexity", paper_table_b=table)
+        )
+    e.comparisons.append(tester.compare("none", "sr_low", COTOGRASP, DEXONOMY, counted=False, paper_table="supp_convexity"))
+    claims.append(e)
+
+    for claim in claims:
+        _verdict(claim)
+    return claims
+
+
+# --------------------------------------------------------------------------- output
+
+
+def _fmt(statistic: str, value: float | None) -> str:
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    return f"{100.0 * value:.2f} %" if statistic in PERCENT else f"{value:.4f}"
+
+
+def _side(statistic: str, planner: str) -> str:
+    return f"{statistic}({planner})"
+
+
+def comparison_text(c: Comparison) -> str:
+    """One comparison in words, with its numbers."""
+    left, right = _side(c.a_statistic, c.a), _side(c.b_statistic, c.b)
+    unit_stat = c.a_statistic
+    if c.outcome == "undefined":
+        text = f"{left} - {right}: not tested ({c.reason})"
+    else:
+        diff = f"{100.0 * c.difference:+.2f} points" if unit_stat in PERCENT else f"{c.difference:+.4f}"
+        interval = (
+            f"[{100.0 * c.low:+.2f}, {100.0 * c.high:+.2f}]" if unit_stat in PERCENT else f"[{c.low:+.4f}, {c.high:+.4f}]"
+        )
+        text = (
+            f"{left} = {_fmt(c.a_statistic, c.value_a)} vs {right} = {_fmt(c.b_statistic, c.value_b)}: "
+            f"difference {diff}, 95 % CI {interval}, {c.outcome}"
+        )
+    if c.paper_direction:
+        text += (
+            f"; paper: {_fmt(c.a_statistic, c.paper_a)} vs {_fmt(c.b_statistic, c.paper_b)} "
+            f"({'goes' if c.paper_direction == 'yes' else 'does not go'} the claimed way)"
+        )
+    if not c.counted:
+        text += " (reported, not counted in the verdict)"
+    return text
+
+
+def claims_markdown(claims: Sequence[Claim]) -> str:
+    """``claims.md``: a verdict table, then one paragraph per claim and (protocol, hand)."""
+    lines = ["# The paper's claims, tested", "", __doc__.split("\n\n")[1].replace("\n", " "), ""]
+    keys = list(dict.fromkeys((c.protocol, c.hand) for c in claims))
+    ids = list(dict.fromkeys(c.id for c in claims))
+    header = ["Claim", *(f"{p} / {h}" for p, h in keys)]
+    lines += ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    for claim_id in ids:
+        cells = [f"({claim_id})"]
+        for key in keys:
+            match = [c for c in claims if c.id == claim_id and (c.protocol, c.hand) == key]
+            cells.append(match[0].verdict if match else "")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for protocol, hand in keys:
+        lines += [f"## Protocol {protocol}, hand {hand}", ""]
+        for claim in (c for c in claims if (c.protocol, c.hand) == (protocol, hand)):
+            head = f"**({claim.id}) {claim.title}.** Verdict: **{claim.verdict}**"
+            if claim.reason:
+                head += f" ({claim.reason})"
+            head += f". Filter: {claim.filter}."
+            if claim.missing:
+                head += f" Not in the run: {', '.join(claim.missing)}."
+            lines += [head, ""]
+            lines += [f"- {comparison_text(c)}" for c in claim.comparisons]
+            lines.append("")
+    return "\n".join(lines)
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float):
+        return None if not math.isfinite(value) else round(value, 10)
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_clean(v) for v in value]
+    return value
+
+
+def claims_json(claims: Sequence[Claim]) -> dict[str, Any]:
+    """``claims.json``: every claim with its comparisons (NaN as null)."""
+    return {"verdicts": list(VERDICTS), "claims": [_clean(asdict(c)) for c in claims]}

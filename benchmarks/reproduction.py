@@ -1,0 +1,225 @@
+"""The reproduction report: our runs next to the paper, the paper's claims tested, the
+plots a reader wants and (optionally) the grasp gallery.
+
+    python -m benchmarks.reproduction OUT_DIR RUN_DIR [RUN_DIR ...] [--gallery] [--resamples B]
+    python benchmarks/report.py RUN_DIR --compare-paper [--gallery]     # the same, OUT = RUN_DIR
+
+Reads every ``RUN_DIR/episodes.jsonl`` (runs of different protocols may be given together:
+each record carries its protocol, and records are told apart by (protocol, episode key)) and
+writes into ``OUT_DIR``:
+
+- ``compare_paper.md`` / ``compare_paper.csv``: :mod:`benchmarks.compare_paper`;
+- ``claims.md`` / ``claims.json``: :mod:`benchmarks.claims`, per protocol and hand;
+- ``type_freq_<hand>.png`` (attempted vs effective topologies, one panel per planner),
+  ``sr_convexity_<hand>.png`` (SR by convexity class), ``tc_per_topology_<hand>.png``;
+- with ``--gallery``: :mod:`benchmarks.gallery`'s contact sheets and ``gallery.json``.
+
+Records are read strictly: a line that is not a JSON object, or a record whose fields have
+the wrong type, stops the report with an error naming the file and the line (the summary of
+``report.py`` skips such lines; a reproduction report must not drop data silently). An
+episode key that appears twice for one protocol keeps its last record, as in the summary.
+The output is the same bytes for the same records, whatever their order.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from cotograsp_gym import intervals, metrics
+from cotograsp_gym.errors import CoToGraspError
+from cotograsp_gym.records import FIELD_NAMES
+
+EPISODES = "episodes.jsonl"
+MANIFEST = "manifest.json"
+# Field -> the JSON types a record may hold there (None: null allowed).
+FIELD_TYPES: dict[str, tuple[type, ...]] = {
+    "episode_key": (str,),
+    "planner": (str,),
+    "hand": (str,),
+    "object": (str,),
+    "status": (str,),
+    "protocol": (str, type(None)),
+    "requested_topology": (str, type(None)),
+    "is_success": (bool,),
+    "topology_match": (bool,),
+    "topology_label": (str,),
+    "topology_ties": (list, type(None)),
+    "achieved_zones": (list, type(None)),
+    "object_convexity": (int, float, type(None)),
+    "tversky": (int, float, type(None)),
+    "grasp": (dict, type(None)),
+}
+REQUIRED = ("episode_key", "planner", "hand", "object")
+
+
+class ResultsFileError(CoToGraspError):
+    """A results file that cannot be read as episode records (names the file and line)."""
+
+
+def read_records(path: str | Path) -> list[dict[str, Any]]:
+    """The records of an ``episodes.jsonl``, checked (blank lines are skipped).
+
+    Raises:
+        ResultsFileError: ``<path>:<line>: <what is wrong>`` for a missing file, a line that
+            is not JSON, not an object, lacks a required field or has a field of the wrong type.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ResultsFileError(f"{path}: no such results file")
+    records = []
+    with path.open(encoding="utf-8") as handle:
+        for number, line in enumerate(handle, start=1):
+            text = line.strip()
+            if not text:
+                continue
+            try:
+                record = json.loads(text)
+            except json.JSONDecodeError as error:
+                raise ResultsFileError(
+                    f"{path}:{number}: not JSON ({error.msg}, column {error.colno}); a line cut by a "
+                    "killed run: resume the run or remove the line"
+                ) from None
+            if not isinstance(record, dict):
+                raise ResultsFileError(f"{path}:{number}: not an episode record (a JSON {type(record).__name__})")
+            missing = [k for k in REQUIRED if k not in record]
+            if missing:
+                raise ResultsFileError(f"{path}:{number}: record lacks {missing}")
+            for key, types in FIELD_TYPES.items():
+                if key in record and not isinstance(record[key], types):
+                    raise ResultsFileError(
+                        f"{path}:{number}: field {key!r} is {record[key]!r}, expected "
+                        f"{' or '.join('null' if t is type(None) else t.__name__ for t in types)}"
+                    )
+            unknown = sorted(set(record) - set(FIELD_NAMES))
+            if unknown:
+                raise ResultsFileError(f"{path}:{number}: unknown fields {unknown} (not an episode record)")
+            records.append(record)
+    return records
+
+
+def read_runs(run_dirs: Sequence[str | Path]) -> tuple[dict[str, pd.DataFrame], list[dict[str, Any]], list[dict[str, Any] | None]]:
+    """(protocol -> metrics frame, all records, manifests) of some run folders."""
+    records: list[dict[str, Any]] = []
+    manifests = []
+    for run in run_dirs:
+        run = Path(run)
+        records += read_records(run / EPISODES)
+        try:
+            manifests.append(json.loads((run / MANIFEST).read_text(encoding="utf-8")))
+        except (OSError, json.JSONDecodeError):
+            manifests.append(None)
+    by_protocol: dict[str, list[dict[str, Any]]] = {}
+    for record in records:
+        by_protocol.setdefault(str(record.get("protocol") or "?"), []).append(record)
+    frames = {protocol: metrics.as_frame(part) for protocol, part in sorted(by_protocol.items())}
+    return frames, records, manifests
+
+
+def _safe(text: str) -> str:
+    from benchmarks.report_format import _safe_name
+
+    return _safe_name(text)
+
+
+def write_reproduction(
+    out_dir: str | Path,
+    run_dirs: Sequence[str | Path],
+    *,
+    plots: bool = True,
+    gallery: bool = False,
+    resamples: int = intervals.BOOTSTRAP_RESAMPLES,
+) -> list[Path]:
+    """Write the reproduction report of ``run_dirs`` into ``out_dir`` (see the module
+    docstring); return the written paths, sorted.
+
+    Raises:
+        ResultsFileError: a results file that cannot be read (file and line named).
+    """
+    from benchmarks import claims as claims_module
+    from benchmarks import compare_paper
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    frames, records, manifests = read_runs(run_dirs)
+    written: list[Path] = []
+
+    table = compare_paper.comparison_frame(frames, resamples=resamples)
+    path = out_dir / "compare_paper.csv"
+    compare_paper.comparison_csv(table).to_csv(path, index=False, lineterminator="\n")
+    written.append(path)
+    lines = [compare_paper.comparison_markdown(table, manifests)]
+
+    found = []
+    for protocol, frame in frames.items():
+        for hand in sorted(set(frame["hand"])):
+            part = frame[frame["hand"] == hand].copy()
+            part.attrs["cotograsp_normalised"] = True
+            found += claims_module.evaluate_claims(part, protocol, hand, resamples=resamples)
+    path = out_dir / "claims.md"
+    path.write_text(claims_module.claims_markdown(found), encoding="utf-8")
+    written.append(path)
+    path = out_dir / "claims.json"
+    path.write_text(json.dumps(claims_module.claims_json(found), indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    written.append(path)
+
+    if plots and frames:
+        from benchmarks.report_plots import plot_sr_by_convexity, plot_tc_per_topology, plot_type_freq_panels
+
+        lines += ["## Plots", ""]
+        several = len(frames) > 1
+        for protocol, frame in frames.items():
+            for hand in sorted(set(frame["hand"])):
+                tag = f"{_safe(hand)}_{_safe(protocol)}" if several else _safe(hand)
+                for name, plot in (
+                    ("type_freq", plot_type_freq_panels),
+                    ("sr_convexity", plot_sr_by_convexity),
+                    ("tc_per_topology", plot_tc_per_topology),
+                ):
+                    made = plot(frame, hand, out_dir / f"{name}_{tag}.png")
+                    if made is not None:
+                        written.append(made)
+                        lines.append(f"![{name} {hand} {protocol}]({made.name})")
+        lines.append("")
+    path = out_dir / "compare_paper.md"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    written.append(path)
+
+    if gallery:
+        from benchmarks.gallery import write_gallery
+
+        written += write_gallery(out_dir, records)
+    return sorted(written)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("out_dir", type=Path, help="folder for the report (created if missing)")
+    parser.add_argument("run_dirs", type=Path, nargs="+", help="run folders with episodes.jsonl")
+    parser.add_argument("--gallery", action="store_true", help="also render the grasp gallery (MuJoCo, EGL)")
+    parser.add_argument("--no-plots", action="store_true")
+    parser.add_argument("--resamples", type=int, default=intervals.BOOTSTRAP_RESAMPLES,
+                        help=f"bootstrap resamples (default {intervals.BOOTSTRAP_RESAMPLES})")
+    args = parser.parse_args(argv)
+    if args.gallery:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
+    try:
+        paths = write_reproduction(args.out_dir, args.run_dirs, plots=not args.no_plots,
+                                   gallery=args.gallery, resamples=args.resamples)
+    except ResultsFileError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,266 @@
+"""The reproduction report (benchmarks/reproduction.py, compare_paper.py, claims.py,
+bootstrap_stats.py, paper_numbers.py) on small synthetic runs of valid episode records:
+determinism, verdicts that follow the data, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from benchmarks import bootstrap_stats, claims, compare_paper, paper_numbers, reproduction
+from cotograsp_gym import metrics
+from cotograsp_gym.records import FIELD_NAMES, EpisodeRecord
+
+RESAMPLES = 200  # small: the tests check the machinery, not the interval's precision
+OBJECTS = {"primitives/mug": 0.35, "primitives/torus": 0.3, "primitives/box": 0.95, "primitives/can": 0.97}
+TOPOLOGIES = ("m2", "m13", "m21")
+CONDITIONED = ("cotograsp", "dexonomy-style", "cotograsp-no-check", "cotograsp-no-label-check", "cotograsp-no-fc")
+UNCONDITIONED = ("dfc", "goag")
+
+
+def make_record(planner, obj, topology, attempt, *, success, label, label_pre, protocol="paper", hand="shadow"):
+    """A valid EpisodeRecord as written by the harness (no grasp: the report needs none)."""
+    conditioned = planner not in UNCONDITIONED
+    requested = topology if conditioned else None
+    record = EpisodeRecord(
+        episode_key=f"{planner}|{hand}|{obj}|{requested or '-'}|{attempt}",
+        planner=planner,
+        conditioned=conditioned,
+        hand=hand,
+        n_templates=21,
+        object=obj,
+        object_convexity=OBJECTS[obj],
+        requested_topology=requested,
+        group=None,
+        attempt=attempt,
+        seed=attempt,
+        protocol=protocol,
+        squeeze_rule="none",
+        is_success=bool(success),
+        failure_reason=None if success else "slipped",
+        topology_label=label if success else "none",
+        topology_label_pre=label_pre,
+        topology_match=bool(success and conditioned and label == topology),
+        topology_match_pre=bool(conditioned and label_pre == topology),
+        tversky=0.8 if conditioned else None,
+        achieved_zones=[1, 2],
+        achieved_zones_pre=[1, 2],
+        planner_time_s=0.1,
+    ).to_json_dict()
+    return record
+
+
+def run_records(seed=0, *, quality=None, attempts=4, protocol="paper", drop=()):
+    """Every planner on every object x topology. ``quality[planner]`` = (p success, p
+    requested label | success, p power label otherwise); cotograsp is the best by default."""
+    quality = {
+        "cotograsp": (0.6, 0.7, 0.1),
+        "dexonomy-style": (0.4, 0.3, 0.6),
+        "cotograsp-no-check": (0.2, 0.3, 0.5),
+        "cotograsp-no-label-check": (0.45, 0.5, 0.3),
+        "cotograsp-no-fc": (0.5, 0.6, 0.2),
+        "dfc": (0.8, 0.0, 0.95),
+        "goag": (0.85, 0.0, 0.9),
+        **(quality or {}),
+    }
+    rng = np.random.default_rng(seed)
+    power, other = ["m21", "m18", "m13"], ["m2", "m3", "m6", "m9", "m12", "m16", "m20"]
+    records = []
+    for planner in (*CONDITIONED, *UNCONDITIONED):
+        if planner in drop:
+            continue
+        p_success, p_match, p_power = quality[planner]
+        for obj, convexity in OBJECTS.items():
+            scale = 0.05 if convexity < 0.4 and planner != "cotograsp" else 1.0
+            for t_index, topology in enumerate(TOPOLOGIES):
+                for attempt in range(attempts):
+                    if planner in UNCONDITIONED:  # one key per attempt, as the harness plans them
+                        attempt += t_index * attempts
+                    success = rng.random() < p_success * scale
+                    if planner not in UNCONDITIONED and rng.random() < p_match:
+                        label = topology
+                    else:
+                        label = str(rng.choice(power if rng.random() < p_power else other))
+                    label_pre = topology if rng.random() < 0.8 else "m12"
+                    records.append(make_record(planner, obj, topology, attempt, success=success, label=label,
+                                               label_pre=label_pre, protocol=protocol))
+    return records
+
+
+def write_run(folder: Path, records, manifest=None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "episodes.jsonl").write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in records))
+    if manifest is not None:
+        (folder / "manifest.json").write_text(json.dumps(manifest))
+    return folder
+
+
+def verdicts(claim_list):
+    return {(c.id, c.protocol, c.hand): c.verdict for c in claim_list}
+
+
+def evaluate(records, protocol="paper"):
+    frame = metrics.as_frame(records)
+    return claims.evaluate_claims(frame, protocol, "shadow", resamples=RESAMPLES)
+
+
+# --------------------------------------------------------------------------- paper numbers
+
+
+def test_paper_numbers_load_with_references_and_planners():
+    numbers = paper_numbers.load()
+    assert len(numbers) > 40
+    cotograsp_tc = paper_numbers.lookup("CoToGrasp", "TC_paper", "table3")
+    assert cotograsp_tc.label == "tab:tax_aware_results" and cotograsp_tc.planner == "cotograsp"
+    assert math.isclose(cotograsp_tc.fraction, 0.1718)
+    assert paper_numbers.lookup("DRO-Grasp", "SR").planner is None
+    bound = paper_numbers.lookup("DFC", "speed_s")
+    assert bound.value is None and bound.lower_bound == 1800 and bound.printed == ">1800"
+    assert paper_numbers.lookup("DRO-Grasp", "SR").printed == "63.30"  # as printed
+    import planners
+
+    assert {n.planner for n in numbers if n.planner} <= set(planners.available())
+    metric_names = set(metrics.SUMMARY_COLUMNS)
+    for number in numbers:  # every metric is one we compute
+        assert (
+            number.metric in metric_names
+            or number.metric.startswith("SR_m")
+            or number.metric.split(".", 1)[1] in metrics.convexity_analysis([])
+        ), number
+    assert "| CoToGrasp | cotograsp | 36.94 |" in paper_numbers.tables_markdown()
+
+
+def test_malformed_paper_numbers_name_the_entry():
+    data = json.loads(json.dumps(paper_numbers._raw()))
+    data["tables"][0]["rows"][0]["values"]["SR"] = "seventy"
+    with pytest.raises(paper_numbers.PaperNumbersError, match="table2 DFC SR"):
+        paper_numbers.parse(data)
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+@pytest.mark.parametrize("name", sorted(bootstrap_stats.STATISTICS))
+def test_bootstrap_statistics_equal_the_metrics(name):
+    frame = metrics.as_frame(run_records(seed=3))
+    for planner in ("cotograsp", "dfc"):
+        group = frame[frame["planner"] == planner].copy()
+        group.attrs["cotograsp_normalised"] = True
+        value, draws = bootstrap_stats.Sample.from_frame(planner, group).draws(name, 50)
+        expected = bootstrap_stats.metric_value(name, group)
+        assert (math.isnan(value) and math.isnan(expected)) or math.isclose(value, expected, abs_tol=1e-12), (planner, name)
+        assert draws.shape == (50,)
+
+
+# --------------------------------------------------------------------------- claims
+
+
+def test_claims_hold_on_a_run_built_to_support_them():
+    found = {c.id: c for c in evaluate(run_records(attempts=6))}
+    assert found["a"].verdict == "holds", claims.claims_markdown(list(found.values()))
+    assert found["e"].verdict == "holds"
+    for claim in found.values():
+        assert claim.verdict in claims.VERDICTS
+        assert all(c.outcome in ("supported", "contradicted", "inconclusive", "undefined") for c in claim.comparisons)
+
+
+def test_claim_verdicts_follow_the_data():
+    good = verdicts(evaluate(run_records(attempts=6)))
+    # the unconditioned planners now spread over topologies and cotograsp collapses to power
+    flipped = run_records(
+        attempts=6,
+        quality={"dfc": (0.8, 0.0, 0.0), "goag": (0.85, 0.0, 0.0), "cotograsp": (0.6, 0.0, 1.0)},
+    )
+    bad = verdicts(evaluate(flipped))
+    assert good[("a", "paper", "shadow")] == "holds"
+    assert bad[("a", "paper", "shadow")] == "does not hold"
+
+
+def test_a_missing_planner_makes_a_claim_not_testable():
+    found = {c.id: c for c in evaluate(run_records(drop=("cotograsp-no-check", "cotograsp-no-label-check", "cotograsp-no-fc", "dexonomy-style", "goag", "dfc")))}
+    assert found["c"].verdict == "not testable" and "missing planner" in found["c"].reason
+    assert "cotograsp-no-check" in found["c"].reason
+    assert found["a"].verdict == "not testable" and "dfc" in found["a"].reason
+    assert found["d"].verdict != "not testable"  # cotograsp alone is enough for (d)
+    only_cotograsp_missing = {c.id: c for c in evaluate(run_records(drop=("cotograsp",)))}
+    assert all(only_cotograsp_missing[i].verdict == "not testable" for i in "abde")
+    # (c) still compares the ablations with one another, but names what it could not test
+    assert "missing planner cotograsp" in only_cotograsp_missing["c"].reason
+    assert only_cotograsp_missing["c"].verdict != "holds"
+
+
+# --------------------------------------------------------------------------- the report
+
+
+def test_report_is_deterministic_and_complete(tmp_path):
+    records = run_records(attempts=2)
+    other = run_records(seed=1, attempts=1, protocol="bench")  # a second protocol, same keys
+    run_a = write_run(tmp_path / "a", records, manifest={"args": {"object_ids": sorted(OBJECTS)}})
+    run_b = write_run(tmp_path / "b", list(reversed(other)))
+    out = tmp_path / "out"
+    paths = reproduction.write_reproduction(out, [run_a, run_b], resamples=RESAMPLES)
+    names = {p.name for p in paths}
+    assert {"compare_paper.md", "compare_paper.csv", "claims.md", "claims.json"} <= names
+    assert {"type_freq_shadow_paper.png", "sr_convexity_shadow_bench.png", "tc_per_topology_shadow_paper.png"} <= names
+    first = {p.name: p.read_bytes() for p in paths}
+    # the same records in another order and folder split give the same bytes
+    write_run(tmp_path / "a", list(reversed(records)), manifest={"args": {"object_ids": sorted(OBJECTS)}})
+    again = reproduction.write_reproduction(out, [run_b, run_a], resamples=RESAMPLES)
+    assert {p.name: p.read_bytes() for p in again} == first
+
+    table = pd.read_csv(out / "compare_paper.csv", keep_default_na=False)
+    assert set(table["protocol"]) == {"bench", "paper"}
+    row = table[(table["label"] == "tab:tax_aware_results") & (table["paper_method"] == "CoToGrasp")
+                & (table["metric"] == "TC_paper") & (table["protocol"] == "paper")].iloc[0]
+    assert row["paper"] == "17.18" and row["status"] == "ok" and row["filter"] == "compatible"
+    frame = metrics.apply_compatibility_filter(metrics.as_frame(records), scope="all")
+    ours = metrics.tc_paper(frame[frame["planner"] == "cotograsp"])
+    assert math.isclose(float(row["ours"]), ours, abs_tol=1e-6)
+    assert float(row["ours_low"]) <= ours <= float(row["ours_high"])
+    assert set(table.loc[table["paper_method"] == "GenDexGrasp", "status"]) == {"no such planner here"}
+    text = (out / "compare_paper.md").read_text()
+    assert "## Table 3: Taxonomy-aware grasp synthesis (`tab:tax_aware_results`)" in text
+    assert "Our objects (4)" in text
+    data = json.loads((out / "claims.json").read_text())
+    assert {(c["id"], c["protocol"]) for c in data["claims"]} == {(i, p) for i in "abcde" for p in ("bench", "paper")}
+    assert "(a) Unconditioned planners" in (out / "claims.md").read_text()
+
+
+def test_report_cli_compare_paper(tmp_path):
+    from benchmarks import report
+
+    run = write_run(tmp_path / "run", run_records(attempts=2))
+    assert report.main([str(run), "--compare-paper", "--no-plots"]) == 0
+    assert (run / "claims.md").exists() and (run / "summary.md").exists()
+
+
+@pytest.mark.parametrize(
+    ("line", "message"),
+    [
+        ('{"planner": "x", "hand": "shadow", "object": "o", "episode_key": "k"', "not JSON"),
+        ("[1, 2]", "not an episode record"),
+        ('{"planner": "x", "hand": "shadow"}', "lacks"),
+        ('{"planner": "x", "hand": "shadow", "object": "o", "episode_key": "k", "is_success": "yes"}', "is_success"),
+        ('{"planner": "x", "hand": "shadow", "object": "o", "episode_key": "k", "sucess": true}', "unknown fields"),
+    ],
+)
+def test_a_corrupt_results_file_names_file_and_line(tmp_path, line, message, capsys):
+    records = run_records(attempts=1)[:3]
+    run = write_run(tmp_path / "run", records)
+    path = run / "episodes.jsonl"
+    path.write_text(path.read_text() + line + "\n")
+    with pytest.raises(reproduction.ResultsFileError, match=rf"episodes.jsonl:4: .*{message}"):
+        reproduction.write_reproduction(tmp_path / "out", [run], resamples=RESAMPLES)
+    assert reproduction.main([str(tmp_path / "out"), str(run)]) == 2
+    assert "episodes.jsonl:4" in capsys.readouterr().err
+
+
+def test_fixture_records_are_valid_episode_records():
+    record = run_records(attempts=1)[0]
+    assert set(record) <= set(FIELD_NAMES)
+    EpisodeRecord(**record)
