@@ -18,7 +18,7 @@ env.reset(seed=0)
 grasp = Grasp(np.array(record["rotation"]), np.array(record["translation_m"]), np.array(record["joint_angles_rad"]))
 env.unwrapped.step_grasp(grasp)
 image = env.render()
-print(image.shape, image.dtype, float(image.std()))
+print(image.shape, image.dtype, float(image.std()), *image[0, 0])
 """
 
 
@@ -32,6 +32,9 @@ def test_rgb_array_render_shows_the_scene(tmp_path):
     if result.returncode != 0 and "EGL" in result.stderr and "gl" in result.stderr.lower():
         pytest.skip(f"no EGL on this machine: {result.stderr.splitlines()[-1]}")
     assert result.returncode == 0, result.stderr
-    shape, dtype, spread = result.stdout.split(")")[0] + ")", *result.stdout.split(")")[1].split()
+    shape, dtype, spread, *corner = result.stdout.split(")")[0] + ")", *result.stdout.split(")")[1].split()
     assert shape == "(480, 640, 3)" and dtype == "uint8"
     assert float(spread) > 5.0  # not a blank frame
+    from cotograsp_gym.sim.rendering import BACKGROUND_RGB
+
+    assert tuple(int(c) for c in corner) == BACKGROUND_RGB  # neutral, not the asset's green sky

@@ -435,7 +435,8 @@ class CoToGraspEnv(gym.Env, EzPickle):
         if scores:
             last = scores[-1].physics
             state = last.settled_state if last.settled_state is not None else last.planned_state
-            self._last_render_state = (self._object.id, state.copy(), last.mocap_pose.copy())
+            zones = scores[-1].zones_held if last.success else scores[-1].zones_pre
+            self._last_render_state = (self._object.id, state.copy(), last.mocap_pose.copy(), sorted(zones))
         return [
             self._info(score.physics, score, topology, self._joints_clipped(grasp))
             for score, topology, grasp in zip(scores, topologies, grasps)
@@ -536,40 +537,30 @@ class CoToGraspEnv(gym.Env, EzPickle):
     # ------------------------------------------------------------------ rendering
 
     def render(self):
+        """The last scored grasp's settled state (or the bare scene), as an (H, W, 3) uint8
+        image: camera on the contact side, neutral background, the achieved zones coloured
+        (:mod:`cotograsp_gym.sim.rendering`)."""
         if self.render_mode != "rgb_array":
             return None
         if self._object is None:
             raise gym.error.ResetNeeded("call reset() before render()")
+        from cotograsp_gym.sim.rendering import GraspRenderer, state_data
+
         test = self.shake_test(self._object)
-        data = mujoco.MjData(test.model)
+        zones: list[int] = []
         if self._last_render_state is not None and self._last_render_state[0] == self._object.id:
-            mujoco.mj_setState(test.model, data, self._last_render_state[1], test.STATE_SPEC)
-            mocap_pose = self._last_render_state[2]
-            data.mocap_pos[0], data.mocap_quat[0] = mocap_pose[:3], mocap_pose[3:]
-        mujoco.mj_forward(test.model, data)
-        if self._renderer is None or self._renderer[0] is not test.model:
-            try:
-                renderer = mujoco.Renderer(test.model, height=480, width=640)
-            except Exception as error:  # GL back-end missing: say how to get one
-                raise RuntimeError(
-                    "rendering needs an OpenGL back-end; on a headless machine set "
-                    f"MUJOCO_GL=egl before starting Python ({error})"
-                ) from error
-            self._renderer = (test.model, renderer)
-        renderer = self._renderer[1]
-        options = mujoco.MjvOption()
-        options.flags[mujoco.mjtVisFlag.mjVIS_CONTACTPOINT] = True
-        options.flags[mujoco.mjtVisFlag.mjVIS_CONTACTFORCE] = True
-        options.flags[mujoco.mjtVisFlag.mjVIS_TENDON] = False
-        options.geomgroup[:] = 1
-        camera = mujoco.MjvCamera()
-        camera.lookat[:] = data.xpos[test.scene.object_body]
-        camera.distance = 0.45
-        camera.azimuth, camera.elevation = 135.0, -25.0
-        renderer.update_scene(data, camera=camera, scene_option=options)
-        return renderer.render()
+            _, state, mocap_pose, zones = self._last_render_state
+            data = state_data(test.model, state, mocap_pose, test.STATE_SPEC)
+        else:
+            data = mujoco.MjData(test.model)
+            mujoco.mj_forward(test.model, data)
+        if self._renderer is None or self._renderer.source is not test.model:
+            if self._renderer is not None:
+                self._renderer.close()
+            self._renderer = GraspRenderer(test.model, test.scene)
+        return self._renderer.render(data, self.hand, self.handprint, self._object, zones)
 
     def close(self):
         if self._renderer is not None:
-            self._renderer[1].close()
+            self._renderer.close()
             self._renderer = None

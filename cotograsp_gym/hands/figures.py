@@ -17,6 +17,18 @@ from cotograsp_gym.hands.handprint import load_handprint, mujoco_body_poses
 from cotograsp_gym.hands.spec import HandSpec, available_hands, load_hand
 
 
+def zone_colour(zone: int) -> tuple[float, float, float, float]:
+    """RGBA in [0, 1] of a zone in the hand figures (and the rendered grasps): matplotlib's
+    tab20 for zones 1-20, Dark2 for 21 on, grey for 0 (no zone)."""
+    import matplotlib
+
+    if zone <= 0:
+        return (0.6, 0.6, 0.6, 1.0)
+    if zone <= 20:
+        return tuple(float(c) for c in matplotlib.colormaps["tab20"].resampled(20)(zone - 1))
+    return tuple(float(c) for c in matplotlib.colormaps["Dark2"].resampled(8)((zone - 21) % 8))
+
+
 def _view_axes(hand: HandSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Orthonormal (right, up, towards-viewer) axes for a view of the palm."""
     up = hand.finger_axis
@@ -41,13 +53,7 @@ def draw_handprint(
     points, normals = points[0], normals[0]
     right, up, toward = _view_axes(hand)
 
-    colours = plt.get_cmap("tab20", 20)
-    extra = plt.get_cmap("Dark2", 8)
-
-    def colour(zone: int):
-        if zone == 0:
-            return (0.6, 0.6, 0.6, 1.0)
-        return colours(zone - 1) if zone <= 20 else extra(zone - 21)
+    colour = zone_colour
 
     figure, axes = plt.subplots(1, 2, figsize=(12, 6.5))
     views = (
