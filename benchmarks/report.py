@@ -1,6 +1,7 @@
 """Benchmark report: the paper's tables and plots from a run folder's episodes.
 
     python benchmarks/report.py results/<run-id> [--compat-scope all|planner] [--no-plots]
+        [--compare-paper] [--gallery]
 
 Reads ``RUN_DIR/episodes.jsonl`` (one episode record per line, see
 :mod:`cotograsp_gym.metrics`) and ``RUN_DIR/manifest.json`` if present, and writes into
@@ -34,6 +35,11 @@ numbers are printed with fixed decimals, PNGs carry no date or version, and mani
 that name times or hosts are not printed. A resumed run therefore gives byte-identical files.
 Unreadable lines (a line cut by a killed run) are skipped and counted in ``summary.md``.
 
+``--compare-paper`` adds the reproduction report (our numbers next to the paper's, the
+paper's claims (a)-(e) tested, more plots: :mod:`benchmarks.reproduction`); ``--gallery``
+the grasp gallery (:mod:`benchmarks.gallery`). Both read the records strictly: a corrupt
+line is an error naming the file and line.
+
 Importable: ``write_report(run_dir) -> list[Path]`` (``benchmarks/run.py`` calls it at the end).
 """
 
@@ -41,6 +47,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 from collections.abc import Sequence
@@ -306,7 +313,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="compatibility filter: pairs no planner succeeded on (all) or per planner",
     )
     parser.add_argument("--no-plots", action="store_true", help="tables only")
+    parser.add_argument(
+        "--compare-paper",
+        action="store_true",
+        help="also write the reproduction report (compare_paper.md/csv, claims.md/json, plots; "
+        "benchmarks/reproduction.py)",
+    )
+    parser.add_argument(
+        "--gallery",
+        action="store_true",
+        help="also render the grasp gallery (gallery_<planner>_<hand>.png; MuJoCo with EGL)",
+    )
     args = parser.parse_args(argv)
+    if args.gallery:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
     if not args.run_dir.is_dir():
         print(f"error: {args.run_dir} is not a folder", file=sys.stderr)
         return 2
@@ -316,6 +336,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
     paths = write_report(args.run_dir, compat_scope=args.compat_scope, plots=not args.no_plots)
+    if args.compare_paper or args.gallery:
+        from benchmarks.reproduction import ResultsFileError, write_reproduction
+
+        try:
+            if args.compare_paper:
+                paths += write_reproduction(args.run_dir, [args.run_dir], plots=not args.no_plots)
+            if args.gallery:
+                from benchmarks.gallery import write_gallery
+                from benchmarks.reproduction import read_records
+
+                paths += write_gallery(args.run_dir, read_records(args.run_dir / EPISODES))
+        except ResultsFileError as error:
+            print(f"error: {error}", file=sys.stderr)
+            return 2
     for path in paths:
         print(path)
     return 0
