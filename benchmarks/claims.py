@@ -184,14 +184,17 @@ class _Tester:
         return out
 
 
-def _verdict(claim: Claim) -> None:
+def _verdict(claim: Claim, planners: Sequence[str]) -> None:
+    claim.missing = list(dict.fromkeys(p for c in claim.comparisons for p in (c.a, c.b) if p not in planners))
     counted = [c for c in claim.comparisons if c.counted]
     defined = [c for c in counted if c.outcome != "undefined"]
     supported = [c for c in defined if c.outcome == "supported"]
     if not defined:
         claim.verdict = "not testable"
-        reasons = list(dict.fromkeys(c.reason for c in counted if c.reason))
-        claim.reason = "; ".join(reasons) or "no comparison"
+        reasons = [c.reason for c in counted if c.reason and not c.reason.startswith("missing planner")]
+        if claim.missing:
+            reasons.insert(0, f"missing planner {', '.join(claim.missing)}")
+        claim.reason = "; ".join(dict.fromkeys(reasons)) or "no comparison"
     elif len(supported) == len(counted):
         claim.verdict = "holds"
     elif not supported:
@@ -204,9 +207,9 @@ def _verdict(claim: Claim) -> None:
             claim.reason = "not tested: " + "; ".join(dict.fromkeys(undefined))
 
 
-def _others(pool: Sequence[str], planners: Sequence[str]) -> tuple[list[str], list[str]]:
-    """(present, missing) of ``pool`` among ``planners``."""
-    return [p for p in pool if p in planners], [p for p in pool if p not in planners]
+def _present(pool: Sequence[str], planners: Sequence[str]) -> list[str]:
+    """The planners of ``pool`` that are among ``planners``, in pool order."""
+    return [p for p in pool if p in planners]
 
 
 def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples: int = intervals.BOOTSTRAP_RESAMPLES) -> list[Claim]:
@@ -218,7 +221,7 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
     # (a) paper Table 2 (no filter): unconditioned planners collapse to power grasps.
     a = Claim("a", "Unconditioned planners (dfc, goag) collapse to power grasps: lower H_TC "
               "and a higher Power share than cotograsp", protocol, hand, "none")
-    present, a.missing = _others(UNCONDITIONED, planners)
+    present = _present(UNCONDITIONED, planners)
     for planner in present or list(UNCONDITIONED):
         a.comparisons.append(tester.compare("none", "H_TC", COTOGRASP, planner, paper_table="table2"))
         a.comparisons.append(tester.compare("none", "power_share", planner, COTOGRASP))
@@ -228,7 +231,7 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
     b = Claim("b", "cotograsp has the highest H_TC and a TC (the paper's, TC_paper) above "
               "dexonomy-style", protocol, hand, "compatible")
     rivals = [m["planner"] for m in paper_numbers.methods().values() if m["planner"] and m["planner"] != COTOGRASP]
-    present, b.missing = _others(rivals, planners)
+    present = _present(rivals, planners)
     for planner in present:
         table = "table2" if planner in UNCONDITIONED else "table3"
         b.comparisons.append(tester.compare("compatible", "H_TC", COTOGRASP, planner, paper_table=table))
@@ -240,7 +243,6 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
     c = Claim("c", "The label-consistency check is the most valuable filter: cotograsp-no-check "
               "drops SR and TC the most (vs cotograsp-no-label-check, cotograsp-no-fc)",
               protocol, hand, "compatible")
-    _, c.missing = _others((COTOGRASP, *ABLATIONS), planners)
     no_check, *other_ablations = ABLATIONS
     for statistic in ("SR_avg_topo", "TC_paper"):
         c.comparisons.append(tester.compare("compatible", statistic, COTOGRASP, no_check, paper_table="table3"))
@@ -255,7 +257,6 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
     # (d) paper Supp. Mat. I table: post-physics TC below pre-physics TC while H_TC rises.
     d = Claim("d", "cotograsp's post-physics TC is below its pre-physics TC while H_TC rises",
               protocol, hand, "compatible")
-    _, d.missing = _others((COTOGRASP,), planners)
     d.comparisons.append(tester.compare("compatible", "TC_pre", COTOGRASP, COTOGRASP, b_statistic="TC"))
     d.comparisons.append(tester.compare("compatible", "H_TC", COTOGRASP, COTOGRASP, b_statistic="H_TC_pre"))
     paper_pre, paper_post = _paper_value(COTOGRASP, "TC_pre", "supp_tc"), _paper_value(COTOGRASP, "TC_paper", "supp_tc")
@@ -275,7 +276,7 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
     # (e) paper Supp. Mat. I object-level table: SR retained on non-convex objects.
     e = Claim("e", "cotograsp keeps its SR better than the baselines on non-convex objects: "
               "SR retained = SR(c < 0.4) / SR(c > 0.9) above theirs", protocol, hand, "none")
-    present, e.missing = _others(CONVEXITY_BASELINES, planners)
+    present = _present(CONVEXITY_BASELINES, planners)
     for planner in present or [DEXONOMY]:
         table = "text" if planner == "goag" else "supp_convexity"  # GOAG's is in the prose only
         e.comparisons.append(
@@ -285,7 +286,7 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
     claims.append(e)
 
     for claim in claims:
-        _verdict(claim)
+        _verdict(claim, planners)
     return claims
 
 
@@ -348,7 +349,7 @@ def claims_markdown(claims: Sequence[Claim]) -> str:
             if claim.reason:
                 head += f" ({claim.reason})"
             head += f". Filter: {claim.filter}."
-            if claim.missing:
+            if claim.missing and claim.verdict != "not testable":
                 head += f" Not in the run: {', '.join(claim.missing)}."
             lines += [head, ""]
             lines += [f"- {comparison_text(c)}" for c in claim.comparisons]

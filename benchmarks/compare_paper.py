@@ -182,9 +182,11 @@ def comparison_markdown(table: pd.DataFrame, manifests: Sequence[dict[str, Any] 
         "",
         __doc__.split("\n\n")[1].replace("\n", " "),
         "",
-        f"Protocols: {', '.join(protocols) or 'none (no records)'}. Our cells: value [95 % CI] in the "
-        "paper's unit; `not run`: the planner is not in these records; `no such planner here`: "
-        "the project has no planner for the paper's method.",
+        (
+            f"Protocols: {', '.join(protocols) or 'none (no records)'}. Our cells: value [95 % CI] "
+            "in the paper's unit; `not run`: the planner is not in these records; `no such "
+            "planner here`: the project has no planner for the paper's method."
+        ),
         "",
     ]
     objects = sorted({str(o) for m in manifests if m for o in (m.get("args", {}).get("object_ids") or [])})
@@ -197,9 +199,11 @@ def comparison_markdown(table: pd.DataFrame, manifests: Sequence[dict[str, Any] 
         used = sorted({n.object_set for n in numbers if n.object_set})
         lines += [f"## {first['table']}: {numbers[0].caption} (`{label}`)", ""]
         lines += [
-            f"Hand: {first['hand']}. The paper's object set: "
-            f"{' / '.join(sets[s] for s in used) or 'not stated'}. Filter: "
-            f"{', '.join(dict.fromkeys(part['filter']))}.",
+            (
+                f"Hand: {first['hand']}. The paper's object set: "
+                f"{' / '.join(sets[s].rstrip('.') for s in used) or 'not stated'}. Filter: "
+                f"{', '.join(dict.fromkeys(part['filter']))}."
+            ),
             "",
         ]
         wide = []

@@ -246,14 +246,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--topologies", help=f"comma list among {','.join(topology_ids())} (default: all)")
     args = parser.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
-    from benchmarks.reproduction import ResultsFileError, read_records
+    from benchmarks.run_folder import ResultsFileError, read_records_strict
 
     try:
-        records = read_records(args.run_dir / "episodes.jsonl")
+        records = read_records_strict(args.run_dir / "episodes.jsonl")
     except ResultsFileError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    split = lambda text: None if not text else [t.strip() for t in text.split(",") if t.strip()]  # noqa: E731
+    def split(text: str | None) -> list[str] | None:
+        return None if not text else [t.strip() for t in text.split(",") if t.strip()]
+
     for path in write_gallery(args.run_dir, records, planners=split(args.planners), hands=split(args.hands),
                               topologies=split(args.topologies)):
         print(path)

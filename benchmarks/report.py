@@ -344,9 +344,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 paths += write_reproduction(args.run_dir, [args.run_dir], plots=not args.no_plots)
             if args.gallery:
                 from benchmarks.gallery import write_gallery
-                from benchmarks.reproduction import read_records
+                from benchmarks.run_folder import read_records_strict
 
-                paths += write_gallery(args.run_dir, read_records(args.run_dir / EPISODES))
+                paths += write_gallery(args.run_dir, read_records_strict(args.run_dir / EPISODES))
         except ResultsFileError as error:
             print(f"error: {error}", file=sys.stderr)
             return 2

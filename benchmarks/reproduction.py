@@ -33,85 +33,18 @@ from typing import Any
 
 import pandas as pd
 
+from benchmarks.run_folder import ResultsFileError, read_records_strict
 from cotograsp_gym import intervals, metrics
-from cotograsp_gym.errors import CoToGraspError
-from cotograsp_gym.records import FIELD_NAMES
 
 EPISODES = "episodes.jsonl"
 MANIFEST = "manifest.json"
-# Field -> the JSON types a record may hold there (None: null allowed).
-FIELD_TYPES: dict[str, tuple[type, ...]] = {
-    "episode_key": (str,),
-    "planner": (str,),
-    "hand": (str,),
-    "object": (str,),
-    "status": (str,),
-    "protocol": (str, type(None)),
-    "requested_topology": (str, type(None)),
-    "is_success": (bool,),
-    "topology_match": (bool,),
-    "topology_label": (str,),
-    "topology_ties": (list, type(None)),
-    "achieved_zones": (list, type(None)),
-    "object_convexity": (int, float, type(None)),
-    "tversky": (int, float, type(None)),
-    "grasp": (dict, type(None)),
-}
-REQUIRED = ("episode_key", "planner", "hand", "object")
-
-
-class ResultsFileError(CoToGraspError):
-    """A results file that cannot be read as episode records (names the file and line)."""
-
-
-def read_records(path: str | Path) -> list[dict[str, Any]]:
-    """The records of an ``episodes.jsonl``, checked (blank lines are skipped).
-
-    Raises:
-        ResultsFileError: ``<path>:<line>: <what is wrong>`` for a missing file, a line that
-            is not JSON, not an object, lacks a required field or has a field of the wrong type.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ResultsFileError(f"{path}: no such results file")
-    records = []
-    with path.open(encoding="utf-8") as handle:
-        for number, line in enumerate(handle, start=1):
-            text = line.strip()
-            if not text:
-                continue
-            try:
-                record = json.loads(text)
-            except json.JSONDecodeError as error:
-                raise ResultsFileError(
-                    f"{path}:{number}: not JSON ({error.msg}, column {error.colno}); a line cut by a "
-                    "killed run: resume the run or remove the line"
-                ) from None
-            if not isinstance(record, dict):
-                raise ResultsFileError(f"{path}:{number}: not an episode record (a JSON {type(record).__name__})")
-            missing = [k for k in REQUIRED if k not in record]
-            if missing:
-                raise ResultsFileError(f"{path}:{number}: record lacks {missing}")
-            for key, types in FIELD_TYPES.items():
-                if key in record and not isinstance(record[key], types):
-                    raise ResultsFileError(
-                        f"{path}:{number}: field {key!r} is {record[key]!r}, expected "
-                        f"{' or '.join('null' if t is type(None) else t.__name__ for t in types)}"
-                    )
-            unknown = sorted(set(record) - set(FIELD_NAMES))
-            if unknown:
-                raise ResultsFileError(f"{path}:{number}: unknown fields {unknown} (not an episode record)")
-            records.append(record)
-    return records
-
-
 def read_runs(run_dirs: Sequence[str | Path]) -> tuple[dict[str, pd.DataFrame], list[dict[str, Any]], list[dict[str, Any] | None]]:
     """(protocol -> metrics frame, all records, manifests) of some run folders."""
     records: list[dict[str, Any]] = []
     manifests = []
     for run in run_dirs:
         run = Path(run)
-        records += read_records(run / EPISODES)
+        records += read_records_strict(run / EPISODES)
         try:
             manifests.append(json.loads((run / MANIFEST).read_text(encoding="utf-8")))
         except (OSError, json.JSONDecodeError):
@@ -171,7 +104,11 @@ def write_reproduction(
     written.append(path)
 
     if plots and frames:
-        from benchmarks.report_plots import plot_sr_by_convexity, plot_tc_per_topology, plot_type_freq_panels
+        from benchmarks.report_plots import (
+            plot_sr_by_convexity,
+            plot_tc_per_topology,
+            plot_type_freq_panels,
+        )
 
         lines += ["## Plots", ""]
         several = len(frames) > 1

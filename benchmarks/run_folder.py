@@ -1,5 +1,7 @@
 """The run folder of ``benchmarks/run.py``: its records, its lock and what a resume may change.
 
+- :func:`read_records_strict` reads it strictly for the reproduction report: the first line
+  that is not a valid record is an error naming the file and the line.
 - :func:`read_episode_file` reads ``episodes.jsonl`` and keeps only records (JSON objects
   with a string ``episode_key``); a line cut by a kill and a line that is JSON but not a
   record (``{"note": 1}``, ``null``, ``[1]``) are skipped and counted, never fatal.
@@ -27,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from cotograsp_gym.errors import CoToGraspError
+from cotograsp_gym.records import FIELD_NAMES
 
 EPISODES = "episodes.jsonl"
 MANIFEST = "manifest.json"
@@ -300,3 +303,73 @@ def unique(names: Iterable[str], option: str) -> list[str]:
             print(f"{option}: {name!r} is given more than once; it is run once", file=sys.stderr)
         seen[name] = None
     return list(seen)
+
+
+# ------------------------------------------------------------------------- strict reading
+
+# Field -> the JSON types a record may hold there (None: null allowed).
+FIELD_TYPES: dict[str, tuple[type, ...]] = {
+    "episode_key": (str,),
+    "planner": (str,),
+    "hand": (str,),
+    "object": (str,),
+    "status": (str,),
+    "protocol": (str, type(None)),
+    "requested_topology": (str, type(None)),
+    "is_success": (bool,),
+    "topology_match": (bool,),
+    "topology_label": (str,),
+    "topology_ties": (list, type(None)),
+    "achieved_zones": (list, type(None)),
+    "object_convexity": (int, float, type(None)),
+    "tversky": (int, float, type(None)),
+    "grasp": (dict, type(None)),
+}
+REQUIRED = ("episode_key", "planner", "hand", "object")
+
+
+class ResultsFileError(CoToGraspError):
+    """A results file that cannot be read as episode records (names the file and line)."""
+
+
+def read_records_strict(path: str | Path) -> list[dict[str, Any]]:
+    """The records of an ``episodes.jsonl``, checked (blank lines are skipped): the strict
+    reader of the reproduction report and the gallery (:func:`read_episode_file` skips and
+    counts what this one refuses).
+
+    Raises:
+        ResultsFileError: ``<path>:<line>: <what is wrong>`` for a missing file, a line that
+            is not JSON, not an object, lacks a required field or has a field of the wrong type.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ResultsFileError(f"{path}: no such results file")
+    records = []
+    with path.open(encoding="utf-8") as handle:
+        for number, line in enumerate(handle, start=1):
+            text = line.strip()
+            if not text:
+                continue
+            try:
+                record = json.loads(text)
+            except json.JSONDecodeError as error:
+                raise ResultsFileError(
+                    f"{path}:{number}: not JSON ({error.msg}, column {error.colno}); a line cut by a "
+                    "killed run: resume the run or remove the line"
+                ) from None
+            if not isinstance(record, dict):
+                raise ResultsFileError(f"{path}:{number}: not an episode record (a JSON {type(record).__name__})")
+            missing = [k for k in REQUIRED if k not in record]
+            if missing:
+                raise ResultsFileError(f"{path}:{number}: record lacks {missing}")
+            for key, types in FIELD_TYPES.items():
+                if key in record and not isinstance(record[key], types):
+                    raise ResultsFileError(
+                        f"{path}:{number}: field {key!r} is {record[key]!r}, expected "
+                        f"{' or '.join('null' if t is type(None) else t.__name__ for t in types)}"
+                    )
+            unknown = sorted(set(record) - set(FIELD_NAMES))
+            if unknown:
+                raise ResultsFileError(f"{path}:{number}: unknown fields {unknown} (not an episode record)")
+            records.append(record)
+    return records

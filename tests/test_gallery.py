@@ -74,6 +74,7 @@ def test_gallery_writes_a_resimulated_contact_sheet(tmp_path):
     env = dict(os.environ, MUJOCO_GL="egl", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     result = subprocess.run(
         [sys.executable, "-c", SCRIPT, str(source), str(tmp_path)], capture_output=True, text=True, env=env,
+        check=False,
         cwd=tmp_path,
     )
     if result.returncode != 0 and "EGL" in result.stderr and "gl" in result.stderr.lower():

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmarks import bootstrap_stats, claims, compare_paper, paper_numbers, reproduction
+from benchmarks import bootstrap_stats, claims, paper_numbers, reproduction
 from cotograsp_gym import metrics
 from cotograsp_gym.records import FIELD_NAMES, EpisodeRecord
 
