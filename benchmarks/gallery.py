@@ -135,24 +135,42 @@ def pick_grasps(records: Sequence[dict[str, Any]], topologies: Sequence[str] | N
     return picks
 
 
-def resimulate(record: dict[str, Any]) -> tuple[dict[str, Any], Any]:
-    """Score a record's grasp again (its hand, object, protocol and squeeze rule) and render
-    the settled state. Returns (info, (H, W, 3) uint8 image)."""
+def _env_key(record: dict[str, Any]) -> tuple[str, str, str, str]:
+    return (
+        str(record["hand"]), str(record["object"]), str(record.get("protocol") or "paper"),
+        str(record.get("squeeze_rule") or ""),
+    )
+
+
+def _make_env(record: dict[str, Any]):
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+
+    hand, obj, protocol, squeeze = _env_key(record)
+    return CoToGraspEnv(hand=hand, objects=[obj], protocol=protocol, squeeze=squeeze or True,
+                        render_mode="rgb_array")
+
+
+def resimulate(record: dict[str, Any], env=None) -> tuple[dict[str, Any], Any]:
+    """Score a record's grasp again (its hand, object, protocol and squeeze rule) and render
+    the settled state. Returns (info, (H, W, 3) uint8 image).
+
+    Args:
+        record: the episode record (its ``grasp`` is re-scored).
+        env: a ``CoToGraspEnv`` of the record's hand, object, protocol and squeeze rule to
+            reuse (default: a fresh one, closed afterwards).
+    """
     from cotograsp_gym.grasp import Grasp
 
-    squeeze = record.get("squeeze_rule") or True
-    env = CoToGraspEnv(
-        hand=record["hand"], objects=[record["object"]], protocol=record.get("protocol") or "paper",
-        squeeze=squeeze, render_mode="rgb_array",
-    )
+    own = env is None
+    env = _make_env(record) if own else env
     try:
         topology = record.get("requested_topology") or env.hand.topology_ids[0]
         env.reset(seed=0, options={"object": record["object"], "topology": topology})
         info = env.score_grasps([Grasp.from_record(record["grasp"])], [topology])[0]
         image = env.render()
     finally:
-        env.close()
+        if own:
+            env.close()
     return info, image
 
 
@@ -176,16 +194,19 @@ def _sheet(cells: list[tuple[Pick, Any, str]], title: str, path: Path) -> Path:
     columns = min(COLUMNS, max(1, len(cells)))
     rows = max(1, math.ceil(len(cells) / columns))
     width_in = max(6.0, 3.2 * columns)  # ours: room for the title on a sheet of one or two cells
-    figure, axes = plt.subplots(rows, columns, figsize=(width_in, 2.7 * rows + 0.5), squeeze=False)
-    for axis in axes.ravel():
-        axis.axis("off")
-    for axis, (pick, image, caption) in zip(axes.ravel(), cells):
-        axis.imshow(image)
-        axis.set_title(caption, fontsize=6, color="black" if pick.kind == "compliant" else "tab:red")
-    figure.suptitle(title, fontsize=9)
-    figure.tight_layout()
-    figure.savefig(path, format="png", dpi=100, metadata={"Software": None})
-    plt.close(figure)
+    # Matplotlib's own defaults, whatever another figure of the process set (the same sheet
+    # from report.py and from this module's CLI).
+    with matplotlib.rc_context(matplotlib.rcParamsDefault):
+        figure, axes = plt.subplots(rows, columns, figsize=(width_in, 2.7 * rows + 0.5), squeeze=False)
+        for axis in axes.ravel():
+            axis.axis("off")
+        for axis, (pick, image, caption) in zip(axes.ravel(), cells):
+            axis.imshow(image)
+            axis.set_title(caption, fontsize=6, color="black" if pick.kind == "compliant" else "tab:red")
+        figure.suptitle(title, fontsize=9)
+        figure.tight_layout()
+        figure.savefig(path, format="png", dpi=100, metadata={"Software": None})
+        plt.close(figure)
     return path
 
 
@@ -219,8 +240,23 @@ def write_gallery(
     written: list[Path] = []
     sheets: dict[tuple[str, str, str], list[tuple[Pick, Any, str]]] = {}
     entries = []
+    results: dict[Pick, tuple[dict[str, Any], Any]] = {}
+    # One env (and GL context) at a time, reused by the picks of one hand x object x protocol.
+    order = sorted(picks, key=lambda p: (_env_key(by_key[(p.protocol, p.episode_key)]), p.episode_key))
+    env, env_key = None, None
+    try:
+        for pick in order:
+            record = by_key[(pick.protocol, pick.episode_key)]
+            if _env_key(record) != env_key:
+                if env is not None:
+                    env.close()
+                env, env_key = _make_env(record), _env_key(record)
+            results[pick] = resimulate(record, env)
+    finally:
+        if env is not None:
+            env.close()
     for pick in picks:
-        info, image = resimulate(by_key[(pick.protocol, pick.episode_key)])
+        info, image = results[pick]
         caption = _caption(pick, info)
         sheets.setdefault((pick.planner, pick.hand, pick.protocol), []).append((pick, image, caption))
         entries.append({**asdict(pick), "resimulated": {

@@ -65,6 +65,11 @@ from benchmarks import gallery
 records = json.loads(Path(sys.argv[1]).read_text())
 for path in gallery.write_gallery(sys.argv[2], records, planners=["template"], topologies=["m21"]):
     print(path)
+import matplotlib  # another figure of the process changed the defaults: the sheet must not change
+matplotlib.rcParams["font.size"] = 20
+again = Path(sys.argv[2]) / "again"
+again.mkdir()
+gallery.write_gallery(again, records, planners=["template"], topologies=["m21"])
 """
 
 
@@ -82,6 +87,7 @@ def test_gallery_writes_a_resimulated_contact_sheet(tmp_path):
     assert result.returncode == 0, result.stderr
     sheet = tmp_path / "gallery_template_shadow.png"
     assert sheet.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "again" / sheet.name).read_bytes() == sheet.read_bytes()  # deterministic
     (pick,) = json.loads((tmp_path / "gallery.json").read_text())["picks"]
     assert pick["kind"] == "compliant" and pick["topology"] == "m21"
     assert pick["resimulated"]["is_success"] and pick["resimulated"]["topology_label"] == "m21"

@@ -199,7 +199,8 @@ def test_a_missing_planner_makes_a_claim_not_testable():
 
 def test_report_is_deterministic_and_complete(tmp_path):
     records = run_records(attempts=2)
-    other = run_records(seed=1, attempts=1, protocol="bench")  # a second protocol, same keys
+    # a second protocol with the same episode keys (fewer planners: the test stays quick)
+    other = run_records(seed=1, attempts=1, protocol="bench", drop=CONDITIONED[2:])
     run_a = write_run(tmp_path / "a", records, manifest={"args": {"object_ids": sorted(OBJECTS)}})
     run_b = write_run(tmp_path / "b", list(reversed(other)))
     out = tmp_path / "out"
