@@ -82,3 +82,55 @@ def test_cotograsp_reports_each_grasps_candidate():
     for entry in (c[0] for c in planner.last_candidates):
         assert isinstance(entry["passed_checks"], bool)
         assert all(1 <= z <= planner.hand.n_zones for z in entry["predicted_zones"])
+
+
+def test_contact_estimate_reads_the_zones_the_surface_touches():
+    from cotograsp_gym.hands import load_hand
+    from planners.pipeline.optimiser import JointOptimiser
+
+    hand = load_hand("allegro")
+    optimiser = JointOptimiser(hand)
+    q = hand.pose("open")[None]
+    transforms = optimiser.kinematics.body_transforms(__import__("torch").as_tensor(q, dtype=__import__("torch").float32))
+    handprint = optimiser.full_handprint
+    body = handprint.body_index
+    posed = (np.einsum("nij,nj->ni", transforms[0, body, :3, :3].numpy(), handprint.points_body_m) + transforms[0, body, :3, 3].numpy())
+    pick = handprint.zone == 10  # one zone's points, as the observed surface
+    normals = np.tile([0.0, 0.0, 1.0], (int(pick.sum()), 1))
+    identity, origin = np.eye(3)[None], np.zeros((1, 3))
+    touched = optimiser.contact_zones(q, identity, origin, posed[pick], normals)[0]
+    assert 10 in touched and len(touched) < hand.n_zones
+    far = optimiser.contact_zones(q, identity, origin, posed[pick] + [1.0, 0.0, 0.0], normals)[0]
+    assert far == frozenset()
+
+
+@pytest.mark.parametrize("bad", [0, -1, True, 1.5])
+def test_verify_candidates_must_be_a_positive_integer(bad):
+    import planners
+
+    with pytest.raises(ValueError, match="verify_candidates"):
+        planners.make("cotograsp", hand="allegro", verify_candidates=bad)
+
+
+def test_verification_keeps_n_grasps_per_request_and_prefers_the_requested_label(monkeypatch):
+    import planners
+    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+    from planners.base import PlanRequest
+
+    planner = planners.make("cotograsp", hand="allegro", max_rounds=1, verify_candidates=2)
+    env = CoToGraspEnv(hand="allegro", objects=["primitives/box_3cm"])
+    obs, _ = env.reset(seed=0, options={"topology": "m3"})
+    seen = {}
+    original = planner.optimiser.contact_zones
+
+    def spy(joints, *args, **kwargs):
+        zones = original(joints, *args, **kwargs)
+        # make the second candidate the only one with exactly the template's zones
+        zones = [frozenset(), frozenset(planner.hand.template_zones("m3"))] + list(zones[2:])
+        seen["joints"] = np.asarray(joints).copy()
+        return zones
+
+    monkeypatch.setattr(planner.optimiser, "contact_zones", spy)
+    answers = planner.plan_unit([PlanRequest(obs, 0, 1)])
+    assert len(answers[0]) == 1 and len(planner.last_candidates[0]) == 1
+    np.testing.assert_allclose(answers[0][0].joint_angles_rad, seen["joints"][1])

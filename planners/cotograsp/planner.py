@@ -47,7 +47,16 @@ from planners.cotograsp.calibration import background_threshold as calibrated_th
 from planners.cotograsp.calibration import decode_labels
 from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
 from planners.cotograsp.squeezed import BarycentreSqueeze, TemplateChainSqueeze
-from planners.pipeline.candidates import LABEL_TOLERANCE, MAX_ROUNDS, STAGES, ContactMapPlanner, label_mismatch, predicted_zones
+from cotograsp_gym.topology import TopologyConfig, classify, tversky
+from planners.pipeline.candidates import (
+    LABEL_TOLERANCE,
+    MAX_ROUNDS,
+    STAGES,
+    ContactMapPlanner,
+    label_mismatch,
+    predicted_zones,
+    unit_normals,
+)
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.optimiser import OptimiserConfig
 from planners.pipeline.pose_sampling import Poses
@@ -97,6 +106,11 @@ class CoToGraspPlanner(ContactMapPlanner):
             the re-scored acceptance grasps (paper protocol) Q_s* raised Allegro's SR 36.9 ->
             41.2 % and TC 8.1 -> 10.6 % but cut Shadow's SR 55.4 -> 36.9 % at an equal TC
             (results/reference/protocols/summary.md).
+        verify_candidates: k >= 1 (ours). With k > 1 every returned grasp is the best of k
+            optimised candidates by the planner's own contact estimate of the optimised grasp
+            (its learning handprint against the observed point cloud, 5 mm, no simulator):
+            the requested label first, then the Tversky score against the template, then the
+            lower energy. 1 (default) is the paper's pipeline. Costs k x the optimisation.
     """
 
     name = "cotograsp"
@@ -105,7 +119,8 @@ class CoToGraspPlanner(ContactMapPlanner):
     def __init__(self, hand, checkpoint=None, label_check: bool = True, fc_check: bool = True,
                  candidates: int = CANDIDATES, z_samples: int = Z_SAMPLES, max_rounds: int = MAX_ROUNDS,
                  optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None,
-                 background_threshold: float | str | None = "calibrated", supply_squeeze: bool | str = False):
+                 background_threshold: float | str | None = "calibrated", supply_squeeze: bool | str = False,
+                 verify_candidates: int = 1):
         if threads:
             torch.set_num_threads(threads)
         hand = self.resolve_hand(hand)
@@ -123,6 +138,9 @@ class CoToGraspPlanner(ContactMapPlanner):
         self.z_samples = int(z_samples)
         self.squeezer = make_squeezer(self.hand, supply_squeeze)
         self.last_candidates: list[list[dict]] = []
+        if isinstance(verify_candidates, bool) or not isinstance(verify_candidates, (int, np.integer)) or verify_candidates < 1:
+            raise ValueError(f"verify_candidates must be an integer >= 1, got {verify_candidates!r}")
+        self.verify_candidates = int(verify_candidates)
 
     def _supplied(self, grasps: list[Grasp], topology_index: int, obs: Mapping[str, Any]) -> list[Grasp]:
         """``grasps`` with Q_s* attached when ``supply_squeeze`` is on (the object's centre
@@ -134,6 +152,9 @@ class CoToGraspPlanner(ContactMapPlanner):
         return [self.squeezer.supply(g, zones, centre) for g in grasps]
 
     def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
+        if self.verify_candidates > 1:  # the verification lives in the unit path
+            seed = int(np.random.default_rng(seed).integers(2**63)) if seed is None else seed
+            return self.plan_unit([PlanRequest(obs, seed, n)])[0]
         return self._supplied(super().plan(obs, n, seed), int(obs["topology_index"]), obs)
 
     # ------------------------------------------------------------------ pipeline parts
@@ -178,7 +199,8 @@ class CoToGraspPlanner(ContactMapPlanner):
         # attempt serves the next instead of being thrown away.
         topology_of = [int(r.obs["topology_index"]) for r in requests]
         order = sorted(set(topology_of), key=topology_of.index)
-        wanted = [(t, sum(max(0, int(r.n)) for r, tr in zip(requests, topology_of) if tr == t)) for t in order]
+        k = self.verify_candidates
+        wanted = [(t, k * sum(max(0, int(r.n)) for r, tr in zip(requests, topology_of) if tr == t)) for t in order]
         timing = dict.fromkeys(STAGES, 0.0)
         pooled, stats = self.propose_many(obs, wanted, rng, generator, timing)
         pools = {t: list(cands) for (t, _), cands in zip(wanted, pooled)}
@@ -186,24 +208,27 @@ class CoToGraspPlanner(ContactMapPlanner):
         passed = {t: [i < st["accepted"] for i in range(len(pools[t]))] for (t, _), st in zip(wanted, stats)}
         chosen, chosen_passed = [], []
         for request, t in zip(requests, topology_of):
-            n = max(0, int(request.n))
+            n = k * max(0, int(request.n))
             chosen.append(pools[t][:n])
             chosen_passed.append(passed[t][:n])
             pools[t], passed[t] = pools[t][n:], passed[t][n:]
-        self.last_candidates = [
-            [{"predicted_zones": sorted(predicted_zones(c[2])), "passed_checks": bool(ok)} for c, ok in zip(cands, oks)]
-            for cands, oks in zip(chosen, chosen_passed)
-        ]
         t3 = time.perf_counter()
         rows = [(r, c) for r, cands in enumerate(chosen) for c in cands]
-        out: list[list[Grasp]] = [[] for _ in requests]
         result = self.optimise_candidates(obs, [(c, self.template_of(topology_of[r])) for r, c in rows])
-        if result is not None:
-            for (r, _), grasp in zip(rows, result.grasps):
-                out[r].append(grasp)
-        out = [self._supplied(grasps, t, obs) for grasps, t in zip(out, topology_of)]
         timing["optimisation"] += time.perf_counter() - t3
-        self.record_timing(timing, len(rows))
+        t4 = time.perf_counter()
+        keep = self._verified(obs, requests, topology_of, rows, result) if k > 1 else list(range(len(rows)))
+        timing["verification"] = time.perf_counter() - t4
+        out: list[list[Grasp]] = [[] for _ in requests]
+        self.last_candidates = [[] for _ in requests]
+        offsets = np.cumsum([0] + [len(c) for c in chosen])
+        for i in keep:
+            r, candidate = rows[i]
+            out[r].append(result.grasps[i])
+            self.last_candidates[r].append({"predicted_zones": sorted(predicted_zones(candidate[2])),
+                                            "passed_checks": bool(chosen_passed[r][i - offsets[r]])})
+        out = [self._supplied(grasps, t, obs) for grasps, t in zip(out, topology_of)]
+        self.record_timing(timing, len(keep))
         self.last_stats = {
             "rounds": float(np.mean([st["rounds"] for st in stats])),
             "tried": int(sum(st["tried"] for st in stats)),
@@ -213,6 +238,32 @@ class CoToGraspPlanner(ContactMapPlanner):
             "per_topology": {self.hand.topology_ids[t]: st for (t, _), st in zip(wanted, stats)},
         }
         return out
+
+
+    def _verified(self, obs, requests, topology_of, rows, result) -> list[int]:
+        """Indices (into ``rows``) of the grasps kept: per request its ``n`` best of the
+        ``verify_candidates x n`` optimised ones, by the planner's own contact estimate
+        (:meth:`JointOptimiser.contact_zones`, no simulator): the requested label first,
+        then the Tversky score against the template, then the lower final energy."""
+        if result is None:
+            return []
+        points = np.asarray(obs["points"], dtype=np.float64)
+        zones = self.optimiser.contact_zones(result.joint_angles_rad, np.stack([c[0] for _, c in rows]),
+                                             np.stack([c[1] for _, c in rows]), points, unit_normals(obs["normals"]))
+        weights = self.optimiser.config.weights
+        energy = sum(weights[t] * result.final[t] for t in weights)
+        library, config = self.hand.library, TopologyConfig()
+        by_request: dict[int, list[tuple]] = {}
+        for i, ((r, _), achieved) in enumerate(zip(rows, zones)):
+            topology = self.hand.topology_ids[topology_of[r]]
+            label = classify(achieved, library, config).label
+            score = tversky(achieved, library[topology], config.alpha, config.beta)
+            by_request.setdefault(r, []).append(((label != topology, -score, float(energy[i])), i))
+        keep = []
+        for r, request in enumerate(requests):
+            ranked = sorted(by_request.get(r, []))
+            keep += sorted(i for _, i in ranked[: max(0, int(request.n))])
+        return sorted(keep)
 
 
 class CoToGraspNoLabelCheck(CoToGraspPlanner):

@@ -42,6 +42,12 @@ from planners.common.grid_sdf import GridPointCloudSDF
 from planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
 
 TERMS = ("dist", "pen", "spen", "joints", "rep")
+# the env's contact distance (cotograsp_gym.sim.contacts.CONTACT_DISTANCE_M, reference 8.1), so
+# the planner's own estimate reads contacts as the scorer does, on its observed point cloud
+CONTACT_ESTIMATE_M = 0.005
+# ours: ... and within this of an observed point (about 3x the spacing of 2048 points on a
+# 10 cm object), so that a point beyond an edge, in the plane of a face, does not count
+EDGE_GUARD_M = 0.015
 
 
 @dataclass(frozen=True)
@@ -98,6 +104,7 @@ class JointOptimiser:
         self.kinematics = hand_kinematics(self.hand.id)
         self.spheres = HandSpheres(self.kinematics)
         handprint = load_handprint(self.hand, "learning")
+        self.full_handprint = handprint  # every learning point: the contact estimate reads zones off it
         self.handprint = handprint.subset(np.arange(min(self.config.handprint_points, len(handprint))))
         self.points_body = torch.as_tensor(self.handprint.points_body_m, dtype=torch.float32)
         self.point_body = torch.as_tensor(self.handprint.body_index)
@@ -118,6 +125,38 @@ class JointOptimiser:
         self.zone_members = torch.as_tensor(table)
         self.lower = torch.as_tensor(self.hand.joint_lower_rad, dtype=torch.float32)
         self.upper = torch.as_tensor(self.hand.joint_upper_rad, dtype=torch.float32)
+
+    @torch.no_grad()
+    def contact_zones(self, joints, rotations, translations, object_points, object_normals,
+                      distance_m: float = CONTACT_ESTIMATE_M) -> list[frozenset[int]]:
+        """The planner's own estimate of the zones touching the object (no simulator).
+
+        Args:
+            joints: (B, J) joint vectors; rotations, translations: (B, 3, 3), (B, 3) palm
+                poses in the object frame.
+            object_points, object_normals: (M, 3) observed surface and outward normals.
+            distance_m: a learning-handprint point this close to the observed surface (signed
+                distance, so inside counts too) touches.
+
+        Returns:
+            Per grasp, the zones (>= 1) of its touching points.
+        """
+        handprint = self.full_handprint
+        body = torch.as_tensor(handprint.body_index)
+        local = torch.as_tensor(handprint.points_body_m, dtype=torch.float32)
+        transforms = self.kinematics.body_transforms(torch.as_tensor(np.asarray(joints), dtype=torch.float32))
+        points = torch.einsum("bnij,nj->bni", transforms[:, body, :3, :3], local) + transforms[:, body, :3, 3]
+        rot = torch.as_tensor(np.asarray(rotations), dtype=torch.float32)
+        trans = torch.as_tensor(np.asarray(translations), dtype=torch.float32)
+        world = torch.einsum("bij,bnj->bni", rot, points) + trans[:, None]
+        sdf = PointCloudSDF(object_points, object_normals)
+        index = sdf.nearest(world)
+        offset = world - sdf.points[index]
+        signed = (offset * sdf.normals[index]).sum(dim=-1)
+        # the plane of the nearest point reads ~0 far beyond an edge: also ask for nearness
+        touching = ((signed <= distance_m) & (offset.norm(dim=-1) <= EDGE_GUARD_M)).numpy()
+        zones = np.asarray(handprint.zone)
+        return [frozenset(int(z) for z in np.unique(zones[row]) if z > 0) for row in touching]
 
     def _pose(self, q: torch.Tensor):
         transforms = self.kinematics.body_transforms(q)  # (B, bodies, 4, 4)
