@@ -1,4 +1,4 @@
-"""The ``cotograsp`` planner (the paper's method) and its three check ablations.
+"""The ``cotograsp`` planner (the paper's method, plus our verification) and its ablations.
 
 Per call (``plan(obs, n, seed)``) for the requested template T, at most ``max_rounds``
 rounds of:
@@ -23,8 +23,16 @@ rounds of:
 6. **Optimisation** of the accepted candidates' joints (pose fixed) with E_dist + E_pen +
    E_spen + E_joints + E_rep (paper weights), targets = the predicted W points of T's zones
    (reference: E_dist is masked to the template's active zones).
+7. **Verification** (ours, ``verify_candidates`` = 3; 1 = the paper): steps 1-6 give k
+   optimised candidates per grasp and the planner keeps the one whose own contact estimate
+   (its learning handprint against the observed point cloud, 5 mm; no simulator) carries
+   the requested label, then the highest Tversky score, then the lowest energy. The
+   requested label is mostly lost in the optimiser, not in the predicted map
+   (``benchmarks/compliance_stages.py``).
 
-With both checks off (``cotograsp-no-check``) the first candidate is accepted. If nothing
+Ablations: ``cotograsp-no-label-check``, ``cotograsp-no-fc``, ``cotograsp-no-check`` (each
+removes one thing and keeps the rest, verification included) and ``cotograsp-no-verify``
+(the paper's pipeline). With both checks off (``cotograsp-no-check``) the first candidate is accepted. If nothing
 passes within ``max_rounds``, the candidates closest to passing (smallest symmetric
 difference, then most zones) are optimised anyway, so the planner always answers; they are
 counted in ``last_stats['fallback']``. Steps 1-6 are the shared candidate pipeline
@@ -63,6 +71,12 @@ from planners.pipeline.pose_sampling import Poses
 
 CANDIDATES = 4  # ours: at least this many poses per round (reference: 2 x still needed)
 Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed once per pose)
+# ours (issue 19): optimised candidates per returned grasp, the best by the planner's own
+# contact estimate. On 8 default objects x all topologies (paper protocol, 2026-12-16) 3
+# against 1 raised the planned-grasp TC 19.0 -> 28.6 % (Shadow) / 23.1 -> 40.0 % (Allegro),
+# TC per attempt 6.5 -> 8.3 / 12.5 -> 15.6 % and SR 53.6 -> 56.5 / 44.4 -> 51.9 %, for +20 %
+# planning time (benchmarks/compliance_stages.py, planners/cotograsp/README.md); 1 = the paper
+VERIFY_CANDIDATES = 3
 
 
 def label_consistent(labels: np.ndarray, template_zones, tolerance: int = LABEL_TOLERANCE) -> bool:
@@ -110,7 +124,8 @@ class CoToGraspPlanner(ContactMapPlanner):
             optimised candidates by the planner's own contact estimate of the optimised grasp
             (its learning handprint against the observed point cloud, 5 mm, no simulator):
             the requested label first, then the Tversky score against the template, then the
-            lower energy. 1 (default) is the paper's pipeline. Costs k x the optimisation.
+            lower energy. 1 is the paper's pipeline (``cotograsp-no-verify``). Costs k x the
+            optimisation (one batched call, so +20 % planning time at k = 3).
     """
 
     name = "cotograsp"
@@ -120,7 +135,7 @@ class CoToGraspPlanner(ContactMapPlanner):
                  candidates: int = CANDIDATES, z_samples: int = Z_SAMPLES, max_rounds: int = MAX_ROUNDS,
                  optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None,
                  background_threshold: float | str | None = "calibrated", supply_squeeze: bool | str = False,
-                 verify_candidates: int = 1):
+                 verify_candidates: int = VERIFY_CANDIDATES):
         if threads:
             torch.set_num_threads(threads)
         hand = self.resolve_hand(hand)
@@ -218,7 +233,7 @@ class CoToGraspPlanner(ContactMapPlanner):
         timing["optimisation"] += time.perf_counter() - t3
         t4 = time.perf_counter()
         keep = self._verified(obs, requests, topology_of, rows, result) if k > 1 else list(range(len(rows)))
-        timing["verification"] = time.perf_counter() - t4
+        timing["verification"] += time.perf_counter() - t4
         out: list[list[Grasp]] = [[] for _ in requests]
         self.last_candidates = [[] for _ in requests]
         offsets = np.cumsum([0] + [len(c) for c in chosen])
@@ -283,6 +298,16 @@ class CoToGraspNoFC(CoToGraspPlanner):
 
     def __init__(self, hand, **kwargs):
         kwargs.setdefault("fc_check", False)
+        super().__init__(hand, **kwargs)
+
+
+class CoToGraspNoVerify(CoToGraspPlanner):
+    """Ablation: no verification of the optimised grasp (the paper's pipeline exactly)."""
+
+    name = "cotograsp-no-verify"
+
+    def __init__(self, hand, **kwargs):
+        kwargs.setdefault("verify_candidates", 1)
         super().__init__(hand, **kwargs)
 
 

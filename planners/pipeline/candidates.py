@@ -40,7 +40,8 @@ from planners.pipeline.force_closure import check_label_force_closure
 from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
 from planners.pipeline.pose_sampling import Poses, PoseSampler
 
-STAGES = ("pose_sampling", "network", "label_check", "force_closure", "optimisation")
+# "verification": cotograsp's check of its optimised grasps (0 where a planner has none)
+STAGES = ("pose_sampling", "network", "label_check", "force_closure", "optimisation", "verification")
 LABEL_TOLERANCE = 1  # paper / reference 6.4: at most one missing or extra zone
 MIN_ZONES = 2  # ours: fewer than two contacts cannot be force closure
 MAX_ROUNDS = 20  # paper: at most 20 resampling rounds (the reference stops at 15)
