@@ -246,6 +246,24 @@ class HandSpec:
         return kp
 
     @cached_property
+    def digits(self) -> Mapping[str, tuple[int, ...]]:
+        """The hand's digits (finger chains): each child body of the palm that carries joints
+        (its unprefixed name, e.g. a knuckle or thumb base) -> the indices into the joint
+        vector Q of every joint in its subtree, in MJCF order. Read off the kinematic tree,
+        so every hand folder gives its own without a name list."""
+        model = self.standalone_model
+        palm = model.body(self.prefix + self.palm_body).id
+        digits: dict[str, list[int]] = {}
+        for j in range(model.njnt):
+            body = int(model.jnt_bodyid[j])
+            while int(model.body_parentid[body]) != palm:
+                if body == 0:
+                    raise HandDataError(f"hand {self.id}: joint {self.joint_names[j]} is not below the palm body")
+                body = int(model.body_parentid[body])
+            digits.setdefault(model.body(body).name.removeprefix(self.prefix), []).append(j)
+        return MappingProxyType({name: tuple(joints) for name, joints in digits.items()})
+
+    @cached_property
     def collision_geoms(self) -> tuple[int, ...]:
         """Geom ids (in :attr:`standalone_model`) of the surfaces the simulator collides with."""
         model = self.standalone_model

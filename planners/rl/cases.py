@@ -110,10 +110,12 @@ def open_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> CaseR
 CaseGrasps = Callable[[int, str, str, Mapping[str, Any], Any], Mapping[str, tuple[Any, Mapping[str, Any]]]]
 
 
-def run_cases(run: CaseRun, args: argparse.Namespace, grasps_of_case: CaseGrasps) -> tuple[list[dict], float]:
+def run_cases(run: CaseRun, args: argparse.Namespace, grasps_of_case: CaseGrasps,
+              info_fields: Mapping[str, Callable[[Mapping[str, Any], str], Any]] | None = None) -> tuple[list[dict], float]:
     """Every case of the run: ``grasps_of_case(seed, object, topology, obs, proposal)`` ->
     {controller: (grasp, extra record fields)}, scored in one batch per case, one record per
-    grasp appended to ``<out>/records.jsonl``.
+    grasp appended to ``<out>/records.jsonl``. ``info_fields``: more record fields, each
+    ``name -> f(info, requested topology)``.
 
     Returns:
         (the records, wall-clock seconds).
@@ -129,7 +131,8 @@ def run_cases(run: CaseRun, args: argparse.Namespace, grasps_of_case: CaseGrasps
             infos = run.env.score_grasps([grasps[name][0] for name in names])
             for name, info in zip(names, infos):
                 keys = {"object": obj, "topology": topology, "seed": seed, "controller": name}
-                record = refine_record(keys, info, grasps[name][1])
+                extra = {**grasps[name][1], **{k: f(info, topology) for k, f in (info_fields or {}).items()}}
+                record = refine_record(keys, info, extra)
                 records.append(record)
                 log.write(json.dumps(record) + "\n")
                 log.flush()

@@ -53,7 +53,13 @@ def load_policy(path: str | Path, hand):
     metadata = json.loads((path.parent / "metadata.json").read_text())
     cls = {"ppo": PPO, "sac": SAC}[metadata["algo"]]
     # policies from before the press dimension have no "press" entry: 6-D actions
-    n_act = n_action(bool(metadata.get("env_kwargs", {}).get("press", False)))
+    env_kwargs = metadata.get("env_kwargs", {})
+    if env_kwargs.get("residual"):
+        from planners.rl.residual import ResidualAction
+
+        n_act = ResidualAction(hand).n_action
+    else:
+        n_act = n_action(bool(env_kwargs.get("press", False)))
     if metadata["action_dim"] != n_act:
         raise ValueError(f"{path}: metadata says {metadata['action_dim']}-D actions, its env settings give {n_act}")
     observation_space = spaces.Box(-10.0, 10.0, (Observer.size(hand, n_act),), np.float32)
@@ -73,13 +79,26 @@ def policy_action_dim(policy) -> int:
 
 
 def refine(optimiser: JointOptimiser, obs: Mapping[str, Any], proposals: list[Proposal], policy=None,
-           iterations_per_step: int = ITERATIONS_PER_STEP) -> tuple[list[Grasp], dict]:
+           iterations_per_step: int = ITERATIONS_PER_STEP, shake=None) -> tuple[list[Grasp], dict]:
     """Optimise the proposals' joints, the policy choosing each step's parameters (None: plain).
 
+    A policy with the residual action (:mod:`planners.rl.residual`, 7 + 6 + 2 D) also moves the
+    palm and the digits; its last step's squeeze part sets each grasp's squeeze targets under
+    ``shake`` (the scoring engine's :class:`cotograsp_gym.sim.shake.ShakeTest`; None: the
+    protocol's own squeeze is kept, and ``actions`` still records what the policy asked).
+
     Returns the grasps and ``{"final_energy": term -> (rows,), "actions": (steps, rows, A)}``."""
+    from planners.rl.residual import ResidualAction, check_actions
+
     stepper = SteppedOptimiser(optimiser, np.stack([p.rotation for p in proposals]), np.stack([p.translation for p in proposals]),
                                obs["points"], obs["normals"], [(p.target_points, p.target_zones) for p in proposals], clones=1)
     n_act = n_action(False) if policy is None else policy_action_dim(policy)
+    residual = ResidualAction(optimiser.hand)
+    if n_act not in (n_action(False), n_action(True), residual.n_action):
+        raise ValueError(f"policy outputs {n_act}-D actions; {optimiser.hand.id} takes {n_action(False)}, "
+                         f"{n_action(True)} or {residual.n_action} (residual)")
+    if n_act != residual.n_action:
+        residual = None
     observer = Observer(optimiser.hand, obs["topology_one_hot"], obs["extent"], obs["points"], n_act)
     mask = press_mask(optimiser, [p.target_zones for p in proposals]) if n_act > n_action(False) else None
     log_e = _log_energies(stepper)
@@ -90,13 +109,18 @@ def refine(optimiser: JointOptimiser, obs: Mapping[str, Any], proposals: list[Pr
             action = np.zeros((stepper.n_rows, n_act))
         else:
             action, _ = policy.predict(observer(stepper, log_e, prev_log_e, prev_action), deterministic=True)
-            action = np.clip(np.asarray(action, dtype=np.float64).reshape(stepper.n_rows, n_act), -1.0, 1.0)
+            action = check_actions(np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0), n_act)
         actions.append(action)
-        apply_action(stepper, action, iterations_per_step, mask)
+        apply_action(stepper, action[:, : min(n_act, n_action(True))], iterations_per_step, mask)
+        if residual is not None:
+            residual.apply_step(stepper, action)
         prev_log_e, prev_action = log_e, action
         log_e = _log_energies(stepper)
     result = stepper.result()
-    return result.grasps, {"final_energy": result.final, "actions": np.stack(actions)}
+    grasps = result.grasps
+    if residual is not None and shake is not None:
+        grasps = [residual.with_squeeze(g, a[residual.squeeze_slice], shake) for g, a in zip(grasps, actions[-1])]
+    return grasps, {"final_energy": result.final, "actions": np.stack(actions)}
 
 
 class RLPlanner(Planner):

@@ -28,6 +28,11 @@ which the position-controlled hold depends on: a constant +0.05 rad on those joi
 the plain optimiser held 34 vs 31 of 63 Shadow and 31 vs 26 of 60 Allegro grasps (CoToGrasp
 starts, 3 training objects), +0.1 rad 20 and 9. ``press=False`` gives the 6-D action of
 the first policies (``checkpoints/shadow``, ``checkpoints/shadow_cotograsp_starts``).
+``residual=True`` (issue 20) extends the 7-D action with a palm-pose residual, per-digit
+closing offsets and a per-digit squeeze (:mod:`planners.rl.residual`: 7 + 6 + 2 D, D the
+hand's digits; Shadow 23-D); the squeeze part of the last step's action sets the grasp's
+``squeeze_joints_rad``. Actions with NaN / inf or entries outside [-1, 1] (beyond 1e-6) are
+refused with a ``ValueError`` naming the value and the valid range.
 
 ## Observation Space
 ``Box(-10, 10, (D,), float32)``, D = J + 2*5 + 2 + 2 + A + Z + 5 + L + 6 with A the
@@ -156,7 +161,7 @@ class Observer:
                  n_action: int = N_ACTION_PRESS):
         self.hand = hand
         self.n_action = int(n_action)
-        self.one_hot = np.asarray(topology_one_hot, dtype=np.float64)
+        self.one_hot = np.asarray(topology_one_hot, dtype=np.float64)  # (L,) for every row, or (rows, L)
         self.extent = np.asarray(extent, dtype=np.float64)
         self.centre = np.asarray(object_points, dtype=np.float64).mean(axis=0)
 
@@ -189,10 +194,43 @@ class Observer:
         obs = np.concatenate([
             q_norm, log_e[:, :-1] / 3.0, (log_e[:, :-1] - prev_log_e[:, :-1]), log_e[:, -1:] / 3.0,
             log_e[:, -1:] - prev_log_e[:, -1:], progress, late, np.asarray(prev_action).reshape(rows, self.n_action),
-            np.minimum(zones * 100.0 / 5.0, 2.0), summary, np.tile(self.one_hot, (rows, 1)), centre_palm,
+            np.minimum(zones * 100.0 / 5.0, 2.0), summary, np.broadcast_to(self.one_hot, (rows, self.one_hot.shape[-1])), centre_palm,
             np.tile(self.extent / LENGTH_SCALE_M, (rows, 1)),
         ], axis=1)
         return np.clip(np.nan_to_num(obs, nan=0.0, posinf=OBS_BOUND, neginf=-OBS_BOUND), -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+
+def setup_refinement(env, hand, objects, topologies, protocol, reward_weights, n_points, iterations_per_step,
+                     shaping, proposals, press, residual, torch_threads) -> None:
+    """Set what the single (:class:`CoToGraspRefineEnv`) and the batched
+    (:class:`planners.rl.vec_env.BatchedRefineVecEnv`) refinement envs share on ``env``: the inner
+    env, hand, optimiser, proposal source, step budget and action layout (arguments as the
+    single env's)."""
+    if torch_threads:
+        torch.set_num_threads(int(torch_threads))
+    env.inner = CoToGraspEnv(hand=hand, objects=objects, protocol=protocol, topologies=topologies,
+                             reward_weights=reward_weights, n_points=n_points)
+    env.hand = env.inner.hand
+    env.optimiser = JointOptimiser(env.hand, OptimiserConfig(clones=1))
+    if isinstance(proposals, str):
+        if proposals not in PROPOSAL_SOURCES:
+            raise ValueError(f"unknown proposals {proposals!r}; valid: {', '.join(PROPOSAL_SOURCES)}")
+        proposals = PROPOSAL_SOURCES[proposals](env.hand)
+    env.proposals = proposals
+    env._fallback = None  # TemplateProposals, made when a proposal source first finds no pose
+    if int(iterations_per_step) < 1:
+        raise ValueError(f"iterations_per_step must be >= 1, got {iterations_per_step!r}")
+    env.iterations_per_step = int(iterations_per_step)
+    env.shaping = float(shaping)
+    env.max_steps = math.ceil(env.optimiser.config.iterations / env.iterations_per_step)
+    env.press = bool(press)
+    if residual and not env.press:
+        raise ValueError("residual=True extends the 7-D press action; it needs press=True")
+    from planners.rl.residual import ResidualAction  # residual imports this module's constants
+
+    env.residual = ResidualAction(env.hand) if residual else None
+    env.n_action = env.residual.n_action if env.residual else n_action(env.press)
+    env._drives = joints_moving_zones(env.optimiser) if env.press else None  # once: the kinematic tree
 
 
 class CoToGraspRefineEnv(gym.Env, EzPickle):
@@ -205,31 +243,13 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
                  reward_weights: dict | None = None, n_points: int = 2048,
                  iterations_per_step: int = ITERATIONS_PER_STEP, shaping: float = SHAPING,
                  proposals: Any = "template", torch_threads: int | None = 1, render_mode: str | None = None,
-                 press: bool = True):
+                 press: bool = True, residual: bool = False):
         EzPickle.__init__(self, hand, objects, topologies, protocol, reward_weights, n_points,
-                          iterations_per_step, shaping, proposals, torch_threads, render_mode, press)
+                          iterations_per_step, shaping, proposals, torch_threads, render_mode, press, residual)
         if render_mode is not None:  # SB3's make_vec_env asks for rgb_array; there is nothing to draw
             raise TypeError(f"CoToGraspRefine-v0 does not render (render_mode={render_mode!r})")
-        if torch_threads:
-            torch.set_num_threads(int(torch_threads))
-        self.inner = CoToGraspEnv(hand=hand, objects=objects, protocol=protocol, topologies=topologies,
-                                  reward_weights=reward_weights, n_points=n_points)
-        self.hand = self.inner.hand
-        self.optimiser = JointOptimiser(self.hand, OptimiserConfig(clones=1))
-        if isinstance(proposals, str):
-            if proposals not in PROPOSAL_SOURCES:
-                raise ValueError(f"unknown proposals {proposals!r}; valid: {', '.join(PROPOSAL_SOURCES)}")
-            proposals = PROPOSAL_SOURCES[proposals](self.hand)
-        self.proposals = proposals
-        self._fallback: TemplateProposals | None = None
-        if int(iterations_per_step) < 1:
-            raise ValueError(f"iterations_per_step must be >= 1, got {iterations_per_step!r}")
-        self.iterations_per_step = int(iterations_per_step)
-        self.shaping = float(shaping)
-        self.max_steps = math.ceil(self.optimiser.config.iterations / self.iterations_per_step)
-        self.press = bool(press)
-        self.n_action = n_action(self.press)
-        self._drives = joints_moving_zones(self.optimiser) if self.press else None  # once: the kinematic tree
+        setup_refinement(self, hand, objects, topologies, protocol, reward_weights, n_points, iterations_per_step,
+                         shaping, proposals, press, residual, torch_threads)
         self.action_space = spaces.Box(-1.0, 1.0, (self.n_action,), np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (Observer.size(self.hand, self.n_action),), np.float32)
         self._stepper: SteppedOptimiser | None = None
@@ -263,8 +283,14 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
     def step(self, action):
         if self._done or self._stepper is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        action = np.clip(np.asarray(action, dtype=np.float64).reshape(1, self.n_action), -1.0, 1.0)
-        apply_action(self._stepper, action, self.iterations_per_step, self._press_mask)
+        from planners.rl.residual import check_actions
+
+        action = check_actions(action, self.n_action)
+        if len(action) != 1:
+            raise ValueError(f"action must have shape ({self.n_action},), got {np.shape(action)}")
+        apply_action(self._stepper, action[:, : n_action(self.press)], self.iterations_per_step, self._press_mask)
+        if self.residual is not None:
+            self.residual.apply_step(self._stepper, action)
         self._steps += 1
         log_e = _log_energies(self._stepper)
         reward = self.shaping * float(self._log_e[0, -1] - log_e[0, -1])
@@ -274,11 +300,15 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
         terminated = self._stepper.done or self._steps >= self.max_steps
         if terminated:
             result = self._stepper.result()
-            scored = self.inner.score_grasps([result.grasps[0]])[0]
+            grasp = result.grasps[0]
+            if self.residual is not None:  # the last step's squeeze channel
+                grasp = self.residual.with_squeeze(grasp, action[0, self.residual.squeeze_slice],
+                                                   self.inner.shake_test(self.inner.current_object))
+            scored = self.inner.score_grasps([grasp])[0]
             reward += float(scored["reward"])
             info.update(scored)
             info["final_energy"] = {t: float(v[0]) for t, v in result.final.items()}
-            self.final_grasp = result.grasps[0]
+            self.final_grasp = grasp
             self._done = True
         return obs, float(reward), bool(terminated), False, info
 

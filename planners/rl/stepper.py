@@ -112,10 +112,31 @@ class SteppedOptimiser:
         joints of ``mask`` (rows, J) bool only (a joint-space correction between iterations;
         Adam's moments are kept)."""
         shift = np.asarray(press_rad, dtype=np.float64).reshape(-1, 1) * np.asarray(mask, dtype=np.float64)
-        shift = torch.as_tensor(shift * self.base.hand.closing_direction, dtype=torch.float32)
+        self.shift_joints(shift * self.base.hand.closing_direction)
+
+    def shift_joints(self, shift_rad: NDArray) -> None:
+        """Add ``shift_rad`` (rows, J) to each row's joints (Adam's moments are kept)."""
+        shift = torch.as_tensor(np.asarray(shift_rad, dtype=np.float64).reshape(self.n_rows, -1), dtype=torch.float32)
         with torch.no_grad():
             for q, row in zip(self.q, shift):
                 q[0] += row
+
+    def move_palm(self, translation_m: NDArray, rotvec_rad: NDArray) -> None:
+        """Move each grasp's palm by a palm-frame translation d (grasps, 3) and rotation vector
+        w (grasps, 3): ``t <- t + R d``, ``R <- R Exp(w)``; the targets stay fixed on the
+        object (re-expressed in the new palm frame). One clone per grasp only."""
+        from planners.rl.residual import rotate_targets
+
+        if self.n_clones != 1:
+            raise ValueError(f"palm moves need one clone per grasp, this batch has {self.n_clones}")
+        d = np.asarray(translation_m, dtype=np.float64).reshape(self.n_grasps, 3)
+        w = np.asarray(rotvec_rad, dtype=np.float64).reshape(self.n_grasps, 3)
+        bt = self.batch
+        bt.targets, exp_w = rotate_targets(bt.targets, d, w)
+        self.translations = self.translations + np.einsum("bij,bj->bi", self.rotations, d)
+        self.rotations = np.einsum("bij,bjk->bik", self.rotations, exp_w)
+        bt.rot = torch.as_tensor(self.rotations, dtype=torch.float32)
+        bt.trans = torch.as_tensor(self.translations, dtype=torch.float32)
 
     @property
     def n_rows(self) -> int:
