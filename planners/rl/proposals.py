@@ -113,5 +113,27 @@ class CoToGraspProposals:
         return Proposal(np.asarray(rotation, dtype=np.float64), np.asarray(translation, dtype=np.float64),
                         np.asarray(points, dtype=np.float64), np.asarray(zones, dtype=np.int64))
 
+    def propose_batch(self, obs, topologies, rng) -> list[Proposal]:
+        """One proposal per requested topology (K,) on one object, all requests in one
+        :meth:`propose_many` call (one network pass per round); a request with no pose gets
+        the :class:`TemplateProposals` one (as the refinement env's fallback)."""
+        import torch
+
+        generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
+        wanted = [(self.hand.library_index[t], 1) for t in topologies]
+        chosen, _ = self.planner.propose_many(obs, wanted, rng, generator)
+        out = []
+        for topology, candidates in zip(topologies, chosen):
+            if not candidates:
+                if getattr(self, "_fallback", None) is None:
+                    self._fallback = TemplateProposals(self.hand)
+                out.append(self._fallback.propose(obs, topology, rng))
+                continue
+            rotation, translation, labels = candidates[0]
+            points, zones = self.planner.contact_targets(labels, self.hand.template_zones(topology))
+            out.append(Proposal(np.asarray(rotation, dtype=np.float64), np.asarray(translation, dtype=np.float64),
+                                np.asarray(points, dtype=np.float64), np.asarray(zones, dtype=np.int64)))
+        return out
+
 
 PROPOSAL_SOURCES = {"template": TemplateProposals, "cotograsp": CoToGraspProposals}

@@ -52,22 +52,36 @@ def algo_settings(algo: str, n_envs: int) -> dict:
 
 
 def make_env_kwargs(hand: str, objects=TRAIN_OBJECTS, proposals: str = "template", press: bool = True,
-                    reward_weights: dict | None = None) -> dict:
-    return {"hand": hand, "objects": objects if isinstance(objects, str) else list(objects), "torch_threads": 1, "render_mode": None, "proposals": proposals,
-            "press": press, "reward_weights": reward_weights}
+                    reward_weights: dict | None = None, residual: bool = False) -> dict:
+    kwargs = {"hand": hand, "objects": objects if isinstance(objects, str) else list(objects), "torch_threads": 1, "render_mode": None,
+              "proposals": proposals, "press": press, "reward_weights": reward_weights}
+    if residual:  # only then, so the metadata of the earlier policies reads as before
+        kwargs["residual"] = True
+    return kwargs
 
 
 def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: str | None, objects=TRAIN_OBJECTS,
-          overrides: dict | None = None, proposals: str = "template", press: bool = True, reward_weights: dict | None = None):
+          overrides: dict | None = None, proposals: str = "template", press: bool = True, reward_weights: dict | None = None,
+          residual: bool = False):
+    """The SB3 model and its VecEnv. ``vec``: "subproc" / "dummy" (``n_envs`` single envs) or
+    "batched" (:class:`planners.rl.vec_env.BatchedRefineVecEnv`: ``n_envs`` rows of one object
+    per reset, one process)."""
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    vec_cls = SubprocVecEnv if vec == "subproc" and n_envs > 1 else DummyVecEnv
-    kwargs = {"start_method": "forkserver"} if vec_cls is SubprocVecEnv else None
-    env = make_vec_env(ENV_ID, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls, vec_env_kwargs=kwargs,
-                       env_kwargs=make_env_kwargs(hand, objects, proposals, press, reward_weights), monitor_dir=monitor_dir,
-                       monitor_kwargs={"info_keywords": INFO_KEYWORDS})
+    env_kwargs = make_env_kwargs(hand, objects, proposals, press, reward_weights, residual)
+    if vec == "batched":
+        from planners.rl.vec_env import BatchedRefineVecEnv
+
+        batched = {k: v for k, v in env_kwargs.items() if k != "render_mode"}
+        env = BatchedRefineVecEnv(n_envs, seed=seed, **batched)
+        env = VecMonitor(env, filename=str(Path(monitor_dir) / "batched") if monitor_dir else None, info_keywords=INFO_KEYWORDS)
+    else:
+        vec_cls = SubprocVecEnv if vec == "subproc" and n_envs > 1 else DummyVecEnv
+        kwargs = {"start_method": "forkserver"} if vec_cls is SubprocVecEnv else None
+        env = make_vec_env(ENV_ID, n_envs=n_envs, seed=seed, vec_env_cls=vec_cls, vec_env_kwargs=kwargs,
+                           env_kwargs=env_kwargs, monitor_dir=monitor_dir, monitor_kwargs={"info_keywords": INFO_KEYWORDS})
     settings = {**algo_settings(algo, n_envs), **(overrides or {})}
     cls = PPO if algo == "ppo" else SAC
     model = cls("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **settings)
@@ -148,7 +162,10 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--timesteps", type=int, default=30_000)
     parser.add_argument("--n-envs", type=int, default=2)
-    parser.add_argument("--vec", choices=("subproc", "dummy"), default="subproc")
+    parser.add_argument("--vec", choices=("subproc", "dummy", "batched"), default="subproc",
+                        help="batched: --n-envs rows of one object per reset in one process (planners.rl.vec_env)")
+    parser.add_argument("--residual", action="store_true",
+                        help="the residual action: palm pose, per-digit closing and squeeze (planners.rl.residual)")
     parser.add_argument("--proposals", choices=("template", "cotograsp"), default="template",
                         help="where each episode's grasp starts (planners.rl.proposals)")
     parser.add_argument("--objects", nargs="+", default=list(TRAIN_OBJECTS),
@@ -177,8 +194,11 @@ def main(argv=None) -> int:
     if overlap:
         parser.error(f"training objects {overlap} are the evaluation's held-out objects ({', '.join(HELD_OUT)})")
     press = not args.no_press
+    if args.residual and not press:
+        parser.error("--residual extends the 7-D press action; it cannot go with --no-press")
     model, env, settings = build(args.algo, args.hand, args.seed, args.n_envs, args.vec, str(out), objects=objects,
-                                 overrides=overrides, proposals=args.proposals, press=press, reward_weights=reward_weights)
+                                 overrides=overrides, proposals=args.proposals, press=press, reward_weights=reward_weights,
+                                 residual=args.residual)
     callback = wall_clock_stop(args.max_wall_s) if args.max_wall_s else None
     model.learn(total_timesteps=args.timesteps, progress_bar=False, callback=callback)
     wall = time.time() - start
@@ -190,7 +210,7 @@ def main(argv=None) -> int:
         "command": "python -m planners.rl.train " + " ".join(sys.argv[1:] if argv is None else argv),
         "algo": args.algo, "hand": args.hand, "seed": args.seed, "timesteps": int(model.num_timesteps),
         "n_envs": args.n_envs, "vec_env": args.vec, "wall_time_s": round(wall, 1),
-        "algo_settings": settings, "env_id": REFINE_ENV_ID, "env_kwargs": make_env_kwargs(args.hand, objects, args.proposals, press, reward_weights),
+        "algo_settings": settings, "env_id": REFINE_ENV_ID, "env_kwargs": make_env_kwargs(args.hand, objects, args.proposals, press, reward_weights, args.residual),
         "max_wall_s": args.max_wall_s,
         "held_out_objects": list(HELD_OUT),
         "observation_dim": int(model.observation_space.shape[0]), "action_dim": int(model.action_space.shape[0]),
