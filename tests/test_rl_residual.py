@@ -261,3 +261,26 @@ def test_batched_residual_training_and_reload(tmp_path):
     assert len(planner.plan(obs, n=2, seed=1)) == 2
     with pytest.raises(SystemExit):
         train.main(["--residual", "--no-press", "--out", str(tmp_path / "bad")])
+
+
+def test_pooled_proposals_fill_once_and_reuse():
+    from planners.rl.proposals import PooledProposals, Proposal
+
+    class Counting:
+        hand = load_hand("allegro")
+        calls = 0
+
+        def propose(self, obs, topology, rng):
+            Counting.calls += 1
+            return Proposal(np.eye(3), np.full(3, float(Counting.calls)), np.zeros((1, 3)), np.ones(1, dtype=np.int64))
+
+    pooled = PooledProposals(Counting(), pool_size=3)
+    rng = np.random.default_rng(0)
+    drawn = {float(pooled.propose({"object": "o"}, "m1", rng).translation[0]) for _ in range(20)}
+    assert Counting.calls == 3 and drawn <= {1.0, 2.0, 3.0} and len(drawn) > 1
+    pooled.propose({"object": "o"}, "m2", rng)
+    assert Counting.calls == 6  # a new (object, topology) pair fills its own pool
+    with pytest.raises(ValueError, match="'object' id"):
+        pooled.propose({}, "m1", rng)
+    with pytest.raises(ValueError, match="pool_size"):
+        PooledProposals(Counting(), 0)

@@ -137,3 +137,46 @@ class CoToGraspProposals:
 
 
 PROPOSAL_SOURCES = {"template": TemplateProposals, "cotograsp": CoToGraspProposals}
+
+
+class PooledProposals:
+    """Proposals drawn from a pool per (object, topology), filled on first use (issue 20).
+
+    The CoToGrasp source's network and checks cost more than the rest of an episode (measured
+    in ``results/reference/rl_throughput/``), so batching the optimiser and the scoring alone
+    cannot speed up rollouts from CoToGrasp starts by much; a pool pays that cost once per
+    ``pool_size`` starts of a pair and reuses them (each draw is uniform over the pool, so an
+    episode still sees every start of its pair). The pool is keyed by the object's id (the
+    observation's ``object`` entry) and the topology; a pool entry was planned on one observed
+    point cloud of the object and is reused on other clouds of the same object.
+
+    Args:
+        source: the proposal source that fills the pool.
+        pool_size: starts per (object, topology) pair.
+    """
+
+    def __init__(self, source, pool_size: int):
+        if int(pool_size) < 1:
+            raise ValueError(f"pool_size must be >= 1, got {pool_size!r}")
+        self.source, self.pool_size = source, int(pool_size)
+        self.hand = source.hand
+        self.pools: dict[tuple[str, str], list[Proposal]] = {}
+        self.name = f"pooled-{getattr(source, 'name', type(source).__name__)}"
+
+    def _pool(self, obs, topology, rng) -> list[Proposal]:
+        if "object" not in obs:
+            raise ValueError("PooledProposals keys its pools by the observation's 'object' id, which this observation "
+                             "lacks (the refinement envs add it)")
+        key = (str(obs["object"]), topology)
+        if key not in self.pools:
+            batch = getattr(self.source, "propose_batch", None)
+            wanted = [topology] * self.pool_size
+            self.pools[key] = batch(obs, wanted, rng) if batch else [self.source.propose(obs, t, rng) for t in wanted]
+        return self.pools[key]
+
+    def propose(self, obs, topology, rng) -> Proposal:
+        pool = self._pool(obs, topology, rng)
+        return pool[int(rng.integers(len(pool)))]
+
+    def propose_batch(self, obs, topologies, rng) -> list[Proposal]:
+        return [self.propose(obs, t, rng) for t in topologies]

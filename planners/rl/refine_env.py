@@ -66,7 +66,8 @@ steps); never truncated. ``info`` of the last step holds the inner env's info an
 ``hand``, ``objects``, ``topologies``, ``protocol``, ``reward_weights``, ``n_points``: as in
 ``CoToGrasp-v1``. ``iterations_per_step``, ``shaping``, ``proposals`` (a name of
 :data:`planners.rl.proposals.PROPOSAL_SOURCES`, "template" or "cotograsp", or a
-proposal-source object), ``press`` (the 7th action dimension; False: 6-D), ``torch_threads`` (torch threads set at construction; 1 for
+proposal-source object), ``proposal_pool`` (K: reuse K starts per (object, topology),
+:class:`planners.rl.proposals.PooledProposals`), ``press`` (the 7th action dimension; False: 6-D), ``torch_threads`` (torch threads set at construction; 1 for
 vectorised envs, None leaves it). No rendering (``render_mode`` must be None).
 """
 
@@ -84,7 +85,7 @@ from gymnasium.utils import EzPickle
 
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from planners.pipeline.optimiser import TERMS, JointOptimiser, OptimiserConfig
-from planners.rl.proposals import PROPOSAL_SOURCES, Proposal, TemplateProposals
+from planners.rl.proposals import PROPOSAL_SOURCES, PooledProposals, Proposal, TemplateProposals
 from planners.rl.stepper import SteppedOptimiser, joints_moving_zones, press_mask
 
 ITERATIONS_PER_STEP = 5  # ours: 15 decisions per 75-iteration optimisation
@@ -201,7 +202,7 @@ class Observer:
 
 
 def setup_refinement(env, hand, objects, topologies, protocol, reward_weights, n_points, iterations_per_step,
-                     shaping, proposals, press, residual, torch_threads) -> None:
+                     shaping, proposals, press, residual, torch_threads, proposal_pool=None) -> None:
     """Set what the single (:class:`CoToGraspRefineEnv`) and the batched
     (:class:`planners.rl.vec_env.BatchedRefineVecEnv`) refinement envs share on ``env``: the inner
     env, hand, optimiser, proposal source, step budget and action layout (arguments as the
@@ -216,6 +217,8 @@ def setup_refinement(env, hand, objects, topologies, protocol, reward_weights, n
         if proposals not in PROPOSAL_SOURCES:
             raise ValueError(f"unknown proposals {proposals!r}; valid: {', '.join(PROPOSAL_SOURCES)}")
         proposals = PROPOSAL_SOURCES[proposals](env.hand)
+    if proposal_pool:  # reuse starts: proposal_pool per (object, topology), filled on first use
+        proposals = PooledProposals(proposals, int(proposal_pool))
     env.proposals = proposals
     env._fallback = None  # TemplateProposals, made when a proposal source first finds no pose
     if int(iterations_per_step) < 1:
@@ -243,13 +246,13 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
                  reward_weights: dict | None = None, n_points: int = 2048,
                  iterations_per_step: int = ITERATIONS_PER_STEP, shaping: float = SHAPING,
                  proposals: Any = "template", torch_threads: int | None = 1, render_mode: str | None = None,
-                 press: bool = True, residual: bool = False):
+                 press: bool = True, residual: bool = False, proposal_pool: int | None = None):
         EzPickle.__init__(self, hand, objects, topologies, protocol, reward_weights, n_points,
-                          iterations_per_step, shaping, proposals, torch_threads, render_mode, press, residual)
+                          iterations_per_step, shaping, proposals, torch_threads, render_mode, press, residual, proposal_pool)
         if render_mode is not None:  # SB3's make_vec_env asks for rgb_array; there is nothing to draw
             raise TypeError(f"CoToGraspRefine-v0 does not render (render_mode={render_mode!r})")
         setup_refinement(self, hand, objects, topologies, protocol, reward_weights, n_points, iterations_per_step,
-                         shaping, proposals, press, residual, torch_threads)
+                         shaping, proposals, press, residual, torch_threads, proposal_pool)
         self.action_space = spaces.Box(-1.0, 1.0, (self.n_action,), np.float32)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (Observer.size(self.hand, self.n_action),), np.float32)
         self._stepper: SteppedOptimiser | None = None
@@ -260,6 +263,7 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
         super().reset(seed=seed)
         inner_seed = int(self.np_random.integers(2**31))
         obs, info = self.inner.reset(seed=inner_seed, options=options)
+        obs["object"] = self.inner.current_object.id  # for sources that key on the object (PooledProposals)
         rng = np.random.default_rng(int(self.np_random.integers(2**63)))
         try:
             self.proposal = self.proposals.propose(obs, self.inner.requested_topology, rng)

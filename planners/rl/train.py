@@ -52,17 +52,19 @@ def algo_settings(algo: str, n_envs: int) -> dict:
 
 
 def make_env_kwargs(hand: str, objects=TRAIN_OBJECTS, proposals: str = "template", press: bool = True,
-                    reward_weights: dict | None = None, residual: bool = False) -> dict:
+                    reward_weights: dict | None = None, residual: bool = False, proposal_pool: int | None = None) -> dict:
     kwargs = {"hand": hand, "objects": objects if isinstance(objects, str) else list(objects), "torch_threads": 1, "render_mode": None,
               "proposals": proposals, "press": press, "reward_weights": reward_weights}
     if residual:  # only then, so the metadata of the earlier policies reads as before
         kwargs["residual"] = True
+    if proposal_pool:
+        kwargs["proposal_pool"] = int(proposal_pool)
     return kwargs
 
 
 def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: str | None, objects=TRAIN_OBJECTS,
           overrides: dict | None = None, proposals: str = "template", press: bool = True, reward_weights: dict | None = None,
-          residual: bool = False):
+          residual: bool = False, proposal_pool: int | None = None):
     """The SB3 model and its VecEnv. ``vec``: "subproc" / "dummy" (``n_envs`` single envs) or
     "batched" (:class:`planners.rl.vec_env.BatchedRefineVecEnv`: ``n_envs`` rows of one object
     per reset, one process)."""
@@ -70,7 +72,7 @@ def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: s
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    env_kwargs = make_env_kwargs(hand, objects, proposals, press, reward_weights, residual)
+    env_kwargs = make_env_kwargs(hand, objects, proposals, press, reward_weights, residual, proposal_pool)
     if vec == "batched":
         from planners.rl.vec_env import BatchedRefineVecEnv
 
@@ -166,6 +168,8 @@ def main(argv=None) -> int:
                         help="batched: --n-envs rows of one object per reset in one process (planners.rl.vec_env)")
     parser.add_argument("--residual", action="store_true",
                         help="the residual action: palm pose, per-digit closing and squeeze (planners.rl.residual)")
+    parser.add_argument("--proposal-pool", type=int, default=None, metavar="K",
+                        help="reuse K starts per (object, topology) (planners.rl.proposals.PooledProposals)")
     parser.add_argument("--proposals", choices=("template", "cotograsp"), default="template",
                         help="where each episode's grasp starts (planners.rl.proposals)")
     parser.add_argument("--objects", nargs="+", default=list(TRAIN_OBJECTS),
@@ -198,7 +202,7 @@ def main(argv=None) -> int:
         parser.error("--residual extends the 7-D press action; it cannot go with --no-press")
     model, env, settings = build(args.algo, args.hand, args.seed, args.n_envs, args.vec, str(out), objects=objects,
                                  overrides=overrides, proposals=args.proposals, press=press, reward_weights=reward_weights,
-                                 residual=args.residual)
+                                 residual=args.residual, proposal_pool=args.proposal_pool)
     callback = wall_clock_stop(args.max_wall_s) if args.max_wall_s else None
     model.learn(total_timesteps=args.timesteps, progress_bar=False, callback=callback)
     wall = time.time() - start
@@ -210,7 +214,8 @@ def main(argv=None) -> int:
         "command": "python -m planners.rl.train " + " ".join(sys.argv[1:] if argv is None else argv),
         "algo": args.algo, "hand": args.hand, "seed": args.seed, "timesteps": int(model.num_timesteps),
         "n_envs": args.n_envs, "vec_env": args.vec, "wall_time_s": round(wall, 1),
-        "algo_settings": settings, "env_id": REFINE_ENV_ID, "env_kwargs": make_env_kwargs(args.hand, objects, args.proposals, press, reward_weights, args.residual),
+        "algo_settings": settings, "env_id": REFINE_ENV_ID, "env_kwargs": make_env_kwargs(args.hand, objects, args.proposals, press, reward_weights, args.residual,
+                                                                                    args.proposal_pool),
         "max_wall_s": args.max_wall_s,
         "held_out_objects": list(HELD_OUT),
         "observation_dim": int(model.observation_space.shape[0]), "action_dim": int(model.action_space.shape[0]),

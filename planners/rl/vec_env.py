@@ -53,7 +53,7 @@ class BatchedRefineVecEnv(VecEnv):
     Args:
         n_rows: N, the number of sub-environments (rows).
         hand, objects, topologies, protocol, reward_weights, n_points, iterations_per_step,
-            shaping, proposals, press, residual: as :class:`CoToGraspRefineEnv`.
+            shaping, proposals, press, residual, proposal_pool: as :class:`CoToGraspRefineEnv`.
         seed: the first batch seed (None: random); :meth:`seed` sets the next one.
         torch_threads: torch threads set at construction (None leaves it).
     """
@@ -62,11 +62,11 @@ class BatchedRefineVecEnv(VecEnv):
                  topologies: Sequence[str] | None = None, protocol: str = "paper", reward_weights: dict | None = None,
                  n_points: int = 2048, iterations_per_step: int = ITERATIONS_PER_STEP, shaping: float = SHAPING,
                  proposals: Any = "template", press: bool = True, residual: bool = False, seed: int | None = None,
-                 torch_threads: int | None = 1):
+                 torch_threads: int | None = 1, proposal_pool: int | None = None):
         if int(n_rows) < 1:
             raise ValueError(f"n_rows must be >= 1, got {n_rows!r}")
         setup_refinement(self, hand, objects, topologies, protocol, reward_weights, n_points, iterations_per_step,
-                         shaping, proposals, press, residual, torch_threads)
+                         shaping, proposals, press, residual, torch_threads, proposal_pool)
         self.topologies = list(topologies) if topologies else list(self.hand.topology_ids)
         self.render_mode = None
         super().__init__(int(n_rows), spaces.Box(-OBS_BOUND, OBS_BOUND, (Observer.size(self.hand, self.n_action),), np.float32),
@@ -106,6 +106,7 @@ class BatchedRefineVecEnv(VecEnv):
         self._reset_seeds()
         inner_seed = int(self._np_random.integers(2**31))
         obs, _ = self.inner.reset(seed=inner_seed)
+        obs["object"] = self.inner.current_object.id  # for sources that key on the object (PooledProposals)
         rng = np.random.default_rng(int(self._np_random.integers(2**63)))
         self.row_topologies, self.row_proposals = self._draw_proposals(obs, rng)
         props = self.row_proposals
