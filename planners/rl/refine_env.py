@@ -86,6 +86,7 @@ from gymnasium.utils import EzPickle
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from planners.pipeline.optimiser import TERMS, JointOptimiser, OptimiserConfig
 from planners.rl.proposals import PROPOSAL_SOURCES, PooledProposals, Proposal, TemplateProposals
+from planners.rl.residual import N_ACTION, N_ACTION_PRESS, ResidualAction, check_actions
 from planners.rl.stepper import SteppedOptimiser, joints_moving_zones, press_mask
 
 ITERATIONS_PER_STEP = 5  # ours: 15 decisions per 75-iteration optimisation
@@ -98,8 +99,6 @@ LENGTH_SCALE_M = 0.1
 # ours: a constant +0.05 rad (a = 1/3 for 15 steps) held the most grasps of {0, 0.05, 0.1, 0.2} rad
 # (module docstring); +-0.01 rad per step reaches +-0.15 rad
 PRESS_STEP_RAD = 0.01
-N_ACTION = len(TERMS) + 1  # the weight and step-size dimensions
-N_ACTION_PRESS = N_ACTION + 1
 
 
 def n_action(press: bool) -> int:
@@ -229,8 +228,6 @@ def setup_refinement(env, hand, objects, topologies, protocol, reward_weights, n
     env.press = bool(press)
     if residual and not env.press:
         raise ValueError("residual=True extends the 7-D press action; it needs press=True")
-    from planners.rl.residual import ResidualAction  # residual imports this module's constants
-
     env.residual = ResidualAction(env.hand) if residual else None
     env.n_action = env.residual.n_action if env.residual else n_action(env.press)
     env._drives = joints_moving_zones(env.optimiser) if env.press else None  # once: the kinematic tree
@@ -287,8 +284,6 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
     def step(self, action):
         if self._done or self._stepper is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        from planners.rl.residual import check_actions
-
         action = check_actions(action, self.n_action)
         if len(action) != 1:
             raise ValueError(f"action must have shape ({self.n_action},), got {np.shape(action)}")

@@ -38,7 +38,11 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cotograsp_gym.grasp import Grasp
-from planners.rl.refine_env import N_ACTION_PRESS
+from planners.pipeline.optimiser import TERMS
+
+# The action layouts of CoToGraspRefine-v0 (planners.rl.refine_env re-exports them):
+N_ACTION = len(TERMS) + 1  # the five term weights and the step size (the 6-D action)
+N_ACTION_PRESS = N_ACTION + 1  # + press (the 7-D action)
 
 # Per-step bounds (15 steps per episode, refine_env.ITERATIONS_PER_STEP = 5 of 75 iterations):
 # 0.002 m/step -> at most 3 cm over an episode = 2x the palm's planned clearance (planning.toml

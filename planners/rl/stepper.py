@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from cotograsp_gym.grasp import Grasp
 from planners.common.hand_geometry import PointCloudSDF
 from planners.pipeline.optimiser import TERMS, JointOptimiser, OptimisationResult
+from planners.rl.residual import rotate_targets
 
 
 @dataclass
@@ -125,8 +126,6 @@ class SteppedOptimiser:
         """Move each grasp's palm by a palm-frame translation d (grasps, 3) and rotation vector
         w (grasps, 3): ``t <- t + R d``, ``R <- R Exp(w)``; the targets stay fixed on the
         object (re-expressed in the new palm frame). One clone per grasp only."""
-        from planners.rl.residual import rotate_targets
-
         if self.n_clones != 1:
             raise ValueError(f"palm moves need one clone per grasp, this batch has {self.n_clones}")
         d = np.asarray(translation_m, dtype=np.float64).reshape(self.n_grasps, 3)
