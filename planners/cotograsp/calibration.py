@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     run = metadata["args"]
     started = time.time()
     dataset, _, inputs, _, n_train = prepare(args.hand, run["configs"], run["held_out"], model.config.n_workspace,
-                                             model.config.n_input_points, run["seed"])
+                                             model.config.n_input_points, run["seed"], workspace=model.workspace.numpy())
     if dataset.content_hash != metadata.get("data_hash"):
         raise SystemExit(f"{path}: regenerated data hash differs from the checkpoint's; cannot find its held-out set")
     block = calibrate(model, inputs[n_train:], args.hand)

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 
 from planners.pipeline.aligned import knn_project
 from planners.pipeline.model_family import ModelFamily
-from planners.pipeline.nets import ContactMapCVAE
+from planners.pipeline.nets import ContactMapCVAE, kl_penalty
 
 CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 FAMILY = ModelFamily("cotograsp", CHECKPOINT_DIR, conditioned=True)
@@ -43,8 +43,12 @@ def conditioned_features(model: ContactMapCVAE, tokens: torch.Tensor, topology: 
     return model.transformer(tokens)
 
 
-def template_batch_loss(model: ContactMapCVAE, surface: torch.Tensor, labels: torch.Tensor, topologies: torch.Tensor):
+def template_batch_loss(model: ContactMapCVAE, surface: torch.Tensor, labels: torch.Tensor, topologies: torch.Tensor,
+                        beta: float | None = None, free_bits_nats: float = 0.0):
     """CE + beta KL over H handprints x K templates, the encoder run once per handprint.
+
+    ``beta`` None = ``config.beta``; ``free_bits_nats`` > 0 floors each latent dimension's
+    KL (:func:`~planners.pipeline.nets.kl_penalty`); ``parts["kl"]`` is the raw KL.
 
     Args:
         surface: (H, N_P, 6) handprints.
@@ -64,7 +68,6 @@ def template_batch_loss(model: ContactMapCVAE, surface: torch.Tensor, labels: to
     z = mu + torch.exp(0.5 * logvar) * torch.randn_like(mu)
     logits = model.decoder(phi, z)
     ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), y.reshape(-1))
-    logvar = logvar.clamp(-10.0, 10.0)
-    kl = -0.5 * torch.mean(1.0 + logvar - mu.pow(2) - logvar.exp())
-    total = ce + model.config.beta * kl
+    penalised, kl = kl_penalty(mu, logvar, free_bits_nats)
+    total = ce + (model.config.beta if beta is None else beta) * penalised
     return total, {"loss": float(total.detach()), "ce": float(ce.detach()), "kl": float(kl.detach())}

@@ -22,6 +22,7 @@ threshold is calibrated on them (``calibration.py``). Writes ``checkpoints/<hand
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -30,99 +31,209 @@ import torch
 
 from cotograsp_gym.hands import load_hand
 from planners.cotograsp.calibration import calibrate
-from planners.cotograsp.model import CHECKPOINT_DIR, build_model, conditioned_features, cotograsp_config, projected_features, template_batch_loss
-from planners.cotograsp.training_data import prepare
+from planners.cotograsp.model import (
+    CHECKPOINT_DIR,
+    build_model,
+    conditioned_features,
+    cotograsp_config,
+    projected_features,
+    template_batch_loss,
+)
+from planners.cotograsp.training_data import prepare, template_groups, template_sampling_weights
 from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.training import add_training_arguments, label_metrics, load_training_data, train_epochs, write_checkpoint
+from planners.pipeline.training import (
+    PlateauSchedule,
+    add_training_arguments,
+    beta_at,
+    kl_per_dim,
+    label_metrics,
+    load_training_data,
+    sample_diversity,
+    train_epochs,
+    write_checkpoint,
+)
 from planners.pipeline.workspace import workspace_hash
 
 LOSS_WINDOW_STEPS = 50  # ours: an epoch's train loss is the mean of its last 50 steps
+DIVERSITY_SAMPLES = 8  # ours: prior samples per (handprint, template) for the diversity measure
+ACTIVE_UNIT_NATS = 0.01  # ours: a latent dimension counts as used when its held-out KL exceeds this
+# free bits per latent dimension (nats; Kingma et al. 2016): without a floor the KL had collapsed
+# to ~0.001. 0.25 (ours) lies between two 4-min Shadow pilots from the shipped checkpoint:
+# floor 0.125 -> held-out KL 0.09, floor 0.5 -> 0.29 after 100 steps, both at prior IoU 0.565
+# and diversity 1 - IoU 0.080 (0.065 before); the shipped checkpoints use 0.25
+COTOGRASP_FREE_BITS_NATS = 0.25
 
 
 @torch.no_grad()
-def evaluate(model, inputs, labels, generator: torch.Generator, batch: int = 2) -> dict[str, float]:
+def evaluate(model, inputs, labels, generator: torch.Generator, batch: int = 2, groups: list[str] | None = None,
+             n_samples: int = DIVERSITY_SAMPLES, background_threshold: float | None = None) -> dict[str, float]:
     """Held-out reconstruction (z = posterior mean) and prior samples (z ~ N(0, I)), over all
-    templates, plus the label-consistency pass rate of the prior samples."""
+    templates, plus the label-consistency pass rate of the prior samples, the KL per latent
+    dimension and the diversity of ``n_samples`` prior samples per (handprint, template).
+
+    Args:
+        inputs: (H, N_P, 6) held-out handprints; labels: (H, T, N_W) their targets.
+        groups: the functional group of each template (adds ``prior_contact_iou_<group>``).
+        background_threshold: decoding of the prior samples (None = the paper's argmax; the
+            recon maps always use argmax).
+    """
+    from planners.cotograsp.calibration import decode_labels
+
     model.eval()
     t = labels.shape[1]
     topo = torch.arange(t)
-    recon, prior, ce, consistent = [], [], [], []
+    recon, prior, ce, consistent, kl, samples = [], [], [], [], [], []
     for start in range(0, len(inputs), batch):
         x, y = inputs[start : start + batch], labels[start : start + batch].long()
         h = len(x)
         tokens = projected_features(model, x).repeat_interleave(t, dim=0)
         phi = conditioned_features(model, tokens, topo.repeat(h))
         yy = y.reshape(h * t, -1)
-        mu, _ = model.posterior(phi, yy)
+        mu, logvar = model.posterior(phi, yy)
+        kl.append(kl_per_dim(mu, logvar) * len(mu))
         logits = model.decoder(phi, mu)
         ce.append(float(torch.nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), yy.reshape(-1))) * h)
         recon.append(logits.argmax(-1))
-        z = torch.randn(h * t, model.config.latent_dim, generator=generator)
-        sample = model.decoder(phi, z).argmax(-1)
+        draws = []
+        for _ in range(n_samples):
+            z = torch.randn(h * t, model.config.latent_dim, generator=generator)
+            draws.append(decode_labels(model.decoder(phi, z), background_threshold))
+        sample = draws[0]
         prior.append(sample)
+        samples.append(torch.stack(draws))
         for s, target in zip(sample, yy):
             ps, ts = set(s[s > 0].tolist()), set(target[target > 0].tolist())
             consistent.append(len(ps ^ ts) <= 1)
     target = labels.long().reshape(-1, labels.shape[-1])
+    prior_all = torch.cat(prior)
+    kl_dims = torch.stack(kl).sum(0) / len(target)
     out = {"held_out_ce": sum(ce) / len(inputs)}
     out.update({f"recon_{k}": v for k, v in label_metrics(torch.cat(recon), target).items()})
-    out.update({f"prior_{k}": v for k, v in label_metrics(torch.cat(prior), target).items()})
+    out.update({f"prior_{k}": v for k, v in label_metrics(prior_all, target).items()})
     out["prior_label_consistency_vs_target"] = float(np.mean(consistent))
+    out["held_out_kl"] = float(kl_dims.mean())
+    out["held_out_kl_per_dim"] = [round(float(v), 5) for v in kl_dims]
+    out["active_latent_dims"] = int((kl_dims > ACTIVE_UNIT_NATS).sum())
+    out.update({f"prior_{k}": v for k, v in sample_diversity(torch.cat(samples, dim=1)).items()})
+    out["diversity_samples"] = n_samples
+    if groups is not None:
+        group_of = [groups[i % t] for i in range(len(target))]
+        for g in sorted(set(groups)):
+            rows = torch.tensor([gg == g for gg in group_of])
+            out[f"prior_contact_iou_{g}"] = label_metrics(prior_all[rows], target[rows])["contact_iou"]
     model.train()
     return out
+
+
+@torch.no_grad()
+def validation_loss(model, inputs, labels, seed: int, batch: int = 2) -> float:
+    """Mean CE of prior-sample logits (z ~ N(0, I), a fixed seed per call) over the
+    validation handprints x all templates: what inference decodes, so the LR schedule and
+    early stopping select for prior quality, not for reconstruction through z."""
+    model.eval()
+    generator = torch.Generator().manual_seed(seed)
+    t = labels.shape[1]
+    total = 0.0
+    for start in range(0, len(inputs), batch):
+        x, y = inputs[start : start + batch], labels[start : start + batch].long()
+        h = len(x)
+        phi = conditioned_features(model, projected_features(model, x).repeat_interleave(t, dim=0), torch.arange(t).repeat(h))
+        z = torch.randn(h * t, model.config.latent_dim, generator=generator)
+        logits = model.decoder(phi, z)
+        total += float(torch.nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), y.reshape(-1))) * h
+    model.train()
+    return total / max(1, len(inputs))
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_training_arguments(parser, configs=1400, held_out=100, epochs=1, batch=2)
+    parser.set_defaults(free_bits=COTOGRASP_FREE_BITS_NATS)
     parser.add_argument("--shuffle-seed", type=int, default=None, help="seed of the handprint/template order (default --seed)")
     parser.add_argument("--templates", type=int, default=0, help="templates per handprint per step (0 = all)")
+    parser.add_argument("--template-balance", default="uniform", choices=("uniform", "group"),
+                        help="how the --templates of a step are drawn (group: each functional group the same share)")
     parser.add_argument("--max-minutes", type=float, default=0.0, help="stop training after this long (0 = no limit)")
-    parser.add_argument("--init", type=Path, default=None, help="warm start from this checkpoint (same hand, config and W)")
+    parser.add_argument("--init", type=Path, default=None, help="warm start from this checkpoint (same hand and config; its W is reused)")
+    parser.add_argument("--device", default="cpu", help="torch device (cuda for the paper config)")
     args = parser.parse_args(argv)
     n_templates = len(load_hand(args.hand).topology_ids)
-    data = load_training_data(args, cotograsp_config(args.hand, args.size), prepare, f" x {n_templates} templates")
+    config = cotograsp_config(args.hand, args.size)
+    init_workspace, initial, init_metadata = None, None, None
+    if args.init is not None:  # continue an earlier run on its W (labels are projected onto it)
+        initial, init_metadata = load_checkpoint(args.init)
+        if initial.config != config:
+            raise SystemExit(f"--init {args.init}: its config differs from --size {args.size} of {args.hand}")
+        init_workspace = initial.workspace.numpy()
+    data = load_training_data(args, config, prepare, f" x {n_templates} templates", workspace=init_workspace)
     dataset, workspace, inputs, labels, n_train = data.dataset, data.workspace, data.inputs, data.labels, data.n_train
+    if init_metadata is not None and init_metadata.get("workspace_hash") != workspace_hash(workspace):
+        raise SystemExit(f"--init {args.init}: W hash changed")
+    device = torch.device(args.device)
     model = build_model(args.hand, torch.as_tensor(workspace), args.size)
-    init_metadata = None
-    if args.init is not None:  # continue an earlier run: W must be the same one (hash checked)
-        initial, init_metadata = load_checkpoint(args.init, expected_workspace_hash=workspace_hash(workspace))
-        if initial.config != model.config or init_metadata.get("data_hash") != dataset.content_hash:
-            raise SystemExit(f"--init {args.init}: config or data hash differs from this run")
+    if initial is not None:
         model.load_state_dict(initial.state_dict())
-        model.train()
+    model.to(device).train()
     optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
     generator = torch.Generator().manual_seed(args.seed if args.shuffle_seed is None else args.shuffle_seed)
-    train_x, train_y = inputs[:n_train], labels[:n_train]
+    n_fit = n_train - args.val  # the --val handprints just before the held-out ones steer the schedule
+    if n_fit < args.batch:
+        raise SystemExit(f"--val {args.val} leaves {n_fit} training handprints")
+    inputs, labels = inputs.to(device), labels.to(device)
+    train_x, train_y = inputs[:n_fit], labels[:n_fit]
+    val_x, val_y = inputs[n_fit:n_train], labels[n_fit:n_train]
     test_x, test_y = inputs[n_train:], labels[n_train:]
     k = args.templates or n_templates
+    weights = template_sampling_weights(args.hand, args.template_balance)
+    groups = template_groups(args.hand)
 
-    def batch_loss(index):
+    def batch_loss(index, step):
         if k < n_templates:
-            topo = torch.stack([torch.randperm(n_templates, generator=generator)[:k] for _ in index])  # (H, K)
+            topo = torch.stack([torch.multinomial(weights, k, replacement=False, generator=generator) for _ in index])  # (H, K)
+            topo = topo.to(device)
             y = torch.gather(train_y[index].long(), 1, topo[:, :, None].expand(-1, -1, train_y.shape[-1]))
         else:
-            topo, y = torch.arange(n_templates), train_y[index].long()
-        return template_batch_loss(model, train_x[index], y, topo)
+            topo, y = torch.arange(n_templates, device=device), train_y[index].long()
+        beta = beta_at(step, model.config.beta, args.beta_warmup_steps)
+        return template_batch_loss(model, train_x[index], y, topo, beta=beta, free_bits_nats=args.free_bits)
 
+    eval_seed = args.seed + 1
+    schedule = PlateauSchedule(optimiser, model) if len(val_x) else None
+    initial_metrics = None
+    if init_metadata is not None and len(test_x):  # the warm start's own numbers on this held-out set
+        initial_metrics = evaluate(model, test_x, test_y, torch.Generator().manual_seed(eval_seed), groups=groups)
+        print("init on this held-out set:", json.dumps(initial_metrics), flush=True)
     train_started = time.time()
     history = train_epochs(
-        model, optimiser, n_train, args.batch, args.epochs, generator, batch_loss,
-        evaluate=lambda: evaluate(model, test_x, test_y, torch.Generator().manual_seed(args.seed + 1)),
+        model, optimiser, n_fit, args.batch, args.epochs, generator, batch_loss,
+        evaluate=lambda: evaluate(model, test_x, test_y, torch.Generator().manual_seed(eval_seed), groups=groups) if len(test_x) else {},
         progress=lambda step: {"handprints_seen": step * args.batch, "samples_seen": step * args.batch * k},
-        loss_window=LOSS_WINDOW_STEPS, max_minutes=args.max_minutes,
+        loss_window=LOSS_WINDOW_STEPS, max_minutes=args.max_minutes, max_steps=args.max_steps,
+        validate=(lambda: validation_loss(model, val_x, val_y, eval_seed)) if len(val_x) else None,
+        schedule=schedule, eval_every=args.eval_every, partial_evaluate=dict,  # mid-epoch records: validation loss only
     )
     train_seconds = time.time() - train_started
+    model.cpu()
+    test_x, test_y = test_x.cpu(), test_y.cpu()
     # the decoding threshold of the label maps, chosen on the held-out handprints (calibration.py)
-    calibration = calibrate(model, test_x, args.hand, seed=args.seed + 1) if len(test_x) else None
+    calibration = calibrate(model, test_x, args.hand, seed=eval_seed) if len(test_x) else None
     if calibration is not None:
         calibration["command"] = "(chosen at the end of training)"
-        print(f"calibrated background_threshold = {calibration['background_threshold']}", flush=True)
+        tau = calibration["background_threshold"]
+        calibration["held_out_at_threshold"] = evaluate(model, test_x, test_y, torch.Generator().manual_seed(eval_seed), groups=groups, background_threshold=tau)
+        print(f"calibrated background_threshold = {tau}", flush=True)
     out = args.out or CHECKPOINT_DIR / args.hand
     extra = {
         "n_templates": n_templates,
+        "n_val": args.val,
+        "n_fit": n_fit,
+        "template_sampling_weights": [round(float(w), 5) for w in weights],
         "label_contact_fraction": float((labels > 0).float().mean()),
-        "init": None if init_metadata is None else {key: init_metadata[key] for key in ("command", "train_seconds", "metrics", "history", "init") if key in init_metadata},
+        "workspace_source": "built on the training handprints" if args.init is None else f"inherited from --init {args.init}",
+        "init": None if init_metadata is None else {
+            **{key: init_metadata[key] for key in ("command", "train_seconds", "metrics", "history", "init", "data_hash", "calibration") if key in init_metadata},
+            "metrics_on_this_held_out_set": initial_metrics,
+        },
         "calibration": calibration,
     }
     write_checkpoint(model, out, "cotograsp", args, argv, dataset, n_train, data.data_seconds, train_seconds, history, extra)

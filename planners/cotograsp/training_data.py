@@ -13,10 +13,35 @@ from __future__ import annotations
 import torch
 
 from cotograsp_gym.hands import load_hand
+from cotograsp_gym.taxonomy import get_topology
 from planners.pipeline.aligned import CONTACT_THRESHOLD, GAMMA, _chunks, aligned_distance, contact_value
 from planners.pipeline.training import prepare_handprints
 
 LABEL_CHUNK = 32  # ours: handprints per projection call (the (B, Z + 1, M) buffer bounds memory)
+
+
+def template_sampling_weights(hand: str, balance: str = "group") -> torch.Tensor:
+    """(T,) probabilities of drawing each template of the hand (per-hand index order) in a step.
+
+    ``"uniform"``: 1 / T each. ``"group"``: every functional group (Power, Precision,
+    Object-Specific; :mod:`cotograsp_gym.taxonomy`) gets the same share, split evenly among
+    its templates, so the small-contact Precision templates are drawn as often as a group as
+    the Power wraps (Shadow: 9 Power, 7 Precision, 5 Object-Specific templates).
+    """
+    spec = load_hand(hand)
+    if balance == "uniform":
+        return torch.full((len(spec.topology_ids),), 1.0 / len(spec.topology_ids))
+    if balance != "group":
+        raise ValueError(f"unknown template balance {balance!r}; valid: uniform, group")
+    groups = [get_topology(t).group for t in spec.topology_ids]
+    counts = {g: groups.count(g) for g in set(groups)}
+    weights = torch.tensor([1.0 / (len(counts) * counts[g]) for g in groups])
+    return weights / weights.sum()
+
+
+def template_groups(hand: str) -> list[str]:
+    """The functional group of each template of the hand (per-hand index order)."""
+    return [get_topology(t).group for t in load_hand(hand).topology_ids]
 
 
 def template_membership(hand: str) -> torch.Tensor:
@@ -56,11 +81,12 @@ def project_template_labels(points, normals, zones, workspace, membership, thres
     return out
 
 
-def prepare(hand: str, n_configs: int, held_out: int, n_workspace: int, n_input: int, seed: int):
-    """Data set, W, inputs (n, N_P, 6), labels (n, T, N_W) per template, n_train."""
+def prepare(hand: str, n_configs: int, held_out: int, n_workspace: int, n_input: int, seed: int, workspace=None):
+    """Data set, W, inputs (n, N_P, 6), labels (n, T, N_W) per template, n_train
+    (= n - held_out). ``workspace``: a given (M, 3) W (a warm start's) instead of a new one."""
     membership = template_membership(hand)
 
     def project(points, normals, zones, workspace):
         return project_template_labels(points, normals, zones, workspace, membership).to(torch.int8)
 
-    return prepare_handprints(hand, n_configs, held_out, n_workspace, n_input, seed, project, LABEL_CHUNK)
+    return prepare_handprints(hand, n_configs, held_out, n_workspace, n_input, seed, project, LABEL_CHUNK, workspace)

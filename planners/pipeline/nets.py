@@ -21,7 +21,7 @@ Configs: :data:`PAPER_CONFIG` (supplementary Table of hyperparameters) and
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -265,6 +265,29 @@ class SAB(nn.Module):
 # --------------------------------------------------------------------------- CVAE
 
 
+def kl_per_dim(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """(latent,) KL(q(z | x) || N(0, I)) per latent dimension, averaged over the batch.
+
+    Args:
+        mu, logvar: (B, latent) posterior parameters (logvar clamped to [-10, 10] as the
+            reference loss does).
+    """
+    logvar = logvar.clamp(-10.0, 10.0)
+    return (-0.5 * (1.0 + logvar - mu.pow(2) - logvar.exp())).mean(dim=0)
+
+
+def kl_penalty(mu: torch.Tensor, logvar: torch.Tensor, free_bits_nats: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """(penalised KL, raw KL): both the mean over latent dimensions of the batch-mean KL (the
+    reference's scale, so beta keeps its meaning). With ``free_bits_nats`` = lambda > 0 each
+    dimension's term is max(KL_d, lambda): below the floor the KL has no gradient, so the
+    encoder may put up to lambda nats per dimension into z for free (Kingma et al. 2016)."""
+    per_dim = kl_per_dim(mu, logvar)
+    raw = per_dim.mean()
+    if free_bits_nats > 0.0:
+        return per_dim.clamp(min=free_bits_nats).mean(), raw
+    return raw, raw
+
+
 class ResnetBlockFC(nn.Module):
     def __init__(self, dim_in: int, dim_out: int, hidden: int):
         super().__init__()
@@ -360,13 +383,17 @@ class ContactMapCVAE(nn.Module):
         z = mu + torch.exp(0.5 * logvar) * torch.randn_like(mu)
         return self.decoder(phi, z), mu, logvar
 
-    def loss(self, surface, labels, topology=None) -> tuple[torch.Tensor, dict[str, float]]:
-        """CE over all W points + beta * KL (mean over batch and latent dims, reference 5.3)."""
+    def loss(self, surface, labels, topology=None, beta: float | None = None,
+             free_bits_nats: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
+        """CE over all W points + beta * KL (mean over batch and latent dims, reference 5.3).
+
+        ``beta`` None = ``config.beta``; ``free_bits_nats`` > 0 floors each dimension's KL
+        (:func:`kl_penalty`). ``parts["kl"]`` is the raw KL either way.
+        """
         logits, mu, logvar = self(surface, labels, topology)
         ce = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), labels.reshape(-1))
-        logvar = logvar.clamp(-10.0, 10.0)
-        kl = -0.5 * torch.mean(1.0 + logvar - mu.pow(2) - logvar.exp())
-        total = ce + self.config.beta * kl
+        penalised, kl = kl_penalty(mu, logvar, free_bits_nats)
+        total = ce + (self.config.beta if beta is None else beta) * penalised
         return total, {"loss": float(total.detach()), "ce": float(ce.detach()), "kl": float(kl.detach())}
 
     @torch.no_grad()
