@@ -138,7 +138,7 @@ def test_paper_config_trains_one_step_on_cpu(tmp_path):
 
     out = tmp_path / "paper"
     assert main(["--hand", "shadow", "--size", "paper", "--configs", "4", "--held-out", "0", "--batch", "1", "--templates", "1",
-                 "--max-steps", "1", "--threads", "2", "--device", "cpu", "--out", str(out)]) == 0
+                 "--max-steps", "1", "--threads", "1", "--device", "cpu", "--out", str(out)]) == 0
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["size"] == "paper" and meta["config"]["n_workspace"] == 8192 and meta["history"][-1]["step"] == 1
     assert math.isfinite(meta["history"][-1]["train_loss"])

@@ -85,8 +85,8 @@ def consistency_by_threshold(model, inputs: torch.Tensor, template_zones: list, 
         x = inputs[start : start + batch]
         h = len(x)
         tokens = projected_features(model, x).repeat_interleave(n_templates, dim=0)
-        phi = conditioned_features(model, tokens, torch.arange(n_templates).repeat(h))
-        logits = model.decoder(phi, torch.randn(h * n_templates, model.config.latent_dim, generator=generator))
+        phi = conditioned_features(model, tokens, torch.arange(n_templates, device=x.device).repeat(h))
+        logits = model.decoder(phi, torch.randn(h * n_templates, model.config.latent_dim, generator=generator).to(phi.device))
         for key in keys:
             labels = decode_labels(logits, None if key == "argmax" else float(key))
             fraction[key].append(float((labels > 0).float().mean()))

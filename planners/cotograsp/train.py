@@ -81,7 +81,7 @@ def evaluate(model, inputs, labels, generator: torch.Generator, batch: int = 2, 
 
     model.eval()
     t = labels.shape[1]
-    topo = torch.arange(t)
+    topo = torch.arange(t, device=inputs.device)
     recon, prior, ce, consistent, kl, samples = [], [], [], [], [], []
     for start in range(0, len(inputs), batch):
         x, y = inputs[start : start + batch], labels[start : start + batch].long()
@@ -96,7 +96,7 @@ def evaluate(model, inputs, labels, generator: torch.Generator, batch: int = 2, 
         recon.append(logits.argmax(-1))
         draws = []
         for _ in range(n_samples):
-            z = torch.randn(h * t, model.config.latent_dim, generator=generator)
+            z = torch.randn(h * t, model.config.latent_dim, generator=generator).to(phi.device)  # CPU generator: same z on any device
             draws.append(decode_labels(model.decoder(phi, z), background_threshold))
         sample = draws[0]
         prior.append(sample)
@@ -119,7 +119,7 @@ def evaluate(model, inputs, labels, generator: torch.Generator, batch: int = 2, 
     if groups is not None:
         group_of = [groups[i % t] for i in range(len(target))]
         for g in sorted(set(groups)):
-            rows = torch.tensor([gg == g for gg in group_of])
+            rows = torch.tensor([gg == g for gg in group_of], device=prior_all.device)
             out[f"prior_contact_iou_{g}"] = label_metrics(prior_all[rows], target[rows])["contact_iou"]
     model.train()
     return out
@@ -137,8 +137,8 @@ def validation_loss(model, inputs, labels, seed: int, batch: int = 2) -> float:
     for start in range(0, len(inputs), batch):
         x, y = inputs[start : start + batch], labels[start : start + batch].long()
         h = len(x)
-        phi = conditioned_features(model, projected_features(model, x).repeat_interleave(t, dim=0), torch.arange(t).repeat(h))
-        z = torch.randn(h * t, model.config.latent_dim, generator=generator)
+        phi = conditioned_features(model, projected_features(model, x).repeat_interleave(t, dim=0), torch.arange(t, device=x.device).repeat(h))
+        z = torch.randn(h * t, model.config.latent_dim, generator=generator).to(phi.device)
         logits = model.decoder(phi, z)
         total += float(torch.nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), y.reshape(-1))) * h
     model.train()
@@ -189,7 +189,10 @@ def main(argv=None) -> int:
 
     def batch_loss(index, step):
         if k < n_templates:
-            topo = torch.stack([torch.multinomial(weights, k, replacement=False, generator=generator) for _ in index])  # (H, K)
+            if args.template_balance == "uniform":  # the draw of stages 1-4 (kept so they reproduce)
+                topo = torch.stack([torch.randperm(n_templates, generator=generator)[:k] for _ in index])  # (H, K)
+            else:
+                topo = torch.stack([torch.multinomial(weights, k, replacement=False, generator=generator) for _ in index])
             topo = topo.to(device)
             y = torch.gather(train_y[index].long(), 1, topo[:, :, None].expand(-1, -1, train_y.shape[-1]))
         else:
@@ -213,8 +216,6 @@ def main(argv=None) -> int:
         schedule=schedule, eval_every=args.eval_every, partial_evaluate=dict,  # mid-epoch records: validation loss only
     )
     train_seconds = time.time() - train_started
-    model.cpu()
-    test_x, test_y = test_x.cpu(), test_y.cpu()
     # the decoding threshold of the label maps, chosen on the held-out handprints (calibration.py)
     calibration = calibrate(model, test_x, args.hand, seed=eval_seed) if len(test_x) else None
     if calibration is not None:
@@ -236,6 +237,7 @@ def main(argv=None) -> int:
         },
         "calibration": calibration,
     }
+    model.cpu()  # the checkpoint (and its W hash) is written from CPU tensors
     write_checkpoint(model, out, "cotograsp", args, argv, dataset, n_train, data.data_seconds, train_seconds, history, extra)
     print(f"wrote {out.with_suffix('.pt')} ({time.time() - data.started:.0f} s total)")
     return 0
