@@ -142,3 +142,28 @@ def test_paper_config_trains_one_step_on_cpu(tmp_path):
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["size"] == "paper" and meta["config"]["n_workspace"] == 8192 and meta["history"][-1]["step"] == 1
     assert math.isfinite(meta["history"][-1]["train_loss"])
+
+
+@pytest.mark.parametrize("hand", ["shadow", "allegro"])
+def test_shipped_checkpoints_record_the_latent_use_and_its_schedule(hand):
+    """The shipped cotograsp checkpoints carry what issue 19 asks to report: KL per latent
+    dimension, the diversity of 8 prior samples per input (argmax and at the calibrated tau),
+    the warm start's numbers on the same held-out set, and the schedule's record."""
+    import json
+
+    from planners.cotograsp.model import checkpoint_path
+
+    meta = json.loads(checkpoint_path(hand).with_suffix(".json").read_text())
+    metrics, args = meta["metrics"], meta["args"]
+    assert args["free_bits"] > 0 and args["template_balance"] == "group" and "--free-bits" in meta["command"]
+    assert len(metrics["held_out_kl_per_dim"]) == meta["config"]["latent_dim"]
+    assert metrics["held_out_kl"] == pytest.approx(sum(metrics["held_out_kl_per_dim"]) / meta["config"]["latent_dim"], abs=1e-4)
+    for block in (metrics, meta["calibration"]["held_out_at_threshold"], meta["init"]["metrics_on_this_held_out_set"]):
+        assert block["diversity_samples"] == 8
+        assert 0.0 <= block["prior_diversity_1_minus_iou"] <= 1.0 and block["prior_distinct_zone_sets"] >= 1.0
+    # z is used: more KL and more diverse prior samples than the collapsed warm start
+    before = meta["init"]["metrics_on_this_held_out_set"]
+    assert metrics["held_out_kl"] > 10 * before["held_out_kl"]
+    assert metrics["prior_diversity_1_minus_iou"] > before["prior_diversity_1_minus_iou"]
+    assert meta["history"][-1].get("stop_reason") in ("max_minutes", "max_steps", "early_stopping", None)
+    assert meta["init"]["command"].startswith("python -m planners.cotograsp.train")
