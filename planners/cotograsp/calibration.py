@@ -85,8 +85,8 @@ def consistency_by_threshold(model, inputs: torch.Tensor, template_zones: list, 
         x = inputs[start : start + batch]
         h = len(x)
         tokens = projected_features(model, x).repeat_interleave(n_templates, dim=0)
-        phi = conditioned_features(model, tokens, torch.arange(n_templates).repeat(h))
-        logits = model.decoder(phi, torch.randn(h * n_templates, model.config.latent_dim, generator=generator))
+        phi = conditioned_features(model, tokens, torch.arange(n_templates, device=x.device).repeat(h))
+        logits = model.decoder(phi, torch.randn(h * n_templates, model.config.latent_dim, generator=generator).to(phi.device))
         for key in keys:
             labels = decode_labels(logits, None if key == "argmax" else float(key))
             fraction[key].append(float((labels > 0).float().mean()))
@@ -144,7 +144,7 @@ def main(argv=None) -> int:
     run = metadata["args"]
     started = time.time()
     dataset, _, inputs, _, n_train = prepare(args.hand, run["configs"], run["held_out"], model.config.n_workspace,
-                                             model.config.n_input_points, run["seed"])
+                                             model.config.n_input_points, run["seed"], workspace=model.workspace.numpy())
     if dataset.content_hash != metadata.get("data_hash"):
         raise SystemExit(f"{path}: regenerated data hash differs from the checkpoint's; cannot find its held-out set")
     block = calibrate(model, inputs[n_train:], args.hand)
