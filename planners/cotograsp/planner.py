@@ -72,10 +72,11 @@ from planners.pipeline.pose_sampling import Poses
 CANDIDATES = 4  # ours: at least this many poses per round (reference: 2 x still needed)
 Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed once per pose)
 # ours (issue 19): optimised candidates per returned grasp, the best by the planner's own
-# contact estimate. On 8 default objects x all topologies (paper protocol, 2026-12-16) 3
-# against 1 raised the planned-grasp TC 19.0 -> 28.6 % (Shadow) / 23.1 -> 40.0 % (Allegro),
-# TC per attempt 6.5 -> 8.3 / 12.5 -> 15.6 % and SR 53.6 -> 56.5 / 44.4 -> 51.9 %, for +20 %
-# planning time (benchmarks/compliance_stages.py, planners/cotograsp/README.md); 1 = the paper
+# contact estimate. On 16 default objects x all topologies (paper protocol, stage-5
+# checkpoints, results/reference/cotograsp_verify/) 3 against 1 raised the planned-grasp TC
+# 21.1 -> 31.8 % (Shadow) / 24.4 -> 44.4 % (Allegro) and TC per attempt 5.4 -> 6.0 / 7.2 ->
+# 16.6 %; planning costs 1.8x (Shadow) / 2.5x (Allegro) (benchmarks/bench_stages.py, back to
+# back, 1 thread, 2026-12-16); 1 = the paper
 VERIFY_CANDIDATES = 3
 
 
@@ -125,7 +126,8 @@ class CoToGraspPlanner(ContactMapPlanner):
             (its learning handprint against the observed point cloud, 5 mm, no simulator):
             the requested label first, then the Tversky score against the template, then the
             lower energy. 1 is the paper's pipeline (``cotograsp-no-verify``). Costs k x the
-            optimisation (one batched call, so +20 % planning time at k = 3).
+            optimisation and more rounds to find the candidates (measured 1.8x / 2.5x the
+            planning time at k = 3, Shadow / Allegro).
     """
 
     name = "cotograsp"
