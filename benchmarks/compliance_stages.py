@@ -141,14 +141,16 @@ def summarise(rows: list[dict], library_order: dict[str, list[str]]) -> tuple[st
         return (e["hand"], e["variant"], rank)
 
     table.sort(key=order)
-    pct = lambda v: f"{100 * v:.1f}"  # noqa: E731
+    pct = lambda v: f"{100 * v:.1f}"
     lines = [
         "# Where the requested topology is lost (benchmarks/compliance_stages.py)",
         "",
-        "Shares in % of the grasps of each row. checks = passed the enabled checks (else a fallback); "
-        "map / pre / post = the predicted label map's, the planned grasp's (before physics) and the held "
-        "grasp's label equal the request (post: and the grasp held); lost at = the first stage whose label "
-        "differs; extra / missing = zones before physics beyond / short of the template (mean).",
+        (
+            "Shares in % of the grasps of each row. checks = passed the enabled checks (else a fallback); "
+            "map / pre / post = the predicted label map's, the planned grasp's (before physics) and the held "
+            "grasp's label equal the request (post: and the grasp held); lost at = the first stage whose label "
+            "differs; extra / missing = zones before physics beyond / short of the template (mean)."
+        ),
         "",
         "| variant | hand | scope | grasps | checks | map | pre | SR | post (TC) | lost: map | lost: optimiser | lost: physics | kept | extra pre | missing pre |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",

@@ -43,8 +43,8 @@ def test_mismatched_workspace_is_refused(tmp_path):
 
 def test_calibration_grid_measures_agreement_with_the_handprints_own_zones():
     from planners.goag.calibration import agreement_by_threshold, choose_threshold
-    from planners.pipeline.nets import ContactMapCVAE
     from planners.goag.model import goag_config
+    from planners.pipeline.nets import ContactMapCVAE
 
     config = goag_config("shadow", "small").with_(n_workspace=64, n_input_points=32, window=16)
     torch.manual_seed(0)

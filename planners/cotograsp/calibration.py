@@ -34,7 +34,12 @@ import numpy as np
 import torch
 
 from cotograsp_gym.hands import load_hand
-from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
+from planners.cotograsp.model import (
+    checkpoint_path,
+    conditioned_features,
+    projected_features,
+    train_command,
+)
 from planners.cotograsp.training_data import prepare
 from planners.pipeline.candidates import LABEL_TOLERANCE
 from planners.pipeline.checkpoint import load_checkpoint
@@ -119,7 +124,7 @@ def calibrate(model, inputs: torch.Tensor, hand: str, seed: int = 1) -> dict:
         "background_threshold": tau,
         "rule": "label = argmax over zones where p_background < tau, else background (None = argmax)",
         "selected_by": "highest prior label consistency vs the template on the held-out handprints",
-        "n_held_out": int(len(inputs)),
+        "n_held_out": len(inputs),
         "seed": seed,
         "grid": table,
     }

@@ -50,12 +50,17 @@ import numpy as np
 import torch
 
 from cotograsp_gym.grasp import Grasp
+from cotograsp_gym.topology import TopologyConfig, classify, tversky
 from planners.base import PlanRequest, unit_seed
 from planners.cotograsp.calibration import background_threshold as calibrated_threshold
 from planners.cotograsp.calibration import decode_labels
-from planners.cotograsp.model import checkpoint_path, conditioned_features, projected_features, train_command
+from planners.cotograsp.model import (
+    checkpoint_path,
+    conditioned_features,
+    projected_features,
+    train_command,
+)
 from planners.cotograsp.squeezed import BarycentreSqueeze, TemplateChainSqueeze
-from cotograsp_gym.topology import TopologyConfig, classify, tversky
 from planners.pipeline.candidates import (
     LABEL_TOLERANCE,
     MAX_ROUNDS,
@@ -201,10 +206,11 @@ class CoToGraspPlanner(ContactMapPlanner):
         """All requests of a unit (one object, any templates) at once: one pose-sampling /
         network / check loop over the unit's templates (each template's attempts pooled)
         that resamples only the templates still lacking candidates, then one optimisation of
-        every chosen candidate. ``last_candidates`` then holds, per request and returned
-        grasp, the candidate's predicted zones and whether it passed the enabled checks
-        (False: a fallback), for the compliance diagnostic (``benchmarks/compliance_stages.py``). Geometry comes from the first request's observation (all
-        requests observe the same object surface)."""
+        every chosen candidate (and, with ``verify_candidates`` > 1, the verification).
+        ``last_candidates`` then holds, per request and returned grasp, the candidate's
+        predicted zones and whether it passed the enabled checks (False: a fallback), for
+        the compliance diagnostic (``benchmarks/compliance_stages.py``). Geometry comes from
+        the first request's observation (all requests observe the same object surface)."""
         requests = list(requests)
         if not requests:
             return []
@@ -255,7 +261,6 @@ class CoToGraspPlanner(ContactMapPlanner):
             "per_topology": {self.hand.topology_ids[t]: st for (t, _), st in zip(wanted, stats)},
         }
         return out
-
 
     def _verified(self, obs, requests, topology_of, rows, result) -> list[int]:
         """Indices (into ``rows``) of the grasps kept: per request its ``n`` best of the

@@ -174,7 +174,7 @@ class TemplateChainSqueeze:
         hand = self.hand
         q = np.clip(grasp.joint_angles_rad, hand.joint_lower_rad, hand.joint_upper_rad)
         used = np.zeros(hand.n_joints, dtype=bool)
-        for zone in set(int(z) for z in zones):
+        for zone in {int(z) for z in zones}:
             used |= self.zone_chains.get(zone, False)
         direction = hand.closing_direction
         step = np.where(used, self.squeeze_torque_nm / hand.actuator_kp, -self.retract_rad)

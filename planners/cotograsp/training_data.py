@@ -14,7 +14,13 @@ import torch
 
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.taxonomy import get_topology
-from planners.pipeline.aligned import CONTACT_THRESHOLD, GAMMA, _chunks, aligned_distance, contact_value
+from planners.pipeline.aligned import (
+    CONTACT_THRESHOLD,
+    GAMMA,
+    _chunks,
+    aligned_distance,
+    contact_value,
+)
 from planners.pipeline.training import prepare_handprints
 
 LABEL_CHUNK = 32  # ours: handprints per projection call (the (B, Z + 1, M) buffer bounds memory)

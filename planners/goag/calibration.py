@@ -94,7 +94,7 @@ def calibrate(model, inputs: torch.Tensor, labels: torch.Tensor, seed: int = 1) 
         "background_threshold": choose_threshold(table),
         "rule": "label = argmax over zones where p_background < tau, else background (None = argmax)",
         "selected_by": "highest contact IoU of prior samples against the held-out handprints' true maps",
-        "n_held_out": int(len(inputs)),
+        "n_held_out": len(inputs),
         "seed": seed,
         "grid": table,
     }

@@ -171,7 +171,7 @@ class JointOptimiser:
         ``late`` False the late terms (E_spen, E_rep) are not computed (zeros): the
         optimiser does not use them in the first third of its iterations."""
         points, centres = self._pose(q)
-        to_object = lambda x: torch.einsum("bij,bnj->bni", rotations, x) + translations[:, None]  # noqa: E731
+        to_object = lambda x: torch.einsum("bij,bnj->bni", rotations, x) + translations[:, None]
         members = self.zone_members[target_labels]  # (B, K, P)
         b, k, p = members.shape
         candidates = torch.gather(points, 1, members.clamp_min(0).reshape(b, k * p, 1).expand(-1, -1, 3)).reshape(b, k, p, 3)
@@ -231,7 +231,7 @@ class JointOptimiser:
         for i in range(b):
             active_bodies[i] = self.zone_body[target_labels[i]].any(dim=0)
         active = active_bodies[:, self.point_body]
-        rep = lambda x: x.repeat_interleave(c, dim=0)  # noqa: E731  (grasp-major, clone-minor)
+        rep = lambda x: x.repeat_interleave(c, dim=0)
         rot = rep(torch.as_tensor(rotations, dtype=torch.float32))
         trans = rep(torch.as_tensor(translations, dtype=torch.float32))
         tp, tl, act = rep(target_points), rep(target_labels), rep(active)
@@ -256,7 +256,7 @@ class JointOptimiser:
             final = self.energies(q_final, rot, trans, tp, tl, act, sdf)
             total = self._total(final, True).reshape(b, c)
             best = total.argmin(dim=1) + torch.arange(b) * c
-        pick = lambda d: {t: d[t][best].double().numpy() for t in TERMS}  # noqa: E731
+        pick = lambda d: {t: d[t][best].double().numpy() for t in TERMS}
         joints = q_final[best].double().numpy()
         grasps = [Grasp(rotations[i], translations[i], joints[i]) for i in range(b)]
         return OptimisationResult(joints, grasps, pick(initial), pick(final))
