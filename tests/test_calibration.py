@@ -7,16 +7,11 @@ import math
 import pytest
 import torch
 
-from planners.cotograsp.calibration import (
-    background_threshold,
-    choose_threshold,
-    consistency_by_threshold,
-    decode_labels,
-    zone_set_mismatch,
-)
+from planners.cotograsp.calibration import choose_threshold, consistency_by_threshold
 from planners.cotograsp.model import checkpoint_path
 from planners.cotograsp.planner import CoToGraspPlanner
 from planners.pipeline.checkpoint import load_checkpoint
+from planners.pipeline.decoding import background_threshold, decode_labels, zone_set_mismatch
 from planners.pipeline.nets import SMALL_CPU_CONFIG, ContactMapCVAE
 
 
@@ -50,7 +45,7 @@ def test_zone_set_mismatch_counts_missing_and_extra_zones():
 
 
 def test_choose_threshold_takes_the_best_and_the_smaller_on_ties():
-    row = lambda c: {"label_consistency": c, "mean_mismatch": 0.0, "contact_fraction": 0.0}  # noqa: E731
+    row = lambda c: {"label_consistency": c, "mean_mismatch": 0.0, "contact_fraction": 0.0}
     assert choose_threshold({"argmax": row(0.04), "0.8": row(0.6), "0.9": row(0.77), "0.95": row(0.5)}) == 0.9
     assert choose_threshold({"argmax": row(0.1), "0.8": row(0.3), "0.9": row(0.3)}) == 0.8
     assert choose_threshold({"argmax": row(0.3), "0.8": row(0.3)}) is None  # ties: the paper's argmax

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from benchmarks.compliance_stages import LOST_AT, read_rows, stage_of_loss, summarise, write_summary
-from planners.pipeline.optimiser import snap_to_surface
 
 
 def test_the_first_stage_whose_label_differs_is_where_the_label_is_lost():
@@ -51,18 +50,6 @@ def test_summary_rebuilds_the_same_bytes_and_a_corrupt_line_is_named(tmp_path):
         handle.write("{not json\n")
     with pytest.raises(SystemExit, match=r"stages.jsonl:3"):
         read_rows(tmp_path / "stages.jsonl")
-
-
-def test_targets_near_the_object_snap_onto_it_and_far_ones_stay():
-    rotation = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 deg about z
-    translation = np.array([0.0, 0.0, 0.1])
-    surface = np.array([[0.0, 0.0, 0.1], [0.05, 0.0, 0.1]])  # object frame
-    local = (surface - translation) @ rotation  # the same points in the palm frame
-    targets = np.array([local[1] + [0.002, 0.0, 0.0], [0.3, 0.3, 0.3]])
-    snapped, labels = snap_to_surface(targets, np.array([4, 7]), rotation, translation, surface, 0.01)
-    np.testing.assert_allclose(snapped[0], local[1])
-    np.testing.assert_array_equal(snapped[1], targets[1])
-    assert labels.tolist() == [4, 7]
 
 
 def test_cotograsp_reports_each_grasps_candidate():

@@ -64,7 +64,7 @@ def test_calibration_grid_measures_agreement_with_the_handprints_own_zones():
 
 @pytest.mark.parametrize("hand", ["shadow", "allegro"])
 def test_shipped_goag_checkpoint_carries_its_calibration_and_the_planner_uses_it(hand):
-    from planners.cotograsp.calibration import background_threshold
+    from planners.pipeline.decoding import background_threshold
 
     _, meta = load_checkpoint(checkpoint_path(hand))
     block = meta["calibration"]

@@ -26,7 +26,6 @@ The weights file is not touched (the W hash check still applies).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -43,28 +42,13 @@ from planners.cotograsp.model import (
 from planners.cotograsp.training_data import prepare
 from planners.pipeline.candidates import LABEL_TOLERANCE
 from planners.pipeline.checkpoint import load_checkpoint
-
-# grid of background thresholds (ours); on the stage-3 checkpoints 0.9 (Shadow, 77 % consistency
-# vs 4 % argmax) and 0.93 (Allegro, 61 % vs 0.8 %) won, inside the grid
-THRESHOLD_GRID = (0.5, 0.6, 0.7, 0.8, 0.85, 0.9, 0.93, 0.95, 0.98)
-
-
-def decode_labels(logits: torch.Tensor, background_threshold: float | None = None) -> torch.Tensor:
-    """(..., C) logits -> (...,) long labels; ``None`` = plain argmax (paper), else the
-    calibrated rule of the module docstring."""
-    if background_threshold is None:
-        return logits.argmax(dim=-1)
-    if not 0.0 < background_threshold < 1.0:
-        raise ValueError(f"background_threshold must be in (0, 1), got {background_threshold!r}")
-    prob = logits.softmax(dim=-1)
-    zone = prob[..., 1:].argmax(dim=-1) + 1
-    return torch.where(prob[..., 0] < background_threshold, zone, torch.zeros_like(zone))
-
-
-def zone_set_mismatch(labels: torch.Tensor, zones) -> int:
-    """|zones sym-diff (non-zero labels of ``labels``)| for one (N_W,) label map."""
-    present = set(torch.unique(labels[labels > 0]).tolist())
-    return len(present ^ set(int(z) for z in zones))
+from planners.pipeline.decoding import (
+    THRESHOLD_GRID,
+    decode_labels,
+    held_out_split,
+    record_calibration,
+    zone_set_mismatch,
+)
 
 
 @torch.no_grad()
@@ -130,13 +114,6 @@ def calibrate(model, inputs: torch.Tensor, hand: str, seed: int = 1) -> dict:
     }
 
 
-def background_threshold(metadata: dict) -> float | None:
-    """The calibrated tau recorded in a checkpoint's metadata (None: argmax, as the paper)."""
-    block = metadata.get("calibration") or {}
-    value = block.get("background_threshold")
-    return None if value is None else float(value)
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--hand", default="shadow")
@@ -146,18 +123,10 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     path = args.checkpoint or checkpoint_path(args.hand).with_suffix("")
     model, metadata = load_checkpoint(path, train_command(args.hand))
-    run = metadata["args"]
     started = time.time()
-    dataset, _, inputs, _, n_train = prepare(args.hand, run["configs"], run["held_out"], model.config.n_workspace,
-                                             model.config.n_input_points, run["seed"], workspace=model.workspace.numpy())
-    if dataset.content_hash != metadata.get("data_hash"):
-        raise SystemExit(f"{path}: regenerated data hash differs from the checkpoint's; cannot find its held-out set")
+    inputs, _, n_train = held_out_split(path, metadata, model, prepare, workspace=model.workspace.numpy())
     block = calibrate(model, inputs[n_train:], args.hand)
-    block["command"] = f"python -m planners.cotograsp.calibration --hand {args.hand}"
-    block["seconds"] = round(time.time() - started, 1)
-    metadata["calibration"] = block
-    meta_path = Path(path).with_suffix(".json")
-    meta_path.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
+    meta_path = record_calibration(path, metadata, block, f"python -m planners.cotograsp.calibration --hand {args.hand}", started)
     for key, row in block["grid"].items():
         print(f"tau {key:>7}: consistency {row['label_consistency']:.3f}  mismatch {row['mean_mismatch']:.2f}  contact {row['contact_fraction']:.4f}")
     print(f"chosen background_threshold = {block['background_threshold']}; wrote {meta_path}")

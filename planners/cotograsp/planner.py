@@ -52,8 +52,6 @@ import torch
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
 from planners.base import PlanRequest, unit_seed
-from planners.cotograsp.calibration import background_threshold as calibrated_threshold
-from planners.cotograsp.calibration import decode_labels
 from planners.cotograsp.model import (
     checkpoint_path,
     conditioned_features,
@@ -71,6 +69,8 @@ from planners.pipeline.candidates import (
     unit_normals,
 )
 from planners.pipeline.checkpoint import load_checkpoint
+from planners.pipeline.decoding import background_threshold as calibrated_threshold
+from planners.pipeline.decoding import decode_labels
 from planners.pipeline.optimiser import OptimiserConfig
 from planners.pipeline.pose_sampling import Poses
 

@@ -77,7 +77,7 @@ def evaluate(model, inputs, labels, generator: torch.Generator, batch: int = 2, 
         background_threshold: decoding of the prior samples (None = the paper's argmax; the
             recon maps always use argmax).
     """
-    from planners.cotograsp.calibration import decode_labels
+    from planners.pipeline.decoding import decode_labels
 
     model.eval()
     t = labels.shape[1]

@@ -23,18 +23,23 @@ checkpoint JSON (``calibration``), which the planner reads
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from planners.cotograsp.calibration import THRESHOLD_GRID, decode_labels, zone_set_mismatch
 from planners.goag.model import checkpoint_path, train_command
 from planners.goag.train import prepare
 from planners.pipeline.candidates import LABEL_TOLERANCE
 from planners.pipeline.checkpoint import load_checkpoint
+from planners.pipeline.decoding import (
+    THRESHOLD_GRID,
+    decode_labels,
+    held_out_split,
+    record_calibration,
+    zone_set_mismatch,
+)
 from planners.pipeline.training import label_metrics
 
 
@@ -109,18 +114,10 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     path = args.checkpoint or checkpoint_path(args.hand).with_suffix("")
     model, metadata = load_checkpoint(path, train_command(args.hand))
-    run = metadata["args"]
     started = time.time()
-    dataset, _, inputs, labels, n_train = prepare(args.hand, run["configs"], run["held_out"], model.config.n_workspace,
-                                                  model.config.n_input_points, run["seed"])
-    if dataset.content_hash != metadata.get("data_hash"):
-        raise SystemExit(f"{path}: regenerated data hash differs from the checkpoint's; cannot find its held-out set")
+    inputs, labels, n_train = held_out_split(path, metadata, model, prepare)
     block = calibrate(model, inputs[n_train:], labels[n_train:])
-    block["command"] = f"python -m planners.goag.calibration --hand {args.hand}"
-    block["seconds"] = round(time.time() - started, 1)
-    metadata["calibration"] = block
-    meta_path = Path(path).with_suffix(".json")
-    meta_path.write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
+    meta_path = record_calibration(path, metadata, block, f"python -m planners.goag.calibration --hand {args.hand}", started)
     for key, row in block["grid"].items():
         print(f"tau {key:>7}: zone-set agreement {row['label_consistency']:.3f}  mismatch {row['mean_mismatch']:.2f}  "
               f"contact {row['contact_fraction']:.4f}  IoU {row['contact_iou']:.3f}")

@@ -27,11 +27,11 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from planners.cotograsp.calibration import background_threshold as calibrated_threshold
-from planners.cotograsp.calibration import decode_labels
 from planners.goag.model import checkpoint_path, train_command
 from planners.pipeline.candidates import MAX_ROUNDS, ContactMapPlanner
 from planners.pipeline.checkpoint import load_checkpoint
+from planners.pipeline.decoding import background_threshold as calibrated_threshold
+from planners.pipeline.decoding import decode_labels
 from planners.pipeline.optimiser import OptimiserConfig
 from planners.pipeline.pose_sampling import Poses
 

@@ -21,8 +21,6 @@ E_spen and E_rep switch on after a third of the iterations (reference). Every gr
 ``clones`` copies, from the "opt_start" pose and from the "open" pose (the reference starts
 the second clone from the open pose for the first grasp only); the lower final energy wins.
 Returned joints are clamped to the limits. Vectorised over grasps x clones x points.
-Optionally (``snap_targets_m``, ours) the targets are first moved onto the nearest observed
-object point.
 """
 
 from __future__ import annotations
@@ -32,7 +30,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import HandSpec, load_hand
@@ -65,24 +62,6 @@ class OptimiserConfig:
     # time (9 calls, Shadow, loaded machine) but other local minima near edges, and not
     # validated in simulation
     grid_sdf: bool = False
-    # ours: E_dist targets (W points, which lie near but not on the object) moved to the nearest
-    # observed object point when one is this close; None = the predicted W points (paper)
-    snap_targets_m: float | None = None
-
-
-def snap_to_surface(points_palm, labels, rotation, translation, object_points, max_distance_m: float):
-    """Targets moved onto the object: each (K, 3) palm-frame target point within
-    ``max_distance_m`` of an observed (M, 3) object point (object frame) becomes that point
-    (palm frame); the others stay. Returns (points (K, 3), labels (K,))."""
-    points_palm = np.asarray(points_palm, dtype=np.float64)
-    if not len(points_palm):
-        return points_palm, labels
-    local = (np.asarray(object_points, dtype=np.float64) - translation) @ rotation  # R^T (p - t)
-    distance, index = cKDTree(local).query(points_palm)
-    near = distance <= max_distance_m
-    snapped = points_palm.copy()
-    snapped[near] = local[index[near]]
-    return snapped, labels
 
 
 @dataclass
@@ -218,9 +197,6 @@ class JointOptimiser:
         b = len(rotations)
         starts = [self.hand.pose(name) for name in cfg.start_poses[: cfg.clones]]
         c = len(starts)
-        if cfg.snap_targets_m is not None:
-            targets = [snap_to_surface(p, lab, r, tr, object_points, cfg.snap_targets_m)
-                       for (p, lab), r, tr in zip(targets, rotations, translations)]
         k_max = max(1, max(len(t[0]) for t in targets))
         target_points = torch.zeros(b, k_max, 3)
         target_labels = torch.zeros(b, k_max, dtype=torch.long)
