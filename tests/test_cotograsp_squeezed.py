@@ -70,15 +70,15 @@ def test_a_palm_only_template_or_zero_step_squeezes_nothing():
         BarycentreSqueeze(hand, -0.01)
 
 
-def test_the_planner_supplies_q_s_star_only_when_asked():
+def test_the_planner_supplies_q_s_star_by_default_and_not_when_told_not_to():
     import planners
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
     from planners.base import PlanRequest
 
     env = CoToGraspEnv(hand="allegro", objects="primitives/can")
     obs, _ = env.reset(seed=0, options={"topology": "m3"})
-    plain = planners.make("cotograsp", hand="allegro", max_rounds=1)
-    supplied = planners.make("cotograsp", hand="allegro", max_rounds=1, supply_squeeze=True)
+    plain = planners.make("cotograsp", hand="allegro", max_rounds=1, supply_squeeze=False)
+    supplied = planners.make("cotograsp", hand="allegro", max_rounds=1)
     a = plain.plan_unit([PlanRequest(obs, 3, 1)])[0][0]
     b = supplied.plan_unit([PlanRequest(obs, 3, 1)])[0][0]
     assert a.squeeze_joints_rad is None and b.squeeze_joints_rad is not None

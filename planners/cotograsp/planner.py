@@ -83,6 +83,17 @@ Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed
 # 16.6 %; planning costs 1.8x (Shadow) / 2.5x (Allegro) (benchmarks/bench_stages.py, back to
 # back, 1 thread, 2026-12-16); 1 = the paper
 VERIFY_CANDIDATES = 3
+# The paper's Q_s* (supp. J: the executed grasp converges on the squeezed configuration) as
+# the planner-supplied squeeze, on by default since issue 19. Measured on the same 16
+# default objects x all topologies (verify 3, paper protocol, the recorded grasps re-scored
+# with benchmarks/rescore.py --squeeze-rules own,barycentre, 2026-12-16): Shadow TC per
+# attempt 5.95 [3.9, 8.3] -> 11.3 [8.3, 14.3] %, TC (paper's) 13.0 -> 30.0 %, H_TC 0.63 ->
+# 0.72, SR 52.4 -> 35.4 %; Allegro TC per attempt 16.6 -> 16.6 %, SR 47.2 -> 55.3 %, H_TC
+# 0.831 -> 0.834. Before verification (acceptance grasps) it had cut Shadow's SR at an
+# equal TC, hence off until then. Under the `reference` protocol's stiff hold (kp 10,000)
+# a position squeeze becomes the actuators' full force (results/reference/protocols/);
+# False scores the planned joints alone.
+SUPPLY_SQUEEZE = "barycentre"
 
 
 def label_consistent(labels: np.ndarray, template_zones, tolerance: int = LABEL_TOLERANCE) -> bool:
@@ -120,12 +131,11 @@ class CoToGraspPlanner(ContactMapPlanner):
         background_threshold: decoding rule of the label maps (``planners.cotograsp.calibration``):
             "calibrated" (default) = the tau stored in the checkpoint (argmax if none),
             None = argmax (paper), or a tau in (0, 1).
-        supply_squeeze: True attaches the paper's squeezed configuration Q_s* (supp. J,
-            :mod:`planners.cotograsp.squeezed`) to every grasp as its planner-supplied
-            squeeze; False (default) leaves the squeeze to the protocol. Off by default: on
-            the re-scored acceptance grasps (paper protocol) Q_s* raised Allegro's SR 36.9 ->
-            41.2 % and TC 8.1 -> 10.6 % but cut Shadow's SR 55.4 -> 36.9 % at an equal TC
-            (results/reference/protocols/summary.md).
+        supply_squeeze: "barycentre" (default; True is the same) attaches the paper's
+            squeezed configuration Q_s* (supp. J, :mod:`planners.cotograsp.squeezed`) to
+            every grasp as its planner-supplied squeeze; "template-chain" attaches
+            :class:`TemplateChainSqueeze`; False leaves the squeeze to the protocol. The
+            default is :data:`SUPPLY_SQUEEZE` (see there for the measurement).
         verify_candidates: k >= 1 (ours). With k > 1 every returned grasp is the best of k
             optimised candidates by the planner's own contact estimate of the optimised grasp
             (its learning handprint against the observed point cloud, 5 mm, no simulator):
@@ -141,7 +151,7 @@ class CoToGraspPlanner(ContactMapPlanner):
     def __init__(self, hand, checkpoint=None, label_check: bool = True, fc_check: bool = True,
                  candidates: int = CANDIDATES, z_samples: int = Z_SAMPLES, max_rounds: int = MAX_ROUNDS,
                  optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None,
-                 background_threshold: float | str | None = "calibrated", supply_squeeze: bool | str = False,
+                 background_threshold: float | str | None = "calibrated", supply_squeeze: bool | str = SUPPLY_SQUEEZE,
                  verify_candidates: int = VERIFY_CANDIDATES):
         if threads:
             torch.set_num_threads(threads)
