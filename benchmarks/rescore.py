@@ -33,6 +33,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from benchmarks import run_folder
@@ -88,19 +89,36 @@ def _rule_of(protocol: str, rule: str) -> str:
 
 
 # a pseudo-rule of this tool: conditioned grasps carry the CoToGrasp planner's Q_s* (the
-# requested template's zones moved toward the object's surface centroid; planners.cotograsp.
-# squeezed) as their planner-supplied squeeze, scored under the protocol
+# requested template's zones moved toward the centroid of the observed points, exactly as
+# the planner computes it: planner_centre; planners.cotograsp.squeezed) as their
+# planner-supplied squeeze, scored under the protocol
 PLANNER_SQUEEZE = "barycentre"
 _SQUEEZERS: dict[str, Any] = {}
 
 
-def _with_planner_squeeze(records: list[dict[str, Any]], grasps: list, env) -> list:
+def planner_centre(requests: Sequence[tuple[str, int, int]], obj: str, env) -> np.ndarray:
+    """(3,) the centre the CoToGrasp planner squeezed toward in one benchmark unit (planner,
+    hand, object): the mean of the observed points of the unit's first request, as
+    ``plan_unit`` takes it. The first request is the lowest library index of the requested
+    topology, then the lowest attempt (``benchmarks/run.py`` plans in that order); its
+    observation is rebuilt by ``env.reset`` from its recorded seed.
+
+    Args:
+        requests: (requested topology, attempt, seed) of every record of the unit on file.
+    """
+    library = env.hand.library_index
+    topology, _, seed = min(requests, key=lambda r: (library[r[0]], int(r[1])))
+    obs, _ = env.reset(seed=int(seed), options={"object": obj, "topology": topology})
+    return np.asarray(obs["points"], dtype=np.float64).mean(axis=0)
+
+
+def _with_planner_squeeze(records: list[dict[str, Any]], grasps: list, env, requests) -> list:
     from planners.cotograsp.squeezed import BarycentreSqueeze
 
     hand = env.hand
     if hand.id not in _SQUEEZERS:
         _SQUEEZERS[hand.id] = BarycentreSqueeze(hand)
-    centre = env.current_object.surface_pool[0].mean(axis=0)
+    centre = planner_centre(requests, records[0]["object"], env)
     return [
         _SQUEEZERS[hand.id].supply(g, hand.template_zones(r["requested_topology"]), centre)
         for g, r in zip(grasps, records)
@@ -117,12 +135,14 @@ def _env(hand: str, obj: str, protocol: str, rule: str):
     return _ENVS[key]
 
 
-def rescore_unit(unit: tuple[str, str, list[dict[str, Any]]]) -> tuple[str, list[dict[str, Any]]]:
+def rescore_unit(unit: tuple[str, str, list[dict[str, Any]], list[tuple[str, int, int]]]) -> tuple[str, list[dict[str, Any]]]:
     """Score one unit's recorded grasps under (protocol, rule); returns (pair, records).
-    Never raises: a failure becomes each record's ``status`` ("sim_error")."""
+    ``unit`` = (protocol, rule, records, the unit's requests on file for
+    :func:`planner_centre`). Never raises: a failure becomes each record's ``status``
+    ("sim_error")."""
     from cotograsp_gym.grasp import Grasp
 
-    protocol, rule, records = unit
+    protocol, rule, records, requests = unit
     first = records[0]
     out = [dict(r, protocol=protocol, squeeze_rule=_rule_of(protocol, rule)) for r in records]
     try:
@@ -130,7 +150,7 @@ def rescore_unit(unit: tuple[str, str, list[dict[str, Any]]]) -> tuple[str, list
         env.reset(seed=0, options={"object": first["object"]})
         grasps = [Grasp.from_record(r["grasp"]) for r in records]
         if rule == PLANNER_SQUEEZE:
-            grasps = _with_planner_squeeze(records, grasps, env)
+            grasps = _with_planner_squeeze(records, grasps, env, requests)
         topologies = [r["requested_topology"] or env.hand.topology_ids[0] for r in records]
         start = time.perf_counter()
         infos = env.score_grasps(grasps, topologies)
@@ -164,8 +184,17 @@ def _select(records: list[dict[str, Any]], args: argparse.Namespace) -> list[dic
     return chosen
 
 
-def plan_units(records: list[dict[str, Any]], args: argparse.Namespace) -> list[tuple[str, str, list[dict[str, Any]]]]:
-    """Units (protocol, rule, records of one planner x hand x object) not yet on file."""
+def plan_units(records: list[dict[str, Any]], args: argparse.Namespace,
+               on_file: list[dict[str, Any]] | None = None) -> list[tuple[str, str, list[dict[str, Any]], list[tuple[str, int, int]]]]:
+    """Units (protocol, rule, records of one planner x hand x object, that unit's requests)
+    not yet on file. The requests ((requested topology, attempt, seed) of every conditioned
+    record of the unit in ``on_file``, default ``records``: pass every record of the source
+    file so that filters and resumes keep the unit's first request) place Q_s*'s centre."""
+    requests: dict[tuple, list[tuple[str, int, int]]] = {}
+    for record in records if on_file is None else on_file:
+        if record.get("requested_topology") is not None:
+            key = (record["planner"], record["hand"], record["object"])
+            requests.setdefault(key, []).append((record["requested_topology"], int(record["attempt"]), int(record["seed"])))
     units = []
     for protocol in args.protocols:
         for rule in args.squeeze_rules:
@@ -176,7 +205,8 @@ def plan_units(records: list[dict[str, Any]], args: argparse.Namespace) -> list[
                     continue  # Q_s* moves the requested template's zones: conditioned grasps only
                 if record["episode_key"] not in done:
                     groups.setdefault((record["planner"], record["hand"], record["object"]), []).append(record)
-            units += [(protocol, rule, group) for _, group in sorted(groups.items())]
+            units += [(protocol, rule, group, requests.get(key, []) if rule == PLANNER_SQUEEZE else [])
+                      for key, group in sorted(groups.items())]
     return units
 
 
@@ -286,13 +316,14 @@ def main(argv: Iterable[str] | None = None) -> int:
         return 0
     args = parse_args(argv)
     out: Path = run_folder.open_out(args.out, args.resume)
-    records = _select(run_folder.read_records(args.records), args)
+    on_file = run_folder.read_records(args.records)
+    records = _select(on_file, args)
     if not records:
         raise SystemExit(f"no scored grasps to re-score in {args.records} for these filters")
     pairs = [pair_name(p, r) for p in args.protocols for r in args.squeeze_rules]
     for pair in pairs:
         (out / pair).mkdir(exist_ok=True)
-    units = plan_units(records, args)
+    units = plan_units(records, args, on_file)
     command = " ".join(["python", "benchmarks/rescore.py", *argv])
     (out / "command.txt").write_text(command + "\n")
     print(f"{len(records)} grasps x {len(pairs)} pairs; {sum(len(u[2]) for u in units)} scorings to do in {len(units)} units")

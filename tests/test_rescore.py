@@ -59,3 +59,29 @@ def test_bad_choices_name_the_valid_ones(records_file, tmp_path):
         rescore.main(["--records", str(records_file), "--squeeze-rules", "squish", "--out", str(tmp_path / "x")])
     with pytest.raises(SystemExit, match="unknown protocol"):
         rescore.main(["--records", str(records_file), "--protocols", "isaac", "--out", str(tmp_path / "x")])
+
+
+def test_q_s_star_rescored_is_the_planners_own(tmp_path):
+    """The pseudo-rule rebuilds the centre the planner squeezed toward (the mean of the unit's
+    first observation, from its recorded seed), so re-scoring a run planned without Q_s*
+    gives the Q_s* that ``cotograsp`` (which supplies it by default) would have attached."""
+    import numpy as np
+
+    from benchmarks import run
+    from cotograsp_gym.grasp import Grasp
+
+    episodes = [run.Episode(f"cotograsp|allegro|primitives/can|{t}|0", "cotograsp", "allegro", "primitives/can", t, 0, seed)
+                for t, seed in (("m4", 11), ("m3", 7))]  # plan order: library index, m3 first
+    episodes.sort(key=lambda e: e.topology)
+    records = run.run_unit((episodes, frozenset()))
+    assert all(r["status"] == "ok" for r in records)
+    planned = [Grasp.from_record(r["grasp"]) for r in records]
+    assert all(g.squeeze_joints_rad is not None for g in planned)
+    bare = [Grasp(g.rotation, g.translation_m, g.joint_angles_rad) for g in planned]
+    env = rescore._env("allegro", "primitives/can", "paper", "barycentre")
+    requests = [(r["requested_topology"], r["attempt"], r["seed"]) for r in records]
+    # a resumed or filtered re-scoring sees a part of the unit: the centre stays the unit's
+    rebuilt = rescore._with_planner_squeeze(records[1:], bare[1:], env, requests)
+    np.testing.assert_allclose(rebuilt[0].squeeze_joints_rad, planned[1].squeeze_joints_rad, atol=1e-12)
+    wrong_first = rescore._with_planner_squeeze(records[1:], bare[1:], env, requests[1:])
+    assert not np.allclose(wrong_first[0].squeeze_joints_rad, planned[1].squeeze_joints_rad, atol=1e-9)
