@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# The whole-default-set campaign of issues 19 and 21: every planner x both hands x the 64
+# default objects x every topology x 2 attempts under the paper protocol, then the same
+# grasps re-scored under the reference protocol (and bench for the three strongest).
+#
+#     bash results/reference/full_default/campaign.sh [STEP ...]     # from the repository root
+#
+# Every step is resumable: a run folder that exists is continued (--resume), so a killed
+# campaign (or a session that ends) loses only the units in flight. Steps, in the order they
+# run (their planning cost measured on the 2-core CPU box: README.md beside this script):
+#   cotograsp        paper_cotograsp/                 the method (Q_s* supplied, verify 3)
+#   baselines        paper_baselines/                 dexonomy-style, template, random
+#   reference        reference_cotograsp/, reference_baselines/  (re-scored, no re-planning)
+#   no-check         paper_cotograsp-no-check/
+#   unconditioned    paper_unconditioned/             goag, dfc
+#   ablations        paper_ablations/                 no-fc, no-label-check, no-verify, rl
+#   reference-rest   reference_<rest>/                the other paper runs re-scored
+#   bench            bench_<source>/                  the three planners with the highest SR
+#   report           report/                          python -m benchmarks.reproduction
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+ROOT=results/reference/full_default
+COMMON=(--hands shadow,allegro --objects default --topologies all --attempts 2 --protocol paper --workers 2)
+
+paper_run() {  # planners folder
+  local out=$ROOT/$2 resume=()
+  [[ -f $out/manifest.json ]] && resume=(--resume)
+  echo "$(date -u +%FT%T) paper $1 -> $out"
+  python benchmarks/run.py --planners "$1" "${COMMON[@]}" --out "$out" "${resume[@]}"
+}
+
+rescore_run() {  # source-folder protocol out [planners]
+  local out=$ROOT/$3 resume=()
+  [[ -d $out ]] && resume=(--resume)
+  echo "$(date -u +%FT%T) re-score $1 under $2 -> $out"
+  python benchmarks/rescore.py --records "$ROOT/$1/episodes.jsonl" --protocols "$2" --squeeze-rules own \
+    --planners "${4:-all}" --workers 2 --out "$out" "${resume[@]}"
+}
+
+strongest() {  # the three planners with the highest paper-protocol SR (mean of the two hands)
+  python - "$ROOT" <<'EOF'
+import sys
+from pathlib import Path
+from benchmarks.run_folder import read_records
+from cotograsp_gym import metrics
+records = [r for p in sorted(Path(sys.argv[1]).glob("paper_*/episodes.jsonl")) for r in read_records(p)]
+sr = metrics.summarise(records).groupby("planner")["SR"].mean()
+sr = sr[[p for p in sr.index if not p.startswith("cotograsp-")]]  # planners, not ablations
+print(",".join(sr.sort_values(ascending=False).index[:3]))
+EOF
+}
+
+step() {
+  case $1 in
+    cotograsp) paper_run cotograsp paper_cotograsp ;;
+    baselines) paper_run dexonomy-style,template,random paper_baselines ;;
+    reference) rescore_run paper_cotograsp reference reference_cotograsp
+               rescore_run paper_baselines reference reference_baselines ;;
+    no-check) paper_run cotograsp-no-check paper_cotograsp-no-check ;;
+    unconditioned) paper_run goag,dfc paper_unconditioned ;;
+    ablations) paper_run cotograsp-no-fc,cotograsp-no-label-check,cotograsp-no-verify,cotograsp-rl paper_ablations ;;
+    reference-rest) for s in cotograsp-no-check unconditioned ablations; do rescore_run "paper_$s" reference "reference_$s"; done ;;
+    bench) local best; best=$(strongest)
+           for s in cotograsp baselines unconditioned; do
+             rescore_run "paper_$s" bench "bench_$s" "$best" || true  # a folder without those planners has nothing to do
+           done ;;
+    report) python -m benchmarks.reproduction "$ROOT/report" "$ROOT"/paper_* "$ROOT"/reference_*/reference__own ;;
+    *) echo "unknown step $1; steps: cotograsp baselines reference no-check unconditioned ablations reference-rest bench report" >&2; exit 2 ;;
+  esac
+}
+
+steps=("$@")
+[[ ${#steps[@]} -eq 0 ]] && steps=(cotograsp baselines reference no-check unconditioned ablations reference-rest bench report)
+for s in "${steps[@]}"; do step "$s"; done
