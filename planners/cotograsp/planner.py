@@ -29,6 +29,10 @@ rounds of:
    the requested label, then the highest Tversky score, then the lowest energy. The
    requested label is mostly lost in the optimiser, not in the predicted map
    (``benchmarks/compliance_stages.py``).
+8. **Q_s*** (paper supp. J; ``supply_squeeze``, on by default since issue 19): each grasp
+   carries the squeezed configuration (the template's digits moved toward the centroid of
+   the observed points, :mod:`planners.cotograsp.squeezed`) as its planner-supplied squeeze
+   target, which the protocols execute instead of their own squeeze rule.
 
 Ablations: ``cotograsp-no-label-check``, ``cotograsp-no-fc``, ``cotograsp-no-check`` (each
 removes one thing and keeps the rest, verification included) and ``cotograsp-no-verify``
