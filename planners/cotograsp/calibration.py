@@ -44,6 +44,7 @@ from planners.pipeline.candidates import LABEL_TOLERANCE
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.decoding import (
     THRESHOLD_GRID,
+    calibration_block,
     decode_labels,
     held_out_split,
     record_calibration,
@@ -103,15 +104,9 @@ def calibrate(model, inputs: torch.Tensor, hand: str, seed: int = 1) -> dict:
     spec = load_hand(hand)
     zones = [spec.template_zones(t) for t in spec.topology_ids]
     table = consistency_by_threshold(model, inputs, zones, generator=torch.Generator().manual_seed(seed))
-    tau = choose_threshold(table)
-    return {
-        "background_threshold": tau,
-        "rule": "label = argmax over zones where p_background < tau, else background (None = argmax)",
-        "selected_by": "highest prior label consistency vs the template on the held-out handprints",
-        "n_held_out": len(inputs),
-        "seed": seed,
-        "grid": table,
-    }
+    return calibration_block(choose_threshold(table),
+                             "highest prior label consistency vs the template on the held-out handprints",
+                             len(inputs), seed, table)
 
 
 def main(argv=None) -> int:

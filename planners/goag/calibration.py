@@ -35,6 +35,7 @@ from planners.pipeline.candidates import LABEL_TOLERANCE
 from planners.pipeline.checkpoint import load_checkpoint
 from planners.pipeline.decoding import (
     THRESHOLD_GRID,
+    calibration_block,
     decode_labels,
     held_out_split,
     record_calibration,
@@ -95,14 +96,9 @@ def choose_threshold(table: dict[str, dict[str, float]]) -> float | None:
 def calibrate(model, inputs: torch.Tensor, labels: torch.Tensor, seed: int = 1) -> dict:
     """The ``calibration`` metadata block for a GOAG model on held-out ``inputs`` / ``labels``."""
     table = agreement_by_threshold(model, inputs, labels, generator=torch.Generator().manual_seed(seed))
-    return {
-        "background_threshold": choose_threshold(table),
-        "rule": "label = argmax over zones where p_background < tau, else background (None = argmax)",
-        "selected_by": "highest contact IoU of prior samples against the held-out handprints' true maps",
-        "n_held_out": len(inputs),
-        "seed": seed,
-        "grid": table,
-    }
+    return calibration_block(choose_threshold(table),
+                             "highest contact IoU of prior samples against the held-out handprints' true maps",
+                             len(inputs), seed, table)
 
 
 def main(argv=None) -> int:

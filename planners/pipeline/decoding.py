@@ -63,6 +63,23 @@ def held_out_split(path, metadata: dict, model, prepare: Callable, **options):
     return inputs, labels, n_train
 
 
+# the decoding rule of decode_labels, as the calibration block states it
+DECODING_RULE = "label = argmax over zones where p_background < tau, else background (None = argmax)"
+
+
+def calibration_block(threshold: float | None, selected_by: str, n_held_out: int, seed: int, grid: dict) -> dict:
+    """The ``calibration`` metadata block of a checkpoint: the chosen tau, the rule, the
+    criterion that chose it, the held-out size and seed, and the whole grid of scores."""
+    return {
+        "background_threshold": threshold,
+        "rule": DECODING_RULE,
+        "selected_by": selected_by,
+        "n_held_out": n_held_out,
+        "seed": seed,
+        "grid": grid,
+    }
+
+
 def record_calibration(path, metadata: dict, block: dict, command: str, started_s: float) -> Path:
     """Write ``block`` (with its command and seconds since ``started_s``) as the
     ``calibration`` of the checkpoint JSON at ``path`` (without suffix); returns the JSON path.
