@@ -7,7 +7,8 @@ the sign the paper claims. A difference gets a percentile bootstrap interval: th
 of each planner are redrawn within every stratum (requested topology x convexity class),
 each planner with its own deterministic seed, and the difference is taken per resample; in
 claim (d) both statistics come from the same resamples (paired). Records of one object are
-not independent, so these intervals are, if anything, narrow.
+not independent, so these intervals are, if anything, narrow. Two planners are compared on
+the objects both were run on (a campaign under way may have run one on fewer).
 
 A comparison is ``supported`` when its interval lies on the claimed side of 0,
 ``contradicted`` when it lies on the other side, ``inconclusive`` when it contains 0, and
@@ -65,6 +66,10 @@ class Comparison:
         paper_direction: "yes" / "no" (the paper's point values go the claimed way), "" if
             the paper lacks one of them.
         reason: why a comparison is undefined.
+        objects_a, objects_b: how many objects each planner has records of.
+        shared_objects: how many both have; where the two differ (a campaign still under
+            way), both statistics are computed on the shared objects only, so that the two
+            planners face the same objects.
     """
 
     statistic: str
@@ -83,6 +88,14 @@ class Comparison:
     paper_b: float | None = None
     paper_direction: str = ""
     reason: str = ""
+    objects_a: int = 0
+    objects_b: int = 0
+    shared_objects: int = 0
+
+    @property
+    def restricted(self) -> bool:
+        """Whether the statistics were computed on the shared objects only."""
+        return self.shared_objects < max(self.objects_a, self.objects_b)
 
 
 @dataclass
@@ -129,18 +142,28 @@ class _Tester:
             "compatible": metrics.apply_compatibility_filter(frame, scope="all"),
         }
         self.planners = sorted(set(frame["planner"]))
-        self._samples: dict[tuple[str, str], bootstrap_stats.Sample] = {}
-        self._draws: dict[tuple[str, str, str], tuple[float, np.ndarray]] = {}
+        # The objects each planner was run on (before any filter): a comparison of two
+        # planners is made on the objects both have.
+        self.objects = {p: frozenset(frame.loc[frame["planner"] == p, "object"]) for p in self.planners}
+        self._samples: dict[tuple[str, str, frozenset | None], bootstrap_stats.Sample] = {}
+        self._draws: dict[tuple[str, str, str, frozenset | None], tuple[float, np.ndarray]] = {}
 
-    def draws(self, filter_: str, planner: str, statistic: str) -> tuple[float, np.ndarray]:
-        key = (filter_, planner, statistic)
+    def draws(
+        self, filter_: str, planner: str, statistic: str, objects: frozenset | None = None
+    ) -> tuple[float, np.ndarray]:
+        """The statistic at the records and its bootstrap draws, shape (resamples,), on the
+        records of ``objects`` only where given (None: all the planner's records)."""
+        key = (filter_, planner, statistic, objects)
         if key not in self._draws:
-            if (filter_, planner) not in self._samples:
+            if (filter_, planner, objects) not in self._samples:
                 frame = self.frames[filter_]
-                group = frame[frame["planner"] == planner].copy()
+                group = frame[frame["planner"] == planner]
+                if objects is not None:
+                    group = group[group["object"].isin(objects)]
+                group = group.copy()
                 group.attrs["cotograsp_normalised"] = True
-                self._samples[(filter_, planner)] = bootstrap_stats.Sample.from_frame(planner, group)
-            self._draws[key] = self._samples[(filter_, planner)].draws(statistic, self.resamples)
+                self._samples[(filter_, planner, objects)] = bootstrap_stats.Sample.from_frame(planner, group)
+            self._draws[key] = self._samples[(filter_, planner, objects)].draws(statistic, self.resamples)
         return self._draws[key]
 
     def compare(
@@ -169,8 +192,15 @@ class _Tester:
         if missing:
             out.reason = f"missing planner {', '.join(missing)}"
             return out
-        value_a, draws_a = self.draws(filter_, a, statistic)
-        value_b, draws_b = self.draws(filter_, b, b_statistic)
+        objects_a, objects_b = self.objects[a], self.objects[b]
+        shared = objects_a & objects_b
+        out.objects_a, out.objects_b, out.shared_objects = len(objects_a), len(objects_b), len(shared)
+        if not shared:
+            out.reason = f"no object that both {a} and {b} were run on"
+            return out
+        restriction = None if objects_a == objects_b else shared
+        value_a, draws_a = self.draws(filter_, a, statistic, restriction)
+        value_b, draws_b = self.draws(filter_, b, b_statistic, restriction)
         out.value_a, out.value_b = value_a, value_b
         if not (np.isfinite(value_a) and np.isfinite(value_b)):
             which = [n for n, v in ((f"{statistic} of {a}", value_a), (f"{b_statistic} of {b}", value_b)) if not np.isfinite(v)]
@@ -322,6 +352,11 @@ def comparison_text(c: Comparison) -> str:
         text += (
             f"; paper: {_fmt(c.a_statistic, c.paper_a)} vs {_fmt(c.b_statistic, c.paper_b)} "
             f"({'goes' if c.paper_direction == 'yes' else 'does not go'} the claimed way)"
+        )
+    if c.restricted and c.shared_objects:
+        text += (
+            f" (on the {c.shared_objects} objects both were run on: {c.a} has {c.objects_a}, "
+            f"{c.b} {c.objects_b})"
         )
     if not c.counted:
         text += " (reported, not counted in the verdict)"

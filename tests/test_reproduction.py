@@ -194,6 +194,28 @@ def test_a_missing_planner_makes_a_claim_not_testable():
     assert only_cotograsp_missing["c"].verdict != "holds"
 
 
+def test_two_planners_are_compared_on_the_objects_both_were_run_on():
+    records = run_records(attempts=6)
+    mug = "primitives/mug"
+    partial = [r for r in records if not (r["planner"] == "dexonomy-style" and r["object"] == mug)]
+    both_without = [r for r in records if not (r["planner"] in ("cotograsp", "dexonomy-style") and r["object"] == mug)]
+    found = {c.id: c for c in evaluate(partial)}
+    expected = {c.id: c for c in evaluate(both_without)}
+    for got, want in zip(found["b"].comparisons, expected["b"].comparisons, strict=True):
+        if got.b != "dexonomy-style":
+            continue
+        assert (got.objects_a, got.objects_b, got.shared_objects) == (4, 3, 3) and got.restricted
+        assert (got.value_a, got.value_b, got.low, got.high) == (want.value_a, want.value_b, want.low, want.high)
+        assert "on the 3 objects both were run on" in claims.comparison_text(got)
+    complete = {c.id: c for c in evaluate(records)}["b"].comparisons[-1]
+    assert not complete.restricted and "objects both" not in claims.comparison_text(complete)
+    # a planner with no object in common is not compared
+    disjoint = [r for r in records if not (r["planner"] == "dexonomy-style" and r["object"] != mug)
+                and not (r["planner"] == "cotograsp" and r["object"] == mug)]
+    last = {c.id: c for c in evaluate(disjoint)}["b"].comparisons[-1]
+    assert last.outcome == "undefined" and "no object that both" in last.reason
+
+
 # --------------------------------------------------------------------------- the report
 
 

@@ -12,7 +12,8 @@
 #   baselines        paper_baselines/                 dexonomy-style, template, random
 #   reference        reference_cotograsp/, reference_baselines/  (re-scored, no re-planning)
 #   no-check         paper_cotograsp-no-check/
-#   unconditioned    paper_unconditioned/             goag, dfc
+#   goag             paper_goag/                      the unconditioned planners, one folder each
+#   dfc              paper_dfc/                       (so each one's claim-(a) rows land on their own)
 #   ablations        paper_ablations/                 no-fc, no-label-check, no-verify, rl
 #   reference-rest   reference_<rest>/                the other paper runs re-scored
 #   bench            bench_<source>/                  the three planners with the highest SR
@@ -57,18 +58,19 @@ step() {
     reference) rescore_run paper_cotograsp reference reference_cotograsp
                rescore_run paper_baselines reference reference_baselines ;;
     no-check) paper_run cotograsp-no-check paper_cotograsp-no-check ;;
-    unconditioned) paper_run goag,dfc paper_unconditioned ;;
+    goag) paper_run goag paper_goag ;;
+    dfc) paper_run dfc paper_dfc ;;
     ablations) paper_run cotograsp-no-fc,cotograsp-no-label-check,cotograsp-no-verify,cotograsp-rl paper_ablations ;;
-    reference-rest) for s in cotograsp-no-check unconditioned ablations; do rescore_run "paper_$s" reference "reference_$s"; done ;;
+    reference-rest) for s in cotograsp-no-check goag dfc ablations; do rescore_run "paper_$s" reference "reference_$s"; done ;;
     bench) local best; best=$(strongest)
-           for s in cotograsp baselines unconditioned; do
+           for s in cotograsp baselines goag dfc; do
              rescore_run "paper_$s" bench "bench_$s" "$best" || true  # a folder without those planners has nothing to do
            done ;;
     report) python -m benchmarks.reproduction "$ROOT/report" "$ROOT"/paper_* "$ROOT"/reference_*/reference__own ;;
-    *) echo "unknown step $1; steps: cotograsp baselines reference no-check unconditioned ablations reference-rest bench report" >&2; exit 2 ;;
+    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc ablations reference-rest bench report" >&2; exit 2 ;;
   esac
 }
 
 steps=("$@")
-[[ ${#steps[@]} -eq 0 ]] && steps=(cotograsp baselines reference no-check unconditioned ablations reference-rest bench report)
+[[ ${#steps[@]} -eq 0 ]] && steps=(cotograsp baselines reference no-check goag dfc ablations reference-rest bench report)
 for s in "${steps[@]}"; do step "$s"; done
