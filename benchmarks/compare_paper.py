@@ -225,3 +225,43 @@ def comparison_markdown(table: pd.DataFrame, manifests: Sequence[dict[str, Any] 
         lines += [f"- {text}" for text in notes + [f"(†) {f}" for f in flags]]
         lines.append("")
     return "\n".join(lines)
+
+
+# The headline: the paper's three headline metrics (its Tables 2 and 3) per method.
+HEADLINE_METRICS = (("SR", "SR (%)"), ("SR_avg_topo", "SR Avg. Topo. (%)"), ("H_TC", "H_TC"), ("TC_paper", "TC (%)"))
+
+
+def headline_markdown(table: pd.DataFrame) -> str:
+    """``headline.md``: one row per (protocol, paper method we have a planner for) with the
+    paper's SR, SR Avg. Topo., H_TC and TC next to ours ("paper / ours [95 % CI]"), each from the first
+    paper table that prints it (Table 2 for the unconditioned methods, else Table 3): the
+    short form of ``compare_paper.md``, for a README.
+
+    Args:
+        table: :func:`comparison_frame`'s output.
+    """
+    part = table[(table["planner"] != "") & table["metric"].isin([m for m, _ in HEADLINE_METRICS])]
+    rows = []
+    for (protocol, method), group in part.groupby(["protocol", "paper_method"], sort=False):
+        if not (group["status"] == "ok").any():
+            continue
+        first = group.iloc[0]
+        cell = {"Protocol": protocol, "Method": method, "Planner": first["planner"], "Hand": first["hand"]}
+        for metric, column in HEADLINE_METRICS:
+            found = group[group["metric"] == metric]
+            if found.empty:
+                cell[column] = "-"
+                continue
+            row = found.iloc[0].to_dict()
+            cell[column] = f"{row['paper']} / {_ours_cell(row)} ({row['table']})"
+        rows.append(cell)
+    if not rows:
+        return "No paper method with a planner in these records.\n"
+    lines = [
+        "Paper / ours [95 % CI] on the paper's hand, each from the paper table named (its "
+        "filter: none in Table 2, compatible in Table 3); `compare_paper.md` has every number.",
+        "",
+        markdown_table(pd.DataFrame(rows).astype(str)),
+        "",
+    ]
+    return "\n".join(lines)

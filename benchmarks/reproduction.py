@@ -8,7 +8,8 @@ Reads every ``RUN_DIR/episodes.jsonl`` (runs of different protocols may be given
 each record carries its protocol, and records are told apart by (protocol, episode key)) and
 writes into ``OUT_DIR``:
 
-- ``compare_paper.md`` / ``compare_paper.csv``: :mod:`benchmarks.compare_paper`;
+- ``compare_paper.md`` / ``compare_paper.csv``: :mod:`benchmarks.compare_paper`, and its short
+  form ``headline.md`` (SR, H_TC, TC per paper method, paper / ours);
 - ``claims.md`` / ``claims.json``: :mod:`benchmarks.claims`, per protocol and hand;
 - ``type_freq_<hand>.png`` (attempted vs effective topologies, one panel per planner),
   ``sr_convexity_<hand>.png`` (SR by convexity class), ``tc_per_topology_<hand>.png``;
@@ -89,6 +90,9 @@ def write_reproduction(
     compare_paper.comparison_csv(table).to_csv(path, index=False, lineterminator="\n")
     written.append(path)
     lines = [compare_paper.comparison_markdown(table, manifests)]
+    path = out_dir / "headline.md"
+    path.write_text(compare_paper.headline_markdown(table), encoding="utf-8")
+    written.append(path)
 
     found = []
     for protocol, frame in frames.items():

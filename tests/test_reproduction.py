@@ -228,7 +228,7 @@ def test_report_is_deterministic_and_complete(tmp_path):
     out = tmp_path / "out"
     paths = reproduction.write_reproduction(out, [run_a, run_b], resamples=RESAMPLES)
     names = {p.name for p in paths}
-    assert {"compare_paper.md", "compare_paper.csv", "claims.md", "claims.json"} <= names
+    assert {"compare_paper.md", "compare_paper.csv", "claims.md", "claims.json", "headline.md"} <= names
     assert {"type_freq_shadow_paper.png", "sr_convexity_shadow_bench.png", "tc_per_topology_shadow_paper.png"} <= names
     first = {p.name: p.read_bytes() for p in paths}
     # the same records in another order and folder split give the same bytes
@@ -246,6 +246,11 @@ def test_report_is_deterministic_and_complete(tmp_path):
     assert math.isclose(float(row["ours"]), ours, abs_tol=1e-6)
     assert float(row["ours_low"]) <= ours <= float(row["ours_high"])
     assert set(table.loc[table["paper_method"] == "GenDexGrasp", "status"]) == {"no such planner here"}
+    headline = (out / "headline.md").read_text()
+    cotograsp_paper = next(line for line in headline.splitlines() if line.startswith("| paper | CoToGrasp |"))
+    assert f"17.18 / {100 * ours:.2f} [" in cotograsp_paper and "(Table 3)" in cotograsp_paper
+    assert "| 36.94 / " in cotograsp_paper and "(Table 2)" in cotograsp_paper  # SR: Table 2 prints it first
+    assert "GenDexGrasp" not in headline and "| bench | CoToGrasp |" in headline
     text = (out / "compare_paper.md").read_text()
     assert "## Table 3: Taxonomy-aware grasp synthesis (`tab:tax_aware_results`)" in text
     assert "Our objects (4)" in text
