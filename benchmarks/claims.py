@@ -111,6 +111,7 @@ class Claim:
     reason: str = ""
     missing: list[str] = field(default_factory=list)
     comparisons: list[Comparison] = field(default_factory=list)
+    absent: list[str] = field(default_factory=list)  # planners the claim names that the run lacks
 
 
 def _outcome(low: float, high: float) -> str:
@@ -215,7 +216,9 @@ class _Tester:
 
 
 def _verdict(claim: Claim, planners: Sequence[str]) -> None:
-    claim.missing = list(dict.fromkeys(p for c in claim.comparisons for p in (c.a, c.b) if p not in planners))
+    claim.missing = list(dict.fromkeys([
+        *claim.absent, *(p for c in claim.comparisons for p in (c.a, c.b) if p not in planners)
+    ]))
     counted = [c for c in claim.comparisons if c.counted]
     defined = [c for c in counted if c.outcome != "undefined"]
     supported = [c for c in defined if c.outcome == "supported"]
@@ -252,6 +255,7 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
     a = Claim("a", "Unconditioned planners (dfc, goag) collapse to power grasps: lower H_TC "
               "and a higher Power share than cotograsp", protocol, hand, "none")
     present = _present(UNCONDITIONED, planners)
+    a.absent = [p for p in UNCONDITIONED if p not in planners]
     for planner in present or list(UNCONDITIONED):
         a.comparisons.append(tester.compare("none", "H_TC", COTOGRASP, planner, paper_table="table2"))
         a.comparisons.append(tester.compare("none", "power_share", planner, COTOGRASP))
@@ -262,6 +266,7 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
               "dexonomy-style", protocol, hand, "compatible")
     rivals = [m["planner"] for m in paper_numbers.methods().values() if m["planner"] and m["planner"] != COTOGRASP]
     present = _present(rivals, planners)
+    b.absent = list(dict.fromkeys(p for p in rivals if p not in planners))
     for planner in present:
         table = "table2" if planner in UNCONDITIONED else "table3"
         b.comparisons.append(tester.compare("compatible", "H_TC", COTOGRASP, planner, paper_table=table))
@@ -307,6 +312,7 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
     e = Claim("e", "cotograsp keeps its SR better than the baselines on non-convex objects: "
               "SR retained = SR(c < 0.4) / SR(c > 0.9) above theirs", protocol, hand, "none")
     present = _present(CONVEXITY_BASELINES, planners)
+    e.absent = [p for p in CONVEXITY_BASELINES if p not in planners]
     for planner in present or [DEXONOMY]:
         table = "text" if planner == "goag" else "supp_convexity"  # GOAG's is in the prose only
         e.comparisons.append(

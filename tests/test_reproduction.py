@@ -187,6 +187,11 @@ def test_a_missing_planner_makes_a_claim_not_testable():
     assert "cotograsp-no-check" in found["c"].reason
     assert found["a"].verdict == "not testable" and "dfc" in found["a"].reason
     assert found["d"].verdict != "not testable"  # cotograsp alone is enough for (d)
+    without_dfc = {c.id: c for c in evaluate(run_records(attempts=6, drop=("dfc",)))}
+    assert without_dfc["a"].verdict == "holds"  # tested on goag alone ...
+    assert without_dfc["a"].missing == ["dfc"] and without_dfc["e"].missing == ["dfc"]  # ... saying so
+    assert "dfc" in without_dfc["b"].missing
+    assert "Not in the run: dfc." in claims.claims_markdown(list(without_dfc.values()))
     only_cotograsp_missing = {c.id: c for c in evaluate(run_records(drop=("cotograsp",)))}
     assert all(only_cotograsp_missing[i].verdict == "not testable" for i in "abde")
     # (c) still compares the ablations with one another, but names what it could not test
