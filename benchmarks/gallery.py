@@ -1,7 +1,7 @@
 """The grasp gallery: for each planner x hand (x protocol) of a run, one rendered grasp per
 topology, re-simulated from its record, on a contact sheet.
 
-    python -m benchmarks.gallery RUN_DIR [--planners a,b] [--hands h] [--topologies m2,m21]
+    python -m benchmarks.gallery RUN_DIR [--planners a,b] [--hands h] [--topologies m2,m21] [--protocols paper]
 
 **Which grasp.** Per requested topology (conditioned planners) or per post-physics label
 (unconditioned planners, whose records request none), among the records that hold a grasp:
@@ -223,8 +223,10 @@ def write_gallery(
     planners: Sequence[str] | None = None,
     hands: Sequence[str] | None = None,
     topologies: Sequence[str] | None = None,
+    protocols: Sequence[str] | None = None,
 ) -> list[Path]:
-    """Write the contact sheets and ``gallery.json`` of ``records`` into ``run_dir``.
+    """Write the contact sheets and ``gallery.json`` of ``records`` into ``run_dir`` (only
+    the records of ``planners`` / ``hands`` / ``protocols`` where given).
 
     Returns:
         The written paths, sorted.
@@ -233,6 +235,7 @@ def write_gallery(
     chosen = [
         r for r in records
         if (planners is None or r.get("planner") in planners) and (hands is None or r.get("hand") in hands)
+        and (protocols is None or r.get("protocol") in protocols)
     ]
     picks = pick_grasps(chosen, topologies)
     by_key = {(str(r.get("protocol") or "?"), str(r["episode_key"])): r for r in chosen}
@@ -280,6 +283,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--planners", help="comma list (default: all)")
     parser.add_argument("--hands", help="comma list (default: all)")
     parser.add_argument("--topologies", help=f"comma list among {','.join(topology_ids())} (default: all)")
+    parser.add_argument("--protocols", help="comma list (default: every protocol of the records)")
     args = parser.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
     from benchmarks.run_folder import ResultsFileError, read_records_strict
@@ -293,7 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return None if not text else [t.strip() for t in text.split(",") if t.strip()]
 
     for path in write_gallery(args.run_dir, records, planners=split(args.planners), hands=split(args.hands),
-                              topologies=split(args.topologies)):
+                              topologies=split(args.topologies), protocols=split(args.protocols)):
         print(path)
     return 0
 

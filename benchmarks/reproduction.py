@@ -1,7 +1,7 @@
 """The reproduction report: our runs next to the paper, the paper's claims tested, the
 plots a reader wants and (optionally) the grasp gallery.
 
-    python -m benchmarks.reproduction OUT_DIR RUN_DIR [RUN_DIR ...] [--gallery] [--resamples B]
+    python -m benchmarks.reproduction OUT_DIR RUN_DIR [RUN_DIR ...] [--gallery [--gallery-protocols paper]] [--resamples B]
     python benchmarks/report.py RUN_DIR --compare-paper [--gallery]     # the same, OUT = RUN_DIR
 
 Reads every ``RUN_DIR/episodes.jsonl`` (runs of different protocols may be given together:
@@ -69,6 +69,7 @@ def write_reproduction(
     *,
     plots: bool = True,
     gallery: bool = False,
+    gallery_protocols: Sequence[str] | None = None,
     resamples: int = intervals.BOOTSTRAP_RESAMPLES,
 ) -> list[Path]:
     """Write the reproduction report of ``run_dirs`` into ``out_dir`` (see the module
@@ -136,7 +137,7 @@ def write_reproduction(
     if gallery:
         from benchmarks.gallery import write_gallery
 
-        written += write_gallery(out_dir, records)
+        written += write_gallery(out_dir, records, protocols=gallery_protocols)
     return sorted(written)
 
 
@@ -145,6 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("out_dir", type=Path, help="folder for the report (created if missing)")
     parser.add_argument("run_dirs", type=Path, nargs="+", help="run folders with episodes.jsonl")
     parser.add_argument("--gallery", action="store_true", help="also render the grasp gallery (MuJoCo, EGL)")
+    parser.add_argument("--gallery-protocols", help="comma list: the gallery shows these protocols' grasps only")
     parser.add_argument("--no-plots", action="store_true")
     parser.add_argument("--resamples", type=int, default=intervals.BOOTSTRAP_RESAMPLES,
                         help=f"bootstrap resamples (default {intervals.BOOTSTRAP_RESAMPLES})")
@@ -153,7 +155,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
     try:
         paths = write_reproduction(args.out_dir, args.run_dirs, plots=not args.no_plots,
-                                   gallery=args.gallery, resamples=args.resamples)
+                                   gallery=args.gallery, resamples=args.resamples,
+                                   gallery_protocols=args.gallery_protocols.split(",") if args.gallery_protocols else None)
     except ResultsFileError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

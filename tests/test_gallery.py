@@ -91,3 +91,11 @@ def test_gallery_writes_a_resimulated_contact_sheet(tmp_path):
     (pick,) = json.loads((tmp_path / "gallery.json").read_text())["picks"]
     assert pick["kind"] == "compliant" and pick["topology"] == "m21"
     assert pick["resimulated"]["is_success"] and pick["resimulated"]["topology_label"] == "m21"
+
+
+def test_gallery_keeps_only_the_protocols_asked_for(tmp_path):
+    # every fixture record is of the paper protocol: asking for bench picks nothing (and
+    # renders nothing, so no GL is needed)
+    paths = gallery.write_gallery(tmp_path, records(), protocols=["bench"])
+    assert [p.name for p in paths] == ["gallery.json"]
+    assert json.loads((tmp_path / "gallery.json").read_text())["picks"] == []

@@ -66,8 +66,8 @@ step() {
            for s in cotograsp baselines goag dfc; do
              rescore_run "paper_$s" bench "bench_$s" "$best" || true  # a folder without those planners has nothing to do
            done ;;
-    report) local runs; shopt -s nullglob; runs=("$ROOT"/paper_* "$ROOT"/reference_*/reference__own); shopt -u nullglob
-            python -m benchmarks.reproduction "$ROOT/report" "${runs[@]}" --gallery ;;
+    report) local runs; shopt -s nullglob; runs=("$ROOT"/paper_* "$ROOT"/reference_*/reference__own "$ROOT"/bench_*/bench__own); shopt -u nullglob
+            python -m benchmarks.reproduction "$ROOT/report" "${runs[@]}" --gallery --gallery-protocols paper ;;
     *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc ablations reference-rest bench report" >&2; exit 2 ;;
   esac
 }
