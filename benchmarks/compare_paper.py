@@ -227,14 +227,14 @@ def comparison_markdown(table: pd.DataFrame, manifests: Sequence[dict[str, Any] 
     return "\n".join(lines)
 
 
-# The headline: the paper's three headline metrics (its Tables 2 and 3) per method.
+# The headline: the paper's SR, SR Avg. Topo., H_TC and TC (its Tables 2 and 3) per method.
 HEADLINE_METRICS = (("SR", "SR (%)"), ("SR_avg_topo", "SR Avg. Topo. (%)"), ("H_TC", "H_TC"), ("TC_paper", "TC (%)"))
 
 
 def headline_markdown(table: pd.DataFrame) -> str:
     """``headline.md``: one row per (protocol, paper method we have a planner for) with the
-    paper's SR, SR Avg. Topo., H_TC and TC next to ours ("paper / ours [95 % CI]"), each from the first
-    paper table that prints it (Table 2 for the unconditioned methods, else Table 3): the
+    paper's SR, SR Avg. Topo., H_TC and TC next to ours ("paper / ours [95 % CI]"), each
+    from the first paper table that prints it (Table 2 where it does, else Table 3): the
     short form of ``compare_paper.md``, for a README.
 
     Args:

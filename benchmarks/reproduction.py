@@ -9,7 +9,7 @@ each record carries its protocol, and records are told apart by (protocol, episo
 writes into ``OUT_DIR``:
 
 - ``compare_paper.md`` / ``compare_paper.csv``: :mod:`benchmarks.compare_paper`, and its short
-  form ``headline.md`` (SR, H_TC, TC per paper method, paper / ours);
+  form ``headline.md`` (SR, SR Avg. Topo., H_TC, TC per paper method, paper / ours);
 - ``claims.md`` / ``claims.json``: :mod:`benchmarks.claims`, per protocol and hand;
 - ``type_freq_<hand>.png`` (attempted vs effective topologies, one panel per planner),
   ``sr_convexity_<hand>.png`` (SR by convexity class), ``tc_per_topology_<hand>.png``;
