@@ -13,7 +13,7 @@ SR retained. Our object sets are not the paper's (each table says which the pape
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import pandas as pd
@@ -231,14 +231,33 @@ def comparison_markdown(table: pd.DataFrame, manifests: Sequence[dict[str, Any] 
 HEADLINE_METRICS = (("SR", "SR (%)"), ("SR_avg_topo", "SR Avg. Topo. (%)"), ("H_TC", "H_TC"), ("TC_paper", "TC (%)"))
 
 
-def headline_markdown(table: pd.DataFrame) -> str:
+UNKNOWN_COLUMN = "Unknown (% of successes)"
+
+
+def _unknown_cell(frame: pd.DataFrame | None, planner: str, hand: str) -> str:
+    """Our share of ``unknown`` labels among ``planner``'s successes on ``hand``, in %."""
+    if frame is None:
+        return "-"
+    part = frame[(frame["planner"] == planner) & (frame["hand"] == hand)]
+    share = metrics.label_shares(part)[metrics.UNKNOWN] if len(part) else math.nan
+    return _scaled(share, "%") or "-"
+
+
+def headline_markdown(table: pd.DataFrame, frames: Mapping[str, pd.DataFrame] | None = None) -> str:
     """``headline.md``: one row per (protocol, paper method we have a planner for) with the
     paper's SR, SR Avg. Topo., H_TC and TC next to ours ("paper / ours [95 % CI]"), each
     from the first paper table that prints it (Table 2 where it does, else Table 3): the
     short form of ``compare_paper.md``, for a README.
 
+    H_TC leaves the ``unknown`` label out, so a planner whose successes are mostly unknown
+    can print a high H_TC from a few of them: with ``frames``, a last column gives our share
+    of ``unknown`` among the planner's successful grasps on that hand (all of them, no
+    filter; the paper prints no such number).
+
     Args:
         table: :func:`comparison_frame`'s output.
+        frames: protocol -> the metrics frame of its records (``read_runs``), or None for
+            no unknown column.
     """
     part = table[(table["planner"] != "") & table["metric"].isin([m for m, _ in HEADLINE_METRICS])]
     rows = []
@@ -254,6 +273,8 @@ def headline_markdown(table: pd.DataFrame) -> str:
                 continue
             row = found.iloc[0].to_dict()
             cell[column] = f"{row['paper']} / {_ours_cell(row)} ({row['table']})"
+        if frames is not None:
+            cell[UNKNOWN_COLUMN] = _unknown_cell(frames.get(protocol), first["planner"], first["hand"])
         rows.append(cell)
     if not rows:
         return "No paper method with a planner in these records.\n"

@@ -92,7 +92,7 @@ def write_reproduction(
     written.append(path)
     lines = [compare_paper.comparison_markdown(table, manifests)]
     path = out_dir / "headline.md"
-    path.write_text(compare_paper.headline_markdown(table), encoding="utf-8")
+    path.write_text(compare_paper.headline_markdown(table, frames), encoding="utf-8")
     written.append(path)
 
     found = []

@@ -256,6 +256,11 @@ def test_report_is_deterministic_and_complete(tmp_path):
     assert f"17.18 / {100 * ours:.2f} [" in cotograsp_paper and "(Table 3)" in cotograsp_paper
     assert "| 36.94 / " in cotograsp_paper and "(Table 2)" in cotograsp_paper  # SR: Table 2 prints it first
     assert "GenDexGrasp" not in headline and "| bench | CoToGrasp |" in headline
+    # the last column: our share of unknown labels among the planner's successes (no filter)
+    mine = metrics.as_frame(records)
+    mine = mine[(mine["planner"] == "cotograsp") & (mine["hand"] == "shadow")]
+    share = metrics.label_shares(mine)[metrics.UNKNOWN]
+    assert "Unknown (% of successes)" in headline and cotograsp_paper.endswith(f"| {100 * share:.2f} |")
     text = (out / "compare_paper.md").read_text()
     assert "## Table 3: Taxonomy-aware grasp synthesis (`tab:tax_aware_results`)" in text
     assert "Our objects (4)" in text

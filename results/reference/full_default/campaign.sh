@@ -14,8 +14,11 @@
 #   no-check         paper_cotograsp-no-check/
 #   goag             paper_goag/                      the unconditioned planners, one folder each
 #   dfc              paper_dfc/                       (so each one's claim-(a) rows land on their own)
-#   ablations        paper_ablations/                 no-fc, no-label-check, no-verify, rl
-#   reference-rest   reference_<rest>/                the other paper runs re-scored
+#   no-label-check   paper_cotograsp-no-label-check/  the ablations, one folder each (so each
+#   no-fc            paper_cotograsp-no-fc/           lands whole, and claim (c) can compare
+#   no-verify        paper_cotograsp-no-verify/       the first ones to land while the rest run);
+#   rl               paper_cotograsp-rl/              `ablations` runs all four in this order
+#   reference-rest   reference_<rest>/                every other paper run re-scored
 #   bench            bench_<source>/                  the three planners with the highest SR
 #   report           report/                          python -m benchmarks.reproduction
 set -euo pipefail
@@ -51,6 +54,16 @@ print(",".join(sr.sort_values(ascending=False).index[:3]))
 EOF
 }
 
+among() {  # planners (comma list) folder: those of the planners that have records in the folder
+  python - "$1" "$2/episodes.jsonl" <<'EOF'
+import sys
+from pathlib import Path
+from benchmarks.run_folder import read_records
+present = {r["planner"] for r in read_records(Path(sys.argv[2]))}
+print(",".join(p for p in sys.argv[1].split(",") if p in present))
+EOF
+}
+
 step() {
   case $1 in
     cotograsp) paper_run cotograsp paper_cotograsp ;;
@@ -60,15 +73,19 @@ step() {
     no-check) paper_run cotograsp-no-check paper_cotograsp-no-check ;;
     goag) paper_run goag paper_goag ;;
     dfc) paper_run dfc paper_dfc ;;
-    ablations) paper_run cotograsp-no-fc,cotograsp-no-label-check,cotograsp-no-verify,cotograsp-rl paper_ablations ;;
-    reference-rest) for s in cotograsp-no-check goag dfc ablations; do rescore_run "paper_$s" reference "reference_$s"; done ;;
-    bench) local best; best=$(strongest)
-           for s in cotograsp baselines goag dfc; do
-             rescore_run "paper_$s" bench "bench_$s" "$best" || true  # a folder without those planners has nothing to do
-           done ;;
+    no-label-check|no-fc|no-verify|rl) paper_run "cotograsp-$1" "paper_cotograsp-$1" ;;
+    ablations) for a in no-label-check no-fc no-verify rl; do step "$a"; done ;;
+    reference-rest) local f; shopt -s nullglob  # every paper run that exists (a partial one re-scores what it has)
+                    for f in "$ROOT"/paper_*; do f=${f##*/}; rescore_run "$f" reference "reference_${f#paper_}"; done
+                    shopt -u nullglob ;;
+    bench) local best f here; best=$(strongest); shopt -s nullglob
+           for f in "$ROOT"/paper_*; do f=${f##*/}
+             here=$(among "$best" "$ROOT/$f")
+             if [[ -n $here ]]; then rescore_run "$f" bench "bench_${f#paper_}" "$here"; fi  # a folder without them has nothing to do
+           done; shopt -u nullglob ;;
     report) local runs; shopt -s nullglob; runs=("$ROOT"/paper_* "$ROOT"/reference_*/reference__own "$ROOT"/bench_*/bench__own); shopt -u nullglob
             python -m benchmarks.reproduction "$ROOT/report" "${runs[@]}" --gallery --gallery-protocols paper ;;
-    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc ablations reference-rest bench report" >&2; exit 2 ;;
+    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report" >&2; exit 2 ;;
   esac
 }
 
