@@ -25,6 +25,7 @@ squeeze does to the planned grasp:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing
 import sys
@@ -53,7 +54,11 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--protocols", default="paper", help=f"comma list of {sorted(PROTOCOLS)}")
     parser.add_argument(
         "--squeeze-rules", default="uniform",
-        help=f"comma list of {list(SQUEEZE_RULES)}, 'own' (each protocol's) or 'barycentre' (the CoToGrasp planner's Q_s*)",
+        help=(
+            f"comma list of {list(SQUEEZE_RULES)}, 'own' (each protocol's, for grasps that carry no "
+            f"squeeze), '{PROTOCOL_ONLY}' (each protocol's for every grasp: planner-supplied squeeze "
+            f"targets dropped) or '{PLANNER_SQUEEZE}' (the CoToGrasp planner's Q_s*)"
+        ),
     )
     parser.add_argument("--planners", default="all", help="comma list of planners in the records, or all")
     parser.add_argument("--attempts", default="all", help="comma list of attempt indices to keep, or all")
@@ -62,7 +67,7 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true")
     args = parser.parse_args(list(argv) if argv is not None else None)
     args.protocols = _choices("protocol", args.protocols, sorted(PROTOCOLS))
-    args.squeeze_rules = _choices("squeeze rule", args.squeeze_rules, [*SQUEEZE_RULES, "own", PLANNER_SQUEEZE])
+    args.squeeze_rules = _choices("squeeze rule", args.squeeze_rules, [*SQUEEZE_RULES, "own", PROTOCOL_ONLY, PLANNER_SQUEEZE])
     if args.workers < 1:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     if not args.records.is_file():
@@ -85,7 +90,15 @@ def pair_name(protocol: str, rule: str) -> str:
 def _rule_of(protocol: str, rule: str) -> str:
     from cotograsp_gym.sim.shake import get_protocol
 
-    return get_protocol(protocol).squeeze.rule if rule in ("own", PLANNER_SQUEEZE) else rule
+    return get_protocol(protocol).squeeze.rule if rule in ("own", PROTOCOL_ONLY, PLANNER_SQUEEZE) else rule
+
+
+# a pseudo-rule of this tool: the protocol's own squeeze rule for every grasp, the squeeze
+# targets a planner supplied dropped. The reference code never squeezes (use_controller=False:
+# the targets stay at the planned q; reference/cotograsp_reference.md, Q_s), so re-scoring a
+# squeeze-supplying planner under `reference` with this rule is that code's path; with `own`
+# the planner's Q_s* is ramped in over the settle and held by the 10,000 stiffness servos.
+PROTOCOL_ONLY = "protocol-only"
 
 
 # a pseudo-rule of this tool: conditioned grasps carry the CoToGrasp planner's Q_s* (the
@@ -151,6 +164,8 @@ def rescore_unit(unit: tuple[str, str, list[dict[str, Any]], list[tuple[str, int
         grasps = [Grasp.from_record(r["grasp"]) for r in records]
         if rule == PLANNER_SQUEEZE:
             grasps = _with_planner_squeeze(records, grasps, env, requests)
+        elif rule == PROTOCOL_ONLY:
+            grasps = [dataclasses.replace(g, squeeze_joints_rad=None) for g in grasps]
         topologies = [r["requested_topology"] or env.hand.topology_ids[0] for r in records]
         start = time.perf_counter()
         infos = env.score_grasps(grasps, topologies)

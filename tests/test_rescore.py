@@ -54,6 +54,38 @@ def test_rescoring_writes_one_run_per_pair_and_resumes(records_file, tmp_path):
     assert "## p, allegro" in summary.read_text()
 
 
+def test_protocol_only_drops_the_planners_squeeze(tmp_path):
+    """`protocol-only` scores a grasp that carries squeeze targets as if it carried none (the
+    protocol's rule makes them), while `own` keeps the planner's."""
+    squeezed = []
+    for i, entry in enumerate(g for g in REFERENCE if g["hand"] == "allegro"):
+        grasp = {k: entry[k] for k in ("rotation", "translation_m", "joint_angles_rad")}
+        grasp["squeeze_joints_rad"] = [q + 0.3 for q in entry["joint_angles_rad"]]
+        squeezed.append(EpisodeRecord(
+            episode_key=f"p|{i}", planner="p", hand="allegro", object=entry["object"], requested_topology="m3",
+            attempt=0, seed=i, protocol="paper", grasp=grasp, n_templates=20,
+        ).to_json_dict())
+    path = tmp_path / "episodes.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in squeezed))
+    out = tmp_path / "rescored"
+    argv = ["--records", str(path), "--protocols", "reference", "--squeeze-rules", "own,protocol-only,none", "--out", str(out)]
+    assert rescore.main(argv) == 0
+
+    def scored(pair):
+        return [json.loads(line) for line in (out / pair / "episodes.jsonl").read_text().splitlines()]
+
+    own, only, none = scored("reference__own"), scored("reference__protocol-only"), scored("reference__none")
+    assert {r["squeeze_source"] for r in own} == {"planner"}
+    assert {r["squeeze_source"] for r in only} == {"none"} and {r["squeeze_rule"] for r in only} == {"none"}
+    # `none` alone keeps the planner's targets (the rule only fills grasps that carry none)
+    assert {r["squeeze_source"] for r in none} == {"planner"}
+    # the recorded grasp itself is left as it was
+    planned = {r["episode_key"]: r["grasp"]["squeeze_joints_rad"] for r in squeezed}
+    assert len(only) == len(planned)
+    for record in only:
+        assert record["grasp"]["squeeze_joints_rad"] == pytest.approx(planned[record["episode_key"]])
+
+
 def test_bad_choices_name_the_valid_ones(records_file, tmp_path):
     with pytest.raises(SystemExit, match="unknown squeeze rule .*valid: uniform, contact-chain"):
         rescore.main(["--records", str(records_file), "--squeeze-rules", "squish", "--out", str(tmp_path / "x")])
