@@ -1,7 +1,7 @@
 """The reproduction report: our runs next to the paper, the paper's claims tested, the
 plots a reader wants and (optionally) the grasp gallery.
 
-    python -m benchmarks.reproduction OUT_DIR RUN_DIR [RUN_DIR ...] [--gallery [--gallery-protocols paper]] [--resamples B]
+    python -m benchmarks.reproduction OUT_DIR RUN_DIR[:PLANNERS] [RUN_DIR ...] [--gallery [--gallery-protocols paper]] [--resamples B]
     python benchmarks/report.py RUN_DIR --compare-paper [--gallery]     # the same, OUT = RUN_DIR
 
 Reads every ``RUN_DIR/episodes.jsonl`` (runs of different protocols may be given together:
@@ -39,13 +39,41 @@ from cotograsp_gym import intervals, metrics
 
 EPISODES = "episodes.jsonl"
 MANIFEST = "manifest.json"
+def split_run_spec(spec: str | Path) -> tuple[Path, tuple[str, ...] | None]:
+    """``RUN_DIR`` or ``RUN_DIR:PLANNER[,PLANNER...]`` -> (folder, the planners to read or
+    None for all). A path that exists as given is a folder, whatever its name holds."""
+    text = str(spec)
+    if Path(text).exists() or ":" not in text:
+        return Path(text), None
+    folder, _, planners = text.rpartition(":")
+    names = tuple(p.strip() for p in planners.split(",") if p.strip())
+    if not folder or not names:
+        raise ResultsFileError(f"run {text!r}: give RUN_DIR or RUN_DIR:PLANNER[,PLANNER...]")
+    return Path(folder), names
+
+
 def read_runs(run_dirs: Sequence[str | Path]) -> tuple[dict[str, pd.DataFrame], list[dict[str, Any]], list[dict[str, Any] | None]]:
-    """(protocol -> metrics frame, all records, manifests) of some run folders."""
+    """(protocol -> metrics frame, all records, manifests) of some run folders.
+
+    A run given as ``RUN_DIR:PLANNER[,PLANNER...]`` contributes only those planners' records
+    (e.g. the planners of a folder that another folder re-scores under the same protocol).
+
+    Raises:
+        ResultsFileError: a results file that cannot be read, or a planner asked of a folder
+            that has no record of it (the folder's planners named).
+    """
     records: list[dict[str, Any]] = []
     manifests = []
-    for run in run_dirs:
-        run = Path(run)
-        records += read_records_strict(run / EPISODES)
+    for spec in run_dirs:
+        run, planners = split_run_spec(spec)
+        found = read_records_strict(run / EPISODES)
+        if planners is not None:
+            present = sorted({str(r.get("planner")) for r in found})
+            missing = [p for p in planners if p not in present]
+            if missing:
+                raise ResultsFileError(f"{run / EPISODES}: no records of planner(s) {missing}; it has {present}")
+            found = [r for r in found if r.get("planner") in planners]
+        records += found
         try:
             manifests.append(json.loads((run / MANIFEST).read_text(encoding="utf-8")))
         except (OSError, json.JSONDecodeError):
@@ -144,7 +172,8 @@ def write_reproduction(
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("out_dir", type=Path, help="folder for the report (created if missing)")
-    parser.add_argument("run_dirs", type=Path, nargs="+", help="run folders with episodes.jsonl")
+    parser.add_argument("run_dirs", nargs="+",
+                        help="run folders with episodes.jsonl; RUN_DIR:PLANNER[,PLANNER...] reads only those planners")
     parser.add_argument("--gallery", action="store_true", help="also render the grasp gallery (MuJoCo, EGL)")
     parser.add_argument("--gallery-protocols", help="comma list: the gallery shows these protocols' grasps only")
     parser.add_argument("--no-plots", action="store_true")

@@ -302,3 +302,20 @@ def test_fixture_records_are_valid_episode_records():
     record = run_records(attempts=1)[0]
     assert set(record) <= set(FIELD_NAMES)
     EpisodeRecord(**record)
+
+
+def test_a_run_can_give_only_some_of_its_planners(tmp_path):
+    """RUN_DIR:PLANNERS reads only those planners' records, so a folder that another folder
+    re-scores under the same protocol can give the rest without counting a planner twice."""
+    records = run_records(attempts=1)
+    rescored = [dict(r, is_success=False) for r in records if r["planner"] == "dexonomy-style"]
+    both = write_run(tmp_path / "both", records)
+    again = write_run(tmp_path / "again", rescored)
+    frames, read, _ = reproduction.read_runs([f"{both}:cotograsp,goag", again])
+    assert sorted({r["planner"] for r in read}) == ["cotograsp", "dexonomy-style", "goag"]
+    assert len(read) == sum(r["planner"] in ("cotograsp", "goag") for r in records) + len(rescored)
+    assert not frames["paper"].loc[frames["paper"]["planner"] == "dexonomy-style", "success"].any()
+    with pytest.raises(reproduction.ResultsFileError, match=r"planner\(s\) \['dfx'\]; it has \['cotograsp', "):
+        reproduction.read_runs([f"{both}:dfx"])
+    with pytest.raises(reproduction.ResultsFileError, match="RUN_DIR:PLANNER"):
+        reproduction.read_runs([f"{both}:"])
