@@ -15,3 +15,5 @@ resume=()
 [[ -f $out/manifest.json ]] && resume=(--resume)
 python benchmarks/run.py --planners cotograsp,dexonomy-style --hands shadow --objects pybullet \
   --topologies all --attempts 1 --protocol paper --workers 2 --out "$out" "${resume[@]}"
+# the reproduction report of this family alone (claims (b)-(e) that these two planners test)
+python -m benchmarks.reproduction results/reference/pybullet/report "$out"
