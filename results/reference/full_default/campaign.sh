@@ -18,7 +18,10 @@
 #   no-fc            paper_cotograsp-no-fc/           lands whole, and claim (c) can compare
 #   no-verify        paper_cotograsp-no-verify/       the first ones to land while the rest run);
 #   rl               paper_cotograsp-rl/              `ablations` runs all four in this order
-#   reference-rest   reference_<rest>/                every other paper run re-scored
+#   reference-rest   reference_<rest>/                every other paper run re-scored, and every
+#                    reference-protocol-only_<run>/   run's squeeze-supplying planners re-scored
+#                                                     with that squeeze dropped (the reference
+#                                                     code's path; README.md beside this file)
 #   bench            bench_<source>/                  the three planners with the highest SR
 #   report           report/                          python -m benchmarks.reproduction
 set -euo pipefail
@@ -33,11 +36,11 @@ paper_run() {  # planners folder
   python benchmarks/run.py --planners "$1" "${COMMON[@]}" --out "$out" "${resume[@]}"
 }
 
-rescore_run() {  # source-folder protocol out [planners]
+rescore_run() {  # source-folder protocol out [planners [squeeze-rule]]
   local out=$ROOT/$3 resume=()
   [[ -d $out ]] && resume=(--resume)
   echo "$(date -u +%FT%T) re-score $1 under $2 -> $out"
-  python benchmarks/rescore.py --records "$ROOT/$1/episodes.jsonl" --protocols "$2" --squeeze-rules own \
+  python benchmarks/rescore.py --records "$ROOT/$1/episodes.jsonl" --protocols "$2" --squeeze-rules "${5:-own}" \
     --planners "${4:-all}" --workers 2 --out "$out" "${resume[@]}"
 }
 
@@ -64,6 +67,38 @@ print(",".join(p for p in sys.argv[1].split(",") if p in present))
 EOF
 }
 
+squeezing() {  # folder: the planners whose grasps there carry a planner-supplied squeeze (comma list)
+  python - "$1/episodes.jsonl" <<'EOF'
+import sys
+from pathlib import Path
+from benchmarks.run_folder import read_records
+print(",".join(sorted({r["planner"] for r in read_records(Path(sys.argv[1])) if r.get("squeeze_source") == "planner"})))
+EOF
+}
+
+reference_runs() {  # the reference-protocol folders of the report: per paper run, its planners'
+  # re-scoring with the planner squeeze dropped where there is one, the plain one for the rest
+  local f src only rest
+  for f in "$ROOT"/paper_*; do src=${f##*/paper_}
+    [[ -d $ROOT/reference_$src/reference__own ]] || continue
+    if [[ -d $ROOT/reference-protocol-only_$src/reference__protocol-only ]]; then
+      only=$ROOT/reference-protocol-only_$src/reference__protocol-only
+      echo "$only"
+      rest=$(python - "$ROOT/reference_$src/reference__own/episodes.jsonl" "$only/episodes.jsonl" <<'EOF'
+import sys
+from pathlib import Path
+from benchmarks.run_folder import read_records
+dropped = {r["planner"] for r in read_records(Path(sys.argv[2]))}
+print(",".join(sorted({r["planner"] for r in read_records(Path(sys.argv[1]))} - dropped)))
+EOF
+)
+      if [[ -n $rest ]]; then echo "$ROOT/reference_$src/reference__own:$rest"; fi
+    else
+      echo "$ROOT/reference_$src/reference__own"
+    fi
+  done
+}
+
 step() {
   case $1 in
     cotograsp) paper_run cotograsp paper_cotograsp ;;
@@ -75,15 +110,17 @@ step() {
     dfc) paper_run dfc paper_dfc ;;
     no-label-check|no-fc|no-verify|rl) paper_run "cotograsp-$1" "paper_cotograsp-$1" ;;
     ablations) for a in no-label-check no-fc no-verify rl; do step "$a"; done ;;
-    reference-rest) local f; shopt -s nullglob  # every paper run that exists (a partial one re-scores what it has)
-                    for f in "$ROOT"/paper_*; do f=${f##*/}; rescore_run "$f" reference "reference_${f#paper_}"; done
-                    shopt -u nullglob ;;
+    reference-rest) local f here; shopt -s nullglob  # every paper run that exists (a partial one re-scores what it has)
+                    for f in "$ROOT"/paper_*; do f=${f##*/}; rescore_run "$f" reference "reference_${f#paper_}"
+                      here=$(squeezing "$ROOT/$f")
+                      if [[ -n $here ]]; then rescore_run "$f" reference "reference-protocol-only_${f#paper_}" "$here" protocol-only; fi
+                    done; shopt -u nullglob ;;
     bench) local best f here; best=$(strongest); shopt -s nullglob
            for f in "$ROOT"/paper_*; do f=${f##*/}
              here=$(among "$best" "$ROOT/$f")
              if [[ -n $here ]]; then rescore_run "$f" bench "bench_${f#paper_}" "$here"; fi  # a folder without them has nothing to do
            done; shopt -u nullglob ;;
-    report) local runs; shopt -s nullglob; runs=("$ROOT"/paper_* "$ROOT"/reference_*/reference__own "$ROOT"/bench_*/bench__own); shopt -u nullglob
+    report) local runs; shopt -s nullglob; runs=("$ROOT"/paper_* $(reference_runs) "$ROOT"/bench_*/bench__own); shopt -u nullglob
             python -m benchmarks.reproduction "$ROOT/report" "${runs[@]}" --gallery --gallery-protocols paper ;;
     *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report" >&2; exit 2 ;;
   esac
