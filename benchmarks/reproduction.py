@@ -39,6 +39,8 @@ from cotograsp_gym import intervals, metrics
 
 EPISODES = "episodes.jsonl"
 MANIFEST = "manifest.json"
+
+
 def split_run_spec(spec: str | Path) -> tuple[Path, tuple[str, ...] | None]:
     """``RUN_DIR`` or ``RUN_DIR:PLANNER[,PLANNER...]`` -> (folder, the planners to read or
     None for all). A path that exists as given is a folder, whatever its name holds."""
