@@ -319,3 +319,23 @@ def test_a_run_can_give_only_some_of_its_planners(tmp_path):
         reproduction.read_runs([f"{both}:dfx"])
     with pytest.raises(reproduction.ResultsFileError, match="RUN_DIR:PLANNER"):
         reproduction.read_runs([f"{both}:"])
+
+
+def test_headline_gives_the_unknown_share_of_successes(tmp_path):
+    """The headline's last column is the share of `unknown` labels among the planner's
+    successful grasps on the hand (failures, labelled none, not in the denominator)."""
+    records = [r for r in run_records(attempts=1) if r["planner"] in ("cotograsp", "goag")]
+    successes = [i for i, r in enumerate(records) if r["planner"] == "cotograsp" and r["is_success"]]
+    for i in successes[::3]:  # every third success gets no template label
+        r = records[i]
+        records[i] = make_record("cotograsp", r["object"], r["requested_topology"], r["attempt"], success=True,
+                                 label="unknown", label_pre=r["topology_label_pre"])
+    expected = 100 * len(successes[::3]) / len(successes)
+    assert 0 < expected < 100
+    run = write_run(tmp_path / "run", records)
+    reproduction.write_reproduction(tmp_path / "out", [run], plots=False, resamples=RESAMPLES)
+    headline = (tmp_path / "out" / "headline.md").read_text()
+    row = next(line for line in headline.splitlines() if line.startswith("| paper | CoToGrasp |"))
+    assert row.endswith(f"| {expected:.2f} |")
+    goag = next(line for line in headline.splitlines() if line.startswith("| paper | GOAG |"))
+    assert goag.endswith("| 0.00 |")
