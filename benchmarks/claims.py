@@ -26,6 +26,12 @@ Every comparison is also checked on the paper's own numbers where the paper prin
 Claims are tested per (protocol, hand) on the filter of the paper's table they come from
 (``compatible``: object-topology pairs with no success in any planner left out, paper Supp.
 Mat. H; ``none``: all records).
+
+The planner that stands for the paper's CoToGrasp is ``cotograsp`` by default: the paper's
+pipeline plus our verification of the optimised grasp. ``evaluate_claims(..., method=
+"cotograsp-no-verify")`` tests (a), (b), (d) and (e) with the paper's own pipeline in its
+place (the paper's CoToGrasp numbers are still the ones compared with); (c) is then left out,
+because the ablations remove a check from ``cotograsp``, verification kept.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from benchmarks import bootstrap_stats, paper_numbers
 from cotograsp_gym import intervals, metrics
 
 COTOGRASP = "cotograsp"
+PAPER_PIPELINE = "cotograsp-no-verify"  # the paper's pipeline: cotograsp without our verification
 UNCONDITIONED = ("dfc", "goag")  # claim (a): the paper's unconditioned baselines we have
 DEXONOMY = "dexonomy-style"
 ABLATIONS = ("cotograsp-no-check", "cotograsp-no-label-check", "cotograsp-no-fc")
@@ -107,6 +114,7 @@ class Claim:
     protocol: str
     hand: str
     filter: str
+    method: str = COTOGRASP  # the planner that stands for the paper's CoToGrasp
     verdict: str = "not testable"
     reason: str = ""
     missing: list[str] = field(default_factory=list)
@@ -136,8 +144,9 @@ def _paper_value(planner: str, statistic: str, table: str | None) -> float | Non
 class _Tester:
     """Samples of one (protocol, hand) per filter, and the comparisons between them."""
 
-    def __init__(self, frame: pd.DataFrame, resamples: int):
+    def __init__(self, frame: pd.DataFrame, resamples: int, method: str = COTOGRASP):
         self.resamples = resamples
+        self.method = method
         self.frames = {
             "none": frame,
             "compatible": metrics.apply_compatibility_filter(frame, scope="all"),
@@ -184,8 +193,9 @@ class _Tester:
         from ``paper_table`` (``paper_table_b`` for b where it differs)."""
         b_statistic = b_statistic or statistic
         out = Comparison(statistic, a, b, statistic, b_statistic, counted=counted)
-        paper_a = _paper_value(a, statistic, paper_table)
-        paper_b = _paper_value(b, b_statistic, paper_table_b or paper_table)
+        paper_name = {self.method: COTOGRASP}  # the method is compared with the paper's CoToGrasp
+        paper_a = _paper_value(paper_name.get(a, a), statistic, paper_table)
+        paper_b = _paper_value(paper_name.get(b, b), b_statistic, paper_table_b or paper_table)
         if paper_a is not None and paper_b is not None:
             out.paper_a, out.paper_b = paper_a, paper_b
             out.paper_direction = "yes" if paper_a > paper_b else "no"
@@ -245,55 +255,66 @@ def _present(pool: Sequence[str], planners: Sequence[str]) -> list[str]:
     return [p for p in pool if p in planners]
 
 
-def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples: int = intervals.BOOTSTRAP_RESAMPLES) -> list[Claim]:
-    """Claims (a)-(e) on the records of one (protocol, hand) (a metrics frame)."""
-    tester = _Tester(frame, resamples)
+def evaluate_claims(
+    frame: pd.DataFrame,
+    protocol: str,
+    hand: str,
+    *,
+    method: str = COTOGRASP,
+    resamples: int = intervals.BOOTSTRAP_RESAMPLES,
+) -> list[Claim]:
+    """Claims (a)-(e) on the records of one (protocol, hand) (a metrics frame), with
+    ``method`` as the paper's CoToGrasp (any other than ``cotograsp``: (c) is left out, see
+    the module docstring)."""
+    tester = _Tester(frame, resamples, method)
     planners = tester.planners
     claims: list[Claim] = []
 
     # (a) paper Table 2 (no filter): unconditioned planners collapse to power grasps.
     a = Claim("a", "Unconditioned planners (dfc, goag) collapse to power grasps: lower H_TC "
-              "and a higher Power share than cotograsp", protocol, hand, "none")
+              f"and a higher Power share than {method}", protocol, hand, "none", method)
     present = _present(UNCONDITIONED, planners)
     a.absent = [p for p in UNCONDITIONED if p not in planners]
     for planner in present or list(UNCONDITIONED):
-        a.comparisons.append(tester.compare("none", "H_TC", COTOGRASP, planner, paper_table="table2"))
-        a.comparisons.append(tester.compare("none", "power_share", planner, COTOGRASP))
+        a.comparisons.append(tester.compare("none", "H_TC", method, planner, paper_table="table2"))
+        a.comparisons.append(tester.compare("none", "power_share", planner, method))
     claims.append(a)
 
     # (b) paper Tables 2 and 3: cotograsp has the highest H_TC, and a TC above Dexonomy's.
-    b = Claim("b", "cotograsp has the highest H_TC and a TC (the paper's, TC_paper) above "
-              "dexonomy-style", protocol, hand, "compatible")
-    rivals = [m["planner"] for m in paper_numbers.methods().values() if m["planner"] and m["planner"] != COTOGRASP]
+    b = Claim("b", f"{method} has the highest H_TC and a TC (the paper's, TC_paper) above "
+              "dexonomy-style", protocol, hand, "compatible", method)
+    rivals = [m["planner"] for m in paper_numbers.methods().values() if m["planner"] and m["planner"] not in (COTOGRASP, method)]
     present = _present(rivals, planners)
     b.absent = list(dict.fromkeys(p for p in rivals if p not in planners))
     for planner in present:
         table = "table2" if planner in UNCONDITIONED else "table3"
-        b.comparisons.append(tester.compare("compatible", "H_TC", COTOGRASP, planner, paper_table=table))
-    b.comparisons.append(tester.compare("compatible", "TC_paper", COTOGRASP, DEXONOMY, paper_table="table3"))
-    b.comparisons.append(tester.compare("compatible", "TC", COTOGRASP, DEXONOMY, counted=False))
+        b.comparisons.append(tester.compare("compatible", "H_TC", method, planner, paper_table=table))
+    b.comparisons.append(tester.compare("compatible", "TC_paper", method, DEXONOMY, paper_table="table3"))
+    b.comparisons.append(tester.compare("compatible", "TC", method, DEXONOMY, counted=False))
     claims.append(b)
 
-    # (c) paper Table 3: the label-consistency check is the most valuable filter.
-    c = Claim("c", "The label-consistency check is the most valuable filter: cotograsp-no-check "
-              "drops SR and TC the most (vs cotograsp-no-label-check, cotograsp-no-fc)",
-              protocol, hand, "compatible")
-    no_check, *other_ablations = ABLATIONS
-    for statistic in ("SR_avg_topo", "TC_paper"):
-        c.comparisons.append(tester.compare("compatible", statistic, COTOGRASP, no_check, paper_table="table3"))
-        for ablation in other_ablations:
-            c.comparisons.append(tester.compare("compatible", statistic, ablation, no_check, paper_table="table3"))
-        c.comparisons.append(
-            tester.compare("compatible", statistic, "cotograsp-no-fc", "cotograsp-no-label-check",
-                           counted=False, paper_table="table3")
-        )
-    claims.append(c)
+    # (c) paper Table 3: the label-consistency check is the most valuable filter. The
+    # ablations remove a check from cotograsp, so (c) is tested for cotograsp only.
+    if method == COTOGRASP:
+        c = Claim("c", "The label-consistency check is the most valuable filter: cotograsp-no-check "
+                  "drops SR and TC the most (vs cotograsp-no-label-check, cotograsp-no-fc)",
+                  protocol, hand, "compatible")
+        no_check, *other_ablations = ABLATIONS
+        for statistic in ("SR_avg_topo", "TC_paper"):
+            c.comparisons.append(tester.compare("compatible", statistic, method, no_check, paper_table="table3"))
+            for ablation in other_ablations:
+                c.comparisons.append(tester.compare("compatible", statistic, ablation, no_check, paper_table="table3"))
+            c.comparisons.append(
+                tester.compare("compatible", statistic, "cotograsp-no-fc", "cotograsp-no-label-check",
+                               counted=False, paper_table="table3")
+            )
+        claims.append(c)
 
     # (d) paper Supp. Mat. I table: post-physics TC below pre-physics TC while H_TC rises.
-    d = Claim("d", "cotograsp's post-physics TC is below its pre-physics TC while H_TC rises",
-              protocol, hand, "compatible")
-    d.comparisons.append(tester.compare("compatible", "TC_pre", COTOGRASP, COTOGRASP, b_statistic="TC"))
-    d.comparisons.append(tester.compare("compatible", "H_TC", COTOGRASP, COTOGRASP, b_statistic="H_TC_pre"))
+    d = Claim("d", f"{method}'s post-physics TC is below its pre-physics TC while H_TC rises",
+              protocol, hand, "compatible", method)
+    d.comparisons.append(tester.compare("compatible", "TC_pre", method, method, b_statistic="TC"))
+    d.comparisons.append(tester.compare("compatible", "H_TC", method, method, b_statistic="H_TC_pre"))
     paper_pre, paper_post = _paper_value(COTOGRASP, "TC_pre", "supp_tc"), _paper_value(COTOGRASP, "TC_paper", "supp_tc")
     if paper_pre is not None and paper_post is not None:  # the paper's post TC is TC_paper
         d.comparisons[0].paper_a, d.comparisons[0].paper_b = paper_pre, paper_post
@@ -304,21 +325,21 @@ def evaluate_claims(frame: pd.DataFrame, protocol: str, hand: str, *, resamples:
         d.comparisons[1].paper_direction = "yes" if h_post > h_pre else "no"
     for planner in planners:  # the other conditioned planners, for the record
         conditioned = np.isfinite(tester.draws("compatible", planner, "TC")[0])
-        if planner != COTOGRASP and conditioned:
+        if planner != method and conditioned:
             d.comparisons.append(tester.compare("compatible", "TC_pre", planner, planner, b_statistic="TC", counted=False))
     claims.append(d)
 
     # (e) paper Supp. Mat. I object-level table: SR retained on non-convex objects.
-    e = Claim("e", "cotograsp keeps its SR better than the baselines on non-convex objects: "
-              "SR retained = SR(c < 0.4) / SR(c > 0.9) above theirs", protocol, hand, "none")
+    e = Claim("e", f"{method} keeps its SR better than the baselines on non-convex objects: "
+              "SR retained = SR(c < 0.4) / SR(c > 0.9) above theirs", protocol, hand, "none", method)
     present = _present(CONVEXITY_BASELINES, planners)
     e.absent = [p for p in CONVEXITY_BASELINES if p not in planners]
     for planner in present or [DEXONOMY]:
         table = "text" if planner == "goag" else "supp_convexity"  # GOAG's is in the prose only
         e.comparisons.append(
-            tester.compare("none", "sr_retained", COTOGRASP, planner, paper_table="supp_convexity", paper_table_b=table)
+            tester.compare("none", "sr_retained", method, planner, paper_table="supp_convexity", paper_table_b=table)
         )
-    e.comparisons.append(tester.compare("none", "sr_low", COTOGRASP, DEXONOMY, counted=False, paper_table="supp_convexity"))
+    e.comparisons.append(tester.compare("none", "sr_low", method, DEXONOMY, counted=False, paper_table="supp_convexity"))
     claims.append(e)
 
     for claim in claims:
@@ -369,9 +390,11 @@ def comparison_text(c: Comparison) -> str:
     return text
 
 
-def claims_markdown(claims: Sequence[Claim]) -> str:
-    """``claims.md``: a verdict table, then one paragraph per claim and (protocol, hand)."""
-    lines = ["# The paper's claims, tested", "", __doc__.split("\n\n")[1].replace("\n", " "), ""]
+def claims_markdown(claims: Sequence[Claim], *, title: str = "The paper's claims, tested", preface: str = "") -> str:
+    """``claims.md``: a verdict table, then one paragraph per claim and (protocol, hand);
+    ``preface`` (a paragraph) goes under the title, before the method's description."""
+    lines = [f"# {title}", ""] + ([preface, ""] if preface else [])
+    lines += [__doc__.split("\n\n")[1].replace("\n", " "), ""]
     keys = list(dict.fromkeys((c.protocol, c.hand) for c in claims))
     ids = list(dict.fromkeys(c.id for c in claims))
     header = ["Claim", *(f"{p} / {h}" for p, h in keys)]

@@ -10,7 +10,9 @@ writes into ``OUT_DIR``:
 
 - ``compare_paper.md`` / ``compare_paper.csv``: :mod:`benchmarks.compare_paper`, and its short
   form ``headline.md`` (SR, SR Avg. Topo., H_TC, TC per paper method, paper / ours);
-- ``claims.md`` / ``claims.json``: :mod:`benchmarks.claims`, per protocol and hand;
+- ``claims.md`` / ``claims.json``: :mod:`benchmarks.claims`, per protocol and hand, and, where
+  a run has ``cotograsp-no-verify`` (the paper's pipeline), ``claims_paper_pipeline.md`` /
+  ``.json``: claims (a), (b), (d), (e) with it in ``cotograsp``'s place;
 - ``type_freq_<hand>.png`` (attempted vs effective topologies, one panel per planner),
   ``sr_convexity_<hand>.png`` (SR by convexity class), ``tc_per_topology_<hand>.png``;
 - with ``--gallery``: :mod:`benchmarks.gallery`'s contact sheets and ``gallery.json``.
@@ -125,18 +127,32 @@ def write_reproduction(
     path.write_text(compare_paper.headline_markdown(table, frames), encoding="utf-8")
     written.append(path)
 
-    found = []
-    for protocol, frame in frames.items():
-        for hand in sorted(set(frame["hand"])):
-            part = frame[frame["hand"] == hand].copy()
-            part.attrs["cotograsp_normalised"] = True
-            found += claims_module.evaluate_claims(part, protocol, hand, resamples=resamples)
-    path = out_dir / "claims.md"
-    path.write_text(claims_module.claims_markdown(found), encoding="utf-8")
-    written.append(path)
-    path = out_dir / "claims.json"
-    path.write_text(json.dumps(claims_module.claims_json(found), indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    written.append(path)
+    # The claims with cotograsp as the paper's CoToGrasp, and again with the paper's own
+    # pipeline in its place where a run has it (what our verification changes).
+    variants = [(claims_module.COTOGRASP, "claims", {})]
+    if any(claims_module.PAPER_PIPELINE in set(frame["planner"]) for frame in frames.values()):
+        variants.append((claims_module.PAPER_PIPELINE, "claims_paper_pipeline", {
+            "title": f"The paper's claims, tested with {claims_module.PAPER_PIPELINE} as CoToGrasp",
+            "preface": (f"Here `{claims_module.PAPER_PIPELINE}` (the paper's pipeline, without our "
+                        "verification of the optimised grasp) stands for the paper's CoToGrasp, and "
+                        "`cotograsp` is not among the rivals. Claim (c) is left out: its ablations "
+                        "remove a check from `cotograsp`, verification kept (`claims.md` has it)."),
+        }))
+    for method, stem, text in variants:
+        found = []
+        for protocol, frame in frames.items():
+            for hand in sorted(set(frame["hand"])):
+                part = frame[frame["hand"] == hand].copy()
+                if method != claims_module.COTOGRASP and method not in set(part["planner"]):
+                    continue  # only where the run has the paper's pipeline
+                part.attrs["cotograsp_normalised"] = True
+                found += claims_module.evaluate_claims(part, protocol, hand, method=method, resamples=resamples)
+        path = out_dir / f"{stem}.md"
+        path.write_text(claims_module.claims_markdown(found, **text), encoding="utf-8")
+        written.append(path)
+        path = out_dir / f"{stem}.json"
+        path.write_text(json.dumps(claims_module.claims_json(found), indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        written.append(path)
 
     if plots and frames:
         from benchmarks.report_plots import (

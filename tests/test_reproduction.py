@@ -339,3 +339,42 @@ def test_headline_gives_the_unknown_share_of_successes(tmp_path):
     assert row.endswith(f"| {expected:.2f} |")
     goag = next(line for line in headline.splitlines() if line.startswith("| paper | GOAG |"))
     assert goag.endswith("| 0.00 |")
+
+
+def test_claims_with_the_paper_pipeline_in_cotograsps_place(tmp_path):
+    """With ``method=cotograsp-no-verify`` claims (a), (b), (d), (e) test the paper's pipeline
+    against the paper's CoToGrasp numbers; (c) (ablations of cotograsp) is left out; the report
+    writes claims_paper_pipeline.* only for a run that has the pipeline."""
+    pipeline = claims.PAPER_PIPELINE
+    records = run_records(attempts=6)
+    # the paper's pipeline, built to collapse to power grasps, unlike cotograsp
+    collapsed = run_records(seed=3, attempts=6, quality={"cotograsp": (0.6, 0.0, 1.0)},
+                            drop=tuple(p for p in (*CONDITIONED, *UNCONDITIONED) if p != "cotograsp"))
+    renamed = [dict(r, planner=pipeline, episode_key=r["episode_key"].replace("cotograsp|", f"{pipeline}|", 1))
+               for r in collapsed]
+    frame = metrics.as_frame(records + renamed)
+    ours = {c.id: c for c in claims.evaluate_claims(frame, "paper", "shadow", resamples=RESAMPLES)}
+    theirs = {c.id: c for c in claims.evaluate_claims(frame, "paper", "shadow", method=pipeline, resamples=RESAMPLES)}
+    assert sorted(ours) == list("abcde") and sorted(theirs) == list("abde")
+    assert ours["a"].verdict == "holds" and theirs["a"].verdict == "does not hold"
+    assert {c.method for c in ours.values()} == {"cotograsp"} and {c.method for c in theirs.values()} == {pipeline}
+    assert pipeline in theirs["a"].title and "cotograsp" not in {c.b for c in theirs["b"].comparisons}
+    assert all(pipeline in (c.a, c.b) for claim in "abe" for c in theirs[claim].comparisons)
+    # the paper's numbers compared with are still CoToGrasp's
+    h_ours = next(c for c in ours["a"].comparisons if c.statistic == "H_TC")
+    h_theirs = next(c for c in theirs["a"].comparisons if c.statistic == "H_TC")
+    assert h_theirs.paper_a is not None and h_theirs.paper_a == h_ours.paper_a
+    assert theirs["d"].comparisons[0].paper_a == ours["d"].comparisons[0].paper_a is not None
+
+    out = tmp_path / "out"
+    paths = reproduction.write_reproduction(out, [write_run(tmp_path / "run", records + renamed)], plots=False,
+                                            resamples=RESAMPLES)
+    assert {"claims_paper_pipeline.md", "claims_paper_pipeline.json"} <= {p.name for p in paths}
+    text = (out / "claims_paper_pipeline.md").read_text()
+    assert text.startswith(f"# The paper's claims, tested with {pipeline} as CoToGrasp")
+    assert "| (c) |" not in text and "| (c) |" in (out / "claims.md").read_text()
+    data = json.loads((out / "claims_paper_pipeline.json").read_text())
+    assert {c["id"] for c in data["claims"]} == set("abde")
+    without = reproduction.write_reproduction(tmp_path / "out2", [write_run(tmp_path / "run2", records)],
+                                              plots=False, resamples=RESAMPLES)
+    assert not any(p.name.startswith("claims_paper_pipeline") for p in without)
