@@ -111,42 +111,48 @@ def comparison_frame(
     cache: dict[tuple, tuple[float, float, float, int]] = {}
     groups: dict[tuple, tuple[pd.DataFrame, dict[str, Any]]] = {}
     for number in paper_numbers.load():
-        for protocol in sorted(frames):
-            filter_ = number.filter or "none"
-            row = {
-                "table": number.table_name,
-                "label": number.label,
-                "paper_method": number.method,
-                "planner": number.planner or "",
-                "paper_column": number.paper_column,
-                "metric": number.metric,
-                "unit": number.unit,
-                "paper": number.printed,
-                "paper_flag": number.flag,
-                "protocol": protocol,
-                "hand": number.hand,
-                "filter": filter_,
-                "ours": math.nan,
-                "ours_low": math.nan,
-                "ours_high": math.nan,
-                "n_episodes": 0,
-            }
-            frame = filtered[protocol][filter_]
-            if number.planner is None:
-                row["status"] = "no such planner here"
-            elif not ((frame["planner"] == number.planner) & (frame["hand"] == number.hand)).any():
-                row["status"] = "not run"
-            else:
-                key = (protocol, filter_, number.planner, number.hand, number.metric)
-                if key not in cache:
-                    if key[:4] not in groups:
-                        group = _group(frame, number.planner, number.hand)
-                        groups[key[:4]] = (group, metrics.summarise(group).iloc[0].to_dict())
-                    group, summary = groups[key[:4]]
-                    cache[key] = (*our_value(group, number.metric, resamples, summary), len(group))
-                row["ours"], row["ours_low"], row["ours_high"], row["n_episodes"] = cache[key]
-                row["status"] = "ok" if math.isfinite(row["ours"]) else "undefined"
-            rows.append(row)
+        # our planner for the method, then any other the method names (CoToGrasp: the
+        # paper's pipeline beside ours); an extra planner's rows appear only where it was run
+        for planner in (number.planner, *number.also_planners):
+            for protocol in sorted(frames):
+                filter_ = number.filter or "none"
+                frame = filtered[protocol][filter_]
+                run = planner is not None and ((frame["planner"] == planner) & (frame["hand"] == number.hand)).any()
+                if planner != number.planner and not run:
+                    continue
+                row = {
+                    "table": number.table_name,
+                    "label": number.label,
+                    "paper_method": number.method,
+                    "planner": planner or "",
+                    "paper_column": number.paper_column,
+                    "metric": number.metric,
+                    "unit": number.unit,
+                    "paper": number.printed,
+                    "paper_flag": number.flag,
+                    "protocol": protocol,
+                    "hand": number.hand,
+                    "filter": filter_,
+                    "ours": math.nan,
+                    "ours_low": math.nan,
+                    "ours_high": math.nan,
+                    "n_episodes": 0,
+                }
+                if planner is None:
+                    row["status"] = "no such planner here"
+                elif not run:
+                    row["status"] = "not run"
+                else:
+                    key = (protocol, filter_, planner, number.hand, number.metric)
+                    if key not in cache:
+                        if key[:4] not in groups:
+                            group = _group(frame, planner, number.hand)
+                            groups[key[:4]] = (group, metrics.summarise(group).iloc[0].to_dict())
+                        group, summary = groups[key[:4]]
+                        cache[key] = (*our_value(group, number.metric, resamples, summary), len(group))
+                    row["ours"], row["ours_low"], row["ours_high"], row["n_episodes"] = cache[key]
+                    row["status"] = "ok" if math.isfinite(row["ours"]) else "undefined"
+                rows.append(row)
     return pd.DataFrame(rows, columns=list(CSV_COLUMNS))
 
 
@@ -207,7 +213,7 @@ def comparison_markdown(table: pd.DataFrame, manifests: Sequence[dict[str, Any] 
             "",
         ]
         wide = []
-        for (method, column), rows in part.groupby(["paper_method", "paper_column"], sort=False):
+        for (method, column, _), rows in part.groupby(["paper_method", "paper_column", "planner"], sort=False):
             head = rows.iloc[0]
             cell = {
                 "Method": method,
@@ -261,7 +267,7 @@ def headline_markdown(table: pd.DataFrame, frames: Mapping[str, pd.DataFrame] | 
     """
     part = table[(table["planner"] != "") & table["metric"].isin([m for m, _ in HEADLINE_METRICS])]
     rows = []
-    for (protocol, method), group in part.groupby(["protocol", "paper_method"], sort=False):
+    for (protocol, method, _), group in part.groupby(["protocol", "paper_method", "planner"], sort=False):
         if not (group["status"] == "ok").any():
             continue
         first = group.iloc[0]
@@ -278,9 +284,21 @@ def headline_markdown(table: pd.DataFrame, frames: Mapping[str, pd.DataFrame] | 
         rows.append(cell)
     if not rows:
         return "No paper method with a planner in these records.\n"
-    lines = [
+    intro = (
         "Paper / ours [95 % CI] on the paper's hand, each from the paper table named (its "
-        "filter: none in Table 2, compatible in Table 3); `compare_paper.md` has every number.",
+        "filter: none in Table 2, compatible in Table 3); `compare_paper.md` has every number."
+    )
+    planners_of: dict[str, list[str]] = {}
+    for r in rows:
+        planners_of.setdefault(r["Method"], [])
+        if r["Planner"] not in planners_of[r["Method"]]:
+            planners_of[r["Method"]].append(r["Planner"])
+    several = {m: p for m, p in planners_of.items() if len(p) > 1}
+    if several:  # the method notes of paper_numbers.json say what each one is
+        listed = "; ".join(f"{m}: {', '.join(f'`{p}`' for p in ps)}" for m, ps in several.items())
+        intro += f" A method with more than one planner of ours has a row for each ({listed})."
+    lines = [
+        intro,
         "",
         markdown_table(pd.DataFrame(rows).astype(str)),
         "",

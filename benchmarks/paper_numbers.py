@@ -47,6 +47,9 @@ class PaperNumber:
         caption: its caption's short name.
         method: the paper's method name ("CoToGrasp").
         planner: our planner for it (``planners`` registry name), None if we have none.
+        also_planners: other planners of ours that the comparison also sets beside the
+            paper's number (the method's ``"also"`` list; CoToGrasp: the paper's own pipeline,
+            ``cotograsp-no-verify``, beside ``cotograsp``).
         paper_column: the paper's column ("SR Power").
         metric: our metric name (see the module docstring).
         unit: "%" (the value is a percentage as printed), "" (a fraction / entropy), "s",
@@ -78,6 +81,7 @@ class PaperNumber:
     object_set: str | None
     filter: str | None
     note: str
+    also_planners: tuple[str, ...] = ()
 
     @property
     def fraction(self) -> float | None:
@@ -130,6 +134,10 @@ def parse(data: Any) -> tuple[PaperNumber, ...]:
     tables = data.get("tables")
     if not isinstance(methods, dict) or not isinstance(sets, dict) or not isinstance(tables, list):
         raise _fail("top level", "needs 'methods' and 'object_sets' objects and a 'tables' list")
+    for name, method in methods.items():
+        also = method.get("also", []) if isinstance(method, dict) else None
+        if not isinstance(also, list) or not all(isinstance(a, str) and a for a in also):
+            raise _fail(f"methods {name!r}", f"'also' must be a list of planner names, got {also!r}")
     out: list[PaperNumber] = []
     for t, table in enumerate(tables):
         where = f"tables[{t}]"
@@ -179,6 +187,7 @@ def parse(data: Any) -> tuple[PaperNumber, ...]:
                         object_set=object_set,
                         filter=filter_,
                         note=str(column.get("note", "")),
+                        also_planners=tuple(methods[method].get("also", [])),
                     )
                 )
     return tuple(out)
@@ -201,7 +210,7 @@ def object_sets() -> dict[str, str]:
 
 
 def methods() -> dict[str, dict[str, Any]]:
-    """The paper's methods: name -> ``{"planner": ours or None, "note": ...}``."""
+    """The paper's methods: name -> ``{"planner": ours or None, "also": [more of ours], "note": ...}``."""
     return {k: dict(v) for k, v in _raw()["methods"].items()}
 
 

@@ -125,6 +125,8 @@ def test_paper_numbers_load_with_references_and_planners():
     import planners
 
     assert {n.planner for n in numbers if n.planner} <= set(planners.available())
+    assert {a for n in numbers for a in n.also_planners} <= set(planners.available())
+    assert cotograsp_tc.also_planners == ("cotograsp-no-verify",)
     metric_names = set(metrics.SUMMARY_COLUMNS)
     for number in numbers:  # every metric is one we compute
         assert (
@@ -139,6 +141,10 @@ def test_malformed_paper_numbers_name_the_entry():
     data = json.loads(json.dumps(paper_numbers._raw()))
     data["tables"][0]["rows"][0]["values"]["SR"] = "seventy"
     with pytest.raises(paper_numbers.PaperNumbersError, match="table2 DFC SR"):
+        paper_numbers.parse(data)
+    data = json.loads(json.dumps(paper_numbers._raw()))
+    data["methods"]["CoToGrasp"]["also"] = "cotograsp-no-verify"
+    with pytest.raises(paper_numbers.PaperNumbersError, match="methods 'CoToGrasp': 'also' must be a list"):
         paper_numbers.parse(data)
 
 
@@ -341,17 +347,23 @@ def test_headline_gives_the_unknown_share_of_successes(tmp_path):
     assert goag.endswith("| 0.00 |")
 
 
+def paper_pipeline_records(attempts=6):
+    """Records of the paper's pipeline (cotograsp-no-verify), built to collapse to power
+    grasps, unlike cotograsp."""
+    pipeline = claims.PAPER_PIPELINE
+    collapsed = run_records(seed=3, attempts=attempts, quality={"cotograsp": (0.6, 0.0, 1.0)},
+                            drop=tuple(p for p in (*CONDITIONED, *UNCONDITIONED) if p != "cotograsp"))
+    return [dict(r, planner=pipeline, episode_key=r["episode_key"].replace("cotograsp|", f"{pipeline}|", 1))
+            for r in collapsed]
+
+
 def test_claims_with_the_paper_pipeline_in_cotograsps_place(tmp_path):
     """With ``method=cotograsp-no-verify`` claims (a), (b), (d), (e) test the paper's pipeline
     against the paper's CoToGrasp numbers; (c) (ablations of cotograsp) is left out; the report
     writes claims_paper_pipeline.* only for a run that has the pipeline."""
     pipeline = claims.PAPER_PIPELINE
     records = run_records(attempts=6)
-    # the paper's pipeline, built to collapse to power grasps, unlike cotograsp
-    collapsed = run_records(seed=3, attempts=6, quality={"cotograsp": (0.6, 0.0, 1.0)},
-                            drop=tuple(p for p in (*CONDITIONED, *UNCONDITIONED) if p != "cotograsp"))
-    renamed = [dict(r, planner=pipeline, episode_key=r["episode_key"].replace("cotograsp|", f"{pipeline}|", 1))
-               for r in collapsed]
+    renamed = paper_pipeline_records()
     frame = metrics.as_frame(records + renamed)
     ours = {c.id: c for c in claims.evaluate_claims(frame, "paper", "shadow", resamples=RESAMPLES)}
     theirs = {c.id: c for c in claims.evaluate_claims(frame, "paper", "shadow", method=pipeline, resamples=RESAMPLES)}
@@ -378,3 +390,34 @@ def test_claims_with_the_paper_pipeline_in_cotograsps_place(tmp_path):
     without = reproduction.write_reproduction(tmp_path / "out2", [write_run(tmp_path / "run2", records)],
                                               plots=False, resamples=RESAMPLES)
     assert not any(p.name.startswith("claims_paper_pipeline") for p in without)
+
+
+def test_the_comparison_sets_the_paper_pipeline_beside_cotograsp(tmp_path):
+    """CoToGrasp's paper numbers get a second row of ours, the paper's pipeline, where a run
+    has it (its own value), and none where it does not."""
+    pipeline = claims.PAPER_PIPELINE
+    records = [r for r in run_records(attempts=2) if r["planner"] in ("cotograsp", "goag")]
+    both = records + paper_pipeline_records(attempts=2)
+    table = compare_paper_frame(both)
+    sr = table[(table["paper_method"] == "CoToGrasp") & (table["metric"] == "SR") & (table["label"] == "tab:tax_unaware_stats")]
+    assert list(sr["planner"]) == ["cotograsp", pipeline] and list(sr["paper"]) == ["36.94", "36.94"]
+    frame = metrics.as_frame(both)
+    for _, row in sr.iterrows():
+        expected = metrics.summarise(frame[frame["planner"] == row["planner"]]).iloc[0]["SR"]
+        assert math.isclose(row["ours"], expected, abs_tol=1e-9), row["planner"]
+    assert sr.iloc[0]["ours"] != sr.iloc[1]["ours"]
+    assert set(table.loc[table["paper_method"] == "GOAG", "planner"]) == {"goag"}  # no extra planner
+    assert pipeline not in set(compare_paper_frame(records)["planner"])
+    run = write_run(tmp_path / "run", both)
+    reproduction.write_reproduction(tmp_path / "out", [run], plots=False, resamples=RESAMPLES)
+    headline = (tmp_path / "out" / "headline.md").read_text().splitlines()
+    assert [line.split(" | ")[2] for line in headline if line.startswith("| paper | CoToGrasp |")] == ["cotograsp", pipeline]
+    assert f"has a row for each (CoToGrasp: `cotograsp`, `{pipeline}`)." in headline[0]
+    text = (tmp_path / "out" / "compare_paper.md").read_text()
+    assert f"| CoToGrasp | {pipeline} |" in text and "| CoToGrasp | cotograsp |" in text
+
+
+def compare_paper_frame(records):
+    from benchmarks import compare_paper
+
+    return compare_paper.comparison_frame({"paper": metrics.as_frame(records)}, resamples=RESAMPLES)
