@@ -24,8 +24,9 @@ Every comparison is also checked on the paper's own numbers where the paper prin
 (``paper_direction``: whether the paper's point values go the claimed way).
 
 Claims are tested per (protocol, hand) on the filter of the paper's table they come from
-(``compatible``: object-topology pairs with no success in any planner left out, paper Supp.
-Mat. H; ``none``: all records).
+(``compatible``: object-topology pairs with no success in any of our planners for the paper's
+methods left out, paper Supp. Mat. H, :func:`benchmarks.paper_numbers.judging_planners`;
+``none``: all records).
 
 The planner that stands for the paper's CoToGrasp is ``cotograsp`` by default: the paper's
 pipeline plus our verification of the optimised grasp. ``evaluate_claims(..., method=
@@ -149,7 +150,9 @@ class _Tester:
         self.method = method
         self.frames = {
             "none": frame,
-            "compatible": metrics.apply_compatibility_filter(frame, scope="all"),
+            "compatible": metrics.apply_compatibility_filter(
+                frame, scope="all", judged_by=paper_numbers.judging_planners(set(frame["planner"]))
+            ),
         }
         self.planners = sorted(set(frame["planner"]))
         # The objects each planner was run on (before any filter): a comparison of two

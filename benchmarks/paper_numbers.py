@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
@@ -212,6 +212,17 @@ def object_sets() -> dict[str, str]:
 def methods() -> dict[str, dict[str, Any]]:
     """The paper's methods: name -> ``{"planner": ours or None, "also": [more of ours], "note": ...}``."""
     return {k: dict(v) for k, v in _raw()["methods"].items()}
+
+
+def judging_planners(planners: Collection[str]) -> tuple[str, ...]:
+    """The planners of ``planners`` whose successes decide the compatibility filter in our
+    comparison with the paper: our planner for each of the paper's methods (not an ``also``
+    planner, nor one the paper has no method for, such as ``template`` or ``cotograsp-rl``),
+    so that running one more planner does not move the others' filtered numbers. None of
+    them among ``planners``: all of ``planners`` (sorted)."""
+    primary = {m["planner"] for m in methods().values() if m.get("planner")}
+    judges = tuple(sorted(p for p in set(planners) if p in primary))
+    return judges or tuple(sorted(set(planners)))
 
 
 def lookup(method: str, metric: str, table: str | None = None) -> PaperNumber:

@@ -52,7 +52,7 @@ Where the paper and the issue differ, both are available and clearly named:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any, Literal
 
 import numpy as np
@@ -223,7 +223,7 @@ def failure_reasons(records: Records) -> pd.Series:
 
 
 def compatible_pairs(
-    records: Records, *, scope: CompatibilityScope = "all"
+    records: Records, *, scope: CompatibilityScope = "all", judged_by: Collection[str] | None = None
 ) -> set[tuple[str, ...]]:
     """The compatible (object, requested topology) pairs: those with >= 1 success.
 
@@ -234,8 +234,16 @@ def compatible_pairs(
     keys are ``(planner, hand, object, topology)`` (the paper's per-method coverage of
     80.14 % vs 81.05 %, Supp. Mat. H, suggests this reading; so does the reference code's
     per-template SR, reference section 8.3). Only conditioned records take part.
+
+    ``judged_by`` (scope ``all`` only): only these planners' successes decide (e.g. the
+    planners of the methods a paper table compares, so that running one more planner does not
+    move the others' numbers); None: every planner's.
     """
     frame = _conditioned_rows(as_frame(records))
+    if judged_by is not None:
+        if scope != "all":
+            raise ValueError(f"judged_by needs scope 'all', got scope {scope!r}")
+        frame = frame[frame["planner"].isin(list(judged_by))]
     keys = _pair_keys(scope)
     hit = frame[frame["success"]]
     return {tuple(str(v) for v in row) for row in hit[keys].itertuples(index=False, name=None)}
@@ -250,14 +258,15 @@ def _pair_keys(scope: str) -> list[str]:
 
 
 def apply_compatibility_filter(
-    records: Records, *, scope: CompatibilityScope = "all"
+    records: Records, *, scope: CompatibilityScope = "all", judged_by: Collection[str] | None = None
 ) -> pd.DataFrame:
     """The records without the incompatible pairs (paper Supp. Mat. H): conditioned records
     whose (object, requested topology) pair had zero successes over all attempts (in
-    ``scope``, see :func:`compatible_pairs`) are dropped. Unconditioned records are kept
-    as they are (the filter is defined for requested topologies only)."""
+    ``scope``, by the planners ``judged_by``, see :func:`compatible_pairs`) are dropped, for
+    every planner. Unconditioned records are kept as they are (the filter is defined for
+    requested topologies only)."""
     frame = as_frame(records)
-    pairs = compatible_pairs(frame, scope=scope)
+    pairs = compatible_pairs(frame, scope=scope, judged_by=judged_by)
     keys = _pair_keys(scope)
     keep = [
         _is_missing(t) or tuple(str(v) for v in row) in pairs

@@ -421,3 +421,30 @@ def compare_paper_frame(records):
     from benchmarks import compare_paper
 
     return compare_paper.comparison_frame({"paper": metrics.as_frame(records)}, resamples=RESAMPLES)
+
+
+def test_a_planner_the_paper_lacks_does_not_move_the_filtered_numbers():
+    """The compatibility filter of the comparison and the claims is decided by our planners
+    for the paper's methods: adding a planner the paper has no method for (here one that
+    succeeds everywhere) leaves every other planner's filtered numbers as they were."""
+    records = run_records(attempts=2)
+    extra = [dict(r, planner="template", is_success=True, failure_reason=None,
+                  episode_key=r["episode_key"].replace("cotograsp|", "template|", 1))
+             for r in records if r["planner"] == "cotograsp"]
+    assert paper_numbers.judging_planners({"cotograsp", "template", "goag"}) == ("cotograsp", "goag")
+    assert paper_numbers.judging_planners({"template", "random"}) == ("random", "template")  # none: all
+    before, after = compare_paper_frame(records), compare_paper_frame(records + extra)
+    after = after[after["planner"] != "template"].reset_index(drop=True)
+    pd.testing.assert_frame_equal(before, after)
+    # pooled over every planner, the extra one would have moved them (the test can fail)
+    pooled = metrics.apply_compatibility_filter(metrics.as_frame(records + extra), scope="all")
+    judged = metrics.apply_compatibility_filter(metrics.as_frame(records + extra), scope="all",
+                                                judged_by=paper_numbers.judging_planners({"cotograsp", "template"}))
+    assert len(pooled[pooled["planner"] == "cotograsp"]) > len(judged[judged["planner"] == "cotograsp"])
+    with pytest.raises(ValueError, match="judged_by needs scope 'all'"):
+        metrics.compatible_pairs(records, scope="planner", judged_by=("cotograsp",))
+    claims_before = evaluate(records)
+    claims_after = evaluate(records + extra)
+    for got, want in zip(claims_after, claims_before, strict=True):
+        counted = [(c.a, c.b, c.value_a, c.value_b) for c in got.comparisons if "template" not in (c.a, c.b)]
+        assert counted == [(c.a, c.b, c.value_a, c.value_b) for c in want.comparisons], got.id
