@@ -228,6 +228,24 @@ class _Tester:
         return out
 
 
+def compare(
+    frame: pd.DataFrame,
+    statistic: str,
+    a: str,
+    b: str,
+    *,
+    filter_: str = "compatible",
+    resamples: int = intervals.BOOTSTRAP_RESAMPLES,
+) -> Comparison:
+    """One comparison outside the claims, e.g. what an addition of ours buys:
+    ``statistic(a) - statistic(b)`` on the records of one (protocol, hand) (a metrics frame),
+    with the claims' filter (``"compatible"`` or ``"none"``), bootstrap and outcome (the
+    claimed side is a > b)."""
+    if filter_ not in ("none", "compatible"):
+        raise ValueError(f"filter_ must be 'none' or 'compatible', got {filter_!r}")
+    return _Tester(frame, resamples).compare(filter_, statistic, a, b)
+
+
 def _verdict(claim: Claim, planners: Sequence[str]) -> None:
     claim.missing = list(dict.fromkeys([
         *claim.absent, *(p for c in claim.comparisons for p in (c.a, c.b) if p not in planners)

@@ -448,3 +448,15 @@ def test_a_planner_the_paper_lacks_does_not_move_the_filtered_numbers():
     for got, want in zip(claims_after, claims_before, strict=True):
         counted = [(c.a, c.b, c.value_a, c.value_b) for c in got.comparisons if "template" not in (c.a, c.b)]
         assert counted == [(c.a, c.b, c.value_a, c.value_b) for c in want.comparisons], got.id
+
+
+def test_one_comparison_outside_the_claims_matches_the_claims_own():
+    records = run_records(attempts=2)
+    frame = metrics.as_frame(records)
+    b = {c.id: c for c in evaluate(records)}["b"]
+    want = next(c for c in b.comparisons if c.statistic == "TC_paper")
+    got = claims.compare(frame, "TC_paper", "cotograsp", "dexonomy-style", resamples=RESAMPLES)
+    assert (got.value_a, got.value_b, got.low, got.high, got.outcome) == (
+        want.value_a, want.value_b, want.low, want.high, want.outcome)
+    with pytest.raises(ValueError, match="filter_ must be 'none' or 'compatible', got 'all'"):
+        claims.compare(frame, "SR", "cotograsp", "goag", filter_="all")
