@@ -24,6 +24,7 @@
 #                                                     code's path; README.md beside this file)
 #   bench            bench_<source>/                  the three planners with the highest SR
 #   report           report/                          python -m benchmarks.reproduction
+#   additions        additions.md                     what our verification changes (additions.py)
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 ROOT=results/reference/full_default
@@ -122,10 +123,11 @@ step() {
            done; shopt -u nullglob ;;
     report) local runs; shopt -s nullglob; runs=("$ROOT"/paper_* $(reference_runs) "$ROOT"/bench_*/bench__own); shopt -u nullglob
             python -m benchmarks.reproduction "$ROOT/report" "${runs[@]}" --gallery --gallery-protocols paper ;;
-    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report" >&2; exit 2 ;;
+    additions) python "$ROOT/additions.py" ;;
+    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report additions" >&2; exit 2 ;;
   esac
 }
 
 steps=("$@")
-[[ ${#steps[@]} -eq 0 ]] && steps=(cotograsp baselines reference no-check goag dfc ablations reference-rest bench report)
+[[ ${#steps[@]} -eq 0 ]] && steps=(cotograsp baselines reference no-check goag dfc ablations reference-rest bench report additions)
 for s in "${steps[@]}"; do step "$s"; done
