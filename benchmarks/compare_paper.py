@@ -4,11 +4,11 @@ from the records of one or more runs, per protocol.
 For every number of :mod:`benchmarks.paper_numbers` and every protocol of the records, the
 same metric of our planner for that method, on the paper's hand and with the paper's
 compatibility filter (the pairs are those on which one of our planners for the paper's
-methods succeeded: :func:`benchmarks.paper_numbers.judging_planners`), with a 95 % interval where we have one: Wilson for a proportion (SR,
-per-topology SR, SR of a convexity class), the topology-stratified bootstrap of
-:func:`cotograsp_gym.metrics.compliance_intervals` for TC / TC_paper, and the stratified
-bootstrap of :mod:`benchmarks.bootstrap_stats` for the entropies, TC_pre, SR Avg. Topo. and
-SR retained. Our object sets are not the paper's (each table says which the paper used).
+methods succeeded: :func:`benchmarks.paper_numbers.judging_planners`), with a 95 % interval
+where we have one: Wilson for a proportion (SR, per-topology SR, SR of a convexity class),
+the topology-stratified bootstrap of :func:`cotograsp_gym.metrics.compliance_intervals` for
+TC / TC_paper, and the stratified bootstrap of :mod:`benchmarks.bootstrap_stats` for the
+entropies, TC_pre, SR Avg. Topo. and SR retained. Our object sets are not the paper's (each table says which the paper used).
 """
 
 from __future__ import annotations
