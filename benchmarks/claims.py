@@ -46,7 +46,7 @@ import numpy as np
 import pandas as pd
 
 from benchmarks import bootstrap_stats, paper_numbers
-from cotograsp_gym import intervals, metrics
+from cotograsp_gym import intervals
 
 COTOGRASP = "cotograsp"
 PAPER_PIPELINE = "cotograsp-no-verify"  # the paper's pipeline: cotograsp without our verification
@@ -150,9 +150,7 @@ class _Tester:
         self.method = method
         self.frames = {
             "none": frame,
-            "compatible": metrics.apply_compatibility_filter(
-                frame, scope="all", judged_by=paper_numbers.judging_planners(set(frame["planner"]))
-            ),
+            "compatible": paper_numbers.compatible_frame(frame),
         }
         self.planners = sorted(set(frame["planner"]))
         # The objects each planner was run on (before any filter): a comparison of two

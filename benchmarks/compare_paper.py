@@ -106,12 +106,7 @@ def comparison_frame(
     """
     rows: list[dict[str, Any]] = []
     filtered = {
-        protocol: {
-            "none": frame,
-            "compatible": metrics.apply_compatibility_filter(
-                frame, scope="all", judged_by=paper_numbers.judging_planners(set(frame["planner"]))
-            ),
-        }
+        protocol: {"none": frame, "compatible": paper_numbers.compatible_frame(frame)}
         for protocol, frame in frames.items()
     }
     cache: dict[tuple, tuple[float, float, float, int]] = {}

@@ -25,6 +25,9 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any
 
+import pandas as pd
+
+from cotograsp_gym import metrics
 from cotograsp_gym.errors import CoToGraspError
 
 FILE = "paper_numbers.json"
@@ -223,6 +226,13 @@ def judging_planners(planners: Collection[str]) -> tuple[str, ...]:
     primary = {m["planner"] for m in methods().values() if m.get("planner")}
     judges = tuple(sorted(p for p in set(planners) if p in primary))
     return judges or tuple(sorted(set(planners)))
+
+
+def compatible_frame(frame: pd.DataFrame) -> pd.DataFrame:
+    """The paper's compatibility filter as our comparison with the paper applies it: a
+    metrics frame without the (hand, object, topology) pairs on which none of
+    :func:`judging_planners` succeeded (:func:`cotograsp_gym.metrics.apply_compatibility_filter`)."""
+    return metrics.apply_compatibility_filter(frame, scope="all", judged_by=judging_planners(set(frame["planner"])))
 
 
 def lookup(method: str, metric: str, table: str | None = None) -> PaperNumber:
