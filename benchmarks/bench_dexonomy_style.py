@@ -26,7 +26,7 @@ import numpy as np
 
 def _requests(hand_id: str, object_id: str, attempts: int):
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.base import PlanRequest
+    from cotograsp_gym.planners.base import PlanRequest
 
     env = CoToGraspEnv(hand=hand_id, objects=object_id.split("/")[0])
     requests = []
@@ -40,7 +40,7 @@ def _plan_unit(args: tuple[str, str, int]) -> tuple[float, int]:
     """(planner seconds, grasps) of one unit, in a fresh single-threaded worker."""
     import torch
 
-    import planners
+    from cotograsp_gym import planners
 
     torch.set_num_threads(1)
     hand_id, object_id, attempts = args
@@ -72,7 +72,7 @@ def speed(hands, objects, attempts: int, workers: int) -> None:
 def ablation(hands, objects, attempts: int) -> None:
     import torch
 
-    import planners
+    from cotograsp_gym import planners
 
     torch.set_num_threads(1)
     print(f"\n## Squeeze ablation (attempts {attempts}, protocol paper)\n")

@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     import torch
 
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.dfc.planner import DFCPlanner
+    from cotograsp_gym.planners.dfc.planner import DFCPlanner
 
     env = CoToGraspEnv(hand=args.hand, objects=[args.object])
     obs, _ = env.reset(seed=args.seed)

@@ -22,7 +22,7 @@ import time
 import numpy as np
 import torch
 
-import planners
+from cotograsp_gym import planners
 
 
 def main(argv=None) -> int:

@@ -111,9 +111,9 @@ def scoring_rows(n_grasps: int) -> list[str]:
 def planning_rows(planner_names: list[str], hands: list[str], attempts: int, n_single: int) -> list[str]:
     import torch
 
-    import planners
+    from cotograsp_gym import planners
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.base import PlanRequest
+    from cotograsp_gym.planners.base import PlanRequest
 
     torch.set_num_threads(1)  # as a harness worker
     rows = ["| planner | hand | unit 21 x 1 (s/grasp) | unit 21 x %d (s/grasp) | plan() one at a time (s/grasp) | ratio 21 x %d |" % (attempts, attempts),
@@ -184,7 +184,7 @@ def main(argv=None) -> int:
     parser.add_argument("--harness", action="store_true")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
-    import planners
+    from cotograsp_gym import planners
 
     names = list(planners.available()) if args.planners == "all" else args.planners.split(",")
     hands = args.hands.split(",")

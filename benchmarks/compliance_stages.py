@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.run import episode_seed
+from cotograsp_gym.benchmarks.run import episode_seed
 
 LOST_AT = ("map", "optimiser", "physics", "kept")
 
@@ -57,7 +57,7 @@ def stage_of_loss(requested: str, map_label: str, pre_label: str, success: bool,
 def run_unit(planner, env, hand, object_id: str, attempts: int, run_seed: int, label: str) -> list[dict]:
     """Plan and score every topology x attempt of one object; one row per grasp."""
     from cotograsp_gym.topology import classify
-    from planners.base import PlanRequest
+    from cotograsp_gym.planners.base import PlanRequest
 
     requests, keys = [], []
     for topology in hand.topology_ids:
@@ -204,8 +204,8 @@ def main(argv=None) -> int:
         return 0
     import torch
 
-    import planners
-    from benchmarks.run import _object_ids
+    from cotograsp_gym import planners
+    from cotograsp_gym.benchmarks.run import _object_ids
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
     from cotograsp_gym.hands import load_hand
 

@@ -1,7 +1,7 @@
 """How the report prints numbers and tables: percentages, decimals, intervals, integers and
 Markdown tables; an undefined value prints as :data:`NA` (empty in the CSVs).
 
-Part of :mod:`benchmarks.report`, which re-exports these helpers.
+Part of :mod:`cotograsp_gym.benchmarks.report`, which re-exports these helpers.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 (:func:`plot_type_freq`) and per-topology SR bars per hand (:func:`plot_per_topology_sr`).
 PNGs carry no date or version, so the same records give the same files.
 
-Part of :mod:`benchmarks.report`.
+Part of :mod:`cotograsp_gym.benchmarks.report`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from benchmarks.report_tables import _groups
+from cotograsp_gym.benchmarks.report_tables import _groups
 from cotograsp_gym import metrics
 from cotograsp_gym.taxonomy import topology_ids
 

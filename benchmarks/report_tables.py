@@ -1,7 +1,7 @@
 """The report's tables as frames (:func:`build_tables`): the paper's Tables 2-4, the TC stages,
 the convexity analysis and the failures, each without and with the compatibility filter.
 
-Part of :mod:`benchmarks.report`, which writes them as CSVs and into ``summary.md``.
+Part of :mod:`cotograsp_gym.benchmarks.report`, which writes them as CSVs and into ``summary.md``.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from benchmarks.report_format import dec, integer, pct, pct_interval
+from cotograsp_gym.benchmarks.report_format import dec, integer, pct, pct_interval
 from cotograsp_gym import metrics
 
 FILTERS = ("none", "compatible")

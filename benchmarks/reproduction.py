@@ -1,21 +1,21 @@
 """The reproduction report: our runs next to the paper, the paper's claims tested, the
 plots a reader wants and (optionally) the grasp gallery.
 
-    python -m benchmarks.reproduction OUT_DIR RUN_DIR[:PLANNERS] [RUN_DIR ...] [--gallery [--gallery-protocols paper]] [--resamples B]
+    python -m cotograsp_gym.benchmarks.reproduction OUT_DIR RUN_DIR[:PLANNERS] [RUN_DIR ...] [--gallery [--gallery-protocols paper]] [--resamples B]
     python benchmarks/report.py RUN_DIR --compare-paper [--gallery]     # the same, OUT = RUN_DIR
 
 Reads every ``RUN_DIR/episodes.jsonl`` (runs of different protocols may be given together:
 each record carries its protocol, and records are told apart by (protocol, episode key)) and
 writes into ``OUT_DIR``:
 
-- ``compare_paper.md`` / ``compare_paper.csv``: :mod:`benchmarks.compare_paper`, and its short
+- ``compare_paper.md`` / ``compare_paper.csv``: :mod:`cotograsp_gym.benchmarks.compare_paper`, and its short
   form ``headline.md`` (SR, SR Avg. Topo., H_TC, TC per paper method, paper / ours);
-- ``claims.md`` / ``claims.json``: :mod:`benchmarks.claims`, per protocol and hand, and, where
+- ``claims.md`` / ``claims.json``: :mod:`cotograsp_gym.benchmarks.claims`, per protocol and hand, and, where
   a run has ``cotograsp-no-verify`` (the paper's pipeline), ``claims_paper_pipeline.md`` /
   ``.json``: claims (a), (b), (d), (e) with it in ``cotograsp``'s place;
 - ``type_freq_<hand>.png`` (attempted vs effective topologies, one panel per planner),
   ``sr_convexity_<hand>.png`` (SR by convexity class), ``tc_per_topology_<hand>.png``;
-- with ``--gallery``: :mod:`benchmarks.gallery`'s contact sheets and ``gallery.json``.
+- with ``--gallery``: :mod:`cotograsp_gym.benchmarks.gallery`'s contact sheets and ``gallery.json``.
 
 Records are read strictly: a line that is not a JSON object, or a record whose fields have
 the wrong type, stops the report with an error naming the file and the line (the summary of
@@ -36,7 +36,7 @@ from typing import Any
 
 import pandas as pd
 
-from benchmarks.run_folder import ResultsFileError, read_records_strict
+from cotograsp_gym.benchmarks.run_folder import ResultsFileError, read_records_strict
 from cotograsp_gym import intervals, metrics
 
 EPISODES = "episodes.jsonl"
@@ -90,7 +90,7 @@ def read_runs(run_dirs: Sequence[str | Path]) -> tuple[dict[str, pd.DataFrame], 
 
 
 def _safe(text: str) -> str:
-    from benchmarks.report_format import _safe_name
+    from cotograsp_gym.benchmarks.report_format import _safe_name
 
     return _safe_name(text)
 
@@ -110,8 +110,8 @@ def write_reproduction(
     Raises:
         ResultsFileError: a results file that cannot be read (file and line named).
     """
-    from benchmarks import claims as claims_module
-    from benchmarks import compare_paper
+    from cotograsp_gym.benchmarks import claims as claims_module
+    from cotograsp_gym.benchmarks import compare_paper
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -155,7 +155,7 @@ def write_reproduction(
         written.append(path)
 
     if plots and frames:
-        from benchmarks.report_plots import (
+        from cotograsp_gym.benchmarks.report_plots import (
             plot_sr_by_convexity,
             plot_tc_per_topology,
             plot_type_freq_panels,
@@ -181,7 +181,7 @@ def write_reproduction(
     written.append(path)
 
     if gallery:
-        from benchmarks.gallery import write_gallery
+        from cotograsp_gym.benchmarks.gallery import write_gallery
 
         written += write_gallery(out_dir, records, protocols=gallery_protocols)
     return sorted(written)

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from benchmarks import run_folder
+from cotograsp_gym.benchmarks import run_folder
 from cotograsp_gym.records import score_fields
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -103,7 +103,7 @@ PROTOCOL_ONLY = "protocol-only"
 
 # a pseudo-rule of this tool: conditioned grasps carry the CoToGrasp planner's Q_s* (the
 # requested template's zones moved toward the centroid of the observed points, exactly as
-# the planner computes it: planner_centre; planners.cotograsp.squeezed) as their
+# the planner computes it: planner_centre; cotograsp_gym.planners.cotograsp.squeezed) as their
 # planner-supplied squeeze, scored under the protocol
 PLANNER_SQUEEZE = "barycentre"
 _SQUEEZERS: dict[str, Any] = {}
@@ -126,7 +126,7 @@ def planner_centre(requests: Sequence[tuple[str, int, int]], obj: str, env) -> n
 
 
 def _with_planner_squeeze(records: list[dict[str, Any]], grasps: list, env, requests) -> list:
-    from planners.cotograsp.squeezed import BarycentreSqueeze
+    from cotograsp_gym.planners.cotograsp.squeezed import BarycentreSqueeze
 
     hand = env.hand
     if hand.id not in _SQUEEZERS:
@@ -265,7 +265,7 @@ def comparison(out: Path, pairs: Sequence[str]) -> pd.DataFrame:
 def _markdown_sections(table: pd.DataFrame) -> list[str]:
     """Markdown lines of a comparison table: one section per (planner, hand), a row per
     (protocol, squeeze rule)."""
-    from benchmarks.report import pct, pct_interval
+    from cotograsp_gym.benchmarks.report import pct, pct_interval
 
     lines = []
     for (planner, hand), group in table.groupby(["planner", "hand"], sort=True):
@@ -353,7 +353,7 @@ def main(argv: Iterable[str] | None = None) -> int:
             rate = done / max(time.perf_counter() - start, 1e-9)
             print(f"\r{done} scored ({rate:.1f}/s)", end="", flush=True)
     print()
-    from benchmarks.report import write_report
+    from cotograsp_gym.benchmarks.report import write_report
 
     for pair in pairs:
         write_report(out / pair, plots=False)

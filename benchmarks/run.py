@@ -5,7 +5,7 @@
         [--workers N] [--backend local|ray] [--quick] [--resume] [--out DIR]
 
 The unit of work is (planner, hand, object): the planner answers all of the unit's
-(topology, attempt) requests in one ``plan_unit`` call (``planners.base``) and the env's
+(topology, attempt) requests in one ``plan_unit`` call (``cotograsp_gym.planners.base``) and the env's
 scoring engine scores them in one batch (``CoToGraspEnv.score_grasps``). Every grasp is one
 episode record appended to ``<out>/episodes.jsonl`` when its unit finishes (flushed unit by
 unit): a killed run loses at most the units in flight and ``--resume`` skips every episode
@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks import run_folder
-from benchmarks.run_folder import read_records  # importable from here, as before
+from cotograsp_gym.benchmarks import run_folder
+from cotograsp_gym.benchmarks.run_folder import read_records  # importable from here, as before
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = REPO_ROOT / "results"
@@ -79,7 +79,7 @@ def episode_seed(run_seed: int, key: str) -> int:
 
 def plan_episodes(args: argparse.Namespace) -> list[Episode]:
     """Every episode of the run, ordered by (planner, hand, object) so workers reuse scenes."""
-    import planners
+    from cotograsp_gym import planners
     from cotograsp_gym.hands import load_hand
 
     episodes = []
@@ -139,7 +139,7 @@ def _env(episode: Episode):
 
 
 def _planner(episode: Episode):
-    import planners
+    from cotograsp_gym import planners
 
     planner_key = ("planner", episode.planner, episode.hand)
     if planner_key not in _WORKER_CACHE:
@@ -148,7 +148,7 @@ def _planner(episode: Episode):
 
 
 def _base_record(episode: Episode, protocol: str) -> dict[str, Any]:
-    import planners
+    from cotograsp_gym import planners
     from cotograsp_gym.hands import load_hand
     from cotograsp_gym.records import EpisodeRecord
     from cotograsp_gym.sim.shake import get_protocol
@@ -200,7 +200,7 @@ def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]
         unit: (the unit's episodes in plan order, keys already on file).
     """
     from cotograsp_gym.records import finite_or_none
-    from planners.base import PlanRequest
+    from cotograsp_gym.planners.base import PlanRequest
 
     episodes, done = unit
     protocol = _WORKER_CACHE.get("protocol", "paper")
@@ -374,7 +374,7 @@ def _execute_ray(
 
 
 def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
-    import planners
+    from cotograsp_gym import planners
     from cotograsp_gym.hands import available_hands, load_hand
 
     parser = argparse.ArgumentParser(description="Run the cotograsp-gym benchmark.")
@@ -570,7 +570,7 @@ def _run_locked(args: argparse.Namespace) -> int:
         print(f"{len(args.skipped_objects)} objects skipped (listed in manifest.json)")
     if not args.no_report:
         try:
-            from benchmarks.report import write_report
+            from cotograsp_gym.benchmarks.report import write_report
         except ImportError as error:
             print(f"report skipped: {error}")
         else:

@@ -15,6 +15,11 @@ from pathlib import Path
 from cotograsp_gym.errors import AssetNotFoundError
 
 
+# The repository's data folders, as setup.py installs them.
+HANDS_PACKAGE = "cotograsp_gym.hands.assets"
+OBJECT_SETS_PACKAGE = "cotograsp_gym.objects.catalog"
+
+
 def package_dir(package: str) -> Path:
     """Directory of an installed package, found without importing it.
 
@@ -34,8 +39,15 @@ def data_dir() -> Path:
 
 
 def hands_dir() -> Path:
-    """The ``hands`` package folder: one sub-folder per hand."""
-    return package_dir("hands")
+    """The hand folders (``hands/`` in the repository, installed as
+    ``cotograsp_gym.hands.assets``): one sub-folder per hand."""
+    return package_dir(HANDS_PACKAGE)
+
+
+def object_sets_dir() -> Path:
+    """The object-set definitions (``objects/`` in the repository, installed as
+    ``cotograsp_gym.objects.catalog``)."""
+    return package_dir(OBJECT_SETS_PACKAGE)
 
 
 def gymnasium_robotics_hand_dir() -> Path:

@@ -2,7 +2,8 @@
 
 ``planners.make("template", hand="shadow")`` builds a planner; ``planners.available()``
 lists the registered names. Entry points are import strings, loaded on first use, so that
-importing ``planners`` imports no planner's dependencies (e.g. torch).
+importing ``cotograsp_gym.planners`` imports no planner's dependencies (e.g. torch); a planner
+whose extra is not installed says which one to install.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import importlib
 from typing import Any
 
 from cotograsp_gym.errors import UnknownNameError
+from cotograsp_gym.extras import missing_extra
 
 _REGISTRY: dict[str, str] = {}
 
@@ -37,7 +39,14 @@ def planner_class(name: str) -> type:
     if name not in _REGISTRY:
         raise UnknownPlannerError(name, _REGISTRY)
     module, _, attribute = _REGISTRY[name].partition(":")
-    return getattr(importlib.import_module(module), attribute)
+    try:
+        loaded = importlib.import_module(module)
+    except ModuleNotFoundError as error:
+        raised = missing_extra(error, f"planner {name!r}")
+        if raised is None:
+            raise
+        raise raised from error
+    return getattr(loaded, attribute)
 
 
 def make(name: str, hand: str = "shadow", **kwargs: Any):
@@ -45,14 +54,14 @@ def make(name: str, hand: str = "shadow", **kwargs: Any):
     return planner_class(name)(hand, **kwargs)
 
 
-register("random", "planners.random_planner:RandomPlanner")
-register("template", "planners.template_planner:TemplatePlanner")
-register("goag", "planners.goag.planner:GOAGPlanner")
-register("dfc", "planners.dfc.planner:DFCPlanner")
-register("cotograsp", "planners.cotograsp.planner:CoToGraspPlanner")
-register("cotograsp-no-label-check", "planners.cotograsp.planner:CoToGraspNoLabelCheck")
-register("cotograsp-no-fc", "planners.cotograsp.planner:CoToGraspNoFC")
-register("cotograsp-no-check", "planners.cotograsp.planner:CoToGraspNoCheck")
-register("cotograsp-no-verify", "planners.cotograsp.planner:CoToGraspNoVerify")
-register("cotograsp-rl", "planners.rl.planner:RLPlanner")
-register("dexonomy-style", "planners.dexonomy_style.planner:DexonomyStylePlanner")
+register("random", "cotograsp_gym.planners.random_planner:RandomPlanner")
+register("template", "cotograsp_gym.planners.template_planner:TemplatePlanner")
+register("goag", "cotograsp_gym.planners.goag.planner:GOAGPlanner")
+register("dfc", "cotograsp_gym.planners.dfc.planner:DFCPlanner")
+register("cotograsp", "cotograsp_gym.planners.cotograsp.planner:CoToGraspPlanner")
+register("cotograsp-no-label-check", "cotograsp_gym.planners.cotograsp.planner:CoToGraspNoLabelCheck")
+register("cotograsp-no-fc", "cotograsp_gym.planners.cotograsp.planner:CoToGraspNoFC")
+register("cotograsp-no-check", "cotograsp_gym.planners.cotograsp.planner:CoToGraspNoCheck")
+register("cotograsp-no-verify", "cotograsp_gym.planners.cotograsp.planner:CoToGraspNoVerify")
+register("cotograsp-rl", "cotograsp_gym.planners.rl.planner:RLPlanner")
+register("dexonomy-style", "cotograsp_gym.planners.dexonomy_style.planner:DexonomyStylePlanner")

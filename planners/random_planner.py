@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from cotograsp_gym.grasp import Grasp, rotation_from_6d
-from planners.base import Planner, PlanRequest, deal, unit_seed
+from cotograsp_gym.planners.base import Planner, PlanRequest, deal, unit_seed
 
 
 class RandomPlanner(Planner):

@@ -29,8 +29,8 @@ from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands.handprint import load_handprint, mujoco_body_poses
-from planners.base import Planner
-from planners.pipeline.pose_sampling import rotation_facing
+from cotograsp_gym.planners.base import Planner
+from cotograsp_gym.planners.pipeline.pose_sampling import rotation_facing
 
 SWEEP_STEPS = 16  # ours: 1/16 of a joint range per step (~0.1 rad for a 1.57 rad flexion)
 PALM_GAP_M = 0.004  # ours: the palm starts 4 mm off the surface; the squeeze closes the rest

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import planners
+from cotograsp_gym import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-from planners.base import Planner, PlanRequest, deal, unit_seed
-from planners.dexonomy_style.planner import DexonomyConfig
+from cotograsp_gym.planners.base import Planner, PlanRequest, deal, unit_seed
+from cotograsp_gym.planners.dexonomy_style.planner import DexonomyConfig
 
 OBJECT = "primitives/box_5cm"
 
@@ -104,7 +104,7 @@ def test_batched_plan_unit_answers_every_request_deterministically(name):
 def test_harness_replans_a_partly_done_unit_whole(monkeypatch):
     """A unit with some episodes on file is planned complete (same grasps as an untouched
     run) and returns only the missing episodes."""
-    from benchmarks import run as harness
+    from cotograsp_gym.benchmarks import run as harness
 
     args = harness.parse_args(["--planners", "random", "--hands", "allegro", "--objects", OBJECT,
                                "--topologies", "m3,m21", "--attempts", "3", "--out", "/nonexistent/x"])

@@ -112,15 +112,15 @@ def test_bad_arguments_name_the_valid_choices(tmp_path):
 @pytest.fixture
 def harness():
     """benchmarks/run.py imported in this process (the benchmarks package)."""
-    from benchmarks import run
+    from cotograsp_gym.benchmarks import run
 
     return run
 
 
 def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch, harness):
 
-    import planners
-    from planners.random_planner import RandomPlanner
+    from cotograsp_gym import planners
+    from cotograsp_gym.planners.random_planner import RandomPlanner
 
     class Broken(RandomPlanner):
         name = "broken"
@@ -128,8 +128,8 @@ def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch, 
         def plan(self, obs, n=1, seed=None):
             raise RuntimeError("no grasp today")
 
-    monkeypatch.setattr(sys.modules["planners.random_planner"], "Broken", Broken, raising=False)
-    planners.register("broken", "planners.random_planner:Broken")
+    monkeypatch.setattr(sys.modules["cotograsp_gym.planners.random_planner"], "Broken", Broken, raising=False)
+    planners.register("broken", "cotograsp_gym.planners.random_planner:Broken")
     try:
         code = harness.main(["--planners", "broken,random", "--hands", "shadow", "--objects",
                              "primitives/can", "--topologies", "m3", "--attempts", "1",

@@ -7,12 +7,12 @@ import math
 import pytest
 import torch
 
-from planners.cotograsp.calibration import choose_threshold, consistency_by_threshold
-from planners.cotograsp.model import checkpoint_path
-from planners.cotograsp.planner import CoToGraspPlanner
-from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.decoding import background_threshold, decode_labels, zone_set_mismatch
-from planners.pipeline.nets import SMALL_CPU_CONFIG, ContactMapCVAE
+from cotograsp_gym.planners.cotograsp.calibration import choose_threshold, consistency_by_threshold
+from cotograsp_gym.planners.cotograsp.model import checkpoint_path
+from cotograsp_gym.planners.cotograsp.planner import CoToGraspPlanner
+from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
+from cotograsp_gym.planners.pipeline.decoding import background_threshold, decode_labels, zone_set_mismatch
+from cotograsp_gym.planners.pipeline.nets import SMALL_CPU_CONFIG, ContactMapCVAE
 
 
 def _logits(probabilities):

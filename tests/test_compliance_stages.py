@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks.compliance_stages import LOST_AT, read_rows, stage_of_loss, summarise, write_summary
+from cotograsp_gym.benchmarks.compliance_stages import LOST_AT, read_rows, stage_of_loss, summarise, write_summary
 
 
 def test_the_first_stage_whose_label_differs_is_where_the_label_is_lost():
@@ -53,9 +53,9 @@ def test_summary_rebuilds_the_same_bytes_and_a_corrupt_line_is_named(tmp_path):
 
 
 def test_cotograsp_reports_each_grasps_candidate():
-    import planners
+    from cotograsp_gym import planners
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.base import PlanRequest
+    from cotograsp_gym.planners.base import PlanRequest
 
     planner = planners.make("cotograsp", hand="allegro", max_rounds=1)
     env = CoToGraspEnv(hand="allegro", objects=["primitives/box_3cm"])
@@ -73,7 +73,7 @@ def test_cotograsp_reports_each_grasps_candidate():
 
 def test_contact_estimate_reads_the_zones_the_surface_touches():
     from cotograsp_gym.hands import load_hand
-    from planners.pipeline.optimiser import JointOptimiser
+    from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser
 
     hand = load_hand("allegro")
     optimiser = JointOptimiser(hand)
@@ -93,16 +93,16 @@ def test_contact_estimate_reads_the_zones_the_surface_touches():
 
 @pytest.mark.parametrize("bad", [0, -1, True, 1.5])
 def test_verify_candidates_must_be_a_positive_integer(bad):
-    import planners
+    from cotograsp_gym import planners
 
     with pytest.raises(ValueError, match="verify_candidates"):
         planners.make("cotograsp", hand="allegro", verify_candidates=bad)
 
 
 def test_verification_keeps_n_grasps_per_request_and_prefers_the_requested_label(monkeypatch):
-    import planners
+    from cotograsp_gym import planners
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.base import PlanRequest
+    from cotograsp_gym.planners.base import PlanRequest
 
     planner = planners.make("cotograsp", hand="allegro", max_rounds=1, verify_candidates=2)
     env = CoToGraspEnv(hand="allegro", objects=["primitives/box_3cm"])

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-import planners
+from cotograsp_gym import planners
 from cotograsp_gym.hands import load_hand
-from planners.cotograsp.model import (
+from cotograsp_gym.planners.cotograsp.model import (
     build_model,
     checkpoint_path,
     conditioned_features,
@@ -20,13 +20,13 @@ from planners.cotograsp.model import (
     projected_features,
     template_batch_loss,
 )
-from planners.cotograsp.planner import label_consistent, label_mismatch
-from planners.cotograsp.training_data import project_template_labels, template_membership
-from planners.pipeline.aligned import project_labels
-from planners.pipeline.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from planners.pipeline.handprint_data import generate_handprint_dataset
-from planners.pipeline.nets import ContactMapCVAE, count_parameters
-from planners.pipeline.workspace import build_workspace, workspace_hash
+from cotograsp_gym.planners.cotograsp.planner import label_consistent, label_mismatch
+from cotograsp_gym.planners.cotograsp.training_data import project_template_labels, template_membership
+from cotograsp_gym.planners.pipeline.aligned import project_labels
+from cotograsp_gym.planners.pipeline.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from cotograsp_gym.planners.pipeline.handprint_data import generate_handprint_dataset
+from cotograsp_gym.planners.pipeline.nets import ContactMapCVAE, count_parameters
+from cotograsp_gym.planners.pipeline.workspace import build_workspace, workspace_hash
 
 VARIANTS = ("cotograsp", "cotograsp-no-label-check", "cotograsp-no-fc", "cotograsp-no-check")
 
@@ -116,13 +116,13 @@ def test_mismatched_workspace_is_refused(tmp_path):
 def test_missing_checkpoint_names_path_and_command(tmp_path):
     with pytest.raises(CheckpointError) as error:
         planners.make("cotograsp", hand="shadow", checkpoint=tmp_path / "nope")
-    assert str(tmp_path / "nope.pt") in str(error.value) and "python -m planners.cotograsp.train --hand shadow" in str(error.value)
+    assert str(tmp_path / "nope.pt") in str(error.value) and "python -m cotograsp_gym.planners.cotograsp.train --hand shadow" in str(error.value)
 
 
 @pytest.mark.parametrize("hand", ["shadow", "allegro"])
 def test_committed_checkpoint_loads(hand):
     model, meta = load_checkpoint(checkpoint_path(hand))
-    assert meta["hand"] == hand and meta["data_hash"] and meta["command"].startswith("python -m planners.cotograsp.train")
+    assert meta["hand"] == hand and meta["data_hash"] and meta["command"].startswith("python -m cotograsp_gym.planners.cotograsp.train")
     assert meta["workspace_hash"] == workspace_hash(model.workspace.numpy())
     assert model.config.n_topologies == meta["n_templates"] and model.config == cotograsp_config(hand)
 

@@ -11,7 +11,7 @@ import pytest
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import load_hand
-from planners.cotograsp.squeezed import SQUEEZE_STEP_M, BarycentreSqueeze
+from cotograsp_gym.planners.cotograsp.squeezed import SQUEEZE_STEP_M, BarycentreSqueeze
 
 REFERENCE = {g["name"]: g for g in json.loads((Path(__file__).parent / "data" / "reference_grasps.json").read_text())["grasps"]}
 
@@ -71,9 +71,9 @@ def test_a_palm_only_template_or_zero_step_squeezes_nothing():
 
 
 def test_the_planner_supplies_q_s_star_by_default_and_not_when_told_not_to():
-    import planners
+    from cotograsp_gym import planners
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.base import PlanRequest
+    from cotograsp_gym.planners.base import PlanRequest
 
     env = CoToGraspEnv(hand="allegro", objects="primitives/can")
     obs, _ = env.reset(seed=0, options={"topology": "m3"})
@@ -91,7 +91,7 @@ def test_the_planner_supplies_q_s_star_by_default_and_not_when_told_not_to():
 
 @pytest.mark.parametrize("name", ["shadow_box_3cm_pinch", "allegro_box_3cm_pinch"])
 def test_template_chain_squeeze_closes_the_template_digits_and_opens_the_rest(name):
-    from planners.cotograsp.squeezed import TemplateChainSqueeze
+    from cotograsp_gym.planners.cotograsp.squeezed import TemplateChainSqueeze
 
     entry = REFERENCE[name]
     hand = load_hand(entry["hand"])
@@ -119,7 +119,7 @@ def test_template_chain_squeeze_closes_the_template_digits_and_opens_the_rest(na
 
 
 def test_unknown_supplied_squeeze_names_the_choices():
-    from planners.cotograsp.planner import make_squeezer
+    from cotograsp_gym.planners.cotograsp.planner import make_squeezer
 
     hand = load_hand("allegro")
     assert make_squeezer(hand, False) is None

@@ -6,17 +6,17 @@ import numpy as np
 import pytest
 import torch
 
-import planners
+from cotograsp_gym import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.errors import UnknownTopologyError
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.hands.handprint import load_handprint
-from planners.base import PlanRequest
-from planners.common.grid_sdf import GridPointCloudSDF
-from planners.common.hand_geometry import PointCloudSDF
-from planners.dexonomy_style.planner import DexonomyConfig
-from planners.dexonomy_style.qp import project_simplex, solve_contact_forces
-from planners.dexonomy_style.structure import hand_structure
+from cotograsp_gym.planners.base import PlanRequest
+from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
+from cotograsp_gym.planners.common.hand_geometry import PointCloudSDF
+from cotograsp_gym.planners.dexonomy_style.planner import DexonomyConfig
+from cotograsp_gym.planners.dexonomy_style.qp import project_simplex, solve_contact_forces
+from cotograsp_gym.planners.dexonomy_style.structure import hand_structure
 
 HANDS = ("shadow", "allegro")
 
@@ -117,7 +117,7 @@ def test_squeeze_moves_only_chains_with_contacts():
     assert np.all((pregrasp - q)[0].numpy()[~moved_by_contacts] == 0.0)
     # squeezing presses into the object: the contact points move along the pushing direction
     transforms = planner.kinematics.body_transforms(squeeze)
-    from planners.dexonomy_style.structure import pose_body_points
+    from cotograsp_gym.planners.dexonomy_style.structure import pose_body_points
 
     moved, _ = pose_body_points(transforms, tpl.body[rows], tpl.points_body[rows])
     assert float(((moved - points) * inward).sum(-1)[active].sum()) > 0.0

@@ -9,24 +9,24 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-import planners
+from cotograsp_gym import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import HandKinematics
-from planners.common.grid_sdf import GridPointCloudSDF
-from planners.common.hand_geometry import HandSpheres, PointCloudSDF
-from planners.dfc.energy import (
+from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
+from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF
+from cotograsp_gym.planners.dfc.energy import (
     EnergyTerms,
     EnergyWeights,
     GraspEnergy,
     force_closure_energy,
     self_pairs,
 )
-from planners.dfc.initialization import InitConfig, initial_poses
-from planners.dfc.optimizer import AnnealingConfig, anneal
-from planners.dfc.planner import DFCPlanner
+from cotograsp_gym.planners.dfc.initialization import InitConfig, initial_poses
+from cotograsp_gym.planners.dfc.optimizer import AnnealingConfig, anneal
+from cotograsp_gym.planners.dfc.planner import DFCPlanner
 
 
 def sphere_cloud(n: int = 400, radius: float = 0.04, seed: int = 0):

@@ -13,7 +13,7 @@ from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import hand_kinematics
-from planners.cotograsp.feature_alignment import (
+from cotograsp_gym.planners.cotograsp.feature_alignment import (
     STAGES,
     AlignmentCase,
     NoContactPairsError,
@@ -25,10 +25,10 @@ from planners.cotograsp.feature_alignment import (
     stage_features,
     uniform_partners,
 )
-from planners.cotograsp.model import cotograsp_config
-from planners.cotograsp.training_data import project_template_labels, template_membership
-from planners.pipeline.nets import ContactMapCVAE
-from planners.pipeline.pose_sampling import random_rotations
+from cotograsp_gym.planners.cotograsp.model import cotograsp_config
+from cotograsp_gym.planners.cotograsp.training_data import project_template_labels, template_membership
+from cotograsp_gym.planners.pipeline.nets import ContactMapCVAE
+from cotograsp_gym.planners.pipeline.pose_sampling import random_rotations
 
 RADIUS_M = 0.03  # a 3 cm sphere: object-sized, like the planner tests' constructed case
 

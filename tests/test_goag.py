@@ -7,16 +7,16 @@ import json
 import pytest
 import torch
 
-import planners
-from planners.goag.model import build_model, checkpoint_path
-from planners.pipeline.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from planners.pipeline.workspace import workspace_hash
+from cotograsp_gym import planners
+from cotograsp_gym.planners.goag.model import build_model, checkpoint_path
+from cotograsp_gym.planners.pipeline.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from cotograsp_gym.planners.pipeline.workspace import workspace_hash
 
 
 @pytest.mark.parametrize("hand", ["shadow", "allegro"])
 def test_checkpoint_loads(hand):
     model, meta = load_checkpoint(checkpoint_path(hand))
-    assert meta["hand"] == hand and meta["data_hash"] and meta["command"].startswith("python -m planners.goag.train")
+    assert meta["hand"] == hand and meta["data_hash"] and meta["command"].startswith("python -m cotograsp_gym.planners.goag.train")
     assert meta["workspace_hash"] == workspace_hash(model.workspace.numpy())
     assert model.config.n_topologies == 0
     surface = torch.rand(2, model.config.n_input_points, 6)
@@ -28,7 +28,7 @@ def test_missing_checkpoint_names_path_and_command(tmp_path):
     with pytest.raises(CheckpointError) as error:
         planners.make("goag", hand="shadow", checkpoint=tmp_path / "nope")
     message = str(error.value)
-    assert str(tmp_path / "nope.pt") in message and "python -m planners.goag.train --hand shadow" in message
+    assert str(tmp_path / "nope.pt") in message and "python -m cotograsp_gym.planners.goag.train --hand shadow" in message
 
 
 def test_mismatched_workspace_is_refused(tmp_path):
@@ -42,9 +42,9 @@ def test_mismatched_workspace_is_refused(tmp_path):
 
 
 def test_calibration_grid_measures_agreement_with_the_handprints_own_zones():
-    from planners.goag.calibration import agreement_by_threshold, choose_threshold
-    from planners.goag.model import goag_config
-    from planners.pipeline.nets import ContactMapCVAE
+    from cotograsp_gym.planners.goag.calibration import agreement_by_threshold, choose_threshold
+    from cotograsp_gym.planners.goag.model import goag_config
+    from cotograsp_gym.planners.pipeline.nets import ContactMapCVAE
 
     config = goag_config("shadow", "small").with_(n_workspace=64, n_input_points=32, window=16)
     torch.manual_seed(0)
@@ -64,11 +64,11 @@ def test_calibration_grid_measures_agreement_with_the_handprints_own_zones():
 
 @pytest.mark.parametrize("hand", ["shadow", "allegro"])
 def test_shipped_goag_checkpoint_carries_its_calibration_and_the_planner_uses_it(hand):
-    from planners.pipeline.decoding import background_threshold
+    from cotograsp_gym.planners.pipeline.decoding import background_threshold
 
     _, meta = load_checkpoint(checkpoint_path(hand))
     block = meta["calibration"]
-    assert block["n_held_out"] == meta["n_held_out"] and block["command"].startswith("python -m planners.goag.calibration")
+    assert block["n_held_out"] == meta["n_held_out"] and block["command"].startswith("python -m cotograsp_gym.planners.goag.calibration")
     tau = background_threshold(meta)
     best = max(r["contact_iou"] for r in block["grid"].values())
     assert block["grid"]["argmax" if tau is None else str(tau)]["contact_iou"] == best

@@ -10,7 +10,7 @@ torch = pytest.importorskip("torch")
 from cotograsp_gym.hands.kinematics import HandKinematics  # noqa: E402
 from cotograsp_gym.hands.self_collision import SelfCollisionChecker  # noqa: E402
 from cotograsp_gym.objects import get_object  # noqa: E402
-from planners.common.hand_geometry import (  # noqa: E402
+from cotograsp_gym.planners.common.hand_geometry import (  # noqa: E402
     HandSpheres,
     PointCloudSDF,
     joint_limit_energy,

@@ -18,7 +18,7 @@ from cotograsp_gym.objects import (
     load_object_set,
     resolve_objects,
 )
-from cotograsp_gym.paths import package_dir
+from cotograsp_gym.paths import object_sets_dir
 
 PRIMITIVES = load_object_set("primitives")
 PRIMITIVE_IDS = [o.id for o in PRIMITIVES]
@@ -26,7 +26,7 @@ PRIMITIVE_IDS = [o.id for o in PRIMITIVES]
 
 def _toml_entries() -> dict[str, dict]:
     """The raw ``objects/primitives.toml`` entries, read independently of objects.py."""
-    with open(package_dir("objects") / "primitives.toml", "rb") as f:
+    with open(object_sets_dir() / "primitives.toml", "rb") as f:
         data = tomllib.load(f)
     return {f"primitives/{e['name']}": e for e in data["object"]}
 

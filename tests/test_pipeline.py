@@ -11,14 +11,14 @@ import torch
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import hand_kinematics
-from planners.pipeline import aligned
-from planners.pipeline.aligned import aligned_distance, aligned_min, knn_project, project_labels
-from planners.pipeline.candidates import STAGES, ContactMapPlanner, palm_frame_surface
-from planners.pipeline.force_closure import check_label_force_closure, force_closure_quality
-from planners.pipeline.handprint_data import HandprintDataset, generate_handprint_dataset
-from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-from planners.pipeline.pose_sampling import PALM_CLEARANCE_M, PoseSampler
-from planners.pipeline.workspace import build_workspace, morton_order, workspace_hash
+from cotograsp_gym.planners.pipeline import aligned
+from cotograsp_gym.planners.pipeline.aligned import aligned_distance, aligned_min, knn_project, project_labels
+from cotograsp_gym.planners.pipeline.candidates import STAGES, ContactMapPlanner, palm_frame_surface
+from cotograsp_gym.planners.pipeline.force_closure import check_label_force_closure, force_closure_quality
+from cotograsp_gym.planners.pipeline.handprint_data import HandprintDataset, generate_handprint_dataset
+from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+from cotograsp_gym.planners.pipeline.pose_sampling import PALM_CLEARANCE_M, PoseSampler
+from cotograsp_gym.planners.pipeline.workspace import build_workspace, morton_order, workspace_hash
 
 
 def _sphere(n=2048, radius=0.035, seed=0):
@@ -220,7 +220,7 @@ CONTACT_MAP_PLANNERS = [("goag", {"candidates": 4}, False)] + [
 
 @pytest.mark.parametrize("name, options, conditioned", CONTACT_MAP_PLANNERS)
 def test_contact_map_planners_plan_deterministically_with_every_stage_timed(name, options, conditioned):
-    import planners
+    from cotograsp_gym import planners
 
     planner = planners.make(name, hand="shadow", max_rounds=2, optimiser=OptimiserConfig(iterations=3), **options)
     assert isinstance(planner, ContactMapPlanner) and planner.conditioned is conditioned

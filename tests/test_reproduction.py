@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from benchmarks import bootstrap_stats, claims, paper_numbers, reproduction
+from cotograsp_gym.benchmarks import bootstrap_stats, claims, paper_numbers, reproduction
 from cotograsp_gym import metrics
 from cotograsp_gym.records import FIELD_NAMES, EpisodeRecord
 
@@ -122,7 +122,7 @@ def test_paper_numbers_load_with_references_and_planners():
     bound = paper_numbers.lookup("DFC", "speed_s")
     assert bound.value is None and bound.lower_bound == 1800 and bound.printed == ">1800"
     assert paper_numbers.lookup("DRO-Grasp", "SR").printed == "63.30"  # as printed
-    import planners
+    from cotograsp_gym import planners
 
     assert {n.planner for n in numbers if n.planner} <= set(planners.available())
     assert {a for n in numbers for a in n.also_planners} <= set(planners.available())
@@ -276,7 +276,7 @@ def test_report_is_deterministic_and_complete(tmp_path):
 
 
 def test_report_cli_compare_paper(tmp_path):
-    from benchmarks import report
+    from cotograsp_gym.benchmarks import report
 
     run = write_run(tmp_path / "run", run_records(attempts=2))
     assert report.main([str(run), "--compare-paper", "--no-plots"]) == 0
@@ -418,7 +418,7 @@ def test_the_comparison_sets_the_paper_pipeline_beside_cotograsp(tmp_path):
 
 
 def compare_paper_frame(records):
-    from benchmarks import compare_paper
+    from cotograsp_gym.benchmarks import compare_paper
 
     return compare_paper.comparison_frame({"paper": metrics.as_frame(records)}, resamples=RESAMPLES)
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks import rescore
+from cotograsp_gym.benchmarks import rescore
 from cotograsp_gym.records import EpisodeRecord
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "reference_grasps.json").read_text())["grasps"]
@@ -99,7 +99,7 @@ def test_q_s_star_rescored_is_the_planners_own(tmp_path):
     gives the Q_s* that ``cotograsp`` (which supplies it by default) would have attached."""
     import numpy as np
 
-    from benchmarks import run
+    from cotograsp_gym.benchmarks import run
     from cotograsp_gym.grasp import Grasp
 
     episodes = [run.Episode(f"cotograsp|allegro|primitives/can|{t}|0", "cotograsp", "allegro", "primitives/can", t, 0, seed)

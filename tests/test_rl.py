@@ -1,4 +1,4 @@
-"""RL fine-tuning of the optimiser step (planners.rl): env API, vectorisation, a tiny PPO run,
+"""RL fine-tuning of the optimiser step (cotograsp_gym.planners.rl): env API, vectorisation, a tiny PPO run,
 the weights-only policy round trip and the cotograsp-rl planner. Tiny budgets throughout."""
 
 from __future__ import annotations
@@ -16,18 +16,18 @@ pytest.importorskip("stable_baselines3")
 import gymnasium as gym
 
 import cotograsp_gym  # noqa: F401
-import planners
-from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-from planners.rl.evaluate import sign_test_p, summarise, wilson
-from planners.rl.refine_env import (
+from cotograsp_gym import planners
+from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+from cotograsp_gym.planners.rl.evaluate import sign_test_p, summarise, wilson
+from cotograsp_gym.planners.rl.refine_env import (
     N_ACTION,
     N_ACTION_PRESS,
     PRESS_STEP_RAD,
     action_to_press_rad,
     action_to_scales,
 )
-from planners.rl.stepper import SteppedOptimiser, joints_moving_zones, press_mask
-from planners.rl.train import ENV_ID
+from cotograsp_gym.planners.rl.stepper import SteppedOptimiser, joints_moving_zones, press_mask
+from cotograsp_gym.planners.rl.train import ENV_ID
 
 SMALL = {"objects": ["primitives/box_5cm"], "n_points": 256}
 
@@ -152,7 +152,7 @@ def test_subproc_vec_env_steps():
 
 
 def test_train_smoke_and_planner(tmp_path):
-    from planners.rl import train
+    from cotograsp_gym.planners.rl import train
 
     out = tmp_path / "run"
     assert train.main(["--algo", "ppo", "--timesteps", "16", "--n-envs", "1", "--vec", "dummy",
@@ -174,13 +174,13 @@ def test_train_smoke_and_planner(tmp_path):
 
 def test_registered():
     assert "cotograsp-rl" in planners.available()
-    assert ENV_ID == "planners.rl:CoToGraspRefine-v0" and "CoToGraspRefine-v0" in gym.registry
+    assert ENV_ID == "cotograsp_gym.planners.rl:CoToGraspRefine-v0" and "CoToGraspRefine-v0" in gym.registry
 
 
 def test_refine_env_is_registered_by_planners_rl_not_by_cotograsp_gym():
     code = ("import gymnasium, cotograsp_gym\n"
             "before = 'CoToGraspRefine-v0' in gymnasium.registry\n"
-            "env = gymnasium.make('planners.rl:CoToGraspRefine-v0', hand='shadow', objects=['primitives/box_5cm'])\n"
+            "env = gymnasium.make('cotograsp_gym.planners.rl:CoToGraspRefine-v0', hand='shadow', objects=['primitives/box_5cm'])\n"
             "print(before, type(env.unwrapped).__name__)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=Path(__file__).resolve().parent.parent)
     assert out.returncode == 0, out.stderr
@@ -200,8 +200,8 @@ def test_statistics():
 
 
 def test_cotograsp_proposals_are_the_planners_checked_candidate():
-    from planners.cotograsp.planner import CoToGraspPlanner
-    from planners.rl.proposals import CoToGraspProposals
+    from cotograsp_gym.planners.cotograsp.planner import CoToGraspPlanner
+    from cotograsp_gym.planners.rl.proposals import CoToGraspProposals
 
     planner = CoToGraspPlanner("shadow", max_rounds=2)
     source = CoToGraspProposals("shadow", planner=planner)
@@ -220,8 +220,8 @@ def test_cotograsp_proposals_are_the_planners_checked_candidate():
 
 def test_six_dimensional_policies_still_load():
     """The first committed policies (no press dimension) load and refine with 6-D actions."""
-    from planners.rl.planner import CHECKPOINTS, load_policy, refine
-    from planners.rl.proposals import TemplateProposals
+    from cotograsp_gym.planners.rl.planner import CHECKPOINTS, load_policy, refine
+    from cotograsp_gym.planners.rl.proposals import TemplateProposals
 
     e = gym.make("CoToGrasp-v1", **SMALL)
     obs, _ = e.reset(seed=2)
@@ -233,7 +233,7 @@ def test_six_dimensional_policies_still_load():
 
 
 def test_reward_weights_argument():
-    from planners.rl.train import parse_reward_weights
+    from cotograsp_gym.planners.rl.train import parse_reward_weights
 
     assert parse_reward_weights(["match=2", "topology=0.5"]) == {"match": 2.0, "topology": 0.5}
     assert parse_reward_weights(None) is None
@@ -244,7 +244,7 @@ def test_reward_weights_argument():
 
 
 def test_headroom_summary_counts_oracle_and_jitter():
-    from planners.rl.headroom import CONSTANT_ACTIONS, ConstantController, summarise
+    from cotograsp_gym.planners.rl.headroom import CONSTANT_ACTIONS, ConstantController, summarise
 
     assert CONSTANT_ACTIONS["plain"] == (0,) * N_ACTION_PRESS and all(len(a) == N_ACTION_PRESS for a in CONSTANT_ACTIONS.values())
     action, _ = ConstantController(CONSTANT_ACTIONS["press_0.05"]).predict(np.zeros((3, 5)))
@@ -265,7 +265,7 @@ def test_headroom_summary_counts_oracle_and_jitter():
 
 
 def test_headroom_script_runs_one_case(tmp_path):
-    from planners.rl import headroom
+    from cotograsp_gym.planners.rl import headroom
 
     out = tmp_path / "hr"
     assert headroom.main(["--hand", "allegro", "--objects", "primitives/box_5cm", "--topologies", "m1",

@@ -1,5 +1,5 @@
-"""The residual refinement action (planners.rl.residual: palm pose, per-digit closing and squeeze)
-and the batched refinement VecEnv (planners.rl.vec_env), issue 20. Tiny budgets: one object,
+"""The residual refinement action (cotograsp_gym.planners.rl.residual: palm pose, per-digit closing and squeeze)
+and the batched refinement VecEnv (cotograsp_gym.planners.rl.vec_env), issue 20. Tiny budgets: one object,
 256 points, template starts."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from cotograsp_gym.hands import load_hand
-from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-from planners.rl.headroom import RowController, residual_candidates, summarise_channels
-from planners.rl.refine_env import N_ACTION_PRESS, CoToGraspRefineEnv
-from planners.rl.residual import (
+from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+from cotograsp_gym.planners.rl.headroom import RowController, residual_candidates, summarise_channels
+from cotograsp_gym.planners.rl.refine_env import N_ACTION_PRESS, CoToGraspRefineEnv
+from cotograsp_gym.planners.rl.residual import (
     DIGIT_STEP_RAD,
     PALM_SLICE,
     PALM_STEP_M,
@@ -22,7 +22,7 @@ from planners.rl.residual import (
     check_actions,
     n_residual_action,
 )
-from planners.rl.stepper import SteppedOptimiser, joints_moving_zones
+from cotograsp_gym.planners.rl.stepper import SteppedOptimiser, joints_moving_zones
 
 SMALL = {"objects": ["primitives/box_5cm"], "n_points": 256}
 
@@ -36,7 +36,7 @@ def shadow():
 def case(shadow):
     """An inner env reset to one case, the plain optimiser and one template proposal."""
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.rl.proposals import TemplateProposals
+    from cotograsp_gym.planners.rl.proposals import TemplateProposals
 
     env = CoToGraspEnv(hand="shadow", **SMALL)
     obs, _ = env.reset(seed=3, options={"object": "primitives/box_5cm", "topology": "m6"})
@@ -86,7 +86,7 @@ def test_env_refuses_bad_actions(residual_env):
 
 
 def test_zero_action_is_the_plain_optimiser(case):
-    from planners.rl.planner import refine
+    from cotograsp_gym.planners.rl.planner import refine
 
     env, obs, proposal, optimiser = case
     residual = ResidualAction(optimiser.hand)
@@ -198,7 +198,7 @@ def test_channel_summary_counts_oracle_and_equal_tries_jitter():
 
 
 def test_vec_env_row_zero_matches_the_single_env(residual_env):
-    from planners.rl.vec_env import BatchedRefineVecEnv
+    from cotograsp_gym.planners.rl.vec_env import BatchedRefineVecEnv
 
     rng = np.random.default_rng(0)
     single = residual_env
@@ -224,7 +224,7 @@ def test_vec_env_row_zero_matches_the_single_env(residual_env):
 @pytest.mark.slow
 def test_vec_env_rows_do_not_interact():
     """Row 0's episode is the same whether the batch has 1 or 3 rows (same seed, same actions)."""
-    from planners.rl.vec_env import BatchedRefineVecEnv
+    from cotograsp_gym.planners.rl.vec_env import BatchedRefineVecEnv
 
     finals = []
     for n_rows in (1, 3):
@@ -244,8 +244,8 @@ def test_batched_residual_training_and_reload(tmp_path):
     weights-only reload through cotograsp-rl plans residual grasps."""
     import json
 
-    import planners
-    from planners.rl import train
+    from cotograsp_gym import planners
+    from cotograsp_gym.planners.rl import train
 
     out = tmp_path / "run"
     assert train.main(["--algo", "ppo", "--timesteps", "60", "--n-envs", "4", "--vec", "batched", "--residual",
@@ -264,7 +264,7 @@ def test_batched_residual_training_and_reload(tmp_path):
 
 
 def test_pooled_proposals_fill_once_and_reuse():
-    from planners.rl.proposals import PooledProposals, Proposal
+    from cotograsp_gym.planners.rl.proposals import PooledProposals, Proposal
 
     class Counting:
         hand = load_hand("allegro")

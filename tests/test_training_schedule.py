@@ -10,8 +10,8 @@ import math
 import pytest
 import torch
 
-from planners.cotograsp.training_data import template_groups, template_sampling_weights
-from planners.pipeline.training import (
+from cotograsp_gym.planners.cotograsp.training_data import template_groups, template_sampling_weights
+from cotograsp_gym.planners.pipeline.training import (
     PlateauSchedule,
     beta_at,
     kl_penalty,
@@ -134,7 +134,7 @@ def test_paper_config_trains_one_step_on_cpu(tmp_path):
     ``--device cpu --max-steps 1``); minutes and several GB on CPU, hence slow."""
     import json
 
-    from planners.cotograsp.train import main
+    from cotograsp_gym.planners.cotograsp.train import main
 
     out = tmp_path / "paper"
     assert main(["--hand", "shadow", "--size", "paper", "--configs", "4", "--held-out", "0", "--batch", "1", "--templates", "1",
@@ -151,7 +151,7 @@ def test_shipped_checkpoints_record_the_latent_use_and_its_schedule(hand):
     the warm start's numbers on the same held-out set, and the schedule's record."""
     import json
 
-    from planners.cotograsp.model import checkpoint_path
+    from cotograsp_gym.planners.cotograsp.model import checkpoint_path
 
     meta = json.loads(checkpoint_path(hand).with_suffix(".json").read_text())
     metrics, args = meta["metrics"], meta["args"]
@@ -166,4 +166,4 @@ def test_shipped_checkpoints_record_the_latent_use_and_its_schedule(hand):
     assert metrics["held_out_kl"] > 10 * before["held_out_kl"]
     assert metrics["prior_diversity_1_minus_iou"] > before["prior_diversity_1_minus_iou"]
     assert meta["history"][-1].get("stop_reason") in ("max_minutes", "max_steps", "early_stopping", None)
-    assert meta["init"]["command"].startswith("python -m planners.cotograsp.train")
+    assert meta["init"]["command"].startswith("python -m cotograsp_gym.planners.cotograsp.train")

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cotograsp_gym.extras import import_optional
 from cotograsp_gym.objects.meshes import (
     CONVEX_ENOUGH,
     hull_volume_m3,
@@ -121,7 +122,7 @@ def convex_decomposition(
     volume = mass_properties(vertices, faces)[0]
     if method == "hull" or volume / hull_volume_m3(vertices) >= CONVEX_ENOUGH:
         return [_hull_vertices(vertices)]
-    import coacd
+    coacd = import_optional("coacd", "convex decomposition of a non-convex mesh")
 
     budget = budget or CoacdBudget()
     small_v, small_f = decimate_mesh(vertices, faces, budget.max_faces)

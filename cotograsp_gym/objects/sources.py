@@ -33,13 +33,13 @@ from cotograsp_gym.objects.spec import (
     ObjectSpec,
     SkippedObject,
 )
-from cotograsp_gym.paths import package_dir
+from cotograsp_gym.paths import object_sets_dir, package_dir
 
 logger = logging.getLogger(__name__)
 
 
 def _primitive_set(set_name: str) -> dict[str, ObjectSpec]:
-    data = load_toml(package_dir("objects") / f"{set_name}.toml")
+    data = load_toml(object_sets_dir() / f"{set_name}.toml")
     objects = {}
     for entry in data["object"]:
         if entry["primitive"] not in SAMPLED_GEOM_TYPES:
@@ -60,7 +60,7 @@ GENERATED_SET_FILES = {"default": "default.toml"}  # generated sets: name -> obj
 @cache
 def _generated_catalogue(set_name: str) -> dict[str, Any]:
     """``{"set": ..., "entries": {name: entry}, "subsets": {subset: [names]}}`` of a TOML."""
-    path = package_dir("objects") / GENERATED_SET_FILES[set_name]
+    path = object_sets_dir() / GENERATED_SET_FILES[set_name]
     data = load_toml(path)
     entries: dict[str, Any] = {}
     for entry in data["object"]:
@@ -272,7 +272,7 @@ def _pybullet_set(root: Path, build: bool, names=None) -> ObjectSet:
             "object set 'pybullet' needs the optional pybullet package: "
             "pip install 'cotograsp-gym[pybullet]'"
         ) from error
-    listing = load_toml(package_dir("objects") / "pybullet.toml")
+    listing = load_toml(object_sets_dir() / "pybullet.toml")
     objects, skipped = [], []
     for number in listing["random_urdfs"]["numbers"]:
         name = f"{int(number):03d}"

@@ -1,6 +1,6 @@
 """A voxel lookup of the observed points' nearest-point field, for many SDF queries per step.
 
-:class:`~planners.common.hand_geometry.PointCloudSDF` answers ``d(x) = (x - p) . n_p`` with
+:class:`~cotograsp_gym.planners.common.hand_geometry.PointCloudSDF` answers ``d(x) = (x - p) . n_p`` with
 a k-d tree query per point (0.4-1.2 us on this project's CPU, near-surface to random
 queries). The penetration term asks for B x S = 32 x 142 = 4544 sphere centres per
 iteration: 32 % of an iteration's time in the optimiser, 8 % with this grid. Here the index of
@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-from planners.common.hand_geometry import PointCloudSDF
+from cotograsp_gym.planners.common.hand_geometry import PointCloudSDF
 
 CELL_M = 0.003  # ours: 3 mm cells (measurement in the module docstring; 2 mm: 3-6x slower build)
 MARGIN_M = 0.04  # ours: grid reaches 4 cm past the points: a sphere farther out cannot touch

@@ -18,7 +18,7 @@ maximises the prior samples' label-consistency rate against the template; the ch
 stored in the checkpoint's metadata (``calibration``) and read by the planner. ``tau = None``
 is the paper's argmax.
 
-    python -m planners.cotograsp.calibration --hand shadow      # writes checkpoints/shadow.json
+    python -m cotograsp_gym.planners.cotograsp.calibration --hand shadow      # writes checkpoints/shadow.json
 
 The weights file is not touched (the W hash check still applies).
 """
@@ -33,16 +33,16 @@ import numpy as np
 import torch
 
 from cotograsp_gym.hands import load_hand
-from planners.cotograsp.model import (
+from cotograsp_gym.planners.cotograsp.model import (
     checkpoint_path,
     conditioned_features,
     projected_features,
     train_command,
 )
-from planners.cotograsp.training_data import prepare
-from planners.pipeline.candidates import LABEL_TOLERANCE
-from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.decoding import (
+from cotograsp_gym.planners.cotograsp.training_data import prepare
+from cotograsp_gym.planners.pipeline.candidates import LABEL_TOLERANCE
+from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
+from cotograsp_gym.planners.pipeline.decoding import (
     THRESHOLD_GRID,
     calibration_block,
     decode_labels,
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
     started = time.time()
     inputs, _, n_train = held_out_split(path, metadata, model, prepare, workspace=model.workspace.numpy())
     block = calibrate(model, inputs[n_train:], args.hand)
-    meta_path = record_calibration(path, metadata, block, f"python -m planners.cotograsp.calibration --hand {args.hand}", started)
+    meta_path = record_calibration(path, metadata, block, f"python -m cotograsp_gym.planners.cotograsp.calibration --hand {args.hand}", started)
     for key, row in block["grid"].items():
         print(f"tau {key:>7}: consistency {row['label_consistency']:.3f}  mismatch {row['mean_mismatch']:.2f}  contact {row['contact_fraction']:.4f}")
     print(f"chosen background_threshold = {block['background_threshold']}; wrote {meta_path}")

@@ -8,7 +8,7 @@ negative mould) are at active topological contact points, at three stages:
   (N_W, feature_dim);
 - ``phi``: the transformer output Phi with the topology embedding (N_W, token_dim).
 
-    python -m planners.cotograsp.feature_alignment --hand shadow --out /tmp/fa_shadow.json
+    python -m cotograsp_gym.planners.cotograsp.feature_alignment --hand shadow --out /tmp/fa_shadow.json
 
 Protocol (ours; the paper gives only the table, not the procedure):
 
@@ -75,10 +75,10 @@ from cotograsp_gym.hands import HandSpec, load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import hand_kinematics
 from cotograsp_gym.sim.contacts import CONTACT_DISTANCE_M
-from planners.cotograsp.model import checkpoint_path, train_command
-from planners.pipeline.aligned import knn_project, project_labels
-from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.nets import ContactMapCVAE
+from cotograsp_gym.planners.cotograsp.model import checkpoint_path, train_command
+from cotograsp_gym.planners.pipeline.aligned import knn_project, project_labels
+from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
+from cotograsp_gym.planners.pipeline.nets import ContactMapCVAE
 
 STAGES = ("dgcnn", "workspace", "phi")
 STAGE_TITLES = {"dgcnn": "Raw DGCNN (F_P)", "workspace": "Workspace (F_W)", "phi": "+ Attn. (Phi)"}
@@ -234,7 +234,7 @@ def planned_cases(
     its metadata (e.g. a decoding rule stored there); None hands the planner ``model``.
     """
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.cotograsp.planner import CoToGraspPlanner
+    from cotograsp_gym.planners.cotograsp.planner import CoToGraspPlanner
 
     spec = load_hand(hand)
     topologies = list(topologies)
@@ -475,7 +475,7 @@ def main(argv=None) -> int:
         "hand": args.hand, "checkpoint": str(path), "checkpoint_command": metadata.get("command"),
         "objects": _list(args.objects), "topologies": _list(args.topologies), "max_rounds": args.max_rounds,
         "threads": args.threads, "seconds": round(time.perf_counter() - started, 1),
-        "command": "python -m planners.cotograsp.feature_alignment " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": "python -m cotograsp_gym.planners.cotograsp.feature_alignment " + " ".join(sys.argv[1:] if argv is None else argv),
     })
     print(result.markdown())
     print(f"\n{result.n_cases} cases, {result.skipped} left out (no template-zone contact), "

@@ -1,4 +1,4 @@
-"""The CoToGrasp model: :class:`~planners.pipeline.nets.ContactMapCVAE` with a topology
+"""The CoToGrasp model: :class:`~cotograsp_gym.planners.pipeline.nets.ContactMapCVAE` with a topology
 (template) embedding concatenated to every W token, predicting the zone label map over W of
 the requested template.
 
@@ -15,9 +15,9 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from planners.pipeline.aligned import knn_project
-from planners.pipeline.model_family import ModelFamily
-from planners.pipeline.nets import ContactMapCVAE, kl_penalty
+from cotograsp_gym.planners.pipeline.aligned import knn_project
+from cotograsp_gym.planners.pipeline.model_family import ModelFamily
+from cotograsp_gym.planners.pipeline.nets import ContactMapCVAE, kl_penalty
 
 CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 FAMILY = ModelFamily("cotograsp", CHECKPOINT_DIR, conditioned=True)
@@ -48,7 +48,7 @@ def template_batch_loss(model: ContactMapCVAE, surface: torch.Tensor, labels: to
     """CE + beta KL over H handprints x K templates, the encoder run once per handprint.
 
     ``beta`` None = ``config.beta``; ``free_bits_nats`` > 0 floors each latent dimension's
-    KL (:func:`~planners.pipeline.nets.kl_penalty`); ``parts["kl"]`` is the raw KL.
+    KL (:func:`~cotograsp_gym.planners.pipeline.nets.kl_penalty`); ``parts["kl"]`` is the raw KL.
 
     Args:
         surface: (H, N_P, 6) handprints.

@@ -12,7 +12,7 @@ rounds of:
    the hand, reference 6.1), N_P random points, with T's embedding -> Phi once per pose;
    ``z_samples`` latents z ~ N(0, I) per pose go through the (cheap) AdaLN decoder ->
    label maps hat Lambda over W, decoded with the checkpoint's calibrated background
-   threshold (``planners.cotograsp.calibration``; ours) or argmax (paper).
+   threshold (``cotograsp_gym.planners.cotograsp.calibration``; ours) or argmax (paper).
 3. **Label-consistency check** (``label_check``): accept if
    |U(Lambda_T) sym-diff U(hat Lambda)| <= 1 (at most one missing or extra zone).
 4. **Force-closure check** (``fc_check``): per-zone barycentres snapped to the object
@@ -31,7 +31,7 @@ rounds of:
    (``benchmarks/compliance_stages.py``).
 8. **Q_s*** (paper supp. J; ``supply_squeeze``, on by default since issue 19): each grasp
    carries the squeezed configuration (the template's digits moved toward the centroid of
-   the observed points, :mod:`planners.cotograsp.squeezed`) as its planner-supplied squeeze
+   the observed points, :mod:`cotograsp_gym.planners.cotograsp.squeezed`) as its planner-supplied squeeze
    target, which the protocols execute instead of their own squeeze rule.
 
 Ablations: ``cotograsp-no-label-check``, ``cotograsp-no-fc``, ``cotograsp-no-check`` (each
@@ -40,7 +40,7 @@ removes one thing and keeps the rest, verification included) and ``cotograsp-no-
 passes within ``max_rounds``, the candidates closest to passing (smallest symmetric
 difference, then most zones) are optimised anyway, so the planner always answers; they are
 counted in ``last_stats['fallback']``. Steps 1-6 are the shared candidate pipeline
-(:mod:`planners.pipeline.candidates`) with template-conditioned sampling and network;
+(:mod:`cotograsp_gym.planners.pipeline.candidates`) with template-conditioned sampling and network;
 ``last_timing_ms`` holds the per-stage time split of the last call in ms per returned grasp.
 """
 
@@ -55,15 +55,15 @@ import torch
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
-from planners.base import PlanRequest, unit_seed
-from planners.cotograsp.model import (
+from cotograsp_gym.planners.base import PlanRequest, unit_seed
+from cotograsp_gym.planners.cotograsp.model import (
     checkpoint_path,
     conditioned_features,
     projected_features,
     train_command,
 )
-from planners.cotograsp.squeezed import BarycentreSqueeze, TemplateChainSqueeze
-from planners.pipeline.candidates import (
+from cotograsp_gym.planners.cotograsp.squeezed import BarycentreSqueeze, TemplateChainSqueeze
+from cotograsp_gym.planners.pipeline.candidates import (
     LABEL_TOLERANCE,
     MAX_ROUNDS,
     STAGES,
@@ -72,11 +72,11 @@ from planners.pipeline.candidates import (
     predicted_zones,
     unit_normals,
 )
-from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.decoding import background_threshold as calibrated_threshold
-from planners.pipeline.decoding import decode_labels
-from planners.pipeline.optimiser import OptimiserConfig
-from planners.pipeline.pose_sampling import Poses
+from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
+from cotograsp_gym.planners.pipeline.decoding import background_threshold as calibrated_threshold
+from cotograsp_gym.planners.pipeline.decoding import decode_labels
+from cotograsp_gym.planners.pipeline.optimiser import OptimiserConfig
+from cotograsp_gym.planners.pipeline.pose_sampling import Poses
 
 CANDIDATES = 4  # ours: at least this many poses per round (reference: 2 x still needed)
 Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed once per pose)
@@ -132,11 +132,11 @@ class CoToGraspPlanner(ContactMapPlanner):
         optimiser: optimiser settings.
         threads: torch threads (None leaves the process setting).
         model: an in-memory model instead of a checkpoint (tests).
-        background_threshold: decoding rule of the label maps (``planners.cotograsp.calibration``):
+        background_threshold: decoding rule of the label maps (``cotograsp_gym.planners.cotograsp.calibration``):
             "calibrated" (default) = the tau stored in the checkpoint (argmax if none),
             None = argmax (paper), or a tau in (0, 1).
         supply_squeeze: "barycentre" (default; True is the same) attaches the paper's
-            squeezed configuration Q_s* (supp. J, :mod:`planners.cotograsp.squeezed`) to
+            squeezed configuration Q_s* (supp. J, :mod:`cotograsp_gym.planners.cotograsp.squeezed`) to
             every grasp as its planner-supplied squeeze; "template-chain" attaches
             :class:`TemplateChainSqueeze`; False leaves the squeeze to the protocol. The
             default is :data:`SUPPLY_SQUEEZE` (see there for the measurement).

@@ -1,7 +1,7 @@
 """Train the CoToGrasp topology-conditioned contact-map model on handprints x templates
 (object-agnostic: no objects at all).
 
-    python -m planners.cotograsp.train --hand shadow --seed 0
+    python -m cotograsp_gym.planners.cotograsp.train --hand shadow --seed 0
 
 Steps: draw ``--configs`` valid joint configurations (seeded), pose their 2048-point
 labelled handprints, build W over the training handprints (FPS + Morton order), and project
@@ -30,8 +30,8 @@ import numpy as np
 import torch
 
 from cotograsp_gym.hands import load_hand
-from planners.cotograsp.calibration import calibrate
-from planners.cotograsp.model import (
+from cotograsp_gym.planners.cotograsp.calibration import calibrate
+from cotograsp_gym.planners.cotograsp.model import (
     CHECKPOINT_DIR,
     build_model,
     conditioned_features,
@@ -39,9 +39,9 @@ from planners.cotograsp.model import (
     projected_features,
     template_batch_loss,
 )
-from planners.cotograsp.training_data import prepare, template_groups, template_sampling_weights
-from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.training import (
+from cotograsp_gym.planners.cotograsp.training_data import prepare, template_groups, template_sampling_weights
+from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
+from cotograsp_gym.planners.pipeline.training import (
     PlateauSchedule,
     add_training_arguments,
     beta_at,
@@ -52,7 +52,7 @@ from planners.pipeline.training import (
     train_epochs,
     write_checkpoint,
 )
-from planners.pipeline.workspace import workspace_hash
+from cotograsp_gym.planners.pipeline.workspace import workspace_hash
 
 LOSS_WINDOW_STEPS = 50  # ours: an epoch's train loss is the mean of its last 50 steps
 DIVERSITY_SAMPLES = 8  # ours: prior samples per (handprint, template) for the diversity measure
@@ -77,7 +77,7 @@ def evaluate(model, inputs, labels, generator: torch.Generator, batch: int = 2, 
         background_threshold: decoding of the prior samples (None = the paper's argmax; the
             recon maps always use argmax).
     """
-    from planners.pipeline.decoding import decode_labels
+    from cotograsp_gym.planners.pipeline.decoding import decode_labels
 
     model.eval()
     t = labels.shape[1]

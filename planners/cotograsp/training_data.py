@@ -4,7 +4,7 @@ Every handprint is projected onto W once per template of the hand: only the temp
 zones may label W (the aligned distance, contact value with threshold 0.8, as
 ``project_labels(zones=...)`` does, but in one pass per handprint: the per-zone minimum
 aligned distance, then per template the minimum over its zones). Used by the trainer
-(:mod:`planners.cotograsp.train`) and by the calibration (:mod:`planners.cotograsp.calibration`),
+(:mod:`cotograsp_gym.planners.cotograsp.train`) and by the calibration (:mod:`cotograsp_gym.planners.cotograsp.calibration`),
 which regenerates the held-out handprints of a checkpoint.
 """
 
@@ -14,14 +14,14 @@ import torch
 
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.taxonomy import get_topology
-from planners.pipeline.aligned import (
+from cotograsp_gym.planners.pipeline.aligned import (
     CONTACT_THRESHOLD,
     GAMMA,
     _chunks,
     aligned_distance,
     contact_value,
 )
-from planners.pipeline.training import prepare_handprints
+from cotograsp_gym.planners.pipeline.training import prepare_handprints
 
 LABEL_CHUNK = 32  # ours: handprints per projection call (the (B, Z + 1, M) buffer bounds memory)
 

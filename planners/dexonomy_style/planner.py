@@ -45,11 +45,11 @@ import torch
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands.kinematics import HandKinematics
-from planners.base import Planner, PlanRequest, unit_seed
-from planners.common.grid_sdf import GridPointCloudSDF
-from planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
-from planners.dexonomy_style.qp import solve_contact_forces
-from planners.dexonomy_style.structure import hand_structure, pose_body_points
+from cotograsp_gym.planners.base import Planner, PlanRequest, unit_seed
+from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
+from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
+from cotograsp_gym.planners.dexonomy_style.qp import solve_contact_forces
+from cotograsp_gym.planners.dexonomy_style.structure import hand_structure, pose_body_points
 
 # ---- init (Dexonomy gen_init: 1024 points x 8 in-plane rotations, Adam lr 1e-2, 100 steps, on
 # a GPU; reference anchors.md 2.2). Ours, sized for 2 CPU cores; see README "Choosing the defaults".

@@ -19,7 +19,7 @@ data the project already has:
 
 Run (writes ``hands/<id>/type_templates.json`` and ``hands/<id>/type_templates.png``)::
 
-    python -m planners.dexonomy_style.templates --hands shadow,allegro
+    python -m cotograsp_gym.planners.dexonomy_style.templates --hands shadow,allegro
 
 Deterministic: the fit is plain gradient descent from fixed starts (no random numbers).
 """
@@ -38,8 +38,8 @@ from cotograsp_gym.hands import TYPE_TEMPLATES_FILE, HandSpec, load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import HandKinematics
 from cotograsp_gym.taxonomy import feix_types, get_topology
-from planners.common.hand_geometry import HandSpheres, joint_limit_energy
-from planners.dexonomy_style.structure import (
+from cotograsp_gym.planners.common.hand_geometry import HandSpheres, joint_limit_energy
+from cotograsp_gym.planners.dexonomy_style.structure import (
     group_name,
     hand_structure,
     pose_body_points,
@@ -61,7 +61,7 @@ LR_JOINTS_RAD = 0.01  # ours: Adam steps ~0.01 rad
 LR_CENTRE_M = 0.002  # ours
 LR_RADIUS_RAW = 0.05  # ours: Adam step on the radius logit (sigmoid into the Feix range)
 START_OFFSET_M = 0.05  # ours: the sphere starts 5 cm in front of the palm contact point
-GENERATOR_COMMAND = "python -m planners.dexonomy_style.templates --hands shadow,allegro"
+GENERATOR_COMMAND = "python -m cotograsp_gym.planners.dexonomy_style.templates --hands shadow,allegro"
 
 
 def _contact_candidates(hand: HandSpec, zones: Sequence[int]):

@@ -13,10 +13,10 @@ nearest observed surface points, the energy is DexGraspNet's (reference/anchors.
   without its rank term; DexGraspNet's form). ``G c = [sum n_k; sum x_k x n_k]``, torques
   about the object-frame origin (the env centres every object there), metres.
 - ``E_dis = sum_k |d(x_k)|``: contact points on the surface (d: the point-cloud signed
-  distance of :class:`planners.common.hand_geometry.PointCloudSDF`, metres).
+  distance of :class:`cotograsp_gym.planners.common.hand_geometry.PointCloudSDF`, metres).
 - ``E_pen = sum_s max(0, r_s - d(c_s))``: depth of the hand's collision spheres
-  (:class:`~planners.common.hand_geometry.HandSpheres`) inside the observed object, d looked
-  up on a voxel grid of the same point-cloud SDF (:mod:`planners.common.grid_sdf`). This is
+  (:class:`~cotograsp_gym.planners.common.hand_geometry.HandSpheres`) inside the observed object, d looked
+  up on a voxel grid of the same point-cloud SDF (:mod:`cotograsp_gym.planners.common.grid_sdf`). This is
   the hand-side form; DexGraspNet sums object points inside the hand instead (anchors 3.1).
   The hand side needs B x S nearest-point queries instead of B x M x S distances (S = 142
   spheres on Shadow, 173 on Allegro; M = 2048 points), which is what keeps an iteration at a
@@ -43,8 +43,8 @@ import torch
 from cotograsp_gym.hands import HandSpec
 from cotograsp_gym.hands.handprint import Handprint
 from cotograsp_gym.hands.kinematics import HandKinematics
-from planners.common.grid_sdf import GridPointCloudSDF
-from planners.common.hand_geometry import (
+from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
+from cotograsp_gym.planners.common.hand_geometry import (
     HandSpheres,
     PointCloudSDF,
     joint_limit_energy,

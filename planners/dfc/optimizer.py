@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from planners.dfc.energy import EnergyTerms
+from cotograsp_gym.planners.dfc.energy import EnergyTerms
 
 
 @dataclass(frozen=True)

@@ -4,12 +4,12 @@ Taxonomy-unaware (``conditioned = False``): the requested topology in the observ
 ignored. For one observation the planner
 
 1. builds the point-cloud signed distance of the observed points and normals
-   (:class:`~planners.common.hand_geometry.PointCloudSDF`),
+   (:class:`~cotograsp_gym.planners.common.hand_geometry.PointCloudSDF`),
 2. draws ``batch_size`` initial grasps around the observed convex hull
-   (:mod:`planners.dfc.initialization`),
-3. minimises the DexGraspNet energy (:mod:`planners.dfc.energy`) by annealed
+   (:mod:`cotograsp_gym.planners.dfc.initialization`),
+3. minimises the DexGraspNet energy (:mod:`cotograsp_gym.planners.dfc.energy`) by annealed
    Metropolis-adjusted gradient steps with contact resampling
-   (:mod:`planners.dfc.optimizer`), all grasps at once in torch,
+   (:mod:`cotograsp_gym.planners.dfc.optimizer`), all grasps at once in torch,
 4. clips the joints to their limits, re-scores, and returns the ``n`` lowest-energy grasps.
 
 Contact candidates are the points of the hand's ``learning`` handprint (2048 palmar
@@ -33,11 +33,11 @@ from cotograsp_gym.grasp import Grasp, rotation_from_6d
 from cotograsp_gym.hands import HandSpec
 from cotograsp_gym.hands.handprint import Handprint, load_handprint
 from cotograsp_gym.hands.kinematics import HandKinematics
-from planners.base import Planner, PlanRequest, deal, unit_seed
-from planners.common.hand_geometry import HandSpheres, PointCloudSDF
-from planners.dfc.energy import N_CONTACTS, EnergyTerms, EnergyWeights, GraspEnergy
-from planners.dfc.initialization import InitConfig, initial_poses
-from planners.dfc.optimizer import AnnealingConfig, OptimizationResult, anneal
+from cotograsp_gym.planners.base import Planner, PlanRequest, deal, unit_seed
+from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF
+from cotograsp_gym.planners.dfc.energy import N_CONTACTS, EnergyTerms, EnergyWeights, GraspEnergy
+from cotograsp_gym.planners.dfc.initialization import InitConfig, initial_poses
+from cotograsp_gym.planners.dfc.optimizer import AnnealingConfig, OptimizationResult, anneal
 
 # Grasps optimised together per plan() call; the n lowest-energy ones are returned. Ours:
 # on default-quick / Shadow (40 grasps) batch 16 gave SR 70 % and 32 gave 75 %, at 1.2 s and

@@ -1,7 +1,7 @@
 """Calibrated decoding for the unconditioned GOAG-style model (ours, as for cotograsp).
 
 ``cotograsp`` decodes its label maps with a background threshold tau chosen on held-out
-handprints (:mod:`planners.cotograsp.calibration`): a W point is a contact when
+handprints (:mod:`cotograsp_gym.planners.cotograsp.calibration`): a W point is a contact when
 p_background < tau, with its most likely zone. GOAG is the same network without the
 topology condition, and its argmax decoding has the same bias toward the background, so
 comparing cotograsp (calibrated) with GOAG (argmax) would credit the condition with what
@@ -17,7 +17,7 @@ only (never objects, never benchmark data); the choice and the whole grid go int
 checkpoint JSON (``calibration``), which the planner reads
 (``background_threshold="calibrated"``).
 
-    python -m planners.goag.calibration --hand shadow      # writes checkpoints/shadow.json
+    python -m cotograsp_gym.planners.goag.calibration --hand shadow      # writes checkpoints/shadow.json
 """
 
 from __future__ import annotations
@@ -29,11 +29,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from planners.goag.model import checkpoint_path, train_command
-from planners.goag.train import prepare
-from planners.pipeline.candidates import LABEL_TOLERANCE
-from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.decoding import (
+from cotograsp_gym.planners.goag.model import checkpoint_path, train_command
+from cotograsp_gym.planners.goag.train import prepare
+from cotograsp_gym.planners.pipeline.candidates import LABEL_TOLERANCE
+from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
+from cotograsp_gym.planners.pipeline.decoding import (
     THRESHOLD_GRID,
     calibration_block,
     decode_labels,
@@ -41,7 +41,7 @@ from planners.pipeline.decoding import (
     record_calibration,
     zone_set_mismatch,
 )
-from planners.pipeline.training import label_metrics
+from cotograsp_gym.planners.pipeline.training import label_metrics
 
 
 @torch.no_grad()
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
     started = time.time()
     inputs, labels, n_train = held_out_split(path, metadata, model, prepare)
     block = calibrate(model, inputs[n_train:], labels[n_train:])
-    meta_path = record_calibration(path, metadata, block, f"python -m planners.goag.calibration --hand {args.hand}", started)
+    meta_path = record_calibration(path, metadata, block, f"python -m cotograsp_gym.planners.goag.calibration --hand {args.hand}", started)
     for key, row in block["grid"].items():
         print(f"tau {key:>7}: zone-set agreement {row['label_consistency']:.3f}  mismatch {row['mean_mismatch']:.2f}  "
               f"contact {row['contact_fraction']:.4f}  IoU {row['contact_iou']:.3f}")

@@ -1,11 +1,11 @@
-"""The GOAG-style model: :class:`~planners.pipeline.nets.ContactMapCVAE` without a topology
+"""The GOAG-style model: :class:`~cotograsp_gym.planners.pipeline.nets.ContactMapCVAE` without a topology
 condition, predicting the full zone label map over W from an input surface."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from planners.pipeline.model_family import ModelFamily
+from cotograsp_gym.planners.pipeline.model_family import ModelFamily
 
 CHECKPOINT_DIR = Path(__file__).parent / "checkpoints"
 FAMILY = ModelFamily("goag", CHECKPOINT_DIR, conditioned=False)

@@ -8,7 +8,7 @@ Per call (``plan(obs, n, seed)``), at most ``max_rounds`` rounds of:
 2. **Network**: the object, moved into each palm frame with its normals flipped (inward, a
    negative mould of the hand), subsampled to the model's N_P points, replaces the handprint;
    z ~ N(0, I) gives a zone label map over W, decoded with the checkpoint's calibrated
-   background threshold (:mod:`planners.goag.calibration`, the same rule and grid as
+   background threshold (:mod:`cotograsp_gym.planners.goag.calibration`, the same rule and grid as
    cotograsp's, so the unconditioned comparison is not a comparison of decoding rules) or
    argmax (the paper).
 3. **Checks**: at least two predicted zones (with no template there is no label-consistency
@@ -17,7 +17,7 @@ Per call (``plan(obs, n, seed)``), at most ``max_rounds`` rounds of:
 
 If no candidate passes within ``max_rounds``, the candidates with the most predicted zones
 are optimised anyway (the planner always answers). The loop is the shared candidate
-pipeline (:mod:`planners.pipeline.candidates`) with the label check off and the force-closure
+pipeline (:mod:`cotograsp_gym.planners.pipeline.candidates`) with the label check off and the force-closure
 check on; ``last_timing_ms`` holds the per-stage time split of the last call in ms per
 returned grasp.
 """
@@ -27,13 +27,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from planners.goag.model import checkpoint_path, train_command
-from planners.pipeline.candidates import MAX_ROUNDS, ContactMapPlanner
-from planners.pipeline.checkpoint import load_checkpoint
-from planners.pipeline.decoding import background_threshold as calibrated_threshold
-from planners.pipeline.decoding import decode_labels
-from planners.pipeline.optimiser import OptimiserConfig
-from planners.pipeline.pose_sampling import Poses
+from cotograsp_gym.planners.goag.model import checkpoint_path, train_command
+from cotograsp_gym.planners.pipeline.candidates import MAX_ROUNDS, ContactMapPlanner
+from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
+from cotograsp_gym.planners.pipeline.decoding import background_threshold as calibrated_threshold
+from cotograsp_gym.planners.pipeline.decoding import decode_labels
+from cotograsp_gym.planners.pipeline.optimiser import OptimiserConfig
+from cotograsp_gym.planners.pipeline.pose_sampling import Poses
 
 CANDIDATES = 8  # ours: poses per round
 
@@ -49,7 +49,7 @@ class GOAGPlanner(ContactMapPlanner):
         optimiser: optimiser settings.
         threads: torch threads (None leaves the process setting).
         background_threshold: decoding rule of the label maps: "calibrated" (default) = the
-            tau stored in the checkpoint by ``python -m planners.goag.calibration`` (argmax
+            tau stored in the checkpoint by ``python -m cotograsp_gym.planners.goag.calibration`` (argmax
             if none), None = argmax (paper), or a tau in (0, 1).
     """
 

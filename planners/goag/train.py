@@ -1,6 +1,6 @@
 """Train the GOAG-style unconditioned contact-map model on handprints only (no objects).
 
-    python -m planners.goag.train --hand shadow --seed 0
+    python -m cotograsp_gym.planners.goag.train --hand shadow --seed 0
 
 Steps: draw ``--configs`` valid joint configurations (seeded), pose their 2048-point
 labelled handprints, build W over the training handprints (FPS + Morton order), project
@@ -18,9 +18,9 @@ import time
 
 import torch
 
-from planners.goag.model import CHECKPOINT_DIR, build_model, goag_config
-from planners.pipeline.aligned import project_labels
-from planners.pipeline.training import (
+from cotograsp_gym.planners.goag.model import CHECKPOINT_DIR, build_model, goag_config
+from cotograsp_gym.planners.pipeline.aligned import project_labels
+from cotograsp_gym.planners.pipeline.training import (
     PlateauSchedule,
     add_training_arguments,
     beta_at,

@@ -35,10 +35,10 @@ from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import HandSpec
-from planners.base import Planner
-from planners.pipeline.force_closure import check_label_force_closure
-from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-from planners.pipeline.pose_sampling import Poses, PoseSampler
+from cotograsp_gym.planners.base import Planner
+from cotograsp_gym.planners.pipeline.force_closure import check_label_force_closure
+from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+from cotograsp_gym.planners.pipeline.pose_sampling import Poses, PoseSampler
 
 # "verification": cotograsp's check of its optimised grasps (0 where a planner has none)
 STAGES = ("pose_sampling", "network", "label_check", "force_closure", "optimisation", "verification")

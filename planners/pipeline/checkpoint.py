@@ -14,8 +14,8 @@ from typing import Any
 
 import torch
 
-from planners.pipeline.nets import ContactMapCVAE, NetConfig
-from planners.pipeline.workspace import workspace_hash
+from cotograsp_gym.planners.pipeline.nets import ContactMapCVAE, NetConfig
+from cotograsp_gym.planners.pipeline.workspace import workspace_hash
 
 
 class CheckpointError(FileNotFoundError):

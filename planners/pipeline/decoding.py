@@ -1,5 +1,5 @@
 """The decoding rule of the contact-map models' label maps and its calibration records
-(shared by cotograsp and goag; the rule and why: :mod:`planners.cotograsp.calibration`).
+(shared by cotograsp and goag; the rule and why: :mod:`cotograsp_gym.planners.cotograsp.calibration`).
 
 - :func:`decode_labels`: argmax (paper) or the background-threshold rule
   ``label(w) = argmax_{c >= 1} p_c(w) if p_0(w) < tau else 0``;

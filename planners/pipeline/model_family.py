@@ -1,7 +1,7 @@
 """A contact-map model family: its network config per hand, its checkpoints and how to train one.
 
 goag (unconditioned: no topology embedding) and cotograsp (a template embedding per W token)
-are two families of :class:`~planners.pipeline.nets.ContactMapCVAE`; each planner package
+are two families of :class:`~cotograsp_gym.planners.pipeline.nets.ContactMapCVAE`; each planner package
 names its family once (``planners/<name>/model.py``) and this class derives the rest.
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import torch
 
 from cotograsp_gym.hands import load_hand
-from planners.pipeline.nets import PAPER_CONFIG, SMALL_CPU_CONFIG, ContactMapCVAE, NetConfig
+from cotograsp_gym.planners.pipeline.nets import PAPER_CONFIG, SMALL_CPU_CONFIG, ContactMapCVAE, NetConfig
 
 CONFIGS = {"small": SMALL_CPU_CONFIG, "paper": PAPER_CONFIG}
 

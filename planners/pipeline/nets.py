@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from planners.pipeline.aligned import knn_project
+from cotograsp_gym.planners.pipeline.aligned import knn_project
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ palm frame), Adam minimises per grasp
 - E_dist (l_d = 1): sum over target points p of min over handprint points h carrying p's
   zone of ||p - h||^2 (paper supp. D; zones absent from the optimiser's handprint are skipped).
 - E_pen (l_p = 0.5): sum of depths of the hand's collision spheres inside the object, from
-  the observed points and normals (planners.common.hand_geometry, not the reference's
+  the observed points and normals (cotograsp_gym.planners.common.hand_geometry, not the reference's
   point-normal test on handprint points).
 - E_spen (l_s = 0.01): sum of overlaps between collision spheres of non-adjacent bodies.
 - E_joints (l_j = 1): sum of joint-limit violations.
@@ -35,8 +35,8 @@ from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import HandSpec, load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import hand_kinematics
-from planners.common.grid_sdf import GridPointCloudSDF
-from planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
+from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
+from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
 
 TERMS = ("dist", "pen", "spen", "joints", "rep")
 # the env's contact distance (cotograsp_gym.sim.contacts.CONTACT_DISTANCE_M, reference 8.1), so
@@ -57,7 +57,7 @@ class OptimiserConfig:
     late_fraction: float = 1.0 / 3.0  # reference: E_spen, E_rep from iteration 75 // 3
     handprint_points: int = 512  # reference 1.5 (optimiser N_H)
     start_poses: tuple[str, ...] = ("opt_start", "open")
-    # E_pen / E_rep signed distances from the voxel nearest-point lookup (planners.common.grid_sdf)
+    # E_pen / E_rep signed distances from the voxel nearest-point lookup (cotograsp_gym.planners.common.grid_sdf)
     # instead of a k-d tree query per point per iteration. Off: measured 28 % less optimiser
     # time (9 calls, Shadow, loaded machine) but other local minima near edges, and not
     # validated in simulation

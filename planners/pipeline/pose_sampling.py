@@ -33,8 +33,8 @@ from scipy.spatial import ConvexHull, cKDTree
 from cotograsp_gym.hands import HandSpec, load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import hand_kinematics
-from planners.common.hand_geometry import HandSpheres
-from planners.pipeline.handprint_data import generate_handprint_dataset
+from cotograsp_gym.planners.common.hand_geometry import HandSpheres
+from cotograsp_gym.planners.pipeline.handprint_data import generate_handprint_dataset
 
 PALM_CLEARANCE_M = 0.01  # paper supp. E: 1 cm between the object and the palm
 VOXEL_M = 0.005  # reference 6.2: sub-workspace voxel size

@@ -36,10 +36,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from planners.pipeline.checkpoint import save_checkpoint
-from planners.pipeline.handprint_data import HandprintDataset, generate_handprint_dataset
-from planners.pipeline.nets import kl_penalty, kl_per_dim  # noqa: F401  (re-exported: the trainers' KL term)
-from planners.pipeline.workspace import build_workspace
+from cotograsp_gym.planners.pipeline.checkpoint import save_checkpoint
+from cotograsp_gym.planners.pipeline.handprint_data import HandprintDataset, generate_handprint_dataset
+from cotograsp_gym.planners.pipeline.nets import kl_penalty, kl_per_dim  # noqa: F401  (re-exported: the trainers' KL term)
+from cotograsp_gym.planners.pipeline.workspace import build_workspace
 
 PROGRESS_EVERY_STEPS = 25  # ours: one progress line per 25 optimiser steps
 TRAIN_LR = 1e-3  # ours; the paper uses 1e-5 over 50 epochs of 210k samples

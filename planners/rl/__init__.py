@@ -1,16 +1,16 @@
 """RL fine-tuning of the energy-based joint optimiser's step (issue 9).
 
-- :mod:`planners.rl.stepper`: the optimiser of :mod:`planners.pipeline.optimiser`, one
+- :mod:`cotograsp_gym.planners.rl.stepper`: the optimiser of :mod:`cotograsp_gym.planners.pipeline.optimiser`, one
   iteration at a time, with per-iteration term weights and step size.
-- :mod:`planners.rl.proposals`: where a grasp-in-progress starts (palm pose + contact
+- :mod:`cotograsp_gym.planners.rl.proposals`: where a grasp-in-progress starts (palm pose + contact
   targets); a small protocol so that the CoToGrasp planner can be plugged in.
-- :mod:`planners.rl.refine_env`: ``CoToGraspRefine-v0``, registered with Gymnasium when this
+- :mod:`cotograsp_gym.planners.rl.refine_env`: ``CoToGraspRefine-v0``, registered with Gymnasium when this
   package is imported (an entry-point string: the env module and torch load only on
-  ``gymnasium.make``), so ``gymnasium.make("planners.rl:CoToGraspRefine-v0")`` imports it.
-- :mod:`planners.rl.train`: SB3 training; :mod:`planners.rl.planner`: the ``cotograsp-rl``
+  ``gymnasium.make``), so ``gymnasium.make("cotograsp_gym.planners.rl:CoToGraspRefine-v0")`` imports it.
+- :mod:`cotograsp_gym.planners.rl.train`: SB3 training; :mod:`cotograsp_gym.planners.rl.planner`: the ``cotograsp-rl``
   planner.
-- :mod:`planners.rl.cases`: the episode runner of the evaluations,
-  :mod:`planners.rl.evaluate` (fine-tuned vs plain optimiser) and :mod:`planners.rl.headroom`
+- :mod:`cotograsp_gym.planners.rl.cases`: the episode runner of the evaluations,
+  :mod:`cotograsp_gym.planners.rl.evaluate` (fine-tuned vs plain optimiser) and :mod:`cotograsp_gym.planners.rl.headroom`
   (constant actions, their oracle, a jitter control).
 """
 
@@ -21,4 +21,4 @@ from gymnasium.envs.registration import register, registry
 REFINE_ENV_ID = "CoToGraspRefine-v0"
 
 if REFINE_ENV_ID not in registry:
-    register(id=REFINE_ENV_ID, entry_point="planners.rl.refine_env:CoToGraspRefineEnv")
+    register(id=REFINE_ENV_ID, entry_point="cotograsp_gym.planners.rl.refine_env:CoToGraspRefineEnv")

@@ -1,4 +1,4 @@
-"""The episode runner of the RL evaluations (:mod:`planners.rl.evaluate`, :mod:`planners.rl.headroom`).
+"""The episode runner of the RL evaluations (:mod:`cotograsp_gym.planners.rl.evaluate`, :mod:`cotograsp_gym.planners.rl.headroom`).
 
 A *case* is (seed, held-out object, requested topology): the inner ``CoToGrasp-v1`` env is
 reset to it with the case's seed (:func:`episode_seed`) and one proposal (palm pose + contact
@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from planners.rl.train import HELD_OUT
+from cotograsp_gym.planners.rl.train import HELD_OUT
 
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile (two-sided 95 % interval)
 REFINE_SCORE_FIELDS = ("is_success", "topology_match", "tversky", "topology_label")  # of the record schema
@@ -72,7 +72,7 @@ def add_case_arguments(parser: argparse.ArgumentParser, seeds: list[int], propos
     parser.add_argument("--topologies", nargs="+", default=None, help="default: the hand's whole library")
     parser.add_argument("--seeds", nargs="+", type=int, default=seeds)
     parser.add_argument("--proposals", default=proposals, choices=("template", "cotograsp"),
-                        help="where every controller starts (planners.rl.proposals)")
+                        help="where every controller starts (cotograsp_gym.planners.rl.proposals)")
     parser.add_argument("--out", required=True)
 
 
@@ -95,8 +95,8 @@ def open_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> CaseR
 
     torch.set_num_threads(1)
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-    from planners.rl.proposals import PROPOSAL_SOURCES
+    from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+    from cotograsp_gym.planners.rl.proposals import PROPOSAL_SOURCES
 
     env = CoToGraspEnv(hand=args.hand, objects=args.objects)
     hand = env.hand

@@ -1,6 +1,6 @@
 """Fine-tuned vs plain optimiser on held-out objects and seeds, from the same starting points.
 
-    python -m planners.rl.evaluate --hand shadow --seeds 100 101 --out runs/rl_eval
+    python -m cotograsp_gym.planners.rl.evaluate --hand shadow --seeds 100 101 --out runs/rl_eval
 
 For every (held-out object, requested topology, seed) one proposal (palm pose + contact
 targets) is drawn once; the plain optimiser (action 0) and the trained controller both
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planners.rl.cases import add_case_arguments, open_run, run_cases, wilson, write_summary
-from planners.rl.train import HELD_OUT
+from cotograsp_gym.planners.rl.cases import add_case_arguments, open_run, run_cases, wilson, write_summary
+from cotograsp_gym.planners.rl.train import HELD_OUT
 
 
 def sign_test_p(b: int, c: int) -> float:
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
     parser.add_argument("--policy", default=None, help="policy.pt (default: the committed checkpoint)")
     args = parser.parse_args(argv)
     run = open_run(args, parser)
-    from planners.rl.planner import default_policy_path, load_policy, refine
+    from cotograsp_gym.planners.rl.planner import default_policy_path, load_policy, refine
 
     policy_path = Path(args.policy) if args.policy else default_policy_path(args.hand)
     policy, _ = load_policy(policy_path, run.hand)

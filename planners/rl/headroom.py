@@ -1,7 +1,7 @@
 """How much could *any* controller of the optimiser step gain? Constant actions, their per-grasp
-oracle, and a jitter control, on the same starts as :mod:`planners.rl.evaluate`.
+oracle, and a jitter control, on the same starts as :mod:`cotograsp_gym.planners.rl.evaluate`.
 
-    python -m planners.rl.headroom --hand allegro --proposals cotograsp --seeds 100 --out runs/rl_headroom
+    python -m cotograsp_gym.planners.rl.headroom --hand allegro --proposals cotograsp --seeds 100 --out runs/rl_headroom
 
 For every (held-out object, requested topology, seed) one proposal is drawn (the same episode
 seeds as the evaluation). Then:
@@ -16,7 +16,7 @@ seeds as the evaluation). Then:
   constant actions. Its union is the part of the oracle that is luck: outcomes that flip under
   a physically negligible change cannot be predicted by any policy.
 
-``--action residual`` (issue 20) measures the residual action of :mod:`planners.rl.residual`
+``--action residual`` (issue 20) measures the residual action of :mod:`cotograsp_gym.planners.rl.residual`
 instead, on the same starts, in the same run as the 12 step actions above (so the baseline is
 re-measured under the current protocol): :func:`residual_candidates` per channel (palm pose,
 per-digit closing, per-digit squeeze, one combination), all optimised in one batch per case
@@ -26,7 +26,7 @@ channel's oracle next to the union of plain + the *same number* of jittered gras
 channel's oracle of that many tries would get anyway) and the share of grasps whose type
 matches *before* physics (``topology_label_pre``).
 
-    python -m planners.rl.headroom --action residual --hand shadow --proposals cotograsp --seeds 100 --out DIR
+    python -m cotograsp_gym.planners.rl.headroom --action residual --hand shadow --proposals cotograsp --seeds 100 --out DIR
 
 Writes ``records.jsonl`` (one line per scored grasp), ``summary.json`` and ``summary.md``.
 """
@@ -37,7 +37,7 @@ import argparse
 
 import numpy as np
 
-from planners.rl.cases import (
+from cotograsp_gym.planners.rl.cases import (
     add_case_arguments,
     episode_seed,
     open_run,
@@ -79,7 +79,7 @@ class ConstantController:
         return np.tile(self.action, (len(observation), 1)), None
 
 
-# Residual candidates (issue 20), in action units of planners.rl.residual, constant over the
+# Residual candidates (issue 20), in action units of cotograsp_gym.planners.rl.residual, constant over the
 # episode's 15 steps: a palm translation of 1/3 -> 15 * 0.002 m / 3 = 1 cm (2/3 of the palm's
 # planned clearance, 1.5 cm), a rotation of 2/3 -> 0.1 rad (1.2 cm at a 12 cm reach), a digit
 # opening of -1 -> 0.3 rad (the largest offset), -0.5 -> 0.15 rad, a closing of 1/3 -> 0.1 rad
@@ -95,12 +95,12 @@ def residual_candidates(residual, template_digits: np.ndarray) -> dict[str, tupl
     whether it needs its own optimisation; False: the plain grasp with another squeeze).
 
     Args:
-        residual: a :class:`planners.rl.residual.ResidualAction`.
+        residual: a :class:`cotograsp_gym.planners.rl.residual.ResidualAction`.
         template_digits: (D,) bool, the digits that move a zone of the requested template
             (:meth:`ResidualAction.template_digits`): what a policy can read off the requested
             topology in its observation.
     """
-    from planners.rl.residual import PALM_SLICE
+    from cotograsp_gym.planners.rl.residual import PALM_SLICE
 
     n = residual.n_action
     free = ~np.asarray(template_digits, dtype=bool)
@@ -241,13 +241,13 @@ def main(argv=None) -> int:
     parser.add_argument("--jitter-rad", type=float, default=JITTER_RAD)
     parser.add_argument("--action", choices=("step", "residual"), default="step",
                         help="step: the 7-D step action's 12 constants (the first measurement); residual: "
-                             "those and the residual action's candidates, batched (planners.rl.residual)")
+                             "those and the residual action's candidates, batched (cotograsp_gym.planners.rl.residual)")
     args = parser.parse_args(argv)
     if not np.isfinite(args.jitter_rad) or args.jitter_rad < 0:
         parser.error(f"--jitter-rad must be finite and >= 0, got {args.jitter_rad}")
     run = open_run(args, parser)
     from cotograsp_gym.grasp import Grasp
-    from planners.rl.planner import refine
+    from cotograsp_gym.planners.rl.planner import refine
 
     hand = run.hand
     if args.action == "residual":
@@ -275,9 +275,9 @@ def main(argv=None) -> int:
 
 def _main_residual(run, args) -> int:
     from cotograsp_gym.grasp import Grasp
-    from planners.rl.planner import refine
-    from planners.rl.residual import ResidualAction
-    from planners.rl.stepper import joints_moving_zones
+    from cotograsp_gym.planners.rl.planner import refine
+    from cotograsp_gym.planners.rl.residual import ResidualAction
+    from cotograsp_gym.planners.rl.stepper import joints_moving_zones
 
     hand = run.hand
     residual = ResidualAction(hand)

@@ -1,9 +1,9 @@
 """The ``cotograsp-rl`` planner: proposals refined by the joint optimiser whose step
-parameters a trained policy chooses (``CoToGraspRefine-v0``, :mod:`planners.rl.train`).
+parameters a trained policy chooses (``CoToGraspRefine-v0``, :mod:`cotograsp_gym.planners.rl.train`).
 
 Per call: ``n`` proposals from the proposal source (default: the one the policy was trained
-on, named in its ``metadata.json``: :class:`planners.rl.proposals.TemplateProposals` or
-:class:`planners.rl.proposals.CoToGraspProposals`, the CoToGrasp planner's checked pose +
+on, named in its ``metadata.json``: :class:`cotograsp_gym.planners.rl.proposals.TemplateProposals` or
+:class:`cotograsp_gym.planners.rl.proposals.CoToGraspProposals`, the CoToGrasp planner's checked pose +
 contact map; ``proposals=`` takes any object with ``propose(obs, topology, rng)``),
 optimised together (one row each, the ``opt_start`` clone, as in training); at every
 5-iteration step the policy maps each row's observation to term weights, a step size and
@@ -25,17 +25,17 @@ import numpy as np
 import torch
 
 from cotograsp_gym.grasp import Grasp
-from planners.base import Planner
-from planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
-from planners.rl.proposals import PROPOSAL_SOURCES, Proposal
-from planners.rl.refine_env import (
+from cotograsp_gym.planners.base import Planner
+from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
+from cotograsp_gym.planners.rl.proposals import PROPOSAL_SOURCES, Proposal
+from cotograsp_gym.planners.rl.refine_env import (
     ITERATIONS_PER_STEP,
     Observer,
     _log_energies,
     apply_action,
     n_action,
 )
-from planners.rl.stepper import SteppedOptimiser, press_mask
+from cotograsp_gym.planners.rl.stepper import SteppedOptimiser, press_mask
 
 CHECKPOINTS = Path(__file__).parent / "checkpoints"
 
@@ -55,7 +55,7 @@ def load_policy(path: str | Path, hand):
     # policies from before the press dimension have no "press" entry: 6-D actions
     env_kwargs = metadata.get("env_kwargs", {})
     if env_kwargs.get("residual"):
-        from planners.rl.residual import ResidualAction
+        from cotograsp_gym.planners.rl.residual import ResidualAction
 
         n_act = ResidualAction(hand).n_action
     else:
@@ -82,13 +82,13 @@ def refine(optimiser: JointOptimiser, obs: Mapping[str, Any], proposals: list[Pr
            iterations_per_step: int = ITERATIONS_PER_STEP, shake=None) -> tuple[list[Grasp], dict]:
     """Optimise the proposals' joints, the policy choosing each step's parameters (None: plain).
 
-    A policy with the residual action (:mod:`planners.rl.residual`, 7 + 6 + 2 D) also moves the
+    A policy with the residual action (:mod:`cotograsp_gym.planners.rl.residual`, 7 + 6 + 2 D) also moves the
     palm and the digits; its last step's squeeze part sets each grasp's squeeze targets under
     ``shake`` (the scoring engine's :class:`cotograsp_gym.sim.shake.ShakeTest`; None: the
     protocol's own squeeze is kept, and ``actions`` still records what the policy asked).
 
     Returns the grasps and ``{"final_energy": term -> (rows,), "actions": (steps, rows, A)}``."""
-    from planners.rl.residual import ResidualAction, check_actions
+    from cotograsp_gym.planners.rl.residual import ResidualAction, check_actions
 
     stepper = SteppedOptimiser(optimiser, np.stack([p.rotation for p in proposals]), np.stack([p.translation for p in proposals]),
                                obs["points"], obs["normals"], [(p.target_points, p.target_zones) for p in proposals], clones=1)

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from cotograsp_gym.hands import HandSpec, load_hand
-from planners.pipeline.pose_sampling import PoseSampler
+from cotograsp_gym.planners.pipeline.pose_sampling import PoseSampler
 
 POINTS_PER_ZONE = 4  # ours: a few targets per zone, like a predicted contact patch
 
@@ -85,7 +85,7 @@ class CoToGraspProposals:
 
     Args:
         hand: hand id or spec (ignored when ``planner`` is given).
-        planner: a :class:`planners.cotograsp.planner.CoToGraspPlanner` (default: the
+        planner: a :class:`cotograsp_gym.planners.cotograsp.planner.CoToGraspPlanner` (default: the
             shipped checkpoint, all checks on).
     """
 
@@ -93,7 +93,7 @@ class CoToGraspProposals:
 
     def __init__(self, hand: str | HandSpec, planner=None):
         if planner is None:
-            from planners.cotograsp.planner import CoToGraspPlanner
+            from cotograsp_gym.planners.cotograsp.planner import CoToGraspPlanner
 
             planner = CoToGraspPlanner(hand)
         self.planner = planner

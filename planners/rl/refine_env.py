@@ -3,12 +3,12 @@ optimiser iterations whose step parameters the agent chooses.
 
 ## Description
 At reset the inner ``CoToGrasp-v1`` env draws an object and a requested topology; a
-proposal source (:mod:`planners.rl.proposals`; default: topology-conditioned pose sampling
+proposal source (:mod:`cotograsp_gym.planners.rl.proposals`; default: topology-conditioned pose sampling
 with the template's zones projected onto the object) fixes the palm pose and the palm-frame
 contact targets, and the joints start at the hand's ``opt_start`` pose. Each step runs
 ``iterations_per_step`` iterations of the joint optimiser of
-:mod:`planners.pipeline.optimiser` (the same energies, Adam and late switch of E_spen/E_rep,
-through :class:`planners.rl.stepper.SteppedOptimiser`) with the agent's term weights and
+:mod:`cotograsp_gym.planners.pipeline.optimiser` (the same energies, Adam and late switch of E_spen/E_rep,
+through :class:`cotograsp_gym.planners.rl.stepper.SteppedOptimiser`) with the agent's term weights and
 step size. After the optimiser's whole budget (75 iterations: 15 steps at 5 per step) the
 clamped grasp is shake-tested and classified by the inner env.
 
@@ -29,7 +29,7 @@ the plain optimiser held 34 vs 31 of 63 Shadow and 31 vs 26 of 60 Allegro grasps
 starts, 3 training objects), +0.1 rad 20 and 9. ``press=False`` gives the 6-D action of
 the first policies (``checkpoints/shadow``, ``checkpoints/shadow_cotograsp_starts``).
 ``residual=True`` (issue 20) extends the 7-D action with a palm-pose residual, per-digit
-closing offsets and a per-digit squeeze (:mod:`planners.rl.residual`: 7 + 6 + 2 D, D the
+closing offsets and a per-digit squeeze (:mod:`cotograsp_gym.planners.rl.residual`: 7 + 6 + 2 D, D the
 hand's digits; Shadow 23-D); the squeeze part of the last step's action sets the grasp's
 ``squeeze_joints_rad``. Actions with NaN / inf or entries outside [-1, 1] (beyond 1e-6) are
 refused with a ``ValueError`` naming the value and the valid range.
@@ -54,7 +54,7 @@ topology (if successful) + match - penetration share (:class:`RewardWeights`, th
 ``reward_weights`` kwarg).
 
 If the proposal source raises ``RuntimeError`` (the CoToGrasp sampler found no pose),
-the episode starts from :class:`planners.rl.proposals.TemplateProposals` instead and the
+the episode starts from :class:`cotograsp_gym.planners.rl.proposals.TemplateProposals` instead and the
 reset ``info`` says ``proposal_fallback=True``.
 
 ## Episode End
@@ -65,9 +65,9 @@ steps); never truncated. ``info`` of the last step holds the inner env's info an
 ## Arguments
 ``hand``, ``objects``, ``topologies``, ``protocol``, ``reward_weights``, ``n_points``: as in
 ``CoToGrasp-v1``. ``iterations_per_step``, ``shaping``, ``proposals`` (a name of
-:data:`planners.rl.proposals.PROPOSAL_SOURCES`, "template" or "cotograsp", or a
+:data:`cotograsp_gym.planners.rl.proposals.PROPOSAL_SOURCES`, "template" or "cotograsp", or a
 proposal-source object), ``proposal_pool`` (K: reuse K starts per (object, topology),
-:class:`planners.rl.proposals.PooledProposals`), ``press`` (the 7th action dimension; False: 6-D), ``torch_threads`` (torch threads set at construction; 1 for
+:class:`cotograsp_gym.planners.rl.proposals.PooledProposals`), ``press`` (the 7th action dimension; False: 6-D), ``torch_threads`` (torch threads set at construction; 1 for
 vectorised envs, None leaves it). No rendering (``render_mode`` must be None).
 """
 
@@ -84,10 +84,10 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-from planners.pipeline.optimiser import TERMS, JointOptimiser, OptimiserConfig
-from planners.rl.proposals import PROPOSAL_SOURCES, PooledProposals, Proposal, TemplateProposals
-from planners.rl.residual import N_ACTION, N_ACTION_PRESS, ResidualAction, check_actions
-from planners.rl.stepper import SteppedOptimiser, joints_moving_zones, press_mask
+from cotograsp_gym.planners.pipeline.optimiser import TERMS, JointOptimiser, OptimiserConfig
+from cotograsp_gym.planners.rl.proposals import PROPOSAL_SOURCES, PooledProposals, Proposal, TemplateProposals
+from cotograsp_gym.planners.rl.residual import N_ACTION, N_ACTION_PRESS, ResidualAction, check_actions
+from cotograsp_gym.planners.rl.stepper import SteppedOptimiser, joints_moving_zones, press_mask
 
 ITERATIONS_PER_STEP = 5  # ours: 15 decisions per 75-iteration optimisation
 SHAPING = 0.1  # ours: the whole energy shaping is ~0.1-0.3, below one success (1.0)
@@ -203,7 +203,7 @@ class Observer:
 def setup_refinement(env, hand, objects, topologies, protocol, reward_weights, n_points, iterations_per_step,
                      shaping, proposals, press, residual, torch_threads, proposal_pool=None) -> None:
     """Set what the single (:class:`CoToGraspRefineEnv`) and the batched
-    (:class:`planners.rl.vec_env.BatchedRefineVecEnv`) refinement envs share on ``env``: the inner
+    (:class:`cotograsp_gym.planners.rl.vec_env.BatchedRefineVecEnv`) refinement envs share on ``env``: the inner
     env, hand, optimiser, proposal source, step budget and action layout (arguments as the
     single env's)."""
     if torch_threads:

@@ -1,7 +1,7 @@
 """The *residual* refinement action (issue 20): palm pose, per-digit closing and per-digit squeeze
 on top of the optimiser's step.
 
-The 7-D step action of :mod:`planners.rl.refine_env` (term weights, step size, press) cannot
+The 7-D step action of :mod:`cotograsp_gym.planners.rl.refine_env` (term weights, step size, press) cannot
 reach where the requested type is lost (the headroom measurement of
 ``results/reference/rl_headroom/``): the proposal's palm pose and contact set, and the squeeze.
 This action adds, per step and per row:
@@ -38,9 +38,9 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from cotograsp_gym.grasp import Grasp
-from planners.pipeline.optimiser import TERMS
+from cotograsp_gym.planners.pipeline.optimiser import TERMS
 
-# The action layouts of CoToGraspRefine-v0 (planners.rl.refine_env re-exports them):
+# The action layouts of CoToGraspRefine-v0 (cotograsp_gym.planners.rl.refine_env re-exports them):
 N_ACTION = len(TERMS) + 1  # the five term weights and the step size (the 6-D action)
 N_ACTION_PRESS = N_ACTION + 1  # + press (the 7-D action)
 
@@ -109,7 +109,7 @@ class ResidualAction:
 
     def template_digits(self, drives: NDArray[np.bool_], zones) -> NDArray[np.bool_]:
         """(D,) digits with a joint that moves one of ``zones`` (``drives``: (J, Z + 1) from
-        :func:`planners.rl.stepper.joints_moving_zones`). Palm zones move with no digit."""
+        :func:`cotograsp_gym.planners.rl.stepper.joints_moving_zones`). Palm zones move with no digit."""
         moving = drives[:, [int(z) for z in zones]].any(axis=1)  # (J,)
         return (self.digit_mask > 0).T[moving].any(axis=0) if moving.any() else np.zeros(self.n_digits, dtype=bool)
 
@@ -117,7 +117,7 @@ class ResidualAction:
         """After a step's iterations: move each row's palm and shift its digits' closing joints.
 
         Args:
-            stepper: a :class:`planners.rl.stepper.SteppedOptimiser` with one clone per grasp.
+            stepper: a :class:`cotograsp_gym.planners.rl.stepper.SteppedOptimiser` with one clone per grasp.
             action: (rows, n_action) checked actions.
         """
         palm = action[:, PALM_SLICE]

@@ -1,6 +1,6 @@
 """The joint optimiser, one Adam iteration at a time, under outside control.
 
-:class:`SteppedOptimiser` reproduces :meth:`planners.pipeline.optimiser.JointOptimiser.optimise`
+:class:`SteppedOptimiser` reproduces :meth:`cotograsp_gym.planners.pipeline.optimiser.JointOptimiser.optimise`
 (same energies, same Adam, same late switch of E_spen and E_rep, same clamping and best-clone
 choice) but exposes the loop: :meth:`run` applies ``n`` iterations with per-row term-weight
 multipliers and a per-row step-size multiplier. With every multiplier at 1 it is the plain
@@ -19,9 +19,9 @@ import torch
 from numpy.typing import NDArray
 
 from cotograsp_gym.grasp import Grasp
-from planners.common.hand_geometry import PointCloudSDF
-from planners.pipeline.optimiser import TERMS, JointOptimiser, OptimisationResult
-from planners.rl.residual import rotate_targets
+from cotograsp_gym.planners.common.hand_geometry import PointCloudSDF
+from cotograsp_gym.planners.pipeline.optimiser import TERMS, JointOptimiser, OptimisationResult
+from cotograsp_gym.planners.rl.residual import rotate_targets
 
 
 @dataclass

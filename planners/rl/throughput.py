@@ -1,13 +1,13 @@
 """Env steps per second of the single refinement env (as trained before: SB3 ``DummyVecEnv`` over
-one ``CoToGraspRefine-v0``) and of the batched :class:`planners.rl.vec_env.BatchedRefineVecEnv`,
+one ``CoToGraspRefine-v0``) and of the batched :class:`cotograsp_gym.planners.rl.vec_env.BatchedRefineVecEnv`,
 in one process, one torch thread, same hand, objects, starts and action distribution.
 
-    python -m planners.rl.throughput --hand shadow --proposals cotograsp --single-episodes 6 --rows 32 --batches 2 --out DIR
+    python -m cotograsp_gym.planners.rl.throughput --hand shadow --proposals cotograsp --single-episodes 6 --rows 32 --batches 2 --out DIR
 
 Actions are uniform in [-0.3, 0.3] (seeded): the step cost does not depend on them much, and
 they stay near the plain optimiser as a starting PPO policy does (std 0.37). Counts whole
 episodes only (every episode is 15 steps). ``--pool K`` reuses K starts per (object, topology)
-(:class:`planners.rl.proposals.PooledProposals`) and fills the pools before timing (their cost
+(:class:`cotograsp_gym.planners.rl.proposals.PooledProposals`) and fills the pools before timing (their cost
 is ``pool_fill_s``). Writes ``throughput.json`` with the load average before and after (other
 jobs share the machine: read the ratio, not the absolute numbers).
 """
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planners.rl.train import TRAIN_OBJECTS
+from cotograsp_gym.planners.rl.train import TRAIN_OBJECTS
 
 ACTION_SCALE = 0.3  # ours: near a = 0, as a fresh PPO policy (log_std_init -1: std 0.37)
 
@@ -46,7 +46,7 @@ def _fill_pools(refine_env, args) -> float:
 def _single(args, residual: bool) -> dict:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from planners.rl.refine_env import CoToGraspRefineEnv
+    from cotograsp_gym.planners.rl.refine_env import CoToGraspRefineEnv
 
     env = DummyVecEnv([lambda: CoToGraspRefineEnv(hand=args.hand, objects=list(args.objects), proposals=args.proposals,
                                                   residual=residual, proposal_pool=args.pool,
@@ -67,7 +67,7 @@ def _single(args, residual: bool) -> dict:
 
 
 def _batched(args, residual: bool) -> dict:
-    from planners.rl.vec_env import BatchedRefineVecEnv
+    from cotograsp_gym.planners.rl.vec_env import BatchedRefineVecEnv
 
     env = BatchedRefineVecEnv(args.rows, hand=args.hand, objects=list(args.objects), proposals=args.proposals,
                               residual=residual, seed=args.seed, proposal_pool=args.pool, topologies=args.topologies)
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
         runs.append(_batched(args, residual))
     pairs = [{"residual": runs[i]["residual"], "ratio": runs[i + 1]["steps_per_s"] / runs[i]["steps_per_s"]}
              for i in range(0, len(runs), 2)]
-    out = {"command": "python -m planners.rl.throughput " + " ".join(argv if argv is not None else sys.argv[1:]),
+    out = {"command": "python -m cotograsp_gym.planners.rl.throughput " + " ".join(argv if argv is not None else sys.argv[1:]),
            "hand": args.hand, "objects": list(args.objects), "topologies": args.topologies, "proposals": args.proposals,
            "proposal_pool": args.pool, "torch_threads": 1,
            "load_average_before": load_before, "load_average_after": os.getloadavg(), "runs": runs, "ratios": pairs,

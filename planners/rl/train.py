@@ -1,9 +1,9 @@
 """Train the optimiser-step controller on ``CoToGraspRefine-v0`` with SB3 PPO or SAC.
 
-    python -m planners.rl.train --algo ppo --hand shadow --seed 0 --timesteps 30000 --out runs/rl
+    python -m cotograsp_gym.planners.rl.train --algo ppo --hand shadow --seed 0 --timesteps 30000 --out runs/rl
 
 Writes to ``--out``: ``policy.pt`` (the policy's ``state_dict``, loadable with
-``torch.load(weights_only=True)``: loading never runs code; :mod:`planners.rl.planner`
+``torch.load(weights_only=True)``: loading never runs code; :mod:`cotograsp_gym.planners.rl.planner`
 rebuilds the policy from ``metadata.json``), ``model.zip`` (SB3's own format, for resuming;
 ``PPO.load`` may unpickle entries, so load only zips you made), ``metadata.json`` (command,
 seed, env and algorithm settings, spaces, wall time, versions, sha256 of ``policy.pt``),
@@ -11,7 +11,7 @@ seed, env and algorithm settings, spaces, wall time, versions, sha256 of ``polic
 ``learning_curve.png`` / ``learning_curve.csv``.
 
 Training objects (``--objects``): by default the primitives minus :data:`HELD_OUT` (kept for
-:mod:`planners.rl.evaluate`), or any list / set name (``default``: the 64 generated household
+:mod:`cotograsp_gym.planners.rl.evaluate`), or any list / set name (``default``: the 64 generated household
 objects) that avoids them. ``--max-wall-s`` stops a run at a wall-clock budget (and saves it);
 ``--reward-weights match=2 ...`` reweights the inner env's terminal reward; ``--no-press``
 trains the 6-D action without the press dimension.
@@ -28,12 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from planners.rl import REFINE_ENV_ID
+from cotograsp_gym.planners.rl import REFINE_ENV_ID
 
 HELD_OUT = ("primitives/can", "primitives/ball_4cm", "primitives/flat_box")  # ours: one per shape family
 TRAIN_OBJECTS = ("primitives/box_5cm", "primitives/box_3cm", "primitives/jar", "primitives/ball_7cm",
                  "primitives/marker", "primitives/bar")
-ENV_ID = f"planners.rl:{REFINE_ENV_ID}"  # the module prefix makes gym.make import planners.rl, which registers it (subprocesses)
+ENV_ID = f"cotograsp_gym.planners.rl:{REFINE_ENV_ID}"  # the module prefix makes gym.make import cotograsp_gym.planners.rl, which registers it (subprocesses)
 INFO_KEYWORDS = ("is_success", "tversky", "topology_match")
 LOG_STD_INIT = -1.0  # ours: std 0.37 at start: explore around the plain optimiser (a = 0)
 
@@ -66,7 +66,7 @@ def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: s
           overrides: dict | None = None, proposals: str = "template", press: bool = True, reward_weights: dict | None = None,
           residual: bool = False, proposal_pool: int | None = None):
     """The SB3 model and its VecEnv. ``vec``: "subproc" / "dummy" (``n_envs`` single envs) or
-    "batched" (:class:`planners.rl.vec_env.BatchedRefineVecEnv`: ``n_envs`` rows of one object
+    "batched" (:class:`cotograsp_gym.planners.rl.vec_env.BatchedRefineVecEnv`: ``n_envs`` rows of one object
     per reset, one process)."""
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.env_util import make_vec_env
@@ -74,7 +74,7 @@ def build(algo: str, hand: str, seed: int, n_envs: int, vec: str, monitor_dir: s
 
     env_kwargs = make_env_kwargs(hand, objects, proposals, press, reward_weights, residual, proposal_pool)
     if vec == "batched":
-        from planners.rl.vec_env import BatchedRefineVecEnv
+        from cotograsp_gym.planners.rl.vec_env import BatchedRefineVecEnv
 
         batched = {k: v for k, v in env_kwargs.items() if k != "render_mode"}
         env = BatchedRefineVecEnv(n_envs, seed=seed, **batched)
@@ -165,13 +165,13 @@ def main(argv=None) -> int:
     parser.add_argument("--timesteps", type=int, default=30_000)
     parser.add_argument("--n-envs", type=int, default=2)
     parser.add_argument("--vec", choices=("subproc", "dummy", "batched"), default="subproc",
-                        help="batched: --n-envs rows of one object per reset in one process (planners.rl.vec_env)")
+                        help="batched: --n-envs rows of one object per reset in one process (cotograsp_gym.planners.rl.vec_env)")
     parser.add_argument("--residual", action="store_true",
-                        help="the residual action: palm pose, per-digit closing and squeeze (planners.rl.residual)")
+                        help="the residual action: palm pose, per-digit closing and squeeze (cotograsp_gym.planners.rl.residual)")
     parser.add_argument("--proposal-pool", type=int, default=None, metavar="K",
-                        help="reuse K starts per (object, topology) (planners.rl.proposals.PooledProposals)")
+                        help="reuse K starts per (object, topology) (cotograsp_gym.planners.rl.proposals.PooledProposals)")
     parser.add_argument("--proposals", choices=("template", "cotograsp"), default="template",
-                        help="where each episode's grasp starts (planners.rl.proposals)")
+                        help="where each episode's grasp starts (cotograsp_gym.planners.rl.proposals)")
     parser.add_argument("--objects", nargs="+", default=list(TRAIN_OBJECTS),
                         help="training objects or one set name (e.g. default); the evaluation's held-out primitives are refused")
     parser.add_argument("--no-press", action="store_true", help="6-D action without the press dimension (refine_env)")
@@ -211,7 +211,7 @@ def main(argv=None) -> int:
     env.close()
     digest = hashlib.sha256((out / "policy.pt").read_bytes()).hexdigest()
     metadata = {
-        "command": "python -m planners.rl.train " + " ".join(sys.argv[1:] if argv is None else argv),
+        "command": "python -m cotograsp_gym.planners.rl.train " + " ".join(sys.argv[1:] if argv is None else argv),
         "algo": args.algo, "hand": args.hand, "seed": args.seed, "timesteps": int(model.num_timesteps),
         "n_envs": args.n_envs, "vec_env": args.vec, "wall_time_s": round(wall, 1),
         "algo_settings": settings, "env_id": REFINE_ENV_ID, "env_kwargs": make_env_kwargs(args.hand, objects, args.proposals, press, reward_weights, args.residual,

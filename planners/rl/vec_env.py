@@ -1,9 +1,9 @@
 """Batched rollouts of ``CoToGraspRefine-v0``: an SB3 ``VecEnv`` whose N sub-environments are N
-rows of one :class:`planners.rl.stepper.SteppedOptimiser` on one object (issue 20).
+rows of one :class:`cotograsp_gym.planners.rl.stepper.SteppedOptimiser` on one object (issue 20).
 
 Every reset draws one object (through the inner ``CoToGrasp-v1`` env) and N requested
 topologies; each row gets its own proposal (the CoToGrasp source proposes all rows in one
-:meth:`planners.pipeline.candidates.CandidateProposer.propose_many` call, one network pass), the
+:meth:`cotograsp_gym.planners.pipeline.candidates.CandidateProposer.propose_many` call, one network pass), the
 optimiser steps all rows together (one batched energy evaluation per iteration), and at the end
 the batched scoring engine (:meth:`CoToGraspEnv.score_grasps`, one
 :class:`cotograsp_gym.sim.scoring.GraspScorer` batch) shake-tests all N grasps at once. All rows
@@ -11,7 +11,7 @@ end together (the episode length is fixed), and are reset together, as SB3 expec
 ``VecEnv`` (``terminal_observation`` in each row's info).
 
 **Same episodes as the single env.** The batch draws its random numbers as
-:class:`planners.rl.refine_env.CoToGraspRefineEnv` does: from the batch seed, the inner env's
+:class:`cotograsp_gym.planners.rl.refine_env.CoToGraspRefineEnv` does: from the batch seed, the inner env's
 seed, then one generator whose first proposal is row 0's, and only then the other rows'
 topologies and proposals. So with a per-row proposal source (template), row 0 of every episode
 is exactly the single env's episode for the same seed and actions (tested). The CoToGrasp
@@ -32,8 +32,8 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from planners.rl.proposals import Proposal, TemplateProposals
-from planners.rl.refine_env import (
+from cotograsp_gym.planners.rl.proposals import Proposal, TemplateProposals
+from cotograsp_gym.planners.rl.refine_env import (
     ITERATIONS_PER_STEP,
     OBS_BOUND,
     SHAPING,
@@ -43,8 +43,8 @@ from planners.rl.refine_env import (
     n_action,
     setup_refinement,
 )
-from planners.rl.residual import check_actions
-from planners.rl.stepper import SteppedOptimiser, press_mask
+from cotograsp_gym.planners.rl.residual import check_actions
+from cotograsp_gym.planners.rl.stepper import SteppedOptimiser, press_mask
 
 
 class BatchedRefineVecEnv(VecEnv):

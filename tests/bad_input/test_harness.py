@@ -22,7 +22,7 @@ ONE = ["--planners", "template", "--hands", "shadow", "--objects", "primitives/b
 @pytest.fixture(scope="module")
 def harness():
     """benchmarks/run.py and benchmarks/run_folder.py as modules (the benchmarks package)."""
-    from benchmarks import run, run_folder
+    from cotograsp_gym.benchmarks import run, run_folder
 
     return run, run_folder
 
