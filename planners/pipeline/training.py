@@ -347,7 +347,7 @@ def write_checkpoint(model: torch.nn.Module, out: Path, planner: str, args: argp
                      dataset: HandprintDataset, n_train: int, data_seconds: float,
                      train_seconds: float, history: list[dict[str, Any]], extra: Mapping[str, Any] | None = None) -> None:
     """Write ``out``.pt + .json with the metadata both trainers record (+ ``extra``)."""
-    command = f"python -m planners.{planner}.train " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    command = f"python -m cotograsp_gym.planners.{planner}.train " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
     metadata = {
         "planner": planner,
         "hand": args.hand,
