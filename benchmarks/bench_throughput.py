@@ -11,7 +11,7 @@ with the machine description):
 2. **Planning**: per planner x hand, planner seconds per grasp for a unit of 21 topologies x
    1 attempt and of 21 x ``--attempts`` (``plan_unit``), against ``plan()`` one request at a
    time (timed on ``--single`` requests spread over the unit's templates, seconds per grasp).
-3. **Harness end to end** (optional, ``--harness``): ``benchmarks/run.py --quick`` with the
+3. **Harness end to end** (optional, ``--harness``): ``benchmarks/run.py --quick-full`` with the
    given planners and ``--workers 2``: grasps/s over the whole run.
 
     python benchmarks/bench_throughput.py [--grasps 40] [--planners all] [--hands shadow,allegro]
@@ -152,13 +152,13 @@ def harness_rows(planner_names: list[str]) -> list[str]:
         out = Path(tmp) / "run"
         start = time.perf_counter()
         subprocess.run(
-            [sys.executable, str(REPO / "benchmarks" / "run.py"), "--planners", ",".join(planner_names), "--quick",
+            [sys.executable, str(REPO / "benchmarks" / "run.py"), "--planners", ",".join(planner_names), "--quick-full",
              "--workers", "2", "--no-report", "--out", str(out)],
             check=False, capture_output=True, text=True,
         )
         wall = time.perf_counter() - start
         n = len((out / "episodes.jsonl").read_text().splitlines()) if (out / "episodes.jsonl").is_file() else 0
-    row = f"| {','.join(planner_names)} | --quick, --workers 2 | {n} | {wall:.0f} | {n / wall:.2f} |"
+    row = f"| {','.join(planner_names)} | --quick-full, --workers 2 | {n} | {wall:.0f} | {n / wall:.2f} |"
     print(row, flush=True)
     return ["| planners | run | grasps | wall (s) | grasps/s |", "| --- | --- | --- | --- | --- |", row]
 

@@ -2,7 +2,7 @@
 
     python benchmarks/run.py --planners all [--hands shadow,allegro] [--objects SET|ID,...]
         [--topologies all|m1,m4] [--attempts 20] [--protocol paper] [--seed 0]
-        [--workers N] [--backend local|ray] [--quick] [--resume] [--out DIR]
+        [--workers N] [--backend local|ray] [--quick | --quick-full] [--resume] [--out DIR]
 
 The unit of work is (planner, hand, object): the planner answers all of the unit's
 (topology, attempt) requests in one ``plan_unit`` call (``cotograsp_gym.planners.base``) and the env's
@@ -48,11 +48,20 @@ from cotograsp_gym.benchmarks.run_folder import read_records  # importable from 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = REPO_ROOT / "results"
 DEFAULT_ATTEMPTS = 20  # grasps per (object, topology): the paper's protocol
-# --quick: minutes on 2 cores with every planner. Four default-quick objects spanning
-# convexity (cube 1.0, can 1.0, mug 0.28, hammer 0.45) and six topologies covering the
+# --quick: the README's first run, every planner on both hands in about a minute of CPU on
+# 2 cores (the whole first command, installs included, measured in
+# results/reference/quick_first_run/README.md): one convex default object and the two
+# topologies the README names, the tripod m4 (precision) and the power wrap m21 (power, palm).
+QUICK = {
+    "objects": "default/cube_01",
+    "topologies": "m4,m21",
+    "attempts": 1,
+}
+# --quick-full: the former quick preset, minutes per planner. Four default-quick objects
+# spanning convexity (cube 1.0, can 1.0, mug 0.28, hammer 0.45) and six topologies covering the
 # three functional groups and both palm modes (precision m3 m4 m12, object-specific m9,
 # power m18 m21).
-QUICK = {
+QUICK_FULL = {
     "objects": "default/cube_01,default/can_01,default/mug_01,default/hammer_01",
     "topologies": "m3,m4,m9,m12,m18,m21",
     "attempts": 1,
@@ -381,17 +390,20 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--planners", default="all", help=f"'all' or a comma list of {', '.join(planners.available())}")
     parser.add_argument("--hands", default="shadow,allegro")
     parser.add_argument("--objects", default=None, help="object set name or comma list of object ids")
-    parser.add_argument("--topologies", default=None, help="'all' or a comma list (default all; --quick: 6)")
+    parser.add_argument("--topologies", default=None, help="'all' or a comma list (default all; --quick: 2, --quick-full: 6)")
     parser.add_argument("--attempts", type=int, default=None, help=f"grasps per (object, topology); default {DEFAULT_ATTEMPTS}")
     parser.add_argument("--protocol", default="paper")
     parser.add_argument("--seed", type=int, default=0, help="run seed, >= 0")
     parser.add_argument("--workers", type=int, default=1, help=">= 1")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
-    parser.add_argument("--quick", action="store_true", help="a few-minute run: 4 objects, 6 topologies, 1 attempt")
+    presets = parser.add_mutually_exclusive_group()
+    presets.add_argument("--quick", action="store_true", help="the first run: 1 object, 2 topologies, 1 attempt")
+    presets.add_argument("--quick-full", action="store_true", help="a larger quick run: 4 objects, 6 topologies, 1 attempt")
     parser.add_argument("--resume", action="store_true", help="continue the run folder given by --out")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default results/<run-id>)")
     parser.add_argument("--no-report", action="store_true")
     args = parser.parse_args(list(argv) if argv is not None else None)
+    preset = QUICK if args.quick else QUICK_FULL if args.quick_full else None
 
     if args.seed < 0:
         parser.error(f"--seed must be >= 0, got {args.seed}")
@@ -415,9 +427,9 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         parser.error(f"no planner of --planners {','.join(args.planner_names)} supports --hands "
                      f"{','.join(args.hand_ids)} as installed (e.g. no trained checkpoint), so nothing would be planned")
     if args.objects is None:
-        args.objects = QUICK["objects"] if args.quick else _default_objects()
+        args.objects = preset["objects"] if preset else _default_objects()
     if args.attempts is None:
-        args.attempts = QUICK["attempts"] if args.quick else DEFAULT_ATTEMPTS
+        args.attempts = preset["attempts"] if preset else DEFAULT_ATTEMPTS
     if args.attempts < 1:
         parser.error("--attempts must be >= 1")
     args.object_ids, args.skipped_objects = _object_ids(args.objects, args.workers)
@@ -428,7 +440,7 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
             print(f"object {item['id']} skipped ({item['file']}): {item['reason']}", file=sys.stderr)
         parser.error(f"--objects {args.objects!r} gives no usable object{skipped}")
     if args.topologies is None:
-        args.topologies = QUICK["topologies"] if args.quick else "all"
+        args.topologies = preset["topologies"] if preset else "all"
     if args.topologies == "all":
         args.topology_ids = None
     else:
@@ -448,7 +460,8 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     if args.out is None:
         if args.resume:
             parser.error("--resume needs --out RUN_DIR")
-        run_id = datetime.now().strftime("%Y%m%d-%H%M%S") + ("-quick" if args.quick else "")
+        suffix = "-quick" if args.quick else "-quick-full" if args.quick_full else ""
+        run_id = datetime.now().strftime("%Y%m%d-%H%M%S") + suffix
         args.out = DEFAULT_RESULTS / run_id
     return args
 

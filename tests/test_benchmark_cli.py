@@ -187,13 +187,19 @@ def test_quick_sets_its_objects_topologies_and_attempts(harness):
     # explicit arguments win over the --quick defaults
     args = harness.parse_args(["--quick", "--planners", "random", "--attempts", "3", "--topologies", "m4"])
     assert args.attempts == 3 and args.topology_ids == ["m4"]
+    # the former quick preset lives on as --quick-full
+    args = harness.parse_args(["--quick-full", "--planners", "random"])
+    assert args.objects == harness.QUICK_FULL["objects"] and len(args.topology_ids) == 6
+    assert args.out.name.endswith("-quick-full")
+    with pytest.raises(SystemExit):
+        harness.parse_args(["--quick", "--quick-full", "--planners", "random"])
 
 
 def test_quick_run_of_the_cheap_planners_exits_0(tmp_path):
-    """--quick end to end, report included (4 objects x 6 topologies x both hands; ~25 s)."""
+    """--quick-full end to end, report included (4 objects x 6 topologies x both hands; ~25 s)."""
     out = tmp_path / "quick"
     result = subprocess.run(
-        [sys.executable, str(RUN), "--quick", "--planners", "random,template", "--out", str(out)],
+        [sys.executable, str(RUN), "--quick-full", "--planners", "random,template", "--out", str(out)],
         capture_output=True, text=True,
     )
     assert result.returncode == 0, result.stdout + result.stderr
