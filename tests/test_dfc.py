@@ -6,8 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-
-torch = pytest.importorskip("torch")
+import torch
 
 from cotograsp_gym import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv

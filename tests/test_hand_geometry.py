@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from cotograsp_gym.hands.kinematics import HandKinematics  # noqa: E402
-from cotograsp_gym.hands.self_collision import SelfCollisionChecker  # noqa: E402
-from cotograsp_gym.objects import get_object  # noqa: E402
-from cotograsp_gym.planners.common.hand_geometry import (  # noqa: E402
+from cotograsp_gym.hands.kinematics import HandKinematics
+from cotograsp_gym.hands.self_collision import SelfCollisionChecker
+from cotograsp_gym.objects import get_object
+from cotograsp_gym.planners.common.hand_geometry import (
     HandSpheres,
     PointCloudSDF,
     joint_limit_energy,

@@ -109,7 +109,7 @@ def test_palm_follows_the_mocap_weld(hand_id):
 
 
 def test_torch_fk_matches_mujoco(hand_id):
-    torch = pytest.importorskip("torch")
+    import torch
     from cotograsp_gym.hands.kinematics import HandKinematics
 
     hand = load_hand(hand_id)
@@ -123,7 +123,7 @@ def test_torch_fk_matches_mujoco(hand_id):
 
 
 def test_posed_handprint_matches_numpy_and_normals_are_unit(hand_id):
-    torch = pytest.importorskip("torch")
+    import torch
     from cotograsp_gym.hands.kinematics import HandKinematics
 
     hand = load_hand(hand_id)

@@ -11,8 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("stable_baselines3")
-
 import gymnasium as gym
 
 import cotograsp_gym  # noqa: F401

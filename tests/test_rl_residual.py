@@ -7,8 +7,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("stable_baselines3")
-
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
 from cotograsp_gym.planners.rl.headroom import RowController, residual_candidates, summarise_channels

@@ -246,12 +246,12 @@ class DexonomyStylePlanner(Planner):
     def _initial_poses(self, topo: torch.Tensor, obs_points: np.ndarray, obs_normals: np.ndarray, rng: np.random.Generator):
         """Candidate palm poses: (B, 3, 3) rotations, (B, 3) translations, (B,) surface point id."""
         cfg, tpl, dt = self.config, self.templates, self.dtype
-        P, I = cfg.n_init_points, cfg.n_inplane
+        P, n_inplane = cfg.n_init_points, cfg.n_inplane
         n_obs = len(obs_points)
         rotations, translations, surface_ids = [], [], []
         for t in topo.tolist():
             chosen = rng.choice(n_obs, size=min(P, n_obs), replace=False)
-            offset = rng.uniform(0.0, 2.0 * np.pi / I)
+            offset = rng.uniform(0.0, 2.0 * np.pi / n_inplane)
             a = tpl.approach[t].double().numpy()
             b = self.hand.finger_axis - (self.hand.finger_axis @ a) * a
             if np.linalg.norm(b) < 1e-6:
@@ -264,8 +264,8 @@ class DexonomyStylePlanner(Planner):
                 u = np.cross(n, helper)
                 u /= np.linalg.norm(u)
                 v = np.cross(n, u)
-                for k in range(I):
-                    angle = offset + 2.0 * np.pi * k / I
+                for k in range(n_inplane):
+                    angle = offset + 2.0 * np.pi * k / n_inplane
                     f = np.cos(angle) * u + np.sin(angle) * v
                     world_axes = np.stack([-n, f, np.cross(-n, f)], axis=1)
                     rotation = world_axes @ hand_axes.T

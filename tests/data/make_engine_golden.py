@@ -14,9 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-REFERENCE = Path(__file__).resolve().parent / "reference_grasps.json"
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
+
+REFERENCE = Path(__file__).resolve().parent / "reference_grasps.json"
 
 
 def jitter(hand_id, n, rng):
@@ -26,7 +27,8 @@ def jitter(hand_id, n, rng):
         record = records[i % len(records)]
         big = i % 3 == 2
         pos_s, ang_s, q_s = (0.012, 12.0, 0.25) if big else (0.003, 3.0, 0.05)
-        axis = rng.normal(size=3); axis /= np.linalg.norm(axis)
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
         angle = np.deg2rad(ang_s) * rng.uniform()
         k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
         tilt = np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
