@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -192,7 +192,7 @@ def available_import_formats(hand: HandSpec) -> tuple[str, ...]:
     return tuple(sorted(k for k, v in load_toml(path).items() if isinstance(v, dict) and "joints" in v))
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_import_map(hand_id: str, format_name: str) -> ImportMap:
     """The :class:`ImportMap` of ``format_name`` for hand ``hand_id``.
 

@@ -169,6 +169,10 @@ def read_dexgraspbench(
     hand = mapping.hand
     n_file_joints = len(mapping.file_joint_names)
     qpos_length = 7 + n_file_joints
+    qpos_meaning = (
+        f"x y z qw qx qy qz, then the {n_file_joints} joints "
+        f"{mapping.file_joint_names[0]}..{mapping.file_joint_names[-1]}"
+    )
     path = Path(path)
     if object_root is not None:
         object_root = Path(object_root)
@@ -204,10 +208,7 @@ def read_dexgraspbench(
         obj_quat = unit_quaternion(obj_pose[3:], f"{file}: key 'obj_pose'")
         qpos = {}
         for key in QPOS_KEYS:
-            qpos[key] = _vector(
-                grasp[key], qpos_length, f"{file}: key {key!r}",
-                f"x y z qw qx qy qz, then the {n_file_joints} joints {mapping.file_joint_names[0]}..{mapping.file_joint_names[-1]}",
-            )
+            qpos[key] = _vector(grasp[key], qpos_length, f"{file}: key {key!r}", qpos_meaning)
             qpos[key][3:7] = unit_quaternion(qpos[key][3:7], f"{file}: key {key!r} (root quaternion)")
 
         world_from_object = pose_matrix(quat_to_matrix(obj_quat), obj_pose[:3])

@@ -159,7 +159,10 @@ def read_dexgraspnet(
     mesh = mesh.resolve()
 
     if mapping.section["euler_axes"] != "sxyz":
-        raise GraspImportError(f"{hand.folder}/imports.toml: euler_axes {mapping.section['euler_axes']!r}; only 'sxyz' is implemented")
+        raise GraspImportError(
+            f"{hand.folder}/imports.toml: euler_axes {mapping.section['euler_axes']!r}; "
+            "only 'sxyz' is implemented"
+        )
     root_rotation = euler_sxyz_to_matrix(euler)
     offset = mapping.root_to_palm
     rotation = root_rotation @ offset[:3, :3]

@@ -128,7 +128,7 @@ def load_npy(path: str | PathLike, *, allow_pickle: bool, what: str) -> np.ndarr
     if not path.is_file():
         raise FileNotFoundError(f"{what}: no file {path}")
     with open(path, "rb") as handle:
-        shape, fortran_order, dtype = _read_header(handle, path)
+        shape, _fortran_order, dtype = _read_header(handle, path)
         if not dtype.hasobject:
             return np.load(path, allow_pickle=False)
         if not allow_pickle:
