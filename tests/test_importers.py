@@ -5,8 +5,9 @@ compare fingertips of our Shadow model with kinematics fixtures of the two publi
 (``tests/data/kinematics/*.xml``, each header names the public file its numbers come from) on
 100 random joint vectors. Residuals (also in docs/conventions.md):
 
-* DexGraspNet's synthesis model: every fingertip within 1e-7 m (0.0001 mm; the thumb base
-  quaternion is rounded to 6 digits there, ours is axisangle 0.785 rad).
+* DexGraspNet's synthesis model: every fingertip within 1.2e-7 m (0.0001 mm on the thumb,
+  0.00004 mm on the little finger: their thumb-base quaternion and metacarpal axis are written
+  with 6 digits, ours are axisangle 0.785 rad and axis 0.571 0 0.821).
 * DexGraspBench's Menagerie model: index, middle, ring exact (< 1e-12 m); thumb 0.42 mm
   (thumb base at y = -0.00858 m, ours -0.009 m); little finger 1.84 mm (metacarpal joint and
   knuckle placed differently: knuckle at z = 0.0865 m, ours 0.088 m). Neither can be removed by
@@ -367,7 +368,9 @@ def test_dexgraspnet_model_fingertips_match_ours(shadow, tmp_path):
     ours_palm = our_tips(shadow, table.joint_angles_rad)
     ours = {k: transform(pose_matrix(table.rotation, table.translation_m), v) for k, v in ours_palm.items()}
     residual_m = {k: float(np.linalg.norm(ours[k] - theirs[k], axis=1).max()) for k in TIPS}
-    # 1e-7 m on the thumb: DexGraspNet writes the thumb base quaternion with 6 digits.
+    # 1.1e-7 m on the thumb, 4e-8 m on the little finger: 6-digit rounding in their file.
+    for finger in ("ff", "mf", "rf"):
+        assert residual_m[finger] < 1e-12, residual_m
     assert max(residual_m.values()) < 2e-7, residual_m
 
 

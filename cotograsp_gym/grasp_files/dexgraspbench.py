@@ -134,7 +134,8 @@ def read_dexgraspbench(
             (:mod:`cotograsp_gym.grasp_files.safe_pickle`).
         limits: joints beyond our hand's limits (grasp, pregrasp and squeeze targets alike):
             "keep" (default), "clip" or "refuse"; the notes give the excess either way.
-        **kw: ``hand`` (default "shadow": a hand with a ``[dexgraspbench]`` mapping);
+        **kw: ``hand`` (a hand id, default "shadow"; its imports.toml needs a
+            ``[dexgraspbench]`` mapping);
             ``object_root``: the folder relative ``obj_path`` values are relative to (default:
             the nearest folder above the grasp file where the path exists); ``object_mesh``: one
             mesh file for every grasp instead of ``obj_path``; ``predecomposed``: overrides the

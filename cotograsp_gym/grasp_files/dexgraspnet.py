@@ -71,7 +71,8 @@ def read_dexgraspnet(
             (clipped into the limits) or "refuse" (an error). Either way each row's notes give
             ``beyond_limits_rad`` {joint: signed excess, measured before clipping}.
         object_mesh: the object's mesh file; default :func:`default_object_mesh` of ``path``.
-        **kw: ``hand`` (default "shadow": a hand with a ``[dexgraspnet]`` mapping) and
+        **kw: ``hand`` (a hand id, default "shadow"; its imports.toml needs a
+            ``[dexgraspnet]`` mapping) and
             ``predecomposed`` (default True for the DexGraspNet layout's ``coacd`` mesh, None
             for a mesh given by ``object_mesh``: the loader decides).
 
