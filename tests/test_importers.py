@@ -16,6 +16,7 @@ compare fingertips of our Shadow model with kinematics fixtures of the two publi
 
 from __future__ import annotations
 
+import io
 import os
 import pickle
 import sys
@@ -288,6 +289,40 @@ def test_load_npy_reads_numeric_arrays_without_the_flag_and_refuses_object_array
         load_npy(tmp_path / "junk.npy", allow_pickle=True, what="test data")
 
 
+def _npy_with_pickle(path: Path, body: bytes, n: int) -> Path:
+    """An object-array .npy of shape (n,) whose pickle is ``body``."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "|O", "fortran_order": False, "shape": (n,)})
+    path.write_bytes(header.getvalue() + body)  # the header writer adds the magic bytes
+    return path
+
+
+@pytest.mark.parametrize("protocol", [2, 3])
+def test_files_written_by_numpy_1_load(tmp_path, shadow, protocol):
+    """numpy 1.x names its reconstructor numpy.core.multiarray (numpy 2: numpy._core) and
+    np.save wrote pickle protocol 3 (Python 2 era files: protocol 2, bytes via _codecs.encode)."""
+    mapping = load_import_map("shadow", "dexgraspnet")
+    items = [dexgraspnet_dict(mapping, np.eye(3), np.zeros(3), shadow.pose("canonical"), np.float64(0.1))]
+    array = np.empty(1, dtype=object)
+    array[0] = items[0]
+    body = pickle.dumps(array, protocol=protocol)
+    assert b"numpy._core.multiarray" in body or b"numpy.core.multiarray" in body
+    body = body.replace(b"numpy._core.multiarray", b"numpy.core.multiarray")
+    path = _npy_with_pickle(tmp_path / "old.npy", body, 1)
+    table = read_dexgraspnet(path, allow_pickle=True, object_mesh=__file__)
+    np.testing.assert_allclose(table.joint_angles_rad[0], shadow.pose("canonical"), atol=1e-12)
+
+
+def test_protocol_2_bytes_only_through_latin1(tmp_path):
+    """Protocol 2 rebuilds bytes with _codecs.encode(text, "latin1") (the protocol-2 case of
+    the test above loads); a call with another codec is refused."""
+    assert b"_codecs" in pickle.dumps(np.zeros(2), protocol=2)
+    evil = b"\x80\x02c_codecs\nencode\nX\x01\x00\x00\x00aX\x06\x00\x00\x00rot_13\x86R."
+    assert pickle.loads(evil) == "n"  # what an unrestricted unpickler makes of it
+    with pytest.raises(GraspImportError, match="only latin1"):
+        load_npy(_npy_with_pickle(tmp_path / "rot13.npy", evil, 1), allow_pickle=True, what="test data")
+
+
 def test_pickle_with_persistent_ids_is_refused(tmp_path):
     class Persistent(pickle.Pickler):
         def persistent_id(self, obj):
@@ -299,8 +334,6 @@ def test_pickle_with_persistent_ids_is_refused(tmp_path):
     body_start = raw.index(b"\n") + 1
     array = np.empty(1, dtype=object)
     array[0] = "secret"
-    import io
-
     buffer = io.BytesIO()
     Persistent(buffer, protocol=4).dump(array)
     (tmp_path / "persistent.npy").write_bytes(raw[:body_start] + buffer.getvalue())

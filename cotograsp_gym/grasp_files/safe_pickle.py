@@ -6,8 +6,8 @@ whatever callable a pickle names (a ``__reduce__`` to ``os.system`` included). H
 
 * without ``allow_pickle=True`` a pickled ``.npy`` is refused, with an error naming the flag;
 * with it, :class:`RestrictedUnpickler` rebuilds only what plain numeric data needs: numpy's
-  array and scalar reconstructors and ``numpy.dtype`` (no other global can be named, so no other
-  code can run); dicts, lists, tuples, strings, numbers, booleans and None are pickle opcodes and
+  array and scalar reconstructors, ``numpy.dtype`` and, for protocol-2 pickles, latin1
+  ``_codecs.encode`` (bytes); no other global can be named, so no other code can run; dicts, lists, tuples, strings, numbers, booleans and None are pickle opcodes and
   need no global;
 * the result is then walked (:func:`check_plain`): every array inside must be numeric (bool,
   integer or float) and every dict key a string.
@@ -39,6 +39,17 @@ _ALLOWED_GLOBALS: dict[tuple[str, str], Any] = {
     ("numpy", "ndarray"): np.ndarray,
     ("numpy", "dtype"): np.dtype,
 }
+
+
+def _latin1_bytes(text: str, encoding: str = "latin1", errors: str = "strict") -> bytes:
+    """What pickle protocol 2 (no bytes opcode) calls as ``_codecs.encode(text, "latin1")`` to
+    rebuild a bytes object (an array's raw data); any other codec is refused."""
+    if not isinstance(text, str) or encoding != "latin1" or errors != "strict":
+        raise pickle.UnpicklingError(f"the pickle calls _codecs.encode with {encoding!r}; only latin1 rebuilds bytes")
+    return text.encode("latin1")
+
+
+_ALLOWED_GLOBALS[("_codecs", "encode")] = _latin1_bytes
 for _module in ("numpy.core.multiarray", "numpy._core.multiarray"):
     _ALLOWED_GLOBALS[(_module, "_reconstruct")] = _multiarray._reconstruct
     _ALLOWED_GLOBALS[(_module, "scalar")] = _multiarray.scalar
@@ -143,7 +154,7 @@ def load_npy(path: str | PathLike, *, allow_pickle: bool, what: str) -> np.ndarr
             array = RestrictedUnpickler(handle).load()
         except pickle.UnpicklingError as error:
             raise GraspImportError(f"{path}: refused: {error}") from error
-        except (EOFError, AttributeError, TypeError, ValueError, IndexError, KeyError) as error:
+        except (EOFError, AttributeError, TypeError, ValueError, IndexError, KeyError, MemoryError) as error:
             raise GraspImportError(f"{path}: damaged pickle ({type(error).__name__}: {error})") from error
     if not isinstance(array, np.ndarray) or array.dtype != np.dtype(object) or array.shape != shape:
         raise GraspImportError(
