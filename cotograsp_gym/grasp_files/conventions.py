@@ -18,6 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -242,14 +243,17 @@ def load_import_map(hand_id: str, format_name: str) -> ImportMap:
                 range_m=np.asarray(entry["range_m"], dtype=np.float64),
             )
         )
+    our_index = np.array([hand.joint_names.index(n) for n in ours], dtype=np.int64)
+    for array in [our_index, signs, root_to_palm] + [a for c in couplings for a in (c.joint_index, c.coef_m, c.range_m)]:
+        array.setflags(write=False)  # the map is cached and shared: nobody may change it
     return ImportMap(
         hand=hand,
         format=format_name,
         file_joint_names=file_names,
-        our_index=np.array([hand.joint_names.index(n) for n in ours], dtype=np.int64),
+        our_index=our_index,
         sign=signs,
         root_to_palm=root_to_palm,
-        section=section,
+        section=MappingProxyType(section),
         couplings=tuple(couplings),
     )
 
