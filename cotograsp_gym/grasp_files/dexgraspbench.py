@@ -44,8 +44,8 @@ QPOS_KEYS = ("pregrasp_qpos", "grasp_qpos", "squeeze_qpos")
 REQUIRED_KEYS = ("obj_path", "obj_scale", "obj_pose", *QPOS_KEYS)
 OBJECT_MESH_IN_FOLDER = Path("mesh") / "coacd.obj"   # MeshProcess layout (JYChen18/MeshProcess)
 _OPTIONS = ("allow_pickle", "limits", "object_root", "object_mesh", "predecomposed", "hand")
-# Pregrasp or squeeze root poses within this of the grasp's count as the same pose (BODex
-# stores them equal; float32 storage leaves ~1e-7 m / rad).
+# Pregrasp or squeeze root poses within this of the grasp's count as the same pose (BODex's
+# example data has equal grasp and squeeze root poses; float32 storage leaves ~1e-7 m / rad).
 _SAME_POSE_TOLERANCE = 1e-6
 
 
