@@ -89,7 +89,7 @@ def _table_unaware(name: str, summary: pd.DataFrame) -> pd.DataFrame:
             "Filter": name,
             "Method": r["planner"],
             "Hand": r["hand"],
-            "Conditioned": "yes" if r["conditioned"] else "no",
+            "Conditioned": _conditioned_text(r),
             "Attempts": integer(r["n_episodes"]),
             "SR (%)": pct(r["SR"]),
             "H_TC": dec(r["H_TC"]),
@@ -120,6 +120,17 @@ def _table_unaware(name: str, summary: pd.DataFrame) -> pd.DataFrame:
             "Q (rad)",
         ],
     )
+
+
+def _conditioned_text(row: dict[str, Any]) -> str:
+    """"yes" / "no", or "partly (K of N)" for a group that mixes grasps with and without a
+    requested topology (scored outside grasps): TC is over the K, SR over all N."""
+    if row["conditioned"]:
+        return "yes"
+    requested, total = int(row.get("n_requested", 0)), int(row["n_episodes"])
+    if 0 < requested < total:
+        return f"partly ({requested} of {total})"
+    return "no"
 
 
 def _table_aware(name: str, summary: pd.DataFrame) -> pd.DataFrame:

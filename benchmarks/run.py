@@ -513,7 +513,9 @@ def headline(out: Path) -> str:
         f"{'TC paper % [95% CI]':>21s} {'H_SR':>6s} {'H_TC':>6s} {'s/grasp':>8s}"
     ]
     for r in sorted(rows, key=lambda r: (r["hand"], r["planner"])):
-        conditioned = r["conditioned"] == "True"
+        # TC and H_SR exist where any grasp requested a topology (scored outside grasps may
+        # mix requested and unrequested ones; a conditioned planner's all request one)
+        conditioned = r["conditioned"] == "True" or float(r.get("n_topologies") or 0) > 0
         blank = f"{'-':>21s}"
         lines.append(
             f"{r['planner']:26s} {r['hand']:8s} {int(float(r['n_episodes'])):6d} {pct(r['SR'])} "

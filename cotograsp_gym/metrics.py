@@ -329,6 +329,7 @@ SUMMARY_COLUMNS = (
     "n_effective",
     "n_objects",
     "n_topologies",
+    "n_requested",
     "SR",
     "SR_Power",
     "SR_Precision",
@@ -383,6 +384,9 @@ def summarise_group(records: Records) -> dict[str, Any]:
         "n_effective": int(frame["effective"].sum()),
         "n_objects": int(frame["object"].nunique()),
         "n_topologies": int(_conditioned_rows(frame)["requested_topology"].nunique()),
+        # records that requested a topology: TC and H_SR are over these, SR and H_TC over all
+        # (a group of outside grasps may mix requested and unrequested ones)
+        "n_requested": int(frame["requested_topology"].notna().sum()),
         "SR": success_rate(frame),
         "SR_Power": groups["Power"],
         "SR_Precision": groups["Precision"],
