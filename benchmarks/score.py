@@ -109,10 +109,11 @@ def episode_key(label: str, hand: str, obj: str, topology: str | None, row: int)
 
 def check_table(table, hand_id: str | None = None) -> None:
     """Refuse a table the env cannot score: another hand than ``hand_id``, a joint count
-    that is not the hand's, a topology outside its library (each error names the valid
-    values)."""
-    from cotograsp_gym.errors import TopologyNotInLibraryError
+    that is not the hand's, a topology outside its library, an unregistered object id (each
+    error names the valid values)."""
+    from cotograsp_gym.errors import AssetNotFoundError, TopologyNotInLibraryError
     from cotograsp_gym.hands.spec import load_hand
+    from cotograsp_gym.objects.sets import get_object
     from cotograsp_gym.validation import InvalidArgumentError
 
     hand = load_hand(table.hand)
@@ -127,6 +128,12 @@ def check_table(table, hand_id: str | None = None) -> None:
     for row, topology in enumerate(table.topologies):
         if topology is not None and topology not in hand.library:
             raise TopologyNotInLibraryError(topology, hand.topology_ids, f"hand {hand.id}'s library (row {row})")
+    for ref in table.objects:  # an unknown id is the caller's typo, not an object to skip
+        if ref.object_id is not None:
+            try:
+                get_object(ref.object_id, build=False)
+            except AssetNotFoundError:  # registered, not built yet: built when scored
+                pass
 
 
 def plan_units(table, *, protocol: str, label: str, chunk: int = DEFAULT_CHUNK,
@@ -240,7 +247,6 @@ def score_unit(unit: ScoreUnit) -> list[tuple[dict[str, Any], dict[str, Any]]]:
         return list(zip(records, notes))
     for i, info in zip(todo, infos):
         records[i]["sim_time_s"] = sim_s
-        records[i]["planner_batch_size"] = len(grasps)
         records[i].update(score_fields(info, unit.topologies[i]))
         notes[i]["joints_clipped"] = list(info["joints_clipped"])
     return list(zip(records, notes))
@@ -289,10 +295,11 @@ def _as_table(grasps, hand: str | None, objects, topologies):
     from cotograsp_gym.grasp_files.table import GraspTable, ObjectRef
     from cotograsp_gym.validation import InvalidArgumentError
 
-    if isinstance(grasps, GraspTable):
-        table = grasps
-    elif isinstance(grasps, (str, os.PathLike)):
-        table = read_grasps(grasps)
+    if isinstance(grasps, (GraspTable, str, os.PathLike)):
+        if objects is not None or topologies is not None:
+            raise InvalidArgumentError("objects= and topologies= go with a list of Grasp; a table or a "
+                                       "file names its own objects and topologies")
+        table = grasps if isinstance(grasps, GraspTable) else read_grasps(grasps)
     else:
         grasps = list(grasps)
         if not grasps or not all(isinstance(g, Grasp) for g in grasps):
@@ -334,10 +341,6 @@ def _as_table(grasps, hand: str | None, objects, topologies):
             pregrasp_joints_rad=stacked("pregrasp_joints_rad"), squeeze_joints_rad=stacked("squeeze_joints_rad"),
             source="list of Grasp",
         )
-        return table
-    if objects is not None or topologies is not None:
-        raise InvalidArgumentError("objects= and topologies= go with a list of Grasp; a table or a "
-                                   "file names its own objects and topologies")
     check_table(table, hand)
     return table
 
