@@ -35,7 +35,7 @@ _EXPORTS = {
     "get_topology": "cotograsp_gym.taxonomy",
     "topologies": "cotograsp_gym.taxonomy",
     "topology_ids": "cotograsp_gym.taxonomy",
-    "score": "cotograsp_gym.benchmarks.score",
+    "score": "cotograsp_gym.grasp_files.scoring",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -37,7 +37,12 @@ def module_files(root: Path = REPO, packages=PACKAGES) -> dict[str, Path]:
 
 
 def layer(module: str) -> str:
-    """``benchmarks``, ``planners`` or ``core`` (the rest of cotograsp_gym)."""
+    """``cli``, ``benchmarks``, ``planners`` or ``core`` (the rest of cotograsp_gym).
+
+    ``cotograsp_gym.__main__`` is the command line over everything (its ``score`` sub-command
+    is ``benchmarks/score.py``); no module imports it."""
+    if module == "cotograsp_gym.__main__":
+        return "cli"
     for name in ("benchmarks", "planners"):
         if module == f"cotograsp_gym.{name}" or module.startswith(f"cotograsp_gym.{name}."):
             return name
@@ -131,9 +136,10 @@ def test_no_import_circle_in_the_code_packages():
 def test_nothing_below_imports_upward():
     """The core imports neither planners nor benchmarks; planners never benchmarks."""
     graph = import_graph(module_files())
-    order = {"core": 0, "planners": 1, "benchmarks": 2}
+    order = {"core": 0, "planners": 1, "benchmarks": 2, "cli": 3}
     upward = [(m, d) for m, deps in graph.items() for d in deps if order[layer(d)] > order[layer(m)]]
     assert upward == []
+    assert [m for m, deps in graph.items() if "cotograsp_gym.__main__" in deps] == []
     # nor names them in a string (a Gymnasium entry point is "module:Class", which no import sees)
     strings = [(m, path.name) for m, path in module_files().items() if layer(m) == "core"
                and re.search(r"[\"']cotograsp_gym\.(planners|benchmarks)[.:]", path.read_text())]
