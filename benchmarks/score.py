@@ -32,7 +32,13 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from cotograsp_gym.grasp_files.scoring import DEFAULT_CHUNK, check_table, episode_key, object_label, score_table
+from cotograsp_gym.grasp_files.scoring import (
+    DEFAULT_CHUNK,
+    check_table,
+    episode_key,
+    object_label,
+    score_table,
+)
 
 EPISODES = "episodes.jsonl"
 NOTES = "grasp_notes.jsonl"
@@ -104,6 +110,7 @@ def main(argv: Iterable[str] | None = None) -> int:
 def _main(args: argparse.Namespace) -> int:
     from cotograsp_gym.benchmarks import run_folder
     from cotograsp_gym.benchmarks.run import headline, write_manifest
+
     from cotograsp_gym.grasp_files.formats import detect_format, read_grasps
 
     fmt = detect_format(args.grasps) if args.format == "auto" else args.format

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from cotograsp_gym.errors import CoToGraspError
-from cotograsp_gym.grasp_files import GraspTable, ObjectRef
-from cotograsp_gym.grasp_files import formats
+from cotograsp_gym.grasp_files import GraspTable, ObjectRef, formats
 from cotograsp_gym.grasp_files import objects as grasp_objects
 from cotograsp_gym.grasp_files.format import (
     QUATERNION_NORM_TOLERANCE,

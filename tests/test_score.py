@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-import cotograsp_gym
 from cotograsp_gym.benchmarks import run as harness
 from cotograsp_gym.benchmarks import score as score_cli
+
+import cotograsp_gym
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.grasp_files import GraspTable, ObjectRef
 from cotograsp_gym.grasp_files.format import read_grasp_file, table_from_records, write_grasp_file
@@ -286,3 +286,14 @@ def test_headline_shows_tc_for_mixed_groups(tmp_path):
     write_report(tmp_path, plots=False)
     line = [x for x in harness.headline(tmp_path).splitlines() if x.startswith("mine")][0]
     assert "100.0 [" in line  # TC of the one requested grasp
+
+
+def test_the_list_example_of_the_docs_page_runs():
+    import re
+
+    page = Path(__file__).resolve().parent.parent / "docs" / "score_your_grasps.md"
+    blocks = re.findall(r"```python\n(.*?)```", page.read_text(), re.DOTALL)
+    namespace: dict = {}
+    exec(compile(blocks[1], str(page), "exec"), namespace)  # the list-of-Grasp example
+    frame = namespace["frame"]
+    assert len(frame) == 1 and frame.iloc[0]["requested_topology"] == "m3" and frame.iloc[0]["status"] == "ok"

@@ -128,7 +128,7 @@ def plan_units(table, *, protocol: str, label: str, chunk: int = DEFAULT_CHUNK,
         for start in range(0, len(rows), chunk):
             part = np.asarray(rows[start:start + chunk], np.int64)
 
-            def pick(array):
+            def pick(array, part=part):
                 return None if array is None else np.asarray(array[part])
 
             units.append(ScoreUnit(
