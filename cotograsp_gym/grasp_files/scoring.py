@@ -27,10 +27,11 @@ from typing import Any
 
 import numpy as np
 
-# Grasps per unit of work. Measured on this project's 2-core machine (score_grasps of the
-# template planner's Shadow grasps on primitives/can, results/reference/score_speed/): the
-# grasps/s of a batch levels off from about 20 grasps on; 50 keeps a unit at a few seconds
-# (little lost to a kill) and gives 2 workers 20 units per 1,000 grasps of one object.
+# Grasps per unit of work. score_grasps on 50 jittered Shadow grasps of primitives/can
+# (benchmarks/bench_score.py, results/reference/score_speed/, a loaded 2-core machine): 1.04,
+# 1.10 and 1.34 grasps/s in batches of 1, 10 and 50, so larger batches are faster; 50 keeps a
+# unit at tens of seconds there (what a kill can lose) and gives 2 workers 20 units per 1,000
+# grasps of one object.
 DEFAULT_CHUNK = 50
 
 
