@@ -146,7 +146,11 @@ def plan_units(table, *, protocol: str, label: str, chunk: int = DEFAULT_CHUNK,
 
 # ------------------------------------------------------------------------- worker side
 
-_ENVS: dict[tuple, Any] = {}  # per process: (hand, protocol, object label, cache) -> (env, offset)
+# per process: (hand, protocol, object label, cache) -> (env, frame offset), or the error that
+# stopped the object. Units come object by object, so the last few objects are kept (a file
+# of thousands of objects must not hold thousands of MuJoCo scenes).
+_ENVS: dict[tuple, Any] = {}
+ENVS_KEPT = 2  # ours: the current object and the one before (a worker between two objects)
 
 
 def _env(unit: ScoreUnit):
@@ -155,10 +159,17 @@ def _env(unit: ScoreUnit):
 
     key = (unit.hand, unit.protocol, unit.object_label, unit.cache_dir)
     if key not in _ENVS:
-        spec = resolve_object(unit.ref, cache_dir=unit.cache_dir)
-        env = CoToGraspEnv(hand=unit.hand, objects=[spec], protocol=unit.protocol)
-        env.reset(seed=0, options={"object": spec.id})
-        _ENVS[key] = (env, frame_offset_m(unit.ref, spec))
+        while len(_ENVS) >= ENVS_KEPT:
+            _ENVS.pop(next(iter(_ENVS)))
+        try:
+            spec = resolve_object(unit.ref, cache_dir=unit.cache_dir)
+            env = CoToGraspEnv(hand=unit.hand, objects=[spec], protocol=unit.protocol)
+            env.reset(seed=0, options={"object": spec.id})
+            _ENVS[key] = (env, frame_offset_m(unit.ref, spec))
+        except Exception as error:  # kept: the object's other units fail the same, without a rebuild
+            _ENVS[key] = error
+    if isinstance(_ENVS[key], Exception):
+        raise _ENVS[key]
     return _ENVS[key]
 
 
