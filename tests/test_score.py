@@ -297,3 +297,28 @@ def test_the_list_example_of_the_docs_page_runs():
     exec(compile(blocks[1], str(page), "exec"), namespace)  # the list-of-Grasp example
     frame = namespace["frame"]
     assert len(frame) == 1 and frame.iloc[0]["requested_topology"] == "m3" and frame.iloc[0]["status"] == "ok"
+
+
+def test_importer_options_reach_the_importer_and_its_notes_reach_the_notes_file(tmp_path, monkeypatch):
+    from cotograsp_gym.grasp_files import formats
+
+    grasp = Grasp.from_record(golden()[0]["grasp"])
+    seen = {}
+
+    def fake_importer(path, *, allow_pickle=False, limits="keep"):
+        seen.update(path=str(path), allow_pickle=allow_pickle, limits=limits)
+        return GraspTable(hand="shadow", objects=(ObjectRef(object_id="primitives/can"),), object_index=[0],
+                          topologies=(None,), rotation=grasp.rotation[None], translation_m=grasp.translation_m[None],
+                          joint_angles_rad=grasp.joint_angles_rad[None], notes=({"coupling_violated": ["FF"]},))
+
+    monkeypatch.setattr(formats, "_reader", lambda name: fake_importer)
+    source = tmp_path / "set.npy"
+    np.save(source, np.zeros(3))  # a 1-D .npy: detected as dexgraspnet
+    out = tmp_path / "out"
+    assert score_cli.main([str(source), "--allow-pickle", "--limits", "clip", "--out", str(out),
+                           "--no-progress", "--no-report"]) == 0
+    assert seen == {"path": str(source), "allow_pickle": True, "limits": "clip"}
+    assert json.loads((out / "manifest.json").read_text())["args"]["format"] == "dexgraspnet"
+    assert lines(out / "grasp_notes.jsonl")[0]["notes"] == {"coupling_violated": ["FF"]}
+    assert score_cli.main([str(source), "--out", str(tmp_path / "plain"), "--no-progress", "--no-report"]) == 0
+    assert seen["allow_pickle"] is False and seen["limits"] == "keep"  # nothing passed: the importer's defaults
