@@ -307,6 +307,13 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
 
     manifest_path = out / "manifest.json"
     previous = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
+    sources = _planner_sources(args.planner_names)
+    for name, then in (previous.get("planner_sources") or {}).items():
+        if name in sources and sources[name] != then:  # e.g. another version of its package
+            raise run_folder.ResumeMismatchError(
+                f"cannot resume {out}: planner {name!r} was {then} for the records on file and "
+                f"is {sources[name]} now; install what made them or start a new run folder"
+            )
     manifest = {
         "args": {k: v for k, v in vars(args).items() if k not in ("out", "skipped_objects", "skipped_planner_hands")},
         "protocol": dataclasses.asdict(get_protocol(args.protocol)),
@@ -314,6 +321,7 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
         "git_sha": _git_sha(),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
         "n_episodes_planned": n_episodes,
+        "planner_sources": sources,
         "record_schema_version": SCHEMA_VERSION,
         "skipped_objects": args.skipped_objects,
         "skipped_planner_hands": getattr(args, "skipped_planner_hands", []),
@@ -378,7 +386,11 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     from cotograsp_gym.hands import available_hands, load_hand
 
     parser = argparse.ArgumentParser(description="Run the cotograsp-gym benchmark.")
-    parser.add_argument("--planners", default="all", help=f"'all' or a comma list of {', '.join(planners.available())}")
+    parser.add_argument(
+        "--planners", default="all",
+        help=f"comma list of planners: 'all' (every built-in one), names ({', '.join(planners.available())}), "
+             "or package.module:Class for a planner class importable from sys.path (docs/write_a_planner.md)",
+    )
     parser.add_argument("--hands", default="shadow,allegro")
     parser.add_argument("--objects", default=None, help="object set name or comma list of object ids")
     parser.add_argument("--topologies", default=None, help="'all' or a comma list (default all; --quick: 6)")
@@ -399,11 +411,12 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {args.out} is a file; give a run folder (new, or existing with --resume)")
-    args.planner_names = list(planners.available()) if args.planners == "all" else [p.strip() for p in args.planners.split(",") if p.strip()]
+    args.planner_names = _planner_names(args.planners)
     if not args.planner_names:
-        parser.error(f"--planners {args.planners!r} names no planner; valid: all, {', '.join(planners.available())}")
+        parser.error(f"--planners {args.planners!r} names no planner; valid: all, {', '.join(planners.available())}, "
+                     "or package.module:Class")
     for name in args.planner_names:
-        planners.planner_class(name)  # raises with the valid names
+        planners.planner_class(name)  # raises with the valid names and forms
     args.planner_names = run_folder.unique(args.planner_names, "--planners")
     args.hand_ids = [h.strip() for h in args.hands.split(",") if h.strip()]
     if not args.hand_ids:
@@ -451,6 +464,31 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         run_id = datetime.now().strftime("%Y%m%d-%H%M%S") + ("-quick" if args.quick else "")
         args.out = DEFAULT_RESULTS / run_id
     return args
+
+
+def _planner_names(spec: str) -> list[str]:
+    """The planners of ``--planners``: a comma list of names and ``package.module:Class``
+    specs, where ``all`` stands for every built-in planner. Installed (third-party) planners
+    run only when named: what ``all`` means must not change with what else is installed,
+    or the same command would run other planners on another machine and a resumed run
+    would no longer match its records."""
+    from cotograsp_gym import planners
+
+    names = []
+    for item in (p.strip() for p in spec.split(",")):
+        if item == "all":
+            names.extend(planners.available(installed=False))
+        elif item:
+            names.append(item)
+    return names
+
+
+def _planner_sources(names: Iterable[str]) -> dict[str, dict[str, str | None]]:
+    """Per planner of the run, where it comes from (built-in, entry point with its
+    distribution and version, or class spec), as the manifest records it."""
+    from cotograsp_gym import planners
+
+    return {name: planners.planner_source(name).to_json_dict() for name in names}
 
 
 def _default_objects() -> str:

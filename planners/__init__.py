@@ -148,7 +148,9 @@ def _installed() -> dict[str, PlannerSource]:
     from importlib.metadata import entry_points
 
     found: dict[str, PlannerSource] = {}
-    for point in entry_points(group=ENTRY_POINT_GROUP):
+    points = entry_points(group=ENTRY_POINT_GROUP)
+    by_name = sorted(points, key=lambda p: (p.name, p.dist.metadata["Name"] if p.dist else "", p.value))
+    for point in by_name:  # sorted: the same messages whatever order sys.path lists them in
         dist = getattr(point, "dist", None)
         source = PlannerSource(
             name=point.name,
@@ -202,9 +204,9 @@ def planner_source(name: str) -> PlannerSource:
     """
     if not isinstance(name, str):
         raise PlannerSpecError(f"planner {name!r} is not a string; {FORMS}")
+    installed = _installed()  # first: a conflicting installation is an error for every name
     if name in _REGISTRY:
         return PlannerSource(name, "built-in", _REGISTRY[name])
-    installed = _installed()
     if name in installed:
         return installed[name]
     if ":" in name:
