@@ -1,6 +1,6 @@
 """The benchmark harness: planners x hands x objects x topologies, scored in CoToGrasp-v1.
 
-    python benchmarks/run.py --planners all [--hands shadow,allegro] [--objects SET|ID,...]
+    python benchmarks/run.py --planners all|NAME|package.module:Class,... [--hands shadow,allegro] [--objects SET|ID,...]
         [--topologies all|m1,m4] [--attempts 20] [--protocol paper] [--seed 0]
         [--workers N] [--backend local|ray] [--quick] [--resume] [--out DIR]
 

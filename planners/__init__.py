@@ -147,37 +147,38 @@ def _installed() -> dict[str, PlannerSource]:
         return _INSTALLED
     from importlib.metadata import entry_points
 
-    found: dict[str, PlannerSource] = {}
-    points = entry_points(group=ENTRY_POINT_GROUP)
-    by_name = sorted(points, key=lambda p: (p.name, p.dist.metadata["Name"] if p.dist else "", p.value))
-    for point in by_name:  # sorted: the same messages whatever order sys.path lists them in
+    sources = []
+    for point in entry_points(group=ENTRY_POINT_GROUP):
         dist = getattr(point, "dist", None)
-        source = PlannerSource(
+        sources.append(PlannerSource(
             name=point.name,
             kind="entry point",
             target=point.value,
             distribution=dist.metadata["Name"] if dist is not None else "(unknown distribution)",
             version=dist.version if dist is not None else "(unknown version)",
-        )
-        if point.name in _REGISTRY:
+        ))
+    found: dict[str, PlannerSource] = {}
+    # sorted: the same messages whatever order sys.path lists the distributions in
+    for source in sorted(sources, key=lambda s: (s.name, s.distribution, s.target)):
+        if source.name in _REGISTRY:
             raise PlannerEntryPointError(
-                f"the {source.describe()} takes the built-in planner name {point.name!r} "
-                f"(built-in: {_REGISTRY[point.name]}); rename the entry point in that "
+                f"the {source.describe()} takes the built-in planner name {source.name!r} "
+                f"(built-in: {_REGISTRY[source.name]}); rename the entry point in that "
                 "distribution's pyproject.toml, or uninstall it"
             )
-        if not PLANNER_NAME.match(point.name):
+        if not PLANNER_NAME.match(source.name):
             raise PlannerEntryPointError(
-                f"the {source.describe()} has an unusable planner name {point.name!r}: a name "
+                f"the {source.describe()} has an unusable planner name {source.name!r}: a name "
                 "starts with a letter or digit and has only letters, digits and . _ + - "
                 "(it becomes part of episode keys and file names); rename the entry point"
             )
-        if point.name in found and found[point.name] != source:
+        if source.name in found and found[source.name] != source:
             raise PlannerEntryPointError(
-                f"two installed entry points take the planner name {point.name!r}: the "
-                f"{found[point.name].describe()} and the {source.describe()}; uninstall or "
+                f"two installed entry points take the planner name {source.name!r}: the "
+                f"{found[source.name].describe()} and the {source.describe()}; uninstall or "
                 "rename one"
             )
-        found[point.name] = source
+        found[source.name] = source
     _INSTALLED = found
     return found
 
@@ -225,6 +226,8 @@ def _load(source: PlannerSource) -> type:
             names the planner and its source (an installed one's distribution and entry point).
     """
     label = f"planner {source.name!r} ({source.describe()})"
+    if not CLASS_SPEC.match(source.target):
+        raise PlannerLoadError(f"{label}: {source.target!r} is not of the form package.module:Class")
     module_name, _, attribute = source.target.partition(":")
     try:
         loaded: Any = importlib.import_module(module_name)

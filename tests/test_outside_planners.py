@@ -121,7 +121,10 @@ def test_an_installed_planner_is_listed_and_plans_deterministically(installed):
     planner = planners.make("my-planner", hand="allegro")
     first, again = planner.plan(obs, n=3, seed=5), planner.plan(obs, n=3, seed=5)
     other = planner.plan(obs, n=3, seed=6)
-    key = lambda g: (g.rotation.tobytes(), g.translation_m.tobytes(), g.joint_angles_rad.tobytes())  # noqa: E731
+
+    def key(g):
+        return g.rotation.tobytes(), g.translation_m.tobytes(), g.joint_angles_rad.tobytes()
+
     assert [key(g) for g in first] == [key(g) for g in again]
     assert [key(g) for g in first] != [key(g) for g in other]
     assert all(g.joint_angles_rad.shape == (env.hand.n_joints,) for g in first)
@@ -147,7 +150,7 @@ def test_the_example_package_runs_through_the_harness_and_the_report(installed, 
     result = subprocess.run(
         [sys.executable, str(RUN), "--planners", f"my-planner,{SPEC}", "--hands", "shadow,allegro",
          *ONE_OBJECT, "--topologies", "m3,m18", "--workers", "2", "--no-report", "--out", str(out)],
-        capture_output=True, text=True, env=environment,
+        capture_output=True, text=True, env=environment, check=False,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     rows = records(out)
@@ -163,7 +166,7 @@ def test_the_example_package_runs_through_the_harness_and_the_report(installed, 
         SPEC: {"kind": "class spec", "target": SPEC, "distribution": None, "version": None},
     }
     report = subprocess.run([sys.executable, str(REPORT), str(out), "--no-plots"],
-                            capture_output=True, text=True, env=environment)
+                            capture_output=True, text=True, env=environment, check=False)
     assert report.returncode == 0, report.stdout + report.stderr
     summary = (out / "summary.md").read_text()
     assert f"- planners: {', '.join(sorted(['my-planner', SPEC]))}" in summary
@@ -234,14 +237,16 @@ def test_a_broken_entry_point_names_its_package_and_entry_point(site, harness, t
         "raising": "raising_planner:Planner",
         "missing-class": "cotograsp_gym.planners.random_planner:NoSuchPlanner",
         "not-a-planner": "cotograsp_gym.planners.base:deal",
+        "no-class": "raising_planner",
     })
-    assert {"missing-module", "raising", "missing-class", "not-a-planner"} <= set(planners.available())
+    assert {"missing-module", "raising", "missing-class", "not-a-planner", "no-class"} <= set(planners.available())
     where = r"entry point '{} = {}' of group cotograsp_gym\.planners in the distribution 'broken-planner-pkg' 2\.0"
     cases = {
         "missing-module": ("no_such_module_xyz.planner:Planner", "No module named 'no_such_module_xyz'"),
         "raising": ("raising_planner:Planner", "RuntimeError: planner import failed here"),
         "missing-class": ("cotograsp_gym.planners.random_planner:NoSuchPlanner", "has no attribute 'NoSuchPlanner'"),
         "not-a-planner": ("cotograsp_gym.planners.base:deal", "not a subclass of cotograsp_gym.planners.base.Planner"),
+        "no-class": ("raising_planner", "is not of the form package.module:Class"),
     }
     for name, (target, why) in cases.items():
         with pytest.raises(planners.PlannerLoadError) as error:
