@@ -6,9 +6,12 @@ The example is made "installed" without network or a build: the test writes the
 ``entry_points.txt``, made from the example's own ``pyproject.toml``, so its entry-point
 declaration is what is tested) into a temporary folder on ``sys.path``, next to the example's
 source folder. ``importlib.metadata`` finds a distribution by exactly these files, so the
-planner is discovered by the same machinery as a pip-installed one. (A real
-``pip install --no-deps --no-build-isolation`` needs setuptools' ``wheel`` support in the
-test environment, which the core install does not bring; writing the metadata needs nothing.)
+planner is discovered by the same machinery as a pip-installed one: ``pip install --no-deps
+--target DIR examples/my_planner`` (pip 23.2, setuptools from the index) writes the same
+``entry_points.txt``. A real install is not the test's way in because it needs a build
+backend: offline, ``--no-build-isolation`` needs setuptools with ``bdist_wheel`` (the
+``wheel`` package before setuptools 70.1) in the test environment, which the core install
+does not bring; writing the metadata needs nothing.
 """
 
 from __future__ import annotations
