@@ -1,14 +1,13 @@
 """``ShortestExtentPlanner``: approach the object along its shortest extent, close the hand.
 
-A planner of about sixty lines that uses only the public API of cotograsp-gym: the env's
+About forty lines of code that use only the public API of cotograsp-gym: the env's
 observation, the hand's :class:`~cotograsp_gym.hands.HandSpec` and
 :class:`~cotograsp_gym.grasp.Grasp`. For one observation it
 
 1. finds the object's shortest axis ``d`` (the smallest of ``obs["extent"]``, the object's
-   half-extents along the object-frame axes) and its middle axis ``f``;
+   half-extents along the object-frame axes) and its longest axis ``f``;
 2. turns the palm to face the object along ``-d`` (from a side of the object drawn from the
-   seed), with the straight fingers along ``f``, so that they curl around the object's
-   middle extent;
+   seed), with the straight fingers along ``f`` (sign drawn from the seed);
 3. puts the palm's reference point over the centre of the observed points, just outside
    their farthest point along ``d``: close for a requested topology whose template has a
    palm zone (a power grasp: the palm touches), farther out for a fingertip topology;
@@ -35,14 +34,15 @@ from cotograsp_gym.planners.base import Planner
 PALM_GAP_M = 0.005
 FINGERTIP_GAP_M = 0.04
 # Fraction of the way from the open pose to each closing joint's limit. Ours, measured on
-# primitives/can and box_5cm (m3, m18, both hands, 4 grasps each): (0.2, 0.5) started the
-# Shadow's fingers up to 14 mm inside the can (scored as penetration); (0, 0.2) keeps them
-# out, and the protocol's squeeze rule closes them onto the object during scoring.
-CLOSURE_RANGE = (0.0, 0.2)
+# primitives/can and box_5cm (m3 and m18, both hands, 4 grasps each, 32 in all, paper
+# protocol): (0, 0.2) held 0 of 32 (the fingers barely touch; the object slips out in the
+# shake), (0.2, 0.4) held 4 and started 6 inside the object (scored as penetration);
+# the protocol's squeeze rule closes the fingers the rest of the way during scoring.
+CLOSURE_RANGE = (0.2, 0.4)
 
 
 class ShortestExtentPlanner(Planner):
-    """Approach along the shortest extent, fingers along the middle one; conditioned only
+    """Approach along the shortest extent, fingers along the longest one; conditioned only
     through whether the requested topology's template has a palm zone."""
 
     name = "my-planner"
@@ -68,7 +68,7 @@ class ShortestExtentPlanner(Planner):
         for _ in range(n):
             side = rng.choice([-1.0, 1.0])
             d = side * np.eye(3)[order[0]]  # outward approach axis, object frame
-            f = rng.choice([-1.0, 1.0]) * np.eye(3)[order[1]]
+            f = rng.choice([-1.0, 1.0]) * np.eye(3)[order[2]]  # the fingers' direction
             normal = -d  # the palm faces the object
             object_axes = np.stack([normal, f, np.cross(normal, f)], axis=1)  # (3, 3)
             rotation = object_axes @ palm_axes.T  # palm axes -> object-frame axes
