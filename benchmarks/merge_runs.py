@@ -4,8 +4,9 @@
 
 The runs must share the protocol; an episode key (``episode_key``: planner, hand, object,
 topology, attempt) may appear in one run only. ``OUT/manifest.json`` is the first run's manifest with the
-planners of all runs in ``args`` and every run's arguments and git sha under
-``merged_from``. Then ``python benchmarks/report.py OUT`` writes the tables.
+planners of all runs in ``args`` and ``planner_sources`` (a planner name must come from the
+same place, e.g. one version of its package, in every run) and every run's arguments and git
+sha under ``merged_from``. Then ``python benchmarks/report.py OUT`` writes the tables.
 """
 
 from __future__ import annotations
@@ -20,6 +21,12 @@ def merge(out: Path, runs: list[Path]) -> int:
     protocols = {json.dumps(m["protocol"], sort_keys=True) for m in manifests}
     if len(protocols) != 1:
         raise SystemExit(f"runs {', '.join(map(str, runs))} use different protocols; not merged")
+    sources: dict = {}  # planner -> where it came from (built-in, entry point, class spec)
+    for m, run in zip(manifests, runs):
+        for name, source in (m.get("planner_sources") or {}).items():
+            if sources.setdefault(name, source) != source:
+                raise SystemExit(f"planner {name!r} is {sources[name]} in one run and {source} in "
+                                 f"{run}; not merged")
     out.mkdir(parents=True, exist_ok=True)
     seen, lines = set(), []
     for run in runs:
@@ -37,6 +44,7 @@ def merge(out: Path, runs: list[Path]) -> int:
     names = [p for m in manifests for p in m["args"]["planner_names"]]
     manifest["args"] = dict(manifest["args"], planner_names=names, planners=",".join(names))
     manifest["n_episodes_planned"] = sum(int(m["n_episodes_planned"]) for m in manifests)
+    manifest["planner_sources"] = sources
     manifest["merged_from"] = [
         {"args": m["args"], "folder": run.name, "git_sha": m.get("git_sha")} for m, run in zip(manifests, runs)
     ]

@@ -280,3 +280,28 @@ def test_a_bad_planner_spec_is_named_with_the_valid_forms(clean_planners, harnes
         planners.planner_class(spec)
     with pytest.raises(SystemExit, match=expected):
         harness.cli(["--planners", f"random,{spec}", "--hands", "shadow", *ONE_OBJECT, "--out", str(tmp_path / "x")])
+
+
+def test_merged_runs_keep_every_planner_source_and_refuse_two_of_one_name(tmp_path):
+    from cotograsp_gym.benchmarks.merge_runs import merge
+
+    def run_folder(name: str, planner: str, source: dict) -> Path:
+        folder = tmp_path / name
+        folder.mkdir()
+        manifest = {"protocol": {"name": "paper"}, "args": {"planner_names": [planner]},
+                    "n_episodes_planned": 1, "planner_sources": {planner: source}}
+        (folder / "manifest.json").write_text(json.dumps(manifest))
+        (folder / "episodes.jsonl").write_text(json.dumps({"episode_key": f"{planner}|shadow|o|m3|0"}) + "\n")
+        return folder
+
+    ours = {"kind": "built-in", "target": "x:Y", "distribution": None, "version": None}
+    theirs = {"kind": "entry point", "target": SPEC, "distribution": "cotograsp-my-planner", "version": "0.1.0"}
+    a, b = run_folder("a", "random", ours), run_folder("b", "my-planner", theirs)
+    assert merge(tmp_path / "ab", [a, b]) == 2
+    merged = json.loads((tmp_path / "ab" / "manifest.json").read_text())
+    assert merged["planner_sources"] == {"random": ours, "my-planner": theirs}
+    newer = run_folder("c", "my-planner", dict(theirs, version="0.2.0"))
+    (newer / "episodes.jsonl").write_text(json.dumps({"episode_key": "my-planner|allegro|o|m3|0"}) + "\n")
+    with pytest.raises(SystemExit, match=r"planner 'my-planner' is .*0\.1\.0.* in one run and .*0\.2\.0"):
+        merge(tmp_path / "bc", [b, newer])
+    assert not (tmp_path / "bc").exists()  # refused before writing anything
