@@ -34,6 +34,8 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
+from cotograsp_gym import validation
+
 if TYPE_CHECKING:
     from cotograsp_gym.hands.spec import HandSpec
 
@@ -53,31 +55,13 @@ DEFAULT_HAND_REACH_M = 0.12
 
 
 def _float_array(value: ArrayLike, name: str, shape: tuple[int | str, ...]) -> NDArray[np.float64]:
-    """``value`` as a float64 array of ``shape`` ("B", "J" are free sizes), finite."""
-    expected = _shape_text(shape)
-    try:
-        array = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{name} must be a float array of shape {expected}, got {value!r}"
-        ) from None
-    if array.ndim != len(shape) or any(
-        isinstance(s, int) and n != s for n, s in zip(array.shape, shape)
-    ):
-        raise ValueError(f"{name} must have shape {expected}, got {array.shape}")
-    bad = np.argwhere(~np.isfinite(array))
-    if len(bad):
-        raise ValueError(
-            f"{name} must be finite; NaN or inf at indices {_indices(bad)} (shape {expected})"
-        )
-    return array
+    """``value`` as a float64 array of ``shape`` ("B", "J" are free sizes), finite, real
+    numbers only (:func:`cotograsp_gym.validation.real_array`: no complex, bool, string,
+    object or ragged input)."""
+    return validation.real_array(name, value, shape, finite=True)
 
 
-def _indices(bad: NDArray[np.int64], limit: int = 10) -> str:
-    """Readable list of (up to ``limit``) index tuples from ``np.argwhere``."""
-    items = [str(tuple(int(i) for i in row)) if len(row) > 1 else str(int(row[0])) for row in bad]
-    text = ", ".join(items[:limit])
-    return f"[{text}{', ...' if len(items) > limit else ''}]"
+_indices = validation.index_list
 
 
 def _rotation_errors(rotations: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -540,9 +524,7 @@ class GraspCodec:
         return self._encode_arrays(grasps.rotations, grasps.translations_m, grasps.joint_angles_rad)
 
 
-def _shape_text(shape: tuple[int | str, ...]) -> str:
-    """``(3,)``, ``(B, 31)``: a shape as written in error messages."""
-    return "(" + ", ".join(str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
+_shape_text = validation.shape_text
 
 
 def _positive(name: str, value: float) -> float:

@@ -66,18 +66,64 @@ def mapping(name: str, value: Any, keys: str) -> Mapping[str, Any]:
     return value
 
 
-def real_array(name: str, value: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """``value`` as a float64 array of ``shape``: real numbers only (no complex, strings,
-    None or bools), so that nothing is dropped or made up in the conversion."""
+def shape_text(shape: tuple[int | str, ...]) -> str:
+    """``(3,)``, ``(B, 31)``: a shape as written in error messages (a string is a free size)."""
+    return "(" + ", ".join(str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
+
+
+def index_list(bad: NDArray[np.int64], limit: int = 10) -> str:
+    """Readable list of (up to ``limit``) index tuples from ``np.argwhere``."""
+    items = [str(tuple(int(i) for i in row)) if len(row) > 1 else str(int(row[0])) for row in bad]
+    text = ", ".join(items[:limit])
+    return f"[{text}{', ...' if len(items) > limit else ''}]"
+
+
+_KIND_NAMES = {"c": "complex numbers", "b": "bools", "U": "strings", "S": "bytes", "O": "objects"}
+
+
+def real_array(
+    name: str, value: Any, shape: tuple[int | str, ...], *, finite: bool = False
+) -> NDArray[np.float64]:
+    """``value`` as a float64 array (a copy) of ``shape``: real numbers only (no complex,
+    strings, None, bools or objects) and no ragged nesting, so that nothing is dropped or
+    made up in the conversion. The one check of numeric arrays that users give: the env's
+    action, :class:`~cotograsp_gym.grasp.Grasp`, the codec, the dm_env adapter, the refine
+    env and the RL residual all call it.
+
+    Args:
+        name: the argument as the message names it.
+        value: anything array-like.
+        shape: the expected shape; a string entry ("B", "J") is a free size.
+        finite: refuse NaN and inf too (naming their indices).
+
+    Raises:
+        InvalidArgumentError (a TypeError and a ValueError): naming ``name``, what it got
+            and the expected shape.
+    """
+    expected = shape_text(shape)
+    if isinstance(value, (str, bytes)) or value is None:
+        what = "objects" if value is None else "strings"
+        raise InvalidArgumentError(
+            f"{name} must be an array of real numbers of shape {expected}, got {what}: {_shown(value)}"
+        )
     try:
         array = np.asarray(value)
     except (TypeError, ValueError):  # ragged nesting
-        raise InvalidArgumentError(f"{name} must be an array of real numbers of shape {shape}, got {_shown(value)}") from None
+        raise InvalidArgumentError(
+            f"{name} must be an array of real numbers of shape {expected}, got ragged nesting: {_shown(value)}"
+        ) from None
     if array.dtype.kind not in "iuf":
-        what = {"c": "complex numbers", "b": "bools", "U": "strings", "S": "bytes", "O": "objects"}.get(
-            array.dtype.kind, f"dtype {array.dtype}"
+        what = _KIND_NAMES.get(array.dtype.kind, f"dtype {array.dtype}")
+        raise InvalidArgumentError(
+            f"{name} must be an array of real numbers of shape {expected}, got {what}: {_shown(value)}"
         )
-        raise InvalidArgumentError(f"{name} must be an array of real numbers of shape {shape}, got {what}: {_shown(value)}")
-    if array.shape != shape:
-        raise InvalidArgumentError(f"{name} must have shape {shape}, got {array.shape}")
-    return array.astype(np.float64)
+    if array.ndim != len(shape) or any(isinstance(s, int) and n != s for n, s in zip(array.shape, shape)):
+        raise InvalidArgumentError(f"{name} must have shape {expected}, got {array.shape}")
+    array = array.astype(np.float64)  # a copy: the caller's array is never aliased
+    if finite:
+        bad = np.argwhere(~np.isfinite(array))
+        if len(bad):
+            raise InvalidArgumentError(
+                f"{name} must be finite; NaN or inf at indices {index_list(bad)} (shape {expected})"
+            )
+    return array

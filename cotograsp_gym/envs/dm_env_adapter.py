@@ -23,6 +23,7 @@ import numpy as np
 from dm_env import specs
 from gymnasium import spaces
 
+from cotograsp_gym import validation
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 
 SEED_BOUND = 2**31  # episode seeds are drawn in [0, 2**31)
@@ -73,7 +74,10 @@ class CoToGraspDmEnv(dm_env.Environment):
     def step(self, action) -> dm_env.TimeStep:
         if self._needs_reset:
             return self.reset()
-        observation, reward, terminated, truncated, _ = self.env.step(np.asarray(action, dtype=self._action_spec.dtype))
+        # the env's own check first (real numbers of the action's shape), then the spec's
+        # dtype: a cast alone would turn complex, bool and string actions into numbers
+        action = validation.real_array(f"action (hand {self.env.hand.id})", action, self._action_spec.shape)
+        observation, reward, terminated, truncated, _ = self.env.step(action.astype(self._action_spec.dtype))
         observation = _as_spec_values(observation, self._observation_spec)
         if terminated or truncated:
             self._needs_reset = True

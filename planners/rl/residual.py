@@ -37,6 +37,7 @@ import torch
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from cotograsp_gym import validation
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.planners.pipeline.optimiser import TERMS
 
@@ -65,20 +66,35 @@ def n_residual_action(n_digits: int) -> int:
     return N_ACTION_PRESS + 6 + 2 * int(n_digits)
 
 
-def check_actions(action, n_action: int, name: str = "action") -> NDArray[np.float64]:
+def check_actions(action, n_action: int, name: str = "action", rows: int | None = None) -> NDArray[np.float64]:
     """(rows, n_action) float64 actions in [-1, 1] (float noise up to 1e-6 clipped).
 
+    Args:
+        action: (n_action,) one action, or (rows, n_action) actions (real numbers:
+            :func:`cotograsp_gym.validation.real_array`).
+        rows: the number of rows required (None: any; 1 also requires the (n_action,) shape
+            of one action).
+
     Raises:
-        ValueError: a wrong size, or a NaN / inf / out-of-range entry: names the first bad
-            value, its index and the valid range.
+        InvalidArgumentError (a ValueError): complex, bool, string, object or ragged input,
+            or a wrong shape (a flat (rows * n_action,) vector is not rows actions).
+        ValueError: a NaN / inf / out-of-range entry: names the first bad value, its index
+            and the valid range.
     """
-    try:
-        a = np.array(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a float array with {n_action} entries per row, got {action!r}") from None
-    if a.size == 0 or a.size % n_action:
-        raise ValueError(f"{name} must have {n_action} entries per row (shape (rows, {n_action})), got shape {a.shape}")
-    a = a.reshape(-1, n_action)
+    if rows == 1:
+        a = validation.real_array(name, action, (n_action,))[None]
+    elif rows is not None:
+        a = validation.real_array(name, action, (rows, n_action))
+    else:
+        a = validation.real_array(name, action, ("rows", n_action) if np.ndim(action) != 1 else ("n",))
+        if a.ndim == 1:
+            if len(a) != n_action:
+                raise validation.InvalidArgumentError(
+                    f"{name} must have shape ({n_action},) or (rows, {n_action}) ({n_action} entries per row), got {a.shape}"
+                )
+            a = a[None]
+    if a.size == 0:
+        raise validation.InvalidArgumentError(f"{name} must have at least one row of {n_action} entries, got shape {a.shape}")
     bad = np.argwhere(~np.isfinite(a) | (np.abs(a) > 1.0 + ACTION_TOLERANCE))
     if len(bad):
         row, col = (int(i) for i in bad[0])

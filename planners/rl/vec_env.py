@@ -127,9 +127,7 @@ class BatchedRefineVecEnv(VecEnv):
         return self._reset_batch()
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = check_actions(actions, self.n_action, "actions")
-        if len(self._actions) != self.num_envs:
-            raise ValueError(f"actions must have shape ({self.num_envs}, {self.n_action}), got {np.shape(actions)}")
+        self._actions = check_actions(actions, self.n_action, "actions", rows=self.num_envs)
 
     def step_wait(self):
         """One step of every row -> (N, obs_dim) obs, (N,) rewards, (N,) dones, N infos."""
