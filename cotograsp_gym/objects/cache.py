@@ -34,6 +34,7 @@ import shutil
 import tempfile
 import time
 import zipfile
+import zlib
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -359,11 +360,27 @@ ARRAY_NAMES = (
 )
 
 
+def _npy_header(archive: zipfile.ZipFile, member: str) -> tuple[tuple[int, ...], np.dtype]:
+    """(shape, dtype) from the header of one ``.npy`` member (read only the header: no data,
+    no pickle)."""
+    with archive.open(member) as handle:
+        version = np.lib.format.read_magic(handle)
+        if version == (1, 0):
+            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(handle)
+        elif version == (2, 0):
+            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(handle)
+        else:
+            raise ValueError(f"arrays.npz member {member} has .npy format {version}")
+    return tuple(shape), dtype
+
+
 class CacheEntry:
     """A cache entry on disk, read lazily: meta and pieces at once, the rest on demand.
 
     Opening checks the whole entry: ``meta.json`` parses and names this key and format,
-    and ``arrays.npz`` is a complete zip (every member's CRC checked) holding every array.
+    and ``arrays.npz`` is a complete zip (every member decompressed and its CRC checked)
+    holding every array with the dtype and shape that :func:`save` writes (read from the
+    ``.npy`` headers; the counts of ``meta.json``), piece sizes that add up.
 
     Raises:
         ValueError, OSError, KeyError, zipfile.BadZipFile: an unreadable entry.
@@ -381,9 +398,47 @@ class CacheEntry:
             missing = sorted({f"{n}.npy" for n in ARRAY_NAMES} - set(archive.namelist()))
             if missing:
                 raise ValueError(f"{self.folder}: arrays.npz lacks {missing}")
-            bad = archive.testzip()
+            try:
+                bad = archive.testzip()
+            except zlib.error as error:  # bad deflate data: testzip decompresses every member
+                raise ValueError(f"{self.folder}: arrays.npz has a corrupt member ({error})") from None
             if bad is not None:
                 raise ValueError(f"{self.folder}: arrays.npz member {bad} is corrupt")
+            headers = {name: _npy_header(archive, f"{name}.npy") for name in ARRAY_NAMES}
+            self._check_headers(headers)
+            with archive.open("piece_sizes.npy") as member:
+                sizes = np.lib.format.read_array(member, allow_pickle=False)
+        if np.any(sizes < 1) or int(sizes.sum()) != headers["piece_vertices_m"][0][0]:  # (P, 3) checked
+            raise ValueError(f"{self.folder}: arrays.npz piece_sizes do not add up to piece_vertices_m")
+
+    def _check_headers(self, headers: dict[str, tuple[tuple[int, ...], np.dtype]]) -> None:
+        """Every array's dtype and shape as :func:`save` writes them, the counts as
+        ``meta.json`` states them: an object array, a float16 grid or a (N, 2) pool is a
+        damaged entry (a miss), never loaded."""
+        meta = self.meta
+        def rows(name: str) -> int:  # the row count of a (rows, 3) member (-1: not 2-D)
+            shape = headers[name][0]
+            return shape[0] if len(shape) == 2 else -1
+
+        n_pool = rows("pool_points_m")
+        expected = {
+            "mesh_vertices_m": (np.float64, (meta.get("n_vertices"), 3)),
+            "mesh_faces": (np.int32, (meta.get("n_faces"), 3)),
+            "piece_vertices_m": (np.float64, (rows("piece_vertices_m"), 3)),
+            "piece_sizes": (np.int64, (meta.get("n_pieces"),)),
+            "pool_points_m": (np.float64, (n_pool, 3)),
+            "pool_normals": (np.float64, (n_pool, 3)),
+            "sdf_values_m": (np.float32, tuple(meta.get("sdf_shape") or ())),
+            "sdf_origin_m": (np.float64, (3,)),
+            "sdf_spacing_m": (np.float64, ()),
+        }
+        for name, (dtype, shape) in expected.items():
+            got_shape, got_dtype = headers[name]
+            if got_dtype != np.dtype(dtype) or tuple(got_shape) != tuple(shape):
+                raise ValueError(
+                    f"{self.folder}: arrays.npz member {name} is {got_dtype} {tuple(got_shape)}, "
+                    f"expected {np.dtype(dtype)} {tuple(shape)}"
+                )
 
     def arrays(self, *names: str) -> tuple[NDArray[Any], ...]:
         """The named arrays of ``arrays.npz`` (pickles refused)."""
