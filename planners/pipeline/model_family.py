@@ -49,4 +49,4 @@ class ModelFamily:
 
     def train_command(self, hand: str) -> str:
         """The command that trains the shipped checkpoint of the hand."""
-        return f"python -m planners.{self.planner}.train --hand {hand} --seed 0"
+        return f"python -m cotograsp_gym.planners.{self.planner}.train --hand {hand} --seed 0"

@@ -16,7 +16,6 @@ and the ``metadata.json`` next to it, which names the algorithm and network shap
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -45,12 +44,28 @@ def default_policy_path(hand: str) -> Path:
 
 
 def load_policy(path: str | Path, hand):
-    """Rebuild the SB3 policy named by ``metadata.json`` and load the weights-only state dict."""
+    """Rebuild the SB3 policy named by ``metadata.json`` and load the weights-only state dict,
+    after checking ``policy.pt`` against the ``policy_sha256`` recorded there.
+
+    Raises:
+        DamagedFileError: ``metadata.json`` does not parse (naming its line) or lacks a key,
+            or ``policy.pt`` is damaged (its sha256 differs, or it is cut short); naming the
+            file and the command that retrains the policy.
+    """
     from gymnasium import spaces
     from stable_baselines3 import PPO, SAC
 
+    from cotograsp_gym.file_integrity import load_torch_weights, read_json_object, verify_sha256
+
     path = Path(path)
-    metadata = json.loads((path.parent / "metadata.json").read_text())
+    meta_path = path.parent / "metadata.json"
+    # the policy's own command when the metadata can be read, else the train module's form
+    fallback = f"retrain with: python -m cotograsp_gym.planners.rl.train --hand {hand.id} --algo ppo --seed 0 --out {path.parent}"
+    metadata = read_json_object(
+        meta_path, fallback, required=("algo", "action_dim", "observation_dim", "algo_settings", "policy_sha256")
+    )
+    remedy = f"retrain with: {metadata['command']}" if isinstance(metadata.get("command"), str) else fallback
+    verify_sha256(path, metadata["policy_sha256"], meta_path, remedy)
     cls = {"ppo": PPO, "sac": SAC}[metadata["algo"]]
     # policies from before the press dimension have no "press" entry: 6-D actions
     env_kwargs = metadata.get("env_kwargs", {})
@@ -68,7 +83,7 @@ def load_policy(path: str | Path, hand):
         raise ValueError(f"{path}: trained on {metadata['observation_dim']}-D observations, this hand gives {observation_space.shape[0]}")
     policy_cls = cls.policy_aliases["MlpPolicy"]
     policy = policy_cls(observation_space, action_space, lambda _: 0.0, **metadata["algo_settings"]["policy_kwargs"])
-    policy.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    policy.load_state_dict(load_torch_weights(path, remedy))
     policy.set_training_mode(False)
     return policy, metadata
 

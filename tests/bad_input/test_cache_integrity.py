@@ -74,7 +74,7 @@ def _reopen_and_check(folder: Path, cache: Path, arrays: dict[str, np.ndarray], 
 def test_item1_bad_deflate_data_in_a_member_is_a_miss(built, tmp_path, caplog):
     folder, cache, entry = _copy_cache(built, tmp_path)
     npz = entry / "arrays.npz"
-    offset, size = _member_data_offset(npz, "sdf_values_m.npy")
+    offset, _size = _member_data_offset(npz, "sdf_values_m.npy")
     raw = bytearray(npz.read_bytes())
     raw[offset] = 0xFF  # the first deflate block header: BTYPE 11, "invalid block type"
     npz.write_bytes(bytes(raw))
@@ -143,7 +143,7 @@ def test_item2_a_member_of_the_wrong_kind_is_a_miss_not_a_crash(built, tmp_path,
 
 
 def test_an_intact_entry_is_read_without_a_rebuild(built, tmp_path, caplog):
-    folder, cache, entry = _copy_cache(built, tmp_path)
+    folder, cache, _entry = _copy_cache(built, tmp_path)
     with caplog.at_level(logging.WARNING):
         (obj,) = open_object_set(folder, cache_dir=cache).objects
         np.testing.assert_array_equal(obj.sdf.values_m, built[2]["sdf_values_m"])
