@@ -86,6 +86,9 @@ class EpisodeRecord:
     squeeze_source: str | None = None  # "planner" (the grasp's own targets) or the rule's name
     pregrasp_source: str | None = None  # "planner" or "rule"
     grasp: dict[str, Any] | None = None  # cotograsp_gym.grasp.Grasp.to_record()
+    # grasp field (joint_angles_rad, squeeze_joints_rad, pregrasp_joints_rad) -> names of its
+    # joints beyond the limits (clipped by the simulation); only in records that have one
+    clipped_joints: dict[str, list[str]] | None = read_as(None, when_missing=_NO_DEFAULT, optional=True)
     planner_time_s: float | None = None  # wall clock: the unit's planning seconds per episode
     sim_time_s: float | None = None  # wall clock: the unit's scoring seconds per scored grasp
     planner_batch_size: int | None = read_as(None, when_missing=_NO_DEFAULT, optional=True)
@@ -127,10 +130,17 @@ def finite_or_none(value: Any) -> float | None:
 def score_fields(info: Mapping[str, Any], requested_topology: str | None) -> dict[str, Any]:
     """The score fields of a record from the env's score ``info`` (``score_grasps``).
 
-    Without a requested topology the match fields are False and ``tversky`` None.
+    Without a requested topology the match fields are False and ``tversky`` None;
+    ``clipped_joints`` is there only when a joint vector of the grasp went beyond a limit.
     """
     requested = requested_topology
-    return {
+    clipped = {
+        field: list(info.get(key, []))
+        for field, key in (("joint_angles_rad", "joints_clipped"), ("squeeze_joints_rad", "squeeze_joints_clipped"),
+                           ("pregrasp_joints_rad", "pregrasp_joints_clipped"))
+        if info.get(key)
+    }
+    fields = {
         "is_success": bool(info["is_success"]),
         "failure_reason": info["failure_reason"],
         "topology_label": info["topology_label"],
@@ -147,3 +157,6 @@ def score_fields(info: Mapping[str, Any], requested_topology: str | None) -> dic
         "squeeze_source": info["squeeze_source"],
         "pregrasp_source": info["pregrasp_source"],
     }
+    if clipped:  # records of grasps within the limits stay as they were
+        fields["clipped_joints"] = clipped
+    return fields

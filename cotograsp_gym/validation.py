@@ -127,3 +127,44 @@ def real_array(
                 f"{name} must be finite; NaN or inf at indices {index_list(bad)} (shape {expected})"
             )
     return array
+
+
+def topology_id(
+    name: str, value: Any, hand: Any, allowed: tuple[str, ...] | None = None, *, index_ok: bool = False
+) -> str:
+    """``value`` as the id of a template in ``hand``'s library (and in ``allowed``, the
+    env's topologies, when given): the one topology check of the env's constructor,
+    ``reset`` and ``score_grasps``, so that they cannot drift apart.
+
+    Args:
+        name: the argument as the message names it (``options['topology']``).
+        value: a template id ("m4", any case); with ``index_ok`` also an int, the per-hand
+            library index (the observation's ``topology_index``).
+        hand: the :class:`~cotograsp_gym.hands.spec.HandSpec` (its ``library`` and
+            ``topology_ids``).
+        allowed: the ids the caller accepts (None: the hand's whole library).
+
+    Raises:
+        InvalidArgumentError: not a string (nor an int where ``index_ok``).
+        UnknownTopologyError: an id outside the taxonomy (with a close match) or an index
+            outside the library.
+        TopologyNotInLibraryError: an id of the taxonomy that the hand's library, or
+            ``allowed``, lacks (listing what is there).
+    """
+    from cotograsp_gym.errors import TopologyNotInLibraryError, UnknownTopologyError
+    from cotograsp_gym.taxonomy import get_topology
+
+    is_index = isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+    if is_index and index_ok:
+        if not 0 <= int(value) < len(hand.topology_ids):
+            raise UnknownTopologyError(value, [str(i) for i in range(len(hand.topology_ids))])
+        value = hand.topology_ids[int(value)]
+    elif not isinstance(value, str):
+        also = " or a library index" if index_ok else " (a string such as 'm4')"
+        raise InvalidArgumentError(f"{name} must be a template id{also}, got {_shown(value)}")
+    found = get_topology(value).id
+    if found not in hand.library:
+        raise TopologyNotInLibraryError(value, hand.topology_ids, f"hand {hand.id}'s library")
+    if allowed is not None and found not in allowed:
+        raise TopologyNotInLibraryError(value, allowed, "this env's topologies")
+    return found

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numbers
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -14,22 +15,32 @@ from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from cotograsp_gym import validation
-from cotograsp_gym.errors import TopologyNotInLibraryError, UnknownObjectError, UnknownTopologyError
+from cotograsp_gym.errors import UnknownObjectError
 from cotograsp_gym.grasp import Grasp, GraspCodec
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.spec import HandSpec, load_hand
 from cotograsp_gym.objects.sets import resolve_objects
-from cotograsp_gym.objects.spec import ObjectSpec
+from cotograsp_gym.objects.spec import SURFACE_POOL_POINTS, ObjectSpec
 from cotograsp_gym.sim.contacts import ContactConfig
 from cotograsp_gym.sim.scoring import GraspScore, GraspScorer
 from cotograsp_gym.sim.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
 from cotograsp_gym.sim.squeeze import SqueezeRule, check_squeeze_rule
-from cotograsp_gym.taxonomy import get_topology
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
 
 # ours: joints of step_grasp beyond the limits by more than this are flagged in info
 # ("joints_clipped"), as physics clips them; float32 round-off of a limit is far below it.
 JOINT_LIMIT_TOLERANCE_RAD = 1e-4
+# ours: a planner-supplied squeeze or pregrasp target beyond a joint limit by more than
+# JOINT_LIMIT_TOLERANCE_RAD is clipped (physics cannot go there) and reported in info
+# ("squeeze_joints_clipped", "pregrasp_joints_clipped") and the record ("clipped_joints");
+# one beyond by more than this is refused (the grasp fails with "targets_beyond_limits",
+# not simulated). Measured: the shipped planners' targets (cotograsp*, dexonomy-style:
+# 155,508 squeeze and pregrasp vectors in results/reference) lie at most 5.1e-8 rad beyond
+# a limit (float32 round-off); 0.5 rad is more than the smallest joint range of the shipped
+# hands (Shadow 0.418 rad), so a target that far out is not a squeeze of that joint but a
+# planner bug (+-100 rad in the report), and nothing a shipped planner makes comes near it.
+PLANNER_TARGET_REFUSE_RAD = 0.5
+PLANNER_TARGETS = ("squeeze_joints_rad", "pregrasp_joints_rad")
 OBSERVED_POINTS = 2048  # object surface points per observation (issue 4: 2048 served)
 POINT_BOUND_M = 1.0  # observation bound on object-frame coordinates (objects are <= 25 cm)
 # DexGraspBench penetration pre-filter, 1 cm (anchors 1.4): the penetration reward's scale
@@ -113,13 +124,17 @@ class CoToGraspEnv(gym.Env, EzPickle):
     ``failure_reason`` (None if successful), ``squeeze_source``, ``pregrasp_source``,
     ``object``, ``requested_topology``,
     ``attempt``, ``joints_clipped`` (names of the grasp's joints beyond their limits by more
-    than ``JOINT_LIMIT_TOLERANCE_RAD``, which the simulation holds at the limit) and the
+    than ``JOINT_LIMIT_TOLERANCE_RAD``, which the simulation holds at the limit),
+    ``squeeze_joints_clipped`` / ``pregrasp_joints_clipped`` (the same for planner-supplied
+    targets; a target beyond a limit by more than ``PLANNER_TARGET_REFUSE_RAD`` is refused:
+    the grasp fails with ``failure_reason`` "targets_beyond_limits", not simulated) and the
     ``reward_*`` terms. Per-stage wall times of the last grasp are in
     ``env.unwrapped.last_timings_s`` (not in info, which is deterministic).
 
     ## Arguments
     - ``hand``: "shadow" or "allegro".
-    - ``objects``: a set name ("primitives"), an object id, or a list of ids.
+    - ``objects``: a set name ("primitives"), an object id, or a list of ids (an id given
+      twice is kept once, with a warning).
     - ``protocol``: "paper" (default), "reference" (the authors' Isaac protocol as MuJoCo
       allows) or "bench" (DexGraspBench) (:mod:`cotograsp_gym.sim.shake`).
     - ``topologies``: template ids to draw from (default: the hand's whole library).
@@ -184,7 +199,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
             raise validation.InvalidArgumentError(
                 f"objects must be a set name, a mesh folder, an object id or a list of them, got {objects!r}"
             )
-        self.objects: tuple[ObjectSpec, ...] = resolve_objects(objects)
+        self.objects: tuple[ObjectSpec, ...] = self._unique_objects(resolve_objects(objects))
         self._objects_by_id = {o.id: o for o in self.objects}
         self.protocol = get_protocol(protocol)
         self.topology_ids = self._resolve_topologies(topologies)
@@ -197,6 +212,12 @@ class CoToGraspEnv(gym.Env, EzPickle):
         self.topology_config = TopologyConfig()
         self.squeeze_rule = self._resolve_squeeze(squeeze)
         self.n_points = validation.whole_number("n_points", n_points, minimum=1)
+        if self.n_points > SURFACE_POOL_POINTS:
+            warnings.warn(
+                f"n_points={self.n_points} exceeds the {SURFACE_POOL_POINTS}-point surface pool of "
+                f"each object: observations repeat points (drawn with replacement)",
+                UserWarning, stacklevel=2,
+            )
         self.n_threads = validation.whole_number("n_threads", n_threads, minimum=1)
         self.handprint = load_handprint(self.hand, kind="dense")
 
@@ -232,15 +253,22 @@ class CoToGraspEnv(gym.Env, EzPickle):
             raise validation.InvalidArgumentError(
                 f"topologies must be a template id, a list of them or None, got {topologies!r}"
             )
-        resolved = []
-        for topology in topologies:
-            topology_id = get_topology(topology).id
-            if topology_id not in self.hand.library:
-                raise TopologyNotInLibraryError(topology, self.hand.topology_ids, f"hand {self.hand.id}'s library")
-            resolved.append(topology_id)
+        resolved = [validation.topology_id(f"topologies[{i}]", t, self.hand) for i, t in enumerate(topologies)]
         if not resolved:
             raise ValueError("topologies is empty")
         return tuple(resolved)
+
+    @staticmethod
+    def _unique_objects(objects: tuple[ObjectSpec, ...]) -> tuple[ObjectSpec, ...]:
+        """``objects`` with each id once (the first kept): a repeated id would be drawn
+        twice as often, silently."""
+        unique: dict[str, ObjectSpec] = {}
+        for obj in objects:
+            if obj.id in unique:
+                warnings.warn(f"objects: {obj.id!r} is given more than once; kept once", UserWarning, stacklevel=3)
+            else:
+                unique[obj.id] = obj
+        return tuple(unique.values())
 
     def _resolve_squeeze(self, squeeze: bool | str) -> SqueezeRule:
         """The squeeze rule in effect: the protocol's (True), none (False) or a named rule
@@ -288,22 +316,9 @@ class CoToGraspEnv(gym.Env, EzPickle):
         else:
             self._object = self.objects[int(self.np_random.integers(len(self.objects)))]
         if "topology" in options:
-            requested = options["topology"]
-            if not isinstance(requested, (str, int, np.integer)) or isinstance(requested, bool):
-                raise validation.InvalidArgumentError(
-                    f"options['topology'] must be a template id or a library index, got {requested!r}"
-                )
-            if isinstance(requested, (int, np.integer)) and not isinstance(requested, bool):
-                # an int is the per-hand library index, the observation's topology_index
-                if not 0 <= int(requested) < len(self.hand.topology_ids):
-                    raise UnknownTopologyError(requested, [str(i) for i in range(len(self.hand.topology_ids))])
-                requested = self.hand.topology_ids[int(requested)]
-            topology_id = get_topology(requested).id
-            if topology_id not in self.hand.library:
-                raise TopologyNotInLibraryError(options["topology"], self.hand.topology_ids, f"hand {self.hand.id}'s library")
-            if topology_id not in self.topology_ids:
-                raise TopologyNotInLibraryError(options["topology"], self.topology_ids, "this env's topologies")
-            self._topology = topology_id
+            self._topology = validation.topology_id(
+                "options['topology']", options["topology"], self.hand, self.topology_ids, index_ok=True
+            )
         else:
             self._topology = self.topology_ids[int(self.np_random.integers(len(self.topology_ids)))]
         self._attempt = 0
@@ -384,23 +399,22 @@ class CoToGraspEnv(gym.Env, EzPickle):
         """
         if self._object is None:
             raise gym.error.ResetNeeded("call reset() before score_grasps()")
+        if isinstance(grasps, Grasp):
+            raise validation.InvalidArgumentError("score_grasps takes a list of grasps, got one Grasp; pass [grasp]")
         grasps = list(grasps)
         for grasp in grasps:
             self._check_grasp(grasp)
         if topologies is None:
             requested = [self._topology] * len(grasps)
         else:
-            if isinstance(topologies, str) or len(topologies) != len(grasps):
-                raise ValueError(
-                    f"topologies must be a sequence of {len(grasps)} topology ids (one per grasp), "
+            if isinstance(topologies, (str, bytes)) or not isinstance(topologies, (Sequence, np.ndarray)) or len(topologies) != len(grasps):
+                raise validation.InvalidArgumentError(
+                    f"topologies must be a list of {len(grasps)} topology ids (one per grasp), "
                     f"got {topologies!r}"
                 )
-            requested = []
-            for topology in topologies:
-                topology_id = get_topology(topology).id
-                if topology_id not in self.hand.library:
-                    raise UnknownTopologyError(topology, self.hand.library)
-                requested.append(topology_id)
+            requested = [
+                validation.topology_id(f"topologies[{i}]", t, self.hand, self.topology_ids) for i, t in enumerate(topologies)
+            ]
         return self._infos(grasps, requested)
 
     def score(self, grasp: Grasp | None, invalid_reason: str | None = None) -> dict[str, Any]:
@@ -409,7 +423,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
         if self._object is None:
             raise gym.error.ResetNeeded("call reset() before score()")
         if grasp is None:
-            return self._info(ShakeResult(False, invalid_reason, 0.0), None, self._topology, [])
+            return self._info(ShakeResult(False, invalid_reason, 0.0), None, self._topology, {})
         self._check_grasp(grasp)
         return self._infos([grasp], [self._topology])[0]
 
@@ -427,26 +441,38 @@ class CoToGraspEnv(gym.Env, EzPickle):
         return self.scorer(obj).shake
 
     def _infos(self, grasps: list[Grasp], topologies: list[str]) -> list[dict[str, Any]]:
+        # planner targets far beyond a limit are refused (not simulated); the rest are scored
+        refused = [self._targets_far_beyond(g) for g in grasps]
+        simulated = [g for g, far in zip(grasps, refused) if not far]
         scorer = self.scorer(self._object)
-        scores = scorer.score(grasps)
+        scores = iter(scorer.score(simulated) if simulated else ())
         # Wall times are kept out of ``info`` so that info is a deterministic function of
         # (seed, action); the benchmark reads them here.
-        self.last_timings_s = dict(scorer.last_timings_s)
-        if scores:
-            last = scores[-1].physics
-            state = last.settled_state if last.settled_state is not None else last.planned_state
-            zones = scores[-1].zones_held if last.success else scores[-1].zones_pre
-            self._last_render_state = (self._object.id, state.copy(), last.mocap_pose.copy(), sorted(zones))
-        return [
-            self._info(score.physics, score, topology, self._joints_clipped(grasp))
-            for score, topology, grasp in zip(scores, topologies, grasps)
-        ]
+        self.last_timings_s = dict(scorer.last_timings_s) if simulated else {}
+        infos, last = [], None
+        for grasp, topology, far in zip(grasps, topologies, refused):
+            clipped = {name: self._joints_clipped(grasp, name) for name in ("joint_angles_rad", *PLANNER_TARGETS)}
+            if far:
+                result = ShakeResult(False, "targets_beyond_limits", 0.0)
+                result.squeeze_source = "planner" if grasp.squeeze_joints_rad is not None else None
+                result.pregrasp_source = "planner" if grasp.pregrasp_joints_rad is not None else None
+                infos.append(self._info(result, None, topology, clipped))
+            else:
+                last = next(scores)
+                infos.append(self._info(last.physics, last, topology, clipped))
+        if last is not None:
+            physics = last.physics
+            state = physics.settled_state if physics.settled_state is not None else physics.planned_state
+            zones = last.zones_held if physics.success else last.zones_pre
+            self._last_render_state = (self._object.id, state.copy(), physics.mocap_pose.copy(), sorted(zones))
+        return infos
 
     def _info(
-        self, result: ShakeResult, score: GraspScore | None, topology: str, joints_clipped: list[str]
+        self, result: ShakeResult, score: GraspScore | None, topology: str, clipped: Mapping[str, list[str]]
     ) -> dict[str, Any]:
         """The info dict of one scored grasp for a requested ``topology`` (``score`` None: no
-        grasp was simulated)."""
+        grasp was simulated); ``clipped``: per grasp field (``joint_angles_rad`` and the
+        planner targets), the names of its joints beyond the limits."""
         obj = self._object
         template = self.hand.library[topology]
         config = self.topology_config
@@ -494,7 +520,9 @@ class CoToGraspEnv(gym.Env, EzPickle):
             "displacement_per_direction_m": [float(v) for v in result.displacement_m],
             "penetration_m": float(result.penetration_m),
             "max_contact_force_n": float(result.max_contact_force_n),
-            "joints_clipped": joints_clipped,
+            "joints_clipped": list(clipped.get("joint_angles_rad", [])),
+            "squeeze_joints_clipped": list(clipped.get("squeeze_joints_rad", [])),
+            "pregrasp_joints_clipped": list(clipped.get("pregrasp_joints_rad", [])),
             "squeeze_source": result.squeeze_source or self.squeeze_rule.rule,
             "pregrasp_source": result.pregrasp_source or "rule",
             **terms,
@@ -525,14 +553,30 @@ class CoToGraspEnv(gym.Env, EzPickle):
                 f"{self.hand.id}; got {grasp.joint_angles_rad.shape}"
             )
 
-    def _joints_clipped(self, grasp: Grasp) -> list[str]:
-        """Names of the grasp's joints beyond their limits by more than the tolerance (the
-        simulation holds them at the limit)."""
-        joints = grasp.joint_angles_rad
+    def _joints_clipped(self, grasp: Grasp, field: str = "joint_angles_rad") -> list[str]:
+        """Names of the joints of one of the grasp's joint vectors (``joint_angles_rad``, or a
+        planner target: ``squeeze_joints_rad``, ``pregrasp_joints_rad``) beyond their limits
+        by more than the tolerance (the simulation holds them at the limit); [] for a target
+        the grasp does not carry."""
+        joints = getattr(grasp, field)
+        if joints is None:
+            return []
         beyond = (joints < self.hand.joint_lower_rad - JOINT_LIMIT_TOLERANCE_RAD) | (
             joints > self.hand.joint_upper_rad + JOINT_LIMIT_TOLERANCE_RAD
         )
         return [self.hand.joint_names[i] for i in np.flatnonzero(beyond)]
+
+    def _targets_far_beyond(self, grasp: Grasp) -> bool:
+        """Whether a planner-supplied target lies beyond a limit by more than
+        :data:`PLANNER_TARGET_REFUSE_RAD` (such a grasp is refused, not simulated)."""
+        for field in PLANNER_TARGETS:
+            joints = getattr(grasp, field)
+            if joints is not None and bool(np.any(
+                (joints < self.hand.joint_lower_rad - PLANNER_TARGET_REFUSE_RAD)
+                | (joints > self.hand.joint_upper_rad + PLANNER_TARGET_REFUSE_RAD)
+            )):
+                return True
+        return False
 
     # ------------------------------------------------------------------ rendering
 
