@@ -72,7 +72,29 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     if not args.records.is_file():
         parser.error(f"--records {args.records} is not a file")
+    args.attempt_indices = _attempt_indices(parser, args.attempts)
+    # read here, so that a file without records is a usage error before --out is made
+    args.on_file = run_folder.read_episode_file(args.records)
+    if not args.on_file.records:
+        parser.error(
+            f"--records {args.records} holds no episode records ({_line_count(args.records)} line(s), none a JSON "
+            f"object with an episode_key); give the episodes.jsonl of a run folder"
+        )
     return args
+
+
+def _line_count(path: Path) -> int:
+    return sum(1 for line in path.read_text(errors="replace").splitlines() if line.strip())
+
+
+def _attempt_indices(parser: argparse.ArgumentParser, text: str) -> set[int] | None:
+    """``--attempts``: None for "all", else the set of indices (a usage error otherwise)."""
+    if text.strip() == "all":
+        return None
+    items = [t.strip() for t in text.split(",")]
+    if not all(t.isdigit() for t in items):  # digits only: no sign, no blank item
+        parser.error(f"--attempts {text!r} must be 'all' or a comma list of attempt indices >= 0 (e.g. 0,1)")
+    return {int(t) for t in items}
 
 
 def _choices(kind: str, text: str, valid: Sequence[str]) -> list[str]:
@@ -187,10 +209,10 @@ def _select(records: list[dict[str, Any]], args: argparse.Namespace) -> list[dic
         if missing:
             raise SystemExit(f"planners {sorted(missing)} have no grasps in {args.records}")
         chosen = [r for r in chosen if r["planner"] in wanted]
-    if args.attempts != "all":
+    if args.attempt_indices is not None:
         # an unconditioned planner's attempt index runs over attempts x topologies: it keeps
         # the same share, by its index modulo the conditioned attempts per pair
-        keep = {int(a) for a in args.attempts.split(",")}
+        keep = args.attempt_indices
         per_pair = 1 + max((r["attempt"] for r in chosen if r.get("requested_topology") is not None), default=0)
         chosen = [
             r for r in chosen
@@ -330,11 +352,13 @@ def main(argv: Iterable[str] | None = None) -> int:
         print(summarise_folders(Path(argv[1])))
         return 0
     args = parse_args(argv)
-    out: Path = run_folder.open_out(args.out, args.resume)
-    on_file = run_folder.read_records(args.records)
+    if args.on_file.skipped:  # a line cut by a killed run, or notes: said, as run.py says it
+        print(args.on_file.skipped_message(args.records))
+    on_file = args.on_file.records
     records = _select(on_file, args)
     if not records:
         raise SystemExit(f"no scored grasps to re-score in {args.records} for these filters")
+    out: Path = run_folder.open_out(args.out, args.resume)
     pairs = [pair_name(p, r) for p in args.protocols for r in args.squeeze_rules]
     for pair in pairs:
         (out / pair).mkdir(exist_ok=True)

@@ -116,10 +116,11 @@ def _worker_setup(protocol: str, objects_spec: str | None = None) -> None:
     """Per-process set-up: one torch thread (processes are the parallelism), and the object
     folder registered (``folder:NAME/...`` ids are per-process names)."""
     _WORKER_CACHE["protocol"] = protocol
-    if objects_spec is not None and _is_object_folder(objects_spec):
-        from cotograsp_gym.objects import load_object_set
+    for item in _object_items(objects_spec or ""):
+        if _is_object_folder(item):
+            from cotograsp_gym.objects import load_object_set
 
-        load_object_set(objects_spec)
+            load_object_set(item)
     try:
         import torch
 
@@ -316,6 +317,9 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
         "n_episodes_planned": n_episodes,
         "record_schema_version": SCHEMA_VERSION,
         "skipped_objects": args.skipped_objects,
+        # objects whose mesh units were guessed or given (id -> note): the 1/1000 of a
+        # millimetre scan is part of what the run measured
+        "object_units": _object_units(args.object_ids),
         "skipped_planner_hands": getattr(args, "skipped_planner_hands", []),
         "started_utc": previous.get("started_utc", datetime.now(timezone.utc).isoformat(timespec="seconds")),
         "resumed_utc": previous.get("resumed_utc", []) + ([datetime.now(timezone.utc).isoformat(timespec="seconds")] if previous else []),
@@ -380,7 +384,7 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description="Run the cotograsp-gym benchmark.")
     parser.add_argument("--planners", default="all", help=f"'all' or a comma list of {', '.join(planners.available())}")
     parser.add_argument("--hands", default="shadow,allegro")
-    parser.add_argument("--objects", default=None, help="object set name or comma list of object ids")
+    parser.add_argument("--objects", default=None, help="comma list of object set names, folders of meshes and object ids")
     parser.add_argument("--topologies", default=None, help="'all' or a comma list (default all; --quick: 6)")
     parser.add_argument("--attempts", type=int, default=None, help=f"grasps per (object, topology); default {DEFAULT_ATTEMPTS}")
     parser.add_argument("--protocol", default="paper")
@@ -465,26 +469,79 @@ def _is_object_folder(spec: str) -> bool:
     return spec not in available_object_sets() and Path(spec).expanduser().is_dir()
 
 
+def _object_items(spec: str) -> list[str]:
+    """The items of ``--objects``: a set name or a folder as a whole (a folder path may hold
+    a comma), else its comma-separated items."""
+    if _is_object_set_or_folder(spec):
+        return [spec]
+    return [item.strip() for item in spec.split(",") if item.strip()]
+
+
+def _is_object_set_or_folder(spec: str) -> bool:
+    from cotograsp_gym.objects import available_object_sets
+
+    return spec in available_object_sets() or _is_object_folder(spec)
+
+
 def _object_ids(spec: str, workers: int = 1) -> tuple[list[str], list[dict[str, str]]]:
-    """(usable object ids, skipped objects with their reasons) of ``--objects``.
+    """(usable object ids, skipped objects with their reasons) of ``--objects``: a comma list
+    of set names, folders of meshes and object ids, in any mix.
 
     A set name or a folder of meshes opens the whole set (bad meshes are skipped with a
     reason, never stopping the run; objects not yet in the cache are built in ``workers``
-    processes); otherwise a comma list of ids.
+    processes); any other item is an object id.
+
+    Raises:
+        AssetNotFoundError: an item that is neither an id of a known set nor an existing
+            folder ("meshes/nope"): says the folder does not exist, not every id.
+        UnknownObjectError: a mistyped id of a known set (with a close match).
     """
-    from cotograsp_gym.objects import (
-        available_object_sets,
-        get_object,
-        load_object_set,
-        open_object_set,
+    from cotograsp_gym.objects import get_object, load_object_set, open_object_set
+
+    ids: list[str] = []
+    skipped: list[dict[str, str]] = []
+    for item in _object_items(spec):
+        if _is_object_set_or_folder(item):
+            opened = open_object_set(item, workers=workers)
+            load_object_set(item)  # registers a folder's ids in this process
+            skipped += [{"id": s.id, "file": s.file, "reason": s.reason} for s in opened.skipped]
+            ids += [o.id for o in opened.objects]
+        else:
+            _refuse_missing_folder(item)
+            ids.append(get_object(item).id)
+    return ids, skipped
+
+
+def _refuse_missing_folder(item: str) -> None:
+    """An item whose set part names no object set and is close to none ("meshes/nope") is
+    a folder path that does not exist: say so, rather than list every object id."""
+    import difflib
+
+    from cotograsp_gym.errors import AssetNotFoundError
+    from cotograsp_gym.objects import available_object_sets
+
+    set_name = item.rpartition("/")[0]
+    sets = list(available_object_sets())
+    if not set_name or set_name in sets or set_name.startswith("folder:") or difflib.get_close_matches(set_name, sets, n=1):
+        return  # a bare name, an id of a known set, or a typo of one (the id error suggests it)
+    raise AssetNotFoundError(
+        f"--objects: {item!r} is neither an object id (there is no object set {set_name!r}; sets: "
+        f"{', '.join(sets)}) nor a folder ({Path(item).expanduser().resolve()} does not exist)"
     )
 
-    if spec in available_object_sets() or _is_object_folder(spec):
-        opened = open_object_set(spec, workers=workers)
-        load_object_set(spec)  # registers a folder's ids in this process
-        skipped = [{"id": s.id, "file": s.file, "reason": s.reason} for s in opened.skipped]
-        return [o.id for o in opened.objects], skipped
-    return [get_object(item.strip()).id for item in spec.split(",") if item.strip()], []
+
+def _object_units(object_ids: list[str]) -> dict[str, str]:
+    """Object id -> its units note, for the mesh objects not read as metres (a millimetre
+    mesh scaled by 1/1000, a URDF's scale): the manifest records what the run assumed."""
+    from cotograsp_gym.objects import get_object
+
+    notes = {}
+    for object_id in object_ids:
+        meta = getattr(get_object(object_id), "meta", None) or {}
+        note = meta.get("units_warning") or str(meta.get("units_note", ""))
+        if note and not note.startswith("units: metres"):
+            notes[object_id] = note
+    return notes
 
 
 def headline(out: Path) -> str:

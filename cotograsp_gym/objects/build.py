@@ -82,7 +82,7 @@ def build_object_set(
         name).
 
     Raises:
-        ValueError: ``workers`` is not a positive integer.
+        ValueError: ``workers`` is not a positive integer, or unknown ``units``.
         UnknownObjectError / AssetNotFoundError: unknown set, missing folder.
     """
     import time
@@ -91,6 +91,9 @@ def build_object_set(
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a positive integer, not {workers!r}")
+    from cotograsp_gym.objects.meshes import check_units
+
+    check_units(units)  # once, up front: not one failure per mesh
     root = str(cache_root(cache_dir))
     if isinstance(set_name, os.PathLike) or (isinstance(set_name, str) and _is_path(set_name)):
         set_name = _register_folder(Path(set_name))

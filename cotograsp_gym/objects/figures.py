@@ -266,10 +266,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="processes building at once (a tqdm bar shows progress)",
     )
     build.add_argument("--sheet", default=None, help="contact sheet PNG path")
-    build.add_argument("--units", default="auto", help="folder sets: auto, m, cm or mm")
+    build.add_argument("--units", default="auto", help="folder sets: auto, m, cm, mm or scale:<factor>")
     args = parser.parse_args(argv)
     if args.command == "build-cache" and args.workers < 1:
         parser.error(f"--workers must be >= 1, not {args.workers}")
+    if args.command == "build-cache":
+        from cotograsp_gym.objects.meshes import UNIT_CHOICES, check_units
+
+        try:
+            check_units(args.units)
+        except ValueError:
+            parser.error(f"--units {args.units!r} is not one of {UNIT_CHOICES}")
     try:
         if args.command == "list":
             return _list(args.set, args.cache_dir)

@@ -77,6 +77,10 @@ def read_mesh_file(
         raise InvalidMeshError(name, "file not found")
     if path.stat().st_size == 0:
         raise InvalidMeshError(name, "empty file (0 bytes)")
+    if path.suffix.lower() == ".stl":
+        problem = stl_problem(path.read_bytes())
+        if problem is not None:
+            raise InvalidMeshError(name, problem)
     try:
         mesh = trimesh.load(path, force="mesh", process=False, skip_materials=True)
     except Exception as error:  # trimesh raises many kinds; all mean "unreadable"
@@ -91,6 +95,71 @@ def read_mesh_file(
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise InvalidMeshError(name, "triangles that index missing vertices")
     return vertices, faces
+
+
+STL_HEADER_BYTES = 84  # binary STL: an 80-byte header and a uint32 triangle count
+STL_TRIANGLE_BYTES = 50  # binary STL: normal, three vertices (12 float32) and a uint16
+
+
+def stl_problem(data: bytes) -> str | None:
+    """What is wrong with the bytes of an ``.stl`` file, or None if they are a complete
+    binary STL (its size matches its triangle count) or an ASCII STL that ends with
+    ``endsolid``. Read before trimesh, whose reason for a damaged file is "no triangles"
+    or an import error of its text decoder.
+    """
+    size = len(data)
+    declared = int.from_bytes(data[80:84], "little") if size >= STL_HEADER_BYTES else None
+    expected = None if declared is None else STL_HEADER_BYTES + STL_TRIANGLE_BYTES * declared
+    if expected is not None and size == expected:
+        return None  # binary (its header may start with "solid", as some exporters write)
+    if data.lstrip()[:5].lower() == b"solid":
+        try:
+            text = data.decode("ascii")
+        except UnicodeDecodeError:
+            text = None
+        if text is not None:
+            facets = text.count("endfacet")
+            if "endsolid" not in text[-256:].lower():
+                return (
+                    f"ASCII STL cut short: it has no closing 'endsolid' line ({facets} complete "
+                    f"facet(s) before the end)"
+                )
+            return None
+    if expected is None:
+        return f"not an STL file: {size} bytes, shorter than a binary STL header ({STL_HEADER_BYTES} bytes), and no ASCII STL text"
+    if STL_HEADER_BYTES + STL_TRIANGLE_BYTES <= size < expected <= 2 * size:
+        return (
+            f"binary STL cut short: its header declares {declared} triangles ({expected} bytes), "
+            f"the file has {size} bytes"
+        )
+    return (
+        f"not an STL file: no ASCII STL text (no leading 'solid') and not a binary STL (its header "
+        f"declares {declared} triangles, {expected} bytes; the file has {size})"
+    )
+
+
+UNIT_CHOICES = "'auto', 'm', 'cm', 'mm', 'scale:<factor>'"
+
+
+def check_units(units: object) -> str:
+    """``units`` if it is a valid mesh-units argument ("auto", "m", "cm", "mm" or
+    "scale:<factor>" with a finite factor > 0).
+
+    Raises:
+        ValueError: naming the bad value and the valid ones.
+    """
+    if isinstance(units, str):
+        if units == "auto" or units in UNIT_SCALES:
+            return units
+        if units.startswith("scale:"):
+            try:
+                factor = float(units.partition(":")[2])
+            except ValueError:
+                factor = float("nan")
+            if np.isfinite(factor) and factor > 0:
+                return units
+            raise ValueError(f"units {units!r}: the factor must be a finite number > 0; valid: {UNIT_CHOICES}")
+    raise ValueError(f"units {units!r} is not one of {UNIT_CHOICES}")
 
 
 def units_scale(
@@ -108,15 +177,8 @@ def units_scale(
         InvalidMeshError: the size is absurd in the given (or every plausible) unit.
         ValueError: unknown ``units``.
     """
-    if units != "auto":
-        if units.startswith("scale:"):
-            scale = float(units.partition(":")[2])
-        elif units in UNIT_SCALES:
-            scale = UNIT_SCALES[units]
-        else:
-            raise ValueError(
-                f"units {units!r} not in ['auto', {', '.join(map(repr, UNIT_SCALES))}, 'scale:<f>']"
-            )
+    if check_units(units) != "auto":
+        scale = float(units.partition(":")[2]) if units.startswith("scale:") else UNIT_SCALES[units]
         size = longest_side * scale
         if not MIN_SIZE_M <= size <= MAX_SIZE_M:
             raise InvalidMeshError(

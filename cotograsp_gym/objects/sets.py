@@ -94,6 +94,9 @@ def open_object_set(
         UnknownObjectError: unknown set name, listing the valid ones.
         AssetNotFoundError: a folder that does not exist.
     """
+    from cotograsp_gym.objects.meshes import check_units
+
+    check_units(units)  # once, up front: not one failure per mesh
     root = cache_root(cache_dir)
     if isinstance(set_name, str):
         _refuse_missing_folder(set_name)
