@@ -114,12 +114,15 @@ _WORKER_CACHE: dict[tuple, Any] = {}
 
 def _worker_setup(protocol: str, objects_spec: str | None = None) -> None:
     """Per-process set-up: one torch thread (processes are the parallelism), and the object
-    folder registered (``folder:NAME/...`` ids are per-process names)."""
+    folder registered (``folder:NAME/...`` ids are per-process names). Only registered:
+    the main process has opened and judged every file, and a worker opens an object on
+    its first unit (opening the whole set here judged each rejected file again in every
+    worker)."""
     _WORKER_CACHE["protocol"] = protocol
     if objects_spec is not None and _is_object_folder(objects_spec):
-        from cotograsp_gym.objects import load_object_set
+        from cotograsp_gym.objects import register_object_folder
 
-        load_object_set(objects_spec)
+        register_object_folder(objects_spec)
     try:
         import torch
 

@@ -89,17 +89,20 @@ def test_a_mesh_of_only_zero_area_triangles_is_degenerate():
         repair_mesh(vertices, np.array([[0, 1, 2], [1, 2, 3]]), "flat.stl")
 
 
-def test_largest_part_with_only_60_percent_of_the_area_is_still_an_error():
-    """Two real bodies (areas 60 % / 40 %) are not a body plus a sliver."""
+def test_largest_part_with_only_60_percent_of_the_area_is_kept_with_the_other_body():
+    """Two real bodies (areas 60 % / 40 %) are not a body plus a sliver: both are kept, as
+    a multi-part object (the largest alone would drop 35 % of the volume)."""
     big = trimesh.creation.box((0.05, 0.05, 0.05))
     side = 0.05 * np.sqrt(40.0 / 60.0)  # area ratio 60 : 40
     small = trimesh.creation.box((side, side, side)).apply_translation((0.1, 0.0, 0.0))
     both = trimesh.util.concatenate([big, small])
     assert big.area / both.area == pytest.approx(0.6)
-    with pytest.raises(InvalidMeshError, match="2 disconnected parts") as error:
-        repair_mesh(np.asarray(both.vertices), np.asarray(both.faces), "two_bodies.stl")
-    assert "sliver" not in str(error.value)
-    assert str(error.value).startswith("two_bodies.stl: ")
+    out_v, out_f, report = repair_mesh(
+        np.asarray(both.vertices), np.asarray(both.faces), "two_bodies.stl"
+    )
+    assert not any("sliver" in n for n in report.notes)
+    assert report.facts["multi_part"] is True
+    assert _volume(out_v, out_f) == pytest.approx(big.volume + small.volume, rel=1e-9)
 
 
 # ------------------------------------------------------------------ warped holes

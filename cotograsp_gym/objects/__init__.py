@@ -24,6 +24,7 @@ _MODULES = {
     ),
     "cotograsp_gym.objects.sets": (
         "open_object_set", "load_object_set", "get_object", "resolve_objects",
+        "register_object_folder",
     ),
     "cotograsp_gym.objects.sources": ("GENERATED_SET_FILES", "available_object_sets"),
     "cotograsp_gym.objects.folders": (

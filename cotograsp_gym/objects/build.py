@@ -116,9 +116,12 @@ def build_object_set(
     for object_id in ids:
         job = (object_id, root, folder, units, decomposition)
         meta = _cached_meta(job)
+        reason = None if meta is not None else _remembered_rejection(job)
         if meta is not None:  # no process is started for what is built
             warning = meta.get("units_warning", "")
             records[object_id] = BuildRecord(object_id, 0.0, True, warning=warning)
+        elif reason is not None:  # ... nor for what was rejected before
+            records[object_id] = BuildRecord(object_id, 0.0, False, reason)
         else:
             jobs.append(job)
     show = sys.stderr.isatty() if progress is None else progress
@@ -168,23 +171,35 @@ def _subset_ids(set_name: str) -> list[str]:
     return [f"{parent}/{n}" for n in names]
 
 
-def _cached_meta(job: tuple[str, str, str | None, str, str]) -> dict[str, Any] | None:
-    """The metadata of a build job's entry if it is readable in the cache, else None."""
-    from cotograsp_gym.objects import cache as object_cache
+def _job_key(job: tuple[str, str, str | None, str, str]) -> str | None:
+    """The cache key of a build job's object (None: unreadable, the build records why)."""
     from cotograsp_gym.objects.meshes import InvalidMeshError
 
     object_id, root, folder, units, decomposition = job
     set_name, _, name = object_id.rpartition("/")
     try:
         if folder is None:
-            key = _generated_key(set_name, name)
-        else:
-            path = folder_meshes(folder)[name]
-            key = _mesh_key(path, units, decomposition, 24, None)
+            return _generated_key(set_name, name)
+        return _mesh_key(folder_meshes(folder)[name], units, decomposition, 24, None)
     except InvalidMeshError:
-        return None  # the build records why
-    entry = object_cache.open_entry(Path(root), key)
+        return None
+
+
+def _cached_meta(job: tuple[str, str, str | None, str, str]) -> dict[str, Any] | None:
+    """The metadata of a build job's entry if it is readable in the cache, else None."""
+    from cotograsp_gym.objects import cache as object_cache
+
+    key = _job_key(job)
+    entry = None if key is None else object_cache.open_entry(Path(job[1]), key)
     return None if entry is None else entry.meta
+
+
+def _remembered_rejection(job: tuple[str, str, str | None, str, str]) -> str | None:
+    """Why a build job's mesh was rejected before (:mod:`.rejections`), else None."""
+    from cotograsp_gym.objects.rejections import recalled_rejection
+
+    key = _job_key(job) if job[2] is not None else None  # only mesh files are rejected
+    return None if key is None else recalled_rejection(job[1], key)
 
 
 def _build_one(job: tuple[str, str, str | None, str, str]) -> BuildRecord:

@@ -260,7 +260,10 @@ def build_from_file(
     repaired = time.perf_counter()
     if pieces is None:
         method = "coacd" if decomposition in ("auto", "parts") else decomposition
-        pieces = convex_decomposition(vertices, faces, method=method, max_pieces=max_pieces)
+        if report.facts.get("multi_part"):
+            pieces = _decompose_bodies(vertices, faces, method, max_pieces)
+        else:
+            pieces = convex_decomposition(vertices, faces, method=method, max_pieces=max_pieces)
     meta = {
         "source": {"type": "file", "file": source, "scale": scale},
         "units_note": units_note,
@@ -274,7 +277,31 @@ def build_from_file(
             "decomposition": time.perf_counter() - repaired,
         },
     }
+    meta.update(report.facts)  # only fin repairs and multi-part objects have facts
     return finish_object(key, vertices, faces, pieces, meta)
+
+
+def _decompose_bodies(
+    vertices: NDArray[np.float64], faces: NDArray[np.int64], method: str, max_pieces: int
+) -> list[NDArray[np.float64]]:
+    """Convex pieces of a multi-part mesh, body by body (each body its own decomposition,
+    ``max_pieces`` shared out so the object has at most that many, at least one a body)."""
+    from cotograsp_gym.objects.decomposition import convex_decomposition
+    from cotograsp_gym.objects.repair import _split
+
+    bodies = _split(_trimesh(vertices, faces))
+    cap = max(1, max_pieces // len(bodies))
+    pieces: list[NDArray[np.float64]] = []
+    for body in bodies:
+        body_v, body_f = np.asarray(body.vertices, float), np.asarray(body.faces, np.int64)
+        pieces.extend(convex_decomposition(body_v, body_f, method=method, max_pieces=cap))
+    return pieces
+
+
+def _trimesh(vertices: NDArray[np.float64], faces: NDArray[np.int64]):
+    import trimesh
+
+    return trimesh.Trimesh(vertices, faces, process=False)
 
 
 # ---------------------------------------------------------------------------- storage

@@ -35,6 +35,16 @@ MAX_WARPED_HOLE_EDGES = 8
 MAX_FILL_AREA_SHARE = 0.05
 MIN_VOLUME_M3 = 1e-8  # 0.01 cm^3
 FUSE_GROWTH_M = 2e-4  # convex parts are grown by 0.2 mm before they are fused
+# Fins (docs/mesh_repair.md "Fins"): back-to-back duplicate triangles on a body edge. On the
+# four defective YCB google_16k test scans (tests/data/meshes/ycb) a fin triangle has
+# 1.7e-13 to 3.9e-10 m^2 and spans at most 0.21 mm, a file's fins hold at most 1.2e-9 m^2;
+# the bounds are ~8x / ~20x those, and still a 0.1 mm square in area (under 2e-5 of a 1 cm
+# cube's surface, far below the 1-2 mm SDF grid spacing).
+MAX_FIN_AREA_M2 = 1e-8  # all triangles a fin repair removes, together
+MAX_FIN_SIZE_M = 5e-3  # longest side of the bounding box of any one removed triangle
+# A back-to-back pair encloses no volume and a zero-area triangle none, so the enclosed
+# volume may change only by rounding: measured <= 1e-15 relative on the test scans.
+MAX_FIN_VOLUME_CHANGE = 1e-6  # relative
 
 
 @dataclass
@@ -42,6 +52,9 @@ class RepairReport:
     """What :func:`repair_mesh` changed (human-readable notes, stored in the cache meta)."""
 
     notes: list[str] = field(default_factory=list)
+    # Structured facts for the cache meta, set only by the fin repair ("fin_repair") and
+    # the multi-part rule ("multi_part", "bodies"); empty for every other mesh.
+    facts: dict = field(default_factory=dict)
 
     def add(self, note: str) -> None:
         self.notes.append(note)
@@ -283,24 +296,13 @@ def _repair(vertices, faces, source, merge_digits):
     parts = _drop_slivers(_split(mesh) if len(mesh.faces) else [], len(faces), report, source)
     bad_edges = sum(_non_manifold_edges(np.asarray(p.faces)) for p in parts)
     if bad_edges:
-        # Separate parts whose vertices coincide (a union of parts touching at edges, as
-        # exported decompositions) become non-manifold when merged across: clean each
-        # part of the file's own connectivity on its own instead, then fuse them below.
-        report = RepairReport()
-        raw_parts = [_clean(part, merge_digits, report) for part in _split(raw)]
-        raw_parts = [p for q in raw_parts if len(q.faces) for p in _split(q)]
-        if len(raw_parts) < 2:
-            raise _non_manifold_error(source, bad_edges)
         try:
-            parts = _drop_slivers(raw_parts, len(faces), report, source)
-        except InvalidMeshError:
-            parts = []
-        still = sum(_non_manifold_edges(np.asarray(p.faces)) for p in parts)
-        if still or not parts or not all(p.is_watertight for p in parts):
-            # Not a union of closed parts (an STL's unshared triangles are one open part
-            # each): the merged mesh's non-manifold edges are the problem to name.
-            raise _non_manifold_error(source, still or bad_edges)
-        report.add(f"cleaned {len(raw_parts)} index-separate parts apart")
+            parts, report = _separate_parts(raw, merge_digits, source, bad_edges)
+        except InvalidMeshError as error:
+            # Not a union of closed parts: a scan's fins may be what is wrong (one
+            # component analysis of the merged mesh, :func:`_remove_fins`).
+            mesh, report = _remove_fins(raw, merge_digits, source, error)
+            parts = _drop_slivers(_split(mesh), len(faces), report, source)
 
     closed = []
     for part in parts:
@@ -329,6 +331,152 @@ def _repair(vertices, faces, source, merge_digits):
     return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64), report
 
 
+def _separate_parts(raw, merge_digits, source: str, bad_edges: int) -> tuple[list, RepairReport]:
+    """The closed parts of a file whose parts touch (index-separate), cleaned one by one.
+
+    Separate parts whose vertices coincide (a union of parts touching at edges, as
+    exported decompositions) become non-manifold when merged across: each part of the
+    file's own connectivity is cleaned on its own instead, and fused by the caller.
+
+    Raises:
+        InvalidMeshError: the non-manifold error, if the file is not such a union.
+    """
+    report = RepairReport()
+    labels = _face_components(np.asarray(raw.faces), len(raw.vertices))
+    if np.bincount(labels).max() < 4:
+        # Every part of the file's own connectivity has under 4 triangles (an STL's
+        # unshared per-face vertices: one part per triangle), and no such part is closed:
+        # the parts cannot be a union of closed bodies. (Cleaning 16k one-triangle parts
+        # one by one took ~40 s a scan before this test; the answer is the same.)
+        raise _non_manifold_error(source, bad_edges)
+    raw_parts = [_clean(part, merge_digits, report) for part in _split(raw, labels)]
+    raw_parts = [p for q in raw_parts if len(q.faces) for p in _split(q)]
+    if len(raw_parts) < 2:
+        raise _non_manifold_error(source, bad_edges)
+    try:
+        parts = _drop_slivers(raw_parts, len(raw.faces), report, source)
+    except InvalidMeshError:
+        parts = []
+    still = sum(_non_manifold_edges(np.asarray(p.faces)) for p in parts)
+    if still or not parts or not all(p.is_watertight for p in parts):
+        # Not a union of closed parts (an STL's unshared triangles are one open part
+        # each): the merged mesh's non-manifold edges are the problem to name.
+        raise _non_manifold_error(source, still or bad_edges)
+    report.add(f"cleaned {len(raw_parts)} index-separate parts apart")
+    return parts, report
+
+
+def _signed_volume_m3(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> float:
+    """Enclosed signed volume (signed tetrahedra from the origin; any faces, closed or not)."""
+    if len(faces) == 0:
+        return 0.0
+    v0, v1, v2 = (vertices[faces[:, i]] for i in range(3))
+    return float(np.einsum("ij,ij->i", v0, np.cross(v1, v2)).sum() / 6.0)
+
+
+def _remove_fins(raw, merge_digits, source: str, error: InvalidMeshError):
+    """The merged mesh without its fins, if that closes it: (trimesh, report), or an error.
+
+    A **fin** is two back-to-back triangles on the same three vertices hanging off a body
+    edge (that edge is then used by four triangles); scans carry them with **collapsed**
+    triangles (a repeated vertex) beside them. Removed, in one pass over the merged mesh
+    (one ``np.unique`` of the sorted triangles, no per-face loop):
+
+    1. collapsed triangles, and every copy of a triangle listed more than once (both
+       sides of a fin, not one kept as :func:`_clean` keeps it);
+    2. only if that does not close the mesh: also the zero-area triangles
+       (< :data:`ZERO_AREA_M2`; a fin flat enough is one, not listed twice).
+
+    Accepted only if every edge is then used by exactly two triangles, the removed
+    triangles hold at most :data:`MAX_FIN_AREA_M2` together and each spans at most
+    :data:`MAX_FIN_SIZE_M`, and the enclosed volume changes by at most
+    :data:`MAX_FIN_VOLUME_CHANGE` (relative). The report's ``facts["fin_repair"]`` says
+    what was removed.
+
+    Args:
+        raw: the unprocessed trimesh (metres).
+        error: the non-manifold error to raise, with the reason appended, if not accepted.
+
+    Raises:
+        InvalidMeshError: ``error``'s problem and why removing fins does not repair it.
+    """
+    import trimesh
+
+    report = RepairReport()
+    mesh = raw.copy()
+    n_vertices = len(mesh.vertices)
+    if merge_digits is not None:
+        mesh.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=merge_digits)
+    if len(mesh.vertices) < n_vertices:
+        report.add(f"merged {n_vertices - len(mesh.vertices)} duplicate vertices")
+    vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (
+        faces[:, 0] == faces[:, 2]
+    )
+    _, inverse, counts = np.unique(
+        np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True
+    )
+    duplicate = (counts[inverse.ravel()] > 1) & ~collapsed
+    tri = vertices[faces]
+    area = _face_areas_m2(mesh)
+    zero = (area < ZERO_AREA_M2) & ~collapsed & ~duplicate
+
+    def refuse(why: str) -> InvalidMeshError:
+        return InvalidMeshError(source, f"{error.problem}; removing fins does not repair it: {why}")
+
+    for removed in (collapsed | duplicate, collapsed | duplicate | zero):
+        kept = faces[~removed]
+        if len(kept) and np.all(_edge_use(kept)[1] == 2):
+            break
+    else:
+        raise refuse(
+            f"without its {int(collapsed.sum())} collapsed, {int(duplicate.sum())} duplicated "
+            f"and {int(zero.sum())} zero-area triangles it is still not closed"
+        )
+    fins = removed & ~collapsed
+    fin_area_m2 = float(area[fins].sum())
+    fin_size_m = float(np.ptp(tri[fins], axis=1).max()) if fins.any() else 0.0
+    if fin_area_m2 > MAX_FIN_AREA_M2:
+        raise refuse(
+            f"the {int(fins.sum())} duplicated / zero-area triangles hold {fin_area_m2:.3g} m^2 "
+            f"(at most {MAX_FIN_AREA_M2:g} m^2 is removed)"
+        )
+    if fin_size_m > MAX_FIN_SIZE_M:
+        raise refuse(
+            f"a duplicated / zero-area triangle spans {fin_size_m * 1000:.3g} mm "
+            f"(at most {MAX_FIN_SIZE_M * 1000:g} mm is removed)"
+        )
+    before_m3 = _signed_volume_m3(vertices, faces)
+    after_m3 = _signed_volume_m3(vertices, kept)
+    change = abs(after_m3 - before_m3) / max(abs(after_m3), 1e-30)
+    if change > MAX_FIN_VOLUME_CHANGE:
+        raise refuse(
+            f"the enclosed volume changes by {100 * change:.3g} % "
+            f"(at most {100 * MAX_FIN_VOLUME_CHANGE:g} %)"
+        )
+    repaired = trimesh.Trimesh(vertices, kept, process=False)
+    repaired.remove_unreferenced_vertices()
+    n_duplicate, n_zero = int((removed & duplicate).sum()), int((removed & zero).sum())
+    report.add(
+        f"removed fins: {n_duplicate} back-to-back duplicate and {n_zero} zero-area "
+        f"triangle(s) ({fin_area_m2:.3g} m^2 together, each within {fin_size_m * 1000:.3g} mm) "
+        f"and {int(collapsed.sum())} collapsed triangle(s) (the mesh had "
+        f"{error.problem.split(';')[0]}); the rest is closed, volume change {change:.2g} "
+        "(relative)"
+    )
+    report.facts["fin_repair"] = {
+        "duplicate_triangles": n_duplicate,
+        "zero_area_triangles": n_zero,
+        "collapsed_triangles": int(collapsed.sum()),
+        "removed_area_m2": fin_area_m2,
+        "largest_removed_triangle_m": fin_size_m,
+        "volume_before_m3": before_m3,
+        "volume_after_m3": after_m3,
+        "volume_change_relative": change,
+    }
+    return repaired, report
+
+
 def _non_manifold_error(source: str, edges: int) -> InvalidMeshError:
     return InvalidMeshError(
         source, f"non-manifold: {edges} edges shared by more than two triangles; not repaired"
@@ -348,16 +496,20 @@ def _face_components(faces: NDArray[np.int64], n_vertices: int) -> NDArray[np.in
     return label[faces[:, 0]]
 
 
-def _split(mesh) -> list:
+def _split(mesh, face_label: NDArray[np.int64] | None = None) -> list:
     """Connected parts (sharing vertices) of a trimesh, as unprocessed trimeshes.
 
     (trimesh's own ``split`` may close small holes on the way, hiding what was repaired.)
+
+    Args:
+        face_label: (F,) :func:`_face_components` of the mesh, if already computed.
     """
     import trimesh
 
     faces = np.asarray(mesh.faces)
     n = len(mesh.vertices)
-    face_label = _face_components(faces, n)
+    if face_label is None:
+        face_label = _face_components(faces, n)
     parts = []
     for component in np.unique(face_label):
         part_faces = faces[face_label == component]
@@ -402,15 +554,69 @@ def _fuse_parts(parts: list, report: RepairReport, source: str):
     largest = pieces[0]
     share = 1.0 - largest.volume() / total if total > 0 else 1.0
     if share > MAX_DROPPED_VOLUME_SHARE:
-        raise InvalidMeshError(
-            source,
-            f"{len(pieces)} disconnected parts; the largest holds only "
-            f"{100 * (1 - share):.0f} % of the volume, so keeping it alone is not safe",
-        )
+        if len(pieces) == len(parts):
+            # No two parts fused: each closed part is a body as it is (not grown).
+            return _multi_part(sorted(parts, key=lambda p: -abs(p.volume)), report, source)
+        return _multi_part([_trimesh_of(p) for p in pieces], report, source)
     report.add(f"fused {len(parts)} closed parts into {len(pieces)}")
     if len(pieces) > 1:
         report.add(f"kept the largest part, dropped {len(pieces) - 1} ({100 * share:.2f} % volume)")
     mesh = largest.to_mesh()
     return trimesh.Trimesh(
         np.asarray(mesh.vert_properties, float)[:, :3], np.asarray(mesh.tri_verts, np.int64)
+    )
+
+
+def _trimesh_of(solid):
+    """A manifold3d solid as a trimesh (unprocessed)."""
+    import trimesh
+
+    out = solid.to_mesh()
+    return trimesh.Trimesh(
+        np.asarray(out.vert_properties, float)[:, :3],
+        np.asarray(out.tri_verts, np.int64),
+        process=False,
+    )
+
+
+def _multi_part(bodies: list, report: RepairReport, source: str):
+    """Several disconnected closed bodies, none dominant, as one object (one trimesh).
+
+    The bodies (closed trimeshes, largest first) are kept together,
+    each checked closed and of at least :data:`MIN_VOLUME_M3`; the report's facts say
+    ``multi_part`` and each body's volume share (``bodies``), and the decomposition then
+    cuts body by body (:func:`cotograsp_gym.objects.cache.build_from_file`).
+
+    Raises:
+        InvalidMeshError: a body that is not closed or has no volume, naming it.
+    """
+    import trimesh
+
+    volumes = [abs(float(b.volume)) for b in bodies]
+    total_m3 = sum(volumes)
+    shares = []
+    for number, (mesh, volume) in enumerate(zip(bodies, volumes), start=1):
+        if not (mesh.is_watertight and mesh.is_winding_consistent) or volume < MIN_VOLUME_M3:
+            raise InvalidMeshError(
+                source,
+                f"{len(bodies)} disconnected parts, none holding over "
+                f"{100 * (1 - MAX_DROPPED_VOLUME_SHARE):g} % of the volume, and part {number} "
+                f"is not a valid closed body ({volume * 1e6:.4g} cm^3"
+                f"{'' if mesh.is_watertight else ', open'}); not loaded as a multi-part object",
+            )
+        shares.append(volume / total_m3)
+    report.add(
+        f"multi-part object: {len(bodies)} disconnected closed bodies kept together (volume "
+        f"shares {', '.join(f'{100 * s:.1f} %' for s in shares)}; the largest holds under "
+        f"{100 * (1 - MAX_DROPPED_VOLUME_SHARE):g} %, so none is dropped)"
+    )
+    report.facts["multi_part"] = True
+    report.facts["bodies"] = [
+        {"volume_m3": v, "volume_share": s} for v, s in zip(volumes, shares)
+    ]
+    offsets = np.cumsum([0] + [len(b.vertices) for b in bodies[:-1]])
+    return trimesh.Trimesh(
+        np.concatenate([np.asarray(b.vertices, float) for b in bodies]),
+        np.concatenate([np.asarray(b.faces, np.int64) + o for b, o in zip(bodies, offsets)]),
+        process=False,
     )

@@ -120,9 +120,7 @@ def open_object_set(
 
 @cache
 def _load_set_cached(set_name: str, root: str) -> tuple[ObjectSpec, ...]:
-    opened = open_object_set(set_name, cache_dir=root)
-    for skipped in opened.skipped:
-        logger.warning("object %s skipped: %s", skipped.id, skipped.reason)
+    opened = open_object_set(set_name, cache_dir=root)  # its sources log what they skip
     if not opened.objects:
         raise CoToGraspError(f"object set {set_name!r} has no usable object")
     return opened.objects
@@ -148,6 +146,17 @@ def load_object_set(
     if set_name not in available_object_sets():
         raise UnknownObjectError(set_name, available_object_sets())
     return _load_set_cached(set_name, str(cache_root(cache_dir)))
+
+
+def register_object_folder(folder: str | os.PathLike[str]) -> str:
+    """Make a mesh folder's ids (``folder:<name>/...``) known in this process without
+    opening or judging its objects (a worker process's set-up: each object is then opened
+    on first use, from the cache the main process filled); returns the set name.
+
+    Raises:
+        AssetNotFoundError: the folder does not exist or is a file.
+    """
+    return _register_folder(Path(folder).expanduser())
 
 
 def _set_names_of(set_name: str) -> list[str]:

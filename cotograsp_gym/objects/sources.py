@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -87,7 +88,26 @@ def _generated_subsets() -> dict[str, tuple[str, str]]:
 
 
 _FOLDERS: dict[str, Path] = {}  # folder set name ("folder:scans") -> folder, once opened
-_OBJECT_MEMO: dict[tuple[str, str, str], ObjectSpec] = {}  # (id, cache root, key) -> spec
+
+
+@dataclass(frozen=True)
+class _Rejection:
+    """A mesh judged unusable in this process (its reason), kept in the memo like a spec."""
+
+    reason: str
+
+
+# (id, cache root, key) -> spec, or the rejection of a mesh judged unusable: each file is
+# opened and judged once per process: a harness run used to judge each rejected scan 8 times.
+_OBJECT_MEMO: dict[tuple[str, str, str], ObjectSpec | _Rejection] = {}
+_WARNED: set[tuple[str, str]] = set()  # (id, reason) skips already logged in this process
+
+
+def _warn_skip_once(object_id: str, text: str, reason: str) -> None:
+    """Log a skipped object the first time this process sees it skipped for ``reason``."""
+    if (object_id, reason) not in _WARNED:
+        _WARNED.add((object_id, reason))
+        logger.warning("skipping %s", text)
 
 
 def available_object_sets() -> tuple[str, ...]:
@@ -207,9 +227,18 @@ def _mesh_object(
     description: str = "",
 ) -> MeshObjectSpec:
     from cotograsp_gym.objects import cache as object_cache
+    from cotograsp_gym.objects.meshes import InvalidMeshError
+    from cotograsp_gym.objects.rejections import recalled_rejection, remember_rejection
 
     key = _mesh_key(path, units, decomposition, max_pieces, source_name)
     memo = _OBJECT_MEMO.get((object_id, str(root), key))
+    if memo is None:
+        # A mesh rejected before (by any process) is reported at once, not judged again.
+        reason = recalled_rejection(root, key)
+        if reason is not None:
+            memo = _OBJECT_MEMO[(object_id, str(root), key)] = _Rejection(reason)
+    if isinstance(memo, _Rejection):
+        raise InvalidMeshError(source_name or path.name, memo.reason)
     if memo is not None:
         return memo  # type: ignore[return-value]
     cached = object_cache.open_entry(root, key)
@@ -217,9 +246,14 @@ def _mesh_object(
         if not build:
             raise _miss(object_id, object_id.rpartition("/")[0])
         logger.info("processing %s (%s) into the object cache %s", object_id, path.name, root)
-        processed = object_cache.build_from_file(
-            key, path, units, decomposition, max_pieces, source_name=source_name
-        )
+        try:
+            processed = object_cache.build_from_file(
+                key, path, units, decomposition, max_pieces, source_name=source_name
+            )
+        except InvalidMeshError as error:
+            _OBJECT_MEMO[(object_id, str(root), key)] = _Rejection(error.problem)
+            remember_rejection(root, key, error.problem)
+            raise
         cached = _reopen(object_id, object_cache.save(processed, root))
     spec = _spec_from_entry(object_id, description or f"mesh {source_name or path.name}", cached)
     _OBJECT_MEMO[(object_id, str(root), key)] = spec
@@ -247,14 +281,15 @@ def _open_folder_set(
                 )
             )
         except InvalidMeshError as error:
-            logger.warning("skipping %s: %s", object_id, error)
+            _warn_skip_once(object_id, f"{object_id}: {error}", error.problem)
             skipped.append(SkippedObject(object_id, relative, error.problem))
         except AssetNotFoundError:  # build=False and not cached
             skipped.append(SkippedObject(object_id, relative, "not in the object cache"))
     for name, relative, reason in scan.skipped:
         if names is None or name in names:
-            logger.warning("skipping %s/%s (%s): %s", set_name, name, relative, reason)
-            skipped.append(SkippedObject(f"{set_name}/{name}", relative, reason))
+            object_id = f"{set_name}/{name}"
+            _warn_skip_once(object_id, f"{object_id} ({relative}): {reason}", reason)
+            skipped.append(SkippedObject(object_id, relative, reason))
     return ObjectSet(set_name, tuple(objects), tuple(skipped), scan.ignored)
 
 
