@@ -175,7 +175,7 @@ def _job_key(job: tuple[str, str, str | None, str, str]) -> str | None:
     """The cache key of a build job's object (None: unreadable, the build records why)."""
     from cotograsp_gym.objects.meshes import InvalidMeshError
 
-    object_id, root, folder, units, decomposition = job
+    object_id, _root, folder, units, decomposition = job
     set_name, _, name = object_id.rpartition("/")
     try:
         if folder is None:

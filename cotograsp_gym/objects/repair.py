@@ -410,8 +410,8 @@ def _remove_fins(raw, merge_digits, source: str, error: InvalidMeshError):
     if len(mesh.vertices) < n_vertices:
         report.add(f"merged {n_vertices - len(mesh.vertices)} duplicate vertices")
     vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
-    collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (
-        faces[:, 0] == faces[:, 2]
+    collapsed = (
+        (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
     )
     _, inverse, counts = np.unique(
         np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True
@@ -611,9 +611,7 @@ def _multi_part(bodies: list, report: RepairReport, source: str):
         f"{100 * (1 - MAX_DROPPED_VOLUME_SHARE):g} %, so none is dropped)"
     )
     report.facts["multi_part"] = True
-    report.facts["bodies"] = [
-        {"volume_m3": v, "volume_share": s} for v, s in zip(volumes, shares)
-    ]
+    report.facts["bodies"] = [{"volume_m3": v, "volume_share": s} for v, s in zip(volumes, shares)]
     offsets = np.cumsum([0] + [len(b.vertices) for b in bodies[:-1]])
     return trimesh.Trimesh(
         np.concatenate([np.asarray(b.vertices, float) for b in bodies]),
