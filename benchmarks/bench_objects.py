@@ -15,6 +15,16 @@ made with manifold3d, subdivided and reduced to ``--faces`` triangles (libigl qs
 with 0.2 mm of normal noise, written as binary STL (per-face vertices, as YCB's
 ``google_16k/nontextured.stl``); every third one carries a 2-face zero-area sliver part
 and every fourth a 4-8 edge warped hole, the failure types of issue 15.
+
+    python benchmarks/bench_objects.py --real-scans [--old-code DIR] [--workers 2]
+
+``--real-scans`` times the real YCB scans of ``tests/data/meshes/ycb`` (four with fins, the
+control) plus an unrepairable fixture (a box with a one-triangle fin), each variant in
+fresh processes on a fresh cache: the cold build (``build_object_set`` with ``--workers``)
+and then two warm opens of the folder (``open_object_set``). With ``--old-code DIR`` (a
+checkout of an older commit, e.g. ``git archive BASE | tar -x -C DIR``) that code is timed
+first, in the same run, by putting DIR first on ``PYTHONPATH``. Prints ``uptime`` before
+and after.
 """
 
 from __future__ import annotations
@@ -42,6 +52,78 @@ for obj in objects:
     obj.surface_pool, obj.sdf  # what an episode touches
 print(json.dumps({"load_s": loaded, "all_s": time.perf_counter() - started, "n": len(objects)}))
 """
+
+
+_REAL_SNIPPET = """
+import json, sys, time
+import cotograsp_gym
+from cotograsp_gym.objects import build_object_set, open_object_set
+folder, cache, workers, mode = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+started = time.perf_counter()
+if mode == "build":
+    records = build_object_set(folder, cache_dir=cache, workers=workers)
+    result = {"built": sum(not r.error for r in records), "skipped": sum(bool(r.error) for r in records),
+              "errors": {r.id: r.error for r in records if r.error}}
+else:
+    opened = open_object_set(folder, cache_dir=cache)
+    result = {"built": len(opened.objects), "skipped": len(opened.skipped),
+              "errors": {s.id: s.reason for s in opened.skipped}}
+result.update(seconds=time.perf_counter() - started, code=cotograsp_gym.__file__)
+print(json.dumps(result))
+"""
+
+
+def write_real_scan_folder(folder: Path) -> Path:
+    """The repository's real YCB test scans plus an unrepairable fixture, in ``folder``."""
+    import trimesh
+
+    source = Path(__file__).resolve().parent.parent / "tests" / "data" / "meshes" / "ycb"
+    folder.mkdir(parents=True, exist_ok=True)
+    for path in sorted(source.glob("*.stl")):
+        (folder / path.name).write_bytes(path.read_bytes())
+    box = trimesh.creation.box((0.04, 0.04, 0.04))
+    a, b = (int(i) for i in box.faces[0][:2])
+    trimesh.Trimesh(  # a one-triangle fin on a 4 cm edge: no pair to remove, rejected
+        np.vstack([box.vertices, [[0.0, 0.0, 0.08]]]),
+        np.vstack([box.faces, [[a, b, 8]]]),
+        process=False,
+    ).export(folder / "unrepairable_fin.stl")
+    return folder
+
+
+def _uptime() -> str:
+    return subprocess.run(["uptime"], capture_output=True, text=True, check=False).stdout.strip()
+
+
+def bench_real_scans(work: Path, workers: int, old_code: str | None) -> None:
+    """Cold build and warm opens of the real-scan folder, old code (if given) then new."""
+    import os
+
+    folder = write_real_scan_folder(work / "real_scans")
+    n_files = len(list(folder.glob("*.stl")))
+    print(f"{n_files} files in {folder}; load before: {_uptime()}")
+    variants = ([("old", old_code)] if old_code else []) + [("new", None)]
+    for label, code in variants:
+        env = dict(os.environ)
+        if code:
+            env["PYTHONPATH"] = os.pathsep.join(filter(None, [code, env.get("PYTHONPATH")]))
+        cache = work / f"cache_{label}"
+        for mode in ("build", "open", "open"):
+            out = subprocess.run(
+                [sys.executable, "-c", _REAL_SNIPPET, str(folder), str(cache), str(workers), mode],
+                capture_output=True, text=True, check=True, env=env,
+            )  # fmt: skip
+            result = json.loads(out.stdout.strip().splitlines()[-1])
+            what = f"cold build, {workers} workers" if mode == "build" else "warm open"
+            print(
+                f"{label} ({Path(result['code']).parent.parent}): {what}: "
+                f"{result['seconds']:.2f} s ({result['seconds'] / n_files:.2f} s per file), "
+                f"{result['built']} loaded, {result['skipped']} rejected"
+            )
+            if mode == "build":
+                for object_id, reason in sorted(result["errors"].items()):
+                    print(f"    rejected {object_id}: {reason}")
+    print(f"load after: {_uptime()}")
 
 
 SCAN_KINDS = ("mug", "bowl", "bottle", "duplo", "drill", "banana", "can", "box")
@@ -198,8 +280,16 @@ def main() -> int:
     parser.add_argument("--cache-dir", default=None, help="reuse this cache (default: fresh)")
     parser.add_argument("--scans", type=int, default=0, help="build N synthetic scans instead")
     parser.add_argument("--faces", type=int, default=16_000, help="--scans: faces per mesh")
+    parser.add_argument(
+        "--real-scans", action="store_true", help="time the real YCB test scans (see above)"
+    )
+    parser.add_argument("--old-code", default=None, help="--real-scans: an older checkout to time too")
     args = parser.parse_args()
 
+    if args.real_scans:
+        with tempfile.TemporaryDirectory(prefix="cotograsp-real-scans-") as work:
+            bench_real_scans(Path(work), args.workers, args.old_code)
+        return 0
     temporary = None
     cache = args.cache_dir
     if cache is None:

@@ -163,7 +163,7 @@ def test_a_big_or_single_fin_is_still_rejected_with_its_reason(tmp_path):
         repair_mesh(*read_mesh_file(big), source="big.stl")
     tiny = _finned_sphere(tmp_path / "tiny.stl", fin_area_m2=1e-10)  # as on the real scans
     sphere_faces = len(trimesh.creation.icosphere(subdivisions=4).faces)
-    vertices, faces, report = repair_mesh(*read_mesh_file(tiny), source="tiny.stl")
+    _vertices, faces, report = repair_mesh(*read_mesh_file(tiny), source="tiny.stl")
     assert report.facts["fin_repair"]["duplicate_triangles"] == 2
     assert len(faces) == sphere_faces
 
