@@ -7,6 +7,8 @@ mesh pieces, :class:`ObjectSet`), the set registry (:mod:`.sets`: :func:`get_obj
 ahead-of-time build step (:mod:`.build`), MjSpec body assembly (:mod:`.bodies`), the shape
 generators (:mod:`.generators`, built from the convex pieces of :mod:`.pieces`), mesh
 reading, repair and decomposition (:mod:`.meshes`, :mod:`.repair`, :mod:`.decomposition`),
+remembered rejections (:mod:`.rejections`), objects that come already decomposed
+(:mod:`.predecomposed`),
 signed-distance grids (:mod:`.sdf`), the content-addressed cache (:mod:`.cache`) and the
 figures of the ``python -m cotograsp_gym objects`` command (:mod:`.figures`). Object data (the
 TOML set files) lives in the separate top-level ``objects`` data package. Public names are
@@ -32,6 +34,7 @@ _MODULES = {
     ),
     "cotograsp_gym.objects.build": ("BuildRecord", "build_object_set"),
     "cotograsp_gym.objects.bodies": ("add_object_body",),
+    "cotograsp_gym.objects.predecomposed": ("predecomposed_object",),
 }
 
 __all__ = sorted(name for names in _MODULES.values() for name in names)

@@ -15,12 +15,15 @@ Turning an arbitrary mesh file into something the simulator and the scorers can 
    closer than 1 um, drop collapsed and duplicate triangles, drop sliver parts (loose
    parts under 1 % of the area or of zero area), fill holes whose boundary is a simple
    loop that is nearly planar (any size) or warped but of <= 8 edges (a fan from the
-   loop's centre), fuse overlapping closed parts (a boolean union, manifold3d) and keep
-   the largest part if the dropped ones are small (< 20 % of the volume), fix the
-   winding so normals point outwards. What cannot be repaired safely raises
-   :class:`InvalidMeshError`: non-manifold edges, tangled holes, warped holes of more
-   than 8 edges, several big disconnected parts, no volume. Errors describe the kept
-   mesh, never a dropped sliver.
+   loop's centre), remove scans' fins (back-to-back duplicate triangles of <= 1e-8 m^2
+   in all, when that closes the body; ``docs/mesh_repair.md``), fuse overlapping closed
+   parts (a boolean union, manifold3d) and keep the largest part if the dropped ones are
+   small (< 20 % of the volume), else keep every closed body as one multi-part object,
+   fix the winding so normals point outwards. What cannot be repaired safely raises
+   :class:`InvalidMeshError`: other non-manifold edges, tangled holes, warped holes of
+   more than 8 edges, an invalid body, no volume. Errors describe the kept mesh, never a
+   dropped sliver. A rejection is remembered in the cache
+   (:mod:`cotograsp_gym.objects.rejections`).
 4. **Convex decomposition** (:func:`cotograsp_gym.objects.decomposition.convex_decomposition`): MuJoCo collides a mesh geom as
    its convex hull, so a non-convex object is split into convex pieces with CoACD (seeded,
    capped at ``max_pieces``, within a ``CoacdBudget``: scans are decimated first);

@@ -1,9 +1,11 @@
 """Mesh repair where it is safe (:func:`repair_mesh`), and the errors where it is not.
 
 Step 3 of the mesh pipeline (:mod:`cotograsp_gym.objects.meshes`): merge vertices, drop
-collapsed, duplicate and sliver faces, fill simple holes, fuse overlapping closed parts, fix
-the winding; non-manifold edges, tangled or warped holes, several big parts and no volume
-raise :class:`~cotograsp_gym.errors.InvalidMeshError`. Lengths in metres.
+collapsed, duplicate and sliver faces, remove scans' tiny fins, fill simple holes, fuse
+overlapping closed parts, keep several closed bodies of which none dominates as one
+multi-part object, fix the winding; other non-manifold edges, tangled or warped holes,
+invalid bodies and no volume raise :class:`~cotograsp_gym.errors.InvalidMeshError`.
+Lengths in metres. The rules, bounds and measurements are in ``docs/mesh_repair.md``.
 """
 
 from __future__ import annotations
@@ -196,12 +198,17 @@ def repair_mesh(
        :data:`SLIVER_AREA_SHARE` of the total area, or made only of zero-area triangles
        (< :data:`ZERO_AREA_M2` each). Errors from here on describe what is kept, never a
        sliver;
-    3. refuse non-manifold edges; fill holes (:func:`_fill_holes`: flat ones of any size,
+    3. non-manifold edges: clean touching closed parts apart (an exported decomposition),
+       else remove fins (:func:`_remove_fins`: back-to-back duplicate and zero-area
+       triangles, if that closes the body within :data:`MAX_FIN_AREA_M2`,
+       :data:`MAX_FIN_SIZE_M`, :data:`MAX_FIN_VOLUME_CHANGE`), else refuse them; fill
+       holes (:func:`_fill_holes`: flat ones of any size,
        warped ones of up to :data:`MAX_WARPED_HOLE_EDGES` edges), then re-check that each
        part is watertight;
     4. fuse several closed parts (a boolean union) and keep the largest piece only if the
-       rest holds under :data:`MAX_DROPPED_VOLUME_SHARE` of the volume; else an error
-       ("several big disconnected parts");
+       rest holds under :data:`MAX_DROPPED_VOLUME_SHARE` of the volume; else keep every
+       body, each checked closed, as one multi-part object (:func:`_multi_part`; the
+       report's ``facts`` say ``multi_part`` and each body's volume share);
     5. require a volume (:data:`MIN_VOLUME_M3`, and 1e-4 of the bounding box).
 
     Args:
@@ -216,8 +223,8 @@ def repair_mesh(
         vertices (V', 3), faces (F', 3), and a report of what was repaired.
 
     Raises:
-        InvalidMeshError: degenerate, non-manifold beyond repair, several big parts, no
-            volume, a hole that cannot be filled safely.
+        InvalidMeshError: degenerate, non-manifold beyond repair, an invalid body of a
+            multi-part object, no volume, a hole that cannot be filled safely.
     """
     # trimesh divides by the volume of flat parts on the way; those are reported below.
     with np.errstate(invalid="ignore", divide="ignore"):
