@@ -14,7 +14,7 @@ from cotograsp_gym.errors import AssetNotFoundError
 from cotograsp_gym.objects import add_object_body
 from cotograsp_gym.objects import sources as objects_module
 from cotograsp_gym.objects.meshes import InvalidMeshError
-from cotograsp_gym.objects.predecomposed import predecomposed_object
+from cotograsp_gym.objects.predecomposed import object_name, predecomposed_object
 
 FIXTURE = Path(__file__).resolve().parent / "data" / "predecomposed_l.obj"
 SCALE = 0.08  # the L's longest side is 1 in the file: 8 cm
@@ -195,3 +195,9 @@ def test_an_absurd_scale_a_missing_file_and_another_format(tmp_path):
         predecomposed_object(tmp_path / "nothing.obj", cache_dir=tmp_path)
     with pytest.raises(InvalidMeshError, match="must be an .obj file, not '.stl'"):
         predecomposed_object(tmp_path / "x.stl", cache_dir=tmp_path)
+
+
+def test_dataset_files_are_named_by_their_object_folder():
+    assert object_name(Path("/d/meshdata/core-mug-1a2b/coacd/decomposed.obj")) == "core-mug-1a2b"
+    assert object_name(Path("/d/bodex/obj_017/urdf/coacd.obj")) == "obj_017"
+    assert object_name(FIXTURE) == "predecomposed_l"

@@ -39,6 +39,21 @@ from cotograsp_gym.objects.spec import SURFACE_POOL_POINTS, MeshObjectSpec
 # real dent in a piece (a non-convex group) is far deeper.
 CONVEX_TOLERANCE = 1e-3
 SET_NAME = "predecomposed"
+# File and folder names the datasets give every object alike (DexGraspNet:
+# meshdata/<object code>/coacd/decomposed.obj; BODex: <object>/urdf/coacd.obj): an object is
+# named by the first path component above them.
+GENERIC_NAMES = frozenset({"decomposed", "coacd", "urdf", "meshes", "mesh", "model", "models"})
+
+
+def object_name(path: Path) -> str:
+    """The name in a pre-decomposed object's id: the file's stem, or, where the stem is a
+    name every object of a dataset has (:data:`GENERIC_NAMES`), the nearest folder above
+    it that is not (``meshdata/core-mug-1a2b/coacd/decomposed.obj`` -> ``core-mug-1a2b``)."""
+    path = Path(path).expanduser().absolute()
+    for part in (path.stem, *(parent.name for parent in path.parents)):
+        if part and part.lower() not in GENERIC_NAMES:
+            return part
+    return path.stem
 
 
 def predecomposed_object(
@@ -59,8 +74,9 @@ def predecomposed_object(
 
     Returns:
         A :class:`~cotograsp_gym.objects.spec.MeshObjectSpec` with id
-        ``"predecomposed/<file stem>@<scale>"``, one :class:`MeshPiece` per ``o`` group (in
-        file order), ``meta["decomposition"] == "pre-decomposed"``.
+        ``"predecomposed/<name>@<scale>"`` (the name: :func:`object_name`), one
+        :class:`MeshPiece` per ``o`` group (in file order),
+        ``meta["decomposition"] == "pre-decomposed"``.
 
     Raises:
         TypeError / ValueError: ``scale`` is not a number / not positive and finite.
@@ -98,7 +114,7 @@ def predecomposed_object(
         "pool_points": SURFACE_POOL_POINTS,
     }
     key = object_cache.cache_key(data + b".obj:pre-decomposed", parameters)
-    object_id = f"{SET_NAME}/{path.stem}@{scale:.6g}"
+    object_id = f"{SET_NAME}/{object_name(path)}@{scale:.6g}"
     memo = _OBJECT_MEMO.get((object_id, str(root), key))
     if isinstance(memo, MeshObjectSpec):
         return memo
