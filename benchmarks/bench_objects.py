@@ -23,8 +23,8 @@ control) plus an unrepairable fixture (a box with a one-triangle fin), each vari
 fresh processes on a fresh cache: the cold build (``build_object_set`` with ``--workers``)
 and then two warm opens of the folder (``open_object_set``). With ``--old-code DIR`` (a
 checkout of an older commit, e.g. ``git archive BASE | tar -x -C DIR``) that code is timed
-first, in the same run, by putting DIR first on ``PYTHONPATH``. Prints ``uptime`` before
-and after.
+first, in the same run, by putting DIR first on ``PYTHONPATH`` (cold build and one warm
+open). Prints ``uptime`` before and after.
 """
 
 from __future__ import annotations
@@ -108,10 +108,11 @@ def bench_real_scans(work: Path, workers: int, old_code: str | None) -> None:
         if code:
             env["PYTHONPATH"] = os.pathsep.join(filter(None, [code, env.get("PYTHONPATH")]))
         cache = work / f"cache_{label}"
-        for mode in ("build", "open", "open"):
-            out = subprocess.run(
+        # The old code judges its rejected files again on every open: one warm open shows it.
+        for mode in ("build", "open") if code else ("build", "open", "open"):
+            out = subprocess.run(  # cwd: not this checkout, which would shadow PYTHONPATH
                 [sys.executable, "-c", _REAL_SNIPPET, str(folder), str(cache), str(workers), mode],
-                capture_output=True, text=True, check=True, env=env,
+                capture_output=True, text=True, check=True, env=env, cwd=work,
             )  # fmt: skip
             result = json.loads(out.stdout.strip().splitlines()[-1])
             what = f"cold build, {workers} workers" if mode == "build" else "warm open"
