@@ -285,7 +285,7 @@ def _decompose_bodies(
     vertices: NDArray[np.float64], faces: NDArray[np.int64], method: str, max_pieces: int
 ) -> list[NDArray[np.float64]]:
     """Convex pieces of a multi-part mesh, body by body (each body its own decomposition,
-    ``max_pieces`` shared out so the object has at most that many, at least one a body)."""
+    ``max_pieces`` shared out so the object has at most that many, at least one per body)."""
     from cotograsp_gym.objects.decomposition import convex_decomposition
     from cotograsp_gym.objects.repair import _split
 
