@@ -19,7 +19,11 @@ from cotograsp_gym.objects import cache as object_cache
 from cotograsp_gym.objects import repair as repair_module
 from cotograsp_gym.objects import sources as objects_module
 from cotograsp_gym.objects.meshes import InvalidMeshError, read_mesh_file
-from cotograsp_gym.objects.rejections import recalled_rejection, rejection_path
+from cotograsp_gym.objects.rejections import (
+    ACCEPTANCE_VERSION,
+    recalled_rejection,
+    rejection_path,
+)
 from cotograsp_gym.objects.repair import (
     MAX_FIN_AREA_M2,
     MAX_FIN_SIZE_M,
@@ -234,10 +238,15 @@ def test_a_damaged_or_foreign_rejection_record_is_ignored(tmp_path):
                                          "reason": "x"})):  # fmt: skip
         path.write_text(text)
         assert recalled_rejection(tmp_path, "0123456789abcdef") is None
-    stale = {"format": 1, "key": "0123456789abcdef", "reason": "x",
-             "pipeline_version": object_cache.PIPELINE_VERSION - 1}  # fmt: skip
-    path.write_text(json.dumps(stale))
-    assert recalled_rejection(tmp_path, "0123456789abcdef") is None
+    current = {"format": 1, "key": "0123456789abcdef", "reason": "x",
+               "pipeline_version": object_cache.PIPELINE_VERSION,
+               "acceptance_version": ACCEPTANCE_VERSION}  # fmt: skip
+    path.write_text(json.dumps(current))
+    assert recalled_rejection(tmp_path, "0123456789abcdef") == "x"
+    for field, old in (("pipeline_version", object_cache.PIPELINE_VERSION - 1),
+                       ("acceptance_version", ACCEPTANCE_VERSION - 1)):  # fmt: skip
+        path.write_text(json.dumps({**current, field: old}))
+        assert recalled_rejection(tmp_path, "0123456789abcdef") is None
 
 
 # ------------------------------------------------------------------ once per process

@@ -6,7 +6,8 @@ again (tens of seconds for a 16k-face scan). A rejection is stored beside the en
 ``<cache root>/rejections/<key>.json``, under the same key as the entry would have had
 (:func:`cotograsp_gym.objects.cache.cache_key`: the source bytes, the processing
 parameters, the pipeline version and the tool versions), so a changed file, parameter,
-pipeline or library is judged afresh. The record holds the key, the pipeline version and
+pipeline or library is judged afresh; so is every file once the pipeline accepts more
+than before (:data:`ACCEPTANCE_VERSION`). The record holds the key, the two versions and
 the reason (``InvalidMeshError.problem``); it is plain JSON (nothing is executed on
 reading), written to a temporary file and renamed into place (concurrent builders never
 see half a record). A record that cannot be read or does not match its key is ignored
@@ -27,6 +28,10 @@ from pathlib import Path
 logger = logging.getLogger(__name__)
 
 REJECTION_FORMAT = 1
+# Bump when the pipeline comes to accept meshes it rejected before (a new repair) without a
+# new PIPELINE_VERSION (the outputs of accepted meshes unchanged): every remembered rejection
+# is then judged again. 1: fins, collapsed triangles and multi-part objects are repaired.
+ACCEPTANCE_VERSION = 1
 
 
 def rejection_path(root: str | os.PathLike[str], key: str) -> Path:
@@ -47,6 +52,7 @@ def remember_rejection(root: str | os.PathLike[str], key: str, reason: str) -> P
         "format": REJECTION_FORMAT,
         "key": key,
         "pipeline_version": PIPELINE_VERSION,
+        "acceptance_version": ACCEPTANCE_VERSION,
         "reason": str(reason),
     }
     try:
@@ -62,7 +68,7 @@ def remember_rejection(root: str | os.PathLike[str], key: str, reason: str) -> P
 
 def recalled_rejection(root: str | os.PathLike[str], key: str) -> str | None:
     """The remembered reason ``key``'s mesh was rejected, or None (never judged, or the
-    record is unreadable, of another key, format or pipeline version)."""
+    record is unreadable, of another key, format, pipeline or acceptance version)."""
     from cotograsp_gym.objects.cache import PIPELINE_VERSION
 
     path = rejection_path(root, key)
@@ -78,6 +84,7 @@ def recalled_rejection(root: str | os.PathLike[str], key: str) -> str | None:
         or record.get("format") != REJECTION_FORMAT
         or record.get("key") != key
         or record.get("pipeline_version") != PIPELINE_VERSION
+        or record.get("acceptance_version") != ACCEPTANCE_VERSION
         or not isinstance(record.get("reason"), str)
         or not record["reason"]
     ):
