@@ -123,13 +123,16 @@ _WORKER_CACHE: dict[tuple, Any] = {}
 
 def _worker_setup(protocol: str, objects_spec: str | None = None) -> None:
     """Per-process set-up: one torch thread (processes are the parallelism), and the object
-    folder registered (``folder:NAME/...`` ids are per-process names)."""
+    folder registered (``folder:NAME/...`` ids are per-process names). Only registered:
+    the main process has opened and judged every file, and a worker opens an object on
+    its first unit (opening the whole set here judged each rejected file again in every
+    worker)."""
     _WORKER_CACHE["protocol"] = protocol
     for item in _object_items(objects_spec or ""):
         if _is_object_folder(item):
-            from cotograsp_gym.objects import load_object_set
+            from cotograsp_gym.objects import register_object_folder
 
-            load_object_set(item)
+            register_object_folder(item)
     try:
         import torch
 
