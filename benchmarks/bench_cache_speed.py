@@ -2,8 +2,7 @@
 
     python benchmarks/bench_cache_speed.py [--set default-quick] [--cache-dir DIR] [--check]
 
-Wall-clock limits fail on a loaded machine, so they live here and not in the test suite
-(issue 22 item 20). Builds the set into the cache (a fresh temporary one unless
+Wall-clock limits fail on a loaded machine, so they live here and not in the test suite. Builds the set into the cache (a fresh temporary one unless
 ``--cache-dir`` is given), then measures in this process:
 
 - a cache hit: ``build_object_set`` again with every entry present and the in-process

@@ -21,7 +21,7 @@ from cotograsp_gym.hands.handprint import load_handprint, mujoco_body_poses
 from cotograsp_gym.hands.kinematics import HandKinematics
 from cotograsp_gym.hands.self_collision import SelfCollisionChecker, sample_valid_joint_angles
 
-BATCH = 1024  # issue 2 acceptance: FK + handprint for 1024 configurations
+BATCH = 1024  # FK + handprint for 1024 configurations, the batch of docs/speed.md
 
 
 def best_of(repeats: int, function) -> float:

@@ -14,7 +14,7 @@ downloaded): household shapes (mug, bowl, bottle, Duplo brick, drill, banana, ca
 made with manifold3d, subdivided and reduced to ``--faces`` triangles (libigl qslim),
 with 0.2 mm of normal noise, written as binary STL (per-face vertices, as YCB's
 ``google_16k/nontextured.stl``); every third one carries a 2-face zero-area sliver part
-and every fourth a 4-8 edge warped hole, the failure types of issue 15.
+and every fourth a 4-8 edge warped hole, the failure types of real scans (docs/sources.md#scans).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Where a contact-map planner loses the requested topology, stage by stage (issue 19).
+"""Where a contact-map planner loses the requested topology, stage by stage.
 
 For every (object, topology, attempt) the planner (``cotograsp`` or one of its variants,
 with planner options as JSON) plans through ``plan_unit`` as in the harness, and the env

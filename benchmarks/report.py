@@ -177,7 +177,7 @@ _NOTES = {
         "per-topology / per-object SR; H_SR = entropy of the requested topologies of successful "
         "grasps; TC / attempt = mean over topologies of effective / attempted (ours: failed "
         "attempts count); TC paper = mean over topologies of effective / successful, 0 for a "
-        "topology without success (the paper's reported TC, reference 8.1); TC_core = successes "
+        "topology without success (the paper's reported TC, docs/sources.md#ref-tc); TC_core = successes "
         "touching every template zone (extra zones allowed) per attempt; [95% CI] = "
         "topology-stratified bootstrap; Top-5 = mean SR of the 5 best topologies; coverage = "
         "share of objects with >= 1 success, per topology."

@@ -16,7 +16,7 @@ The action of ``CoToGrasp-v1`` is a flat float32 vector in [-1, 1]^(3 + 6 + J), 
 
 - ``action[0:3]``: translation, t = a * translation_scale * extent_m (per axis);
 - ``action[3:9]``: rotation as the 6-D representation [first column, second column] of R
-  (reference section 1.1), turned into R by Gram-Schmidt (the reference's pose samplers do
+  (docs/sources.md#ref-pose-vector), turned into R by Gram-Schmidt (the reference's pose samplers do
   the same; its symmetric orthogonalisation agrees only on orthonormal inputs);
 - ``action[9:]``: joints, Q = centre + a * half_range of the hand's joint limits.
 
@@ -96,7 +96,7 @@ def _readonly(array: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def rotation_to_6d(rotation: ArrayLike) -> NDArray[np.float64]:
-    """6-D representation of rotations: [column x, column y] concatenated (reference 1.1).
+    """6-D representation of rotations: [column x, column y] concatenated (docs/sources.md#ref-pose-vector).
 
     Args:
         rotation: (..., 3, 3) rotation matrices.

@@ -77,7 +77,7 @@ def hit_rate(resampled: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def matched_per_success(resampled: NDArray[np.float64]) -> NDArray[np.float64]:
     """(B,) matched / successful of (B, n, 2) resampled [success, matched] records, 0 where
-    a resample has no success (the paper's TC per topology, reference 8.1)."""
+    a resample has no success (the paper's TC per topology, docs/sources.md#ref-tc)."""
     successes = resampled[..., 0].sum(axis=-1)
     matched = resampled[..., 1].sum(axis=-1)
     return np.where(successes > 0, matched / np.maximum(successes, 1.0), 0.0)

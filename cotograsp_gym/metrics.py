@@ -24,7 +24,7 @@ Conventions (the same in every function):
   library size (``n_templates`` of the records; 21 Shadow, 20 Allegro), paper Sec. 4.2.
   ``"unknown"`` and ``"none"`` labels are counted apart (:func:`label_shares`) and excluded
   from the entropy, whose other classes are all kept (the reference code's ``[:-2]`` slicing
-  drops m20 and m21 from the attempted-topology entropy; reference section 8.2; not here).
+  drops m20 and m21 from the attempted-topology entropy; docs/sources.md#ref-entropy; not here).
 - Functions that mix hands refuse to (``ValueError``) where it would be meaningless
   (entropy with two library sizes, diversity with two joint counts); split by
   ``(planner, hand)`` first, as :func:`summarise` does.
@@ -33,14 +33,14 @@ Where the paper and the issue differ, both are available and clearly named:
 
 - ``H_SR`` / ``H_TC`` (:func:`h_sr`, :func:`h_tc`) are the entropies of the *requested* and of
   the *effective* (post-physics label, ties weighted 1/n) topologies among successful grasps,
-  as the reference code computes them (reference section 8.2) and the issue asks. The paper's
+  as the reference code computes them (docs/sources.md#ref-entropy) and the issue asks. The paper's
   formulas (Sec. 4.2) normalise the per-topology SR and TC instead: :func:`h_sr_paper`,
   :func:`h_tc_paper`. With equal attempts per topology ``h_sr == h_sr_paper``.
 - ``TC`` (:func:`topology_compliance`) is our headline: the mean of Effective_m / Attempt_m
   (type-compliant successes per attempt, the paper's Sec. 4.2 formula); ``TC_paper``
   (:func:`tc_paper`) is the number the paper reports (17.18 %), as its reference code
   computes it: matched / successful per topology (a topology with no success counts 0;
-  reference section 8.1), which ignores failed attempts.
+  docs/sources.md#ref-tc), which ignores failed attempts.
 - ``TC_core`` (:func:`tc_core`) is the relaxed compliance the paper asks for (Supp. Mat. I,
   "whether the intended core contacts were actually achieved"): a success that touches every
   zone of the requested template, extra zones allowed, per attempt; ``stage="pre"`` reads
@@ -147,7 +147,7 @@ def rotation_spread_rad(rotations: np.ndarray, *, ddof: int = STD_DDOF) -> float
     not the spread of the distances: rotations at equal angles on both sides of the mean are
     spread, though their angles to the mean have std 0). For rotations about one axis by
     small angles it equals the ordinary std of those angles. Frame-invariant, unlike the std
-    of Euler angles the reference intended (reference section 8.4). NaN for n <= ddof.
+    of Euler angles the reference intended (docs/sources.md#ref-diversity). NaN for n <= ddof.
     """
     rotations = np.asarray(rotations, dtype=float).reshape(-1, 3, 3)
     n = rotations.shape[0]
@@ -233,7 +233,7 @@ def compatible_pairs(
     failing (fair comparison). ``scope="planner"``: each planner's own successes decide;
     keys are ``(planner, hand, object, topology)`` (the paper's per-method coverage of
     80.14 % vs 81.05 %, Supp. Mat. H, suggests this reading; so does the reference code's
-    per-template SR, reference section 8.3). Only conditioned records take part.
+    per-template SR, docs/sources.md#ref-sr). Only conditioned records take part.
 
     ``judged_by`` (scope ``all`` only): only these planners' successes decide (e.g. the
     planners of the methods a paper table compares, so that running one more planner does not

@@ -257,7 +257,7 @@ def effective_distribution(records: Records, *, stage: Stage = "post") -> pd.Ser
 
     ``stage="post"``: the post-physics label of every successful grasp ("stable grasps"),
     a grasp tied between n templates (``topology_label`` plus ``topology_ties``) giving 1/n
-    to each, as the reference does (reference section 8.1). ``stage="pre"``: the pre-physics
+    to each, as the reference does (docs/sources.md#ref-tc). ``stage="pre"``: the pre-physics
     label of every ``"ok"`` record, successful or not (weight 1; the records carry no
     pre-physics ties). ``"unknown"`` and ``"none"`` are kept as their own entries (see
     :func:`label_shares`); entries are sorted m1..m21, then unknown, none. Works the same for
@@ -296,7 +296,7 @@ def label_shares(records: Records, *, stage: Stage = "post") -> dict[str, float]
 
 def h_sr(records: Records, *, n_templates: int | None = None) -> float:
     """H_SR: normalised entropy of the requested topologies among successful grasps, ln M
-    denominator, M = the hand's library size (reference section 8.2's "Attempted Topology"
+    denominator, M = the hand's library size (docs/sources.md#ref-entropy's "Attempted Topology"
     entropy without its slicing bug). NaN for unconditioned records or no success."""
     frame = as_frame(records)
     return normalized_entropy(requested_distribution(frame), _library_size(frame, n_templates))

@@ -22,8 +22,8 @@ from typing import Any
 
 from cotograsp_gym.topology import NONE
 
-# version 1: the fields of the harness as of issue 17; 2: squeeze_rule, squeeze_source,
-# pregrasp_source (issue 16)
+# version 1: the harness's first fields; 2: adds squeeze_rule, squeeze_source,
+# pregrasp_source
 SCHEMA_VERSION = 2
 
 _NO_DEFAULT = object()  # read_as: a reader adds no column for this field

@@ -9,7 +9,7 @@ zones its topology requires. The score of A against T is the Tversky index
 with alpha = 2.0 on zones touched but not required ("extra") and beta = 0.5 on zones
 required but not touched ("missing"): a grasp that collapses into a clumsier, larger contact
 set is punished more than one that misses a required zone (paper Supp. Mat. F; the
-reference code's ``retrieve_grasp_type_from_labels``, reference section 8.1). With
+reference code's ``retrieve_grasp_type_from_labels``, docs/sources.md#ref-tc). With
 alpha = beta = 1 it is the Jaccard index, with alpha = beta = 0.5 the Dice coefficient.
 
 :func:`classify` returns the best template, or :data:`UNKNOWN` when even the best scores
@@ -43,10 +43,10 @@ UNKNOWN = "unknown"
 NONE = "none"
 """Label of a grasp touching fewer than ``TopologyConfig.min_zones`` distinct zones."""
 
-DEFAULT_ALPHA = 2.0  # weight on extra zones: paper Supp. Mat. F (w_1 = 2.0); reference 8.1
-DEFAULT_BETA = 0.5  # weight on missing zones: paper Supp. Mat. F (w_2 = 0.5); reference 8.1
+DEFAULT_ALPHA = 2.0  # weight on extra zones: paper Supp. Mat. F (w_1 = 2.0); docs/sources.md#ref-tc
+DEFAULT_BETA = 0.5  # weight on missing zones: paper Supp. Mat. F (w_2 = 0.5); docs/sources.md#ref-tc
 DEFAULT_UNKNOWN_BELOW = 0.5  # paper Sec. 4 and Supp. Mat. F (s_m < 0.5 -> unknown); ref. 8.1
-DEFAULT_MIN_ZONES = 2  # reference 8.1: fewer than 2 distinct zones in contact -> 'None'
+DEFAULT_MIN_ZONES = 2  # docs/sources.md#ref-tc: fewer than 2 distinct zones in contact -> 'None'
 TIE_TOLERANCE = 1e-12  # ours: scores of zone counts <= 22 that differ, differ by > 1e-5
 
 ZoneSet = Iterable[int]

@@ -64,7 +64,7 @@ def test_paper_config_builds_with_the_reference_size():
     config = cotograsp_config("shadow", "paper")
     assert (config.n_workspace, config.n_input_points, config.n_topologies, config.n_classes, config.window) == (8192, 2048, 21, 23, 0)
     model = ContactMapCVAE(config, torch.zeros(config.n_workspace, 3))
-    assert abs(count_parameters(model) / 1e6 - 89.37) < 0.5  # reference 5.2
+    assert abs(count_parameters(model) / 1e6 - 89.37) < 0.5  # docs/sources.md#ref-network
     assert cotograsp_config("allegro", "paper").n_topologies == 20
 
 

@@ -234,7 +234,7 @@ def _guarded_files(root):
 
 def test_hand_facts_live_only_in_hand_folders():
     """No module of cotograsp_gym/ (hands.py reads the folders) or planners/ hard-codes a body
-    or joint name, a hand-id branch or table, or a zone range (aesthetics A4, issue 17)."""
+    or joint name, a hand-id branch or table, or a zone range (the hand-folder rule of docs/hands.md#hand-folders)."""
     from pathlib import Path
 
     root = Path(__file__).resolve().parent.parent

@@ -1,5 +1,5 @@
-"""benchmarks/report.py: summary.md lists the skipped objects with their reasons (issue 15
-item 4; until then they were in manifest.json only)."""
+"""benchmarks/report.py: summary.md lists the skipped objects with their reasons (until then they
+were in manifest.json only)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The residual refinement action (cotograsp_gym.planners.rl.residual: palm pose, per-digit closing and squeeze)
-and the batched refinement VecEnv (cotograsp_gym.planners.rl.vec_env), issue 20. Tiny budgets: one object,
+and the batched refinement VecEnv (cotograsp_gym.planners.rl.vec_env). Tiny budgets: one object,
 256 points, template starts."""
 
 from __future__ import annotations

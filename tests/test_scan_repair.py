@@ -1,4 +1,4 @@
-"""Issue 15: real scanned meshes load. Small synthetic fixtures of each failure type seen
+"""Real scanned meshes load (docs/sources.md#scans). Small synthetic fixtures of each failure type seen
 on YCB / ContactDB scans (sliver parts, small warped holes, STL per-face vertices, a real
 second body), the CoACD budget's decimation, the collision-fidelity measure, and
 parallel builds. No downloaded files: every mesh is made here with trimesh / numpy.

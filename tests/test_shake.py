@@ -394,7 +394,7 @@ def test_reference_protocol_settles_at_the_plan_then_shakes_six_phases_in_one_tr
     test = ShakeTest(hand, obj, "reference")
     protocol = test.protocol
     assert protocol.sequential_directions and protocol.squeeze.rule == "none"
-    np.testing.assert_allclose(test.kp, 10_000.0)  # reference 7.1 stiffness on every joint
+    np.testing.assert_allclose(test.kp, 10_000.0)  # docs/sources.md#isaac-settings stiffness on every joint
     body = test.scene.object_body
     assert test.model.body_subtreemass[body] == pytest.approx(500.0 * obj.volume_m3, rel=1e-6)
     grasp = reference_grasp(name)

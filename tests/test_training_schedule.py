@@ -1,4 +1,4 @@
-"""The training additions against posterior collapse and for convergence (issue 19): the KL
+"""The training additions against posterior collapse and for convergence: the KL
 per dimension and its free-bits floor, the beta warm-up, the diversity measure of prior
 samples, the plateau learning-rate schedule with early stopping, the training loop's step
 cap / early stop / best-weights restore, and group-balanced template sampling."""
@@ -146,7 +146,7 @@ def test_paper_config_trains_one_step_on_cpu(tmp_path):
 
 @pytest.mark.parametrize("hand", ["shadow", "allegro"])
 def test_shipped_checkpoints_record_the_latent_use_and_its_schedule(hand):
-    """The shipped cotograsp checkpoints carry what issue 19 asks to report: KL per latent
+    """The shipped cotograsp checkpoints carry what a training report needs: KL per latent
     dimension, the diversity of 8 prior samples per input (argmax and at the calibrated tau),
     the warm start's numbers on the same held-out set, and the schedule's record."""
     import json

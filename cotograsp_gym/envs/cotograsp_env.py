@@ -30,9 +30,9 @@ from cotograsp_gym.topology import TopologyConfig, classify, tversky
 # ours: joints of step_grasp beyond the limits by more than this are flagged in info
 # ("joints_clipped"), as physics clips them; float32 round-off of a limit is far below it.
 JOINT_LIMIT_TOLERANCE_RAD = 1e-4
-OBSERVED_POINTS = 2048  # object surface points per observation (issue 4: 2048 served)
+OBSERVED_POINTS = 2048  # object surface points per observation (docs/sources.md#ref-object-input: 2048 served)
 POINT_BOUND_M = 1.0  # observation bound on object-frame coordinates (objects are <= 25 cm)
-# DexGraspBench penetration pre-filter, 1 cm (anchors 1.4): the penetration reward's scale
+# DexGraspBench penetration pre-filter, 1 cm (docs/sources.md#dexgraspbench-shake): the penetration reward's scale
 # where a protocol has no pre-filter (reference)
 PENETRATION_SCALE_M = 0.01
 

@@ -21,7 +21,7 @@ from cotograsp_gym.errors import (
 @dataclass(frozen=True, eq=False)
 class TypeTemplate:
     """One annotated type template (Dexonomy's grasp-type representation, reference
-    anchors.md 2.1) of one topology on one hand.
+    docs/sources.md#dexonomy-templates) of one topology on one hand.
 
     Attributes:
         topology: topology id ("m4").
@@ -68,9 +68,9 @@ class PlanningFacts:
     Attributes:
         palm_zones: Gonzalez's palm zones (the DFC "digits" candidates leave them out).
         palm_offset_m: how far outside the object's convex hull palm poses put the palm
-            reference point (reference 6.3).
+            reference point (docs/sources.md#ref-palm-pose-sampling).
         distal_centre_m: (3,) centre of the ball truncating a distal sub-workspace, palm frame
-            (reference 6.2).
+            (docs/sources.md#ref-pose-sampling).
         distal_radius_m: that ball's radius.
         distal_min_height_m: the lowest height along the finger axis a distal sub-workspace keeps.
         dfc_self_penetration_weight: DexGraspNet's w_spen for this hand.

@@ -7,7 +7,7 @@ surface the simulator actually touches), filtered to the palmar side by the hand
 is forward kinematics: points are rotated and translated, normals only rotated (the
 reference code translates normals too; we do not).
 
-Two sizes (reference 1.5): ``"dense"`` (every sampled point, >= 10k per hand, for contact
+Two sizes (docs/sources.md#ref-handprint): ``"dense"`` (every sampled point, >= 10k per hand, for contact
 classification) and ``"learning"`` (N_H = 2048 chosen by farthest point sampling at the open
 pose, for the learned planners).
 """
@@ -36,7 +36,7 @@ DENSE_POINTS_PER_M2 = 1.0e6  # ~1 mm mean spacing; gives 31.7k (Shadow) / 56.6k 
 # A point deeper than this inside another body's collision geom at the open pose is buried
 # (e.g. Allegro's thumb-base housing inside the palm box): no object can touch it.
 BURIED_DEPTH_M = 0.001
-LEARNING_POINTS = 2048  # N_H for data generation and training (paper; reference 1.5)
+LEARNING_POINTS = 2048  # N_H for data generation and training (paper; docs/sources.md#ref-handprint)
 SAMPLING_SEED = 0  # fixed so that every install builds the same handprint
 
 HandprintKind = Literal["dense", "learning"]

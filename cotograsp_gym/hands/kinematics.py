@@ -3,7 +3,7 @@
 This is the only place FK lives and the only module of ``cotograsp_gym`` that imports torch.
 The kinematic chain is built from the compiled standalone ``MjModel`` of the hand (body
 offsets, joint axes), not by pytorch-kinematics' MJCF parser: that parser compares MuJoCo
-enums with numpy ints and fails under mujoco >= 3.12 (reference/assets.md section 5). The
+enums with numpy ints and fails under mujoco >= 3.12 (docs/sources.md#mujoco-enum-patch). The
 chain is rooted at the palm, so every pose is in the palm (hand) frame.
 """
 

@@ -8,7 +8,7 @@ The simulation model, by contrast, keeps the hand's own collision filtering (the
 model only lets selected finger pairs touch), so this check is the stricter one.
 
 Sampling is uniform inside the joint limits with rejection of self-colliding samples, as the
-reference data generation does (reference section 0), with a bounded number of attempts.
+reference data generation does (docs/sources.md#ref-pipeline), with a bounded number of attempts.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from cotograsp_gym.errors import CoToGraspError
 from cotograsp_gym.hands.spec import HandSpec, load_hand
 
 # Penetration a pose may have and still count as free: ~the steady-state soft-contact
-# compliance seen between touching hand geoms in MuJoCo (0.2-0.6 mm, reference/assets.md 4).
+# compliance seen between touching hand geoms in MuJoCo (0.2-0.6 mm, docs/sources.md#physics-prototype).
 SELF_PENETRATION_TOLERANCE_M = 0.001
 MAX_SAMPLING_ROUNDS = 1000  # bound on rejection-sampling rounds (each draws a full batch)
 

@@ -314,7 +314,7 @@ class HandSpec:
     def palmar_mask(
         self, body_names: Sequence[str], points_body_m: NDArray[np.float64]
     ) -> NDArray[np.bool_]:
-        """(N,) whether body-local points lie on the palmar side (reference 1.5 filters)."""
+        """(N,) whether body-local points lie on the palmar side (docs/sources.md#ref-handprint filters)."""
         bodies = np.asarray(body_names)
         keep = np.zeros(len(bodies), dtype=bool)
         for rule in self.palmar_filters:

@@ -47,7 +47,7 @@ from cotograsp_gym.objects.sdf import SDFGrid
 logger = logging.getLogger(__name__)
 
 # Bump when a change to the processing alters any artefact (invalidates every entry).
-# 2: sliver / warped-hole repair, CoACD budget, collision fidelity in meta (issue 15).
+# 2: sliver / warped-hole repair, CoACD budget, collision fidelity in meta.
 PIPELINE_VERSION = 2
 CACHE_FORMAT = 1
 POOL_POINTS = 8192

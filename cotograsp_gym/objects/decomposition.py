@@ -35,7 +35,7 @@ DEFAULT_MAX_PIECES = 24
 class CoacdBudget:
     """How much work CoACD may do on one mesh (:func:`convex_decomposition`).
 
-    CoACD on a 16k-face scan with its defaults takes 90-150 s (issue 15: 1-123 s per
+    CoACD on a 16k-face scan with its defaults takes 90-150 s (docs/sources.md#scans: 1-123 s per
     object; 114-152 s measured here on synthetic 16k-face scans, shared 2-core machine).
     Most of it is its cutting of a dense mesh (its own remeshing of the input at
     ``preprocess_resolution`` when ``preprocess_mode`` is on) and the merging of many

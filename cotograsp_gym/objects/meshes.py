@@ -130,7 +130,7 @@ def units_scale(
     if MIN_SIZE_M <= longest_side / 1000.0 <= MAX_SIZE_M:
         if longest_side * UNIT_SCALES["cm"] <= MAX_SIZE_M:
             # 10-50 file units: 1-5 cm in millimetres, 10-50 cm in centimetres, 10-50 m in
-            # metres (issue 22: a 10 m box was read as a 1 cm cube). Only the user knows.
+            # metres (docs/sources.md#mesh-units: a 10 m box was read as a 1 cm cube). Only the user knows.
             raise InvalidMeshError(
                 source,
                 f"ambiguous units: longest side {longest_side:.4g} (file units) is "

@@ -18,14 +18,14 @@ from cotograsp_gym.objects.meshes import CONVEX_ENOUGH, hull_volume_m3
 
 MERGE_DIGITS = 6  # vertices equal to 1 um (after units) are merged
 MAX_DROPPED_VOLUME_SHARE = 0.2  # dropping smaller parts is "safe" below this share
-# A loose part under 1 % of the area is a sliver and is dropped. Issue 15's YCB / ContactDB
+# A loose part under 1 % of the area is a sliver and is dropped. The YCB / ContactDB
 # slivers are 2-face parts of <= 1e-9 m^2, under 1e-6 of any graspable object's area (a 2 cm
-# cube has 2.4e-3 m^2); a real second body (issue 15's multi-part case: 40 % of the area)
+# cube has 2.4e-3 m^2); a real second body (the multi-part scan of docs/sources.md#scans: 40 % of the area)
 # is far above the line, and a part between is judged by the volume rule of the fusion.
 SLIVER_AREA_SHARE = 0.01
 ZERO_AREA_M2 = 1e-12  # a triangle under 1 um x 1 um (the vertex merge grid) has zero area
 HOLE_FLATNESS = 0.15  # a hole is filled if its loop is within 15 % of its size of a plane
-# Warped holes (far from a plane) are fan-filled up to 8 edges: issue 15's stapler scan has
+# Warped holes (far from a plane) are fan-filled up to 8 edges: the stapler scan (docs/sources.md#scans) has
 # a 4-edge hole 1.5 mm out of plane over 6 mm; 8 edges is the 1-ring of a scan vertex of
 # valence <= 8, the largest a missing vertex leaves.
 MAX_WARPED_HOLE_EDGES = 8

@@ -2,7 +2,7 @@
 
 Contacts and penetration energies ask for the signed distance of tens of thousands of
 points per step; an exact point-to-mesh query costs ~5 us a point (libigl, 2 threads;
-reference/assets.md 6 measured trimesh at ~160 us), a trilinear lookup in this grid
+docs/sources.md#sdf-speed measured trimesh at ~160 us), a trilinear lookup in this grid
 ~0.1 us. The grid is built once per object when the object is cached:
 
 - Nodes are spaced :func:`grid_spacing_m` apart (1 mm for objects up to 6.4 cm, growing to
@@ -158,8 +158,8 @@ def exact_signed_distance_m(
     The magnitude is libigl's exact point-to-triangle distance; the sign is libigl's
     fast winding number (inside where it exceeds 1/2). This equals libigl's
     ``signed_distance`` with its default (exact winding number) sign to 1e-15 m on
-    synthetic 16k-face scans, in 3.2 s instead of 8.5 s for 100k points (measured for
-    issue 15 on a shared, loaded 2-core machine); the pseudonormal sign is
+    synthetic 16k-face scans, in 3.2 s instead of 8.5 s for 100k points (measured on a shared,
+    loaded 2-core machine); the pseudonormal sign is
     faster still but wrong 0.04-1 % of the time, up to 6 cm from the surface, on noisy
     scans whose triangles fold.
     """

@@ -32,7 +32,7 @@ from cotograsp_gym.geometry import (
     sample_primitive_surface,
 )
 
-SURFACE_POOL_POINTS = 8192  # pool the 2048 observed points are drawn from (issue 4: 2048 served)
+SURFACE_POOL_POINTS = 8192  # pool the 2048 observed points are drawn from (docs/sources.md#ref-object-input: 2048 served)
 OBJECT_RGBA = (0.85, 0.55, 0.2, 1.0)
 
 

@@ -2,10 +2,10 @@
 
 Two modes:
 
-- **geometric** (the one scoring uses, as the reference does, reference 8.1): dense
+- **geometric** (the one scoring uses, as the reference does, docs/sources.md#ref-tc): dense
   handprint points within ``contact_distance_m`` (5 mm, reference contact_threshold) of the
   object surface, or inside it, give the achieved zones. The ``aligned`` variant replaces the
-  distance by the aligned distance D = exp(gamma (1 - cos)) |d| (gamma = 2, reference 4.2),
+  distance by the aligned distance D = exp(gamma (1 - cos)) |d| (gamma = 2, docs/sources.md#ref-aligned-distance),
   with cos the cosine between the hand normal and the inward object normal, so a point
   whose surface faces away from the object does not count.
 - **mujoco**: MuJoCo's own hand-object contacts, each mapped to the zone of the nearest dense
@@ -276,7 +276,7 @@ def max_hand_object_force_n(scene: GraspScene, data: mujoco.MjData) -> float:
 def max_hand_link_net_force_n(scene: GraspScene, data: mujoco.MjData) -> float:
     """Largest net contact force on one hand link at ``data`` (after mj_forward): every
     contact of the link (with the object or another link) summed as a world-frame vector,
-    as Isaac Gym's net contact force tensor reads it (reference 7.2)."""
+    as Isaac Gym's net contact force tensor reads it (docs/sources.md#isaac-protocol)."""
     model = scene.model
     hand_bodies = {int(model.geom_bodyid[g]) for g in scene.hand_geoms}
     net = {body: np.zeros(3) for body in hand_bodies}
@@ -299,7 +299,7 @@ def max_hand_link_net_force_n(scene: GraspScene, data: mujoco.MjData) -> float:
 def held_zones(per_direction: list[frozenset[int]], min_share: float = 0.5) -> frozenset[int]:
     """Post-physics zones: those touching at the end of at least ``min_share`` of the directions.
 
-    The reference shakes one trajectory and reads the contacts at its end (reference 8.1);
+    The reference shakes one trajectory and reads the contacts at its end (docs/sources.md#ref-tc);
     our six directions run in parallel from the same settled state, so the "end of the
     shake" is six states. A zone counts if it touches in at least half of them (a majority,
     so one direction that pulls a finger away does not erase it, and one that pushes a

@@ -95,23 +95,23 @@ class ShakeProtocol:
 
 
 PROTOCOLS: dict[str, ShakeProtocol] = {
-    # The method paper's protocol (reference 7.1-7.2; DESIGN 5), in MuJoCo.
+    # The method paper's protocol (docs/sources.md#isaac-settings and docs/sources.md#isaac-protocol; docs/sources.md#object-mass), in MuJoCo.
     "paper": ShakeProtocol(
         name="paper",
         # dt 4 ms with implicitfast as DexGraspBench (the paper's Isaac run uses 1/60 s with
-        # 2 substeps); elliptic cone + impratio 10 (reference/assets.md 4).
+        # 2 substeps); elliptic cone + impratio 10 (docs/sources.md#physics-prototype).
         physics=PhysicsOptions(timestep_s=0.004),
-        # mu = 3 for hand and object (reference 7.1); torsional/rolling: MuJoCo defaults.
+        # mu = 3 for hand and object (docs/sources.md#isaac-settings); torsional/rolling: MuJoCo defaults.
         material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),
-        object_mass_kg=0.1,  # 100 g (DESIGN 5)
-        force_n=0.05,  # 0.5 m/s^2 x 0.1 kg (reference 7.2: constant 0.05 N)
-        close_s=0.4,  # DexGraspBench stage lengths (anchors 1.4)
+        object_mass_kg=0.1,  # 100 g (docs/sources.md#object-mass)
+        force_n=0.05,  # 0.5 m/s^2 x 0.1 kg (docs/sources.md#isaac-protocol: constant 0.05 N)
+        close_s=0.4,  # DexGraspBench stage lengths (docs/sources.md#dexgraspbench-shake)
         squeeze_s=0.4,
-        hold_s=1.0,  # 60 steps at 60 Hz per direction (reference 7.2)
-        max_displacement_m=0.02,  # reference 7.2
+        hold_s=1.0,  # 60 steps at 60 Hz per direction (docs/sources.md#isaac-protocol)
+        max_displacement_m=0.02,  # docs/sources.md#isaac-protocol
         max_rotation_rad=None,  # the reference checks position only
-        max_contact_force_n=500.0,  # reference 7.2: no link force above 500 N
-        max_initial_penetration_m=0.01,  # DexGraspBench pre-filter, 1 cm (anchors 1.4)
+        max_contact_force_n=500.0,  # docs/sources.md#isaac-protocol: no link force above 500 N
+        max_initial_penetration_m=0.01,  # DexGraspBench pre-filter, 1 cm (docs/sources.md#dexgraspbench-shake)
         judge_over_trajectory=False,  # reference: start vs end displacement
         displacement_from_initial=False,  # reference: start = after the settle
         # Only fingers that touch squeeze (env v1): on the recorded acceptance grasps
@@ -121,7 +121,7 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         # 2,624 verdicts: at planned grasps almost every finger is within 5 mm of the object.
         squeeze=SqueezeRule(rule="contact-chain"),
     ),
-    # The authors' Isaac validation as MuJoCo allows (reference 7.1-7.2; issue 16): no
+    # The authors' Isaac validation as MuJoCo allows (docs/sources.md#isaac-settings and docs/sources.md#isaac-protocol): no
     # approach and no squeeze, stiff position servos hold the planned joints, a settle,
     # then the six 0.05 N phases one after another without resets, judged start to end.
     "reference": ShakeProtocol(
@@ -134,41 +134,41 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         # The force limits stay the hand models' (Isaac applies the URDF effort limits to
         # its drives): the hold presses at most with the actuators' forcerange.
         physics=PhysicsOptions(timestep_s=0.004, hand_kp=10_000.0, hand_kv=200.0),
-        material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),  # mu 3 (reference 7.1)
+        material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),  # mu 3 (docs/sources.md#isaac-settings)
         object_mass_kg=0.1,  # unused: density below
-        object_density_kg_m3=500.0,  # reference 7.1: density 500, mass from the mesh volume
-        force_n=0.05,  # reference 7.2: constant 0.05 N
-        close_s=0.0,  # no approach: the hand starts at the planned joints (reference 7.2)
-        # reference 7.2: 10 settle steps at 1/60 s. The settle is the squeeze stage: with the
+        object_density_kg_m3=500.0,  # docs/sources.md#isaac-settings: density 500, mass from the mesh volume
+        force_n=0.05,  # docs/sources.md#isaac-protocol: constant 0.05 N
+        close_s=0.0,  # no approach: the hand starts at the planned joints (docs/sources.md#isaac-protocol)
+        # docs/sources.md#isaac-protocol: 10 settle steps at 1/60 s. The settle is the squeeze stage: with the
         # preset's rule (none) the targets stay at the plan; a planner-supplied squeeze is
         # ramped in over it rather than jumped to at the shake's start.
         squeeze_s=10 / 60,
-        hold_s=1.0,  # reference 7.2: 60 steps at 60 Hz per phase
-        max_displacement_m=0.02,  # reference 7.2: start-to-end displacement <= 2 cm
+        hold_s=1.0,  # docs/sources.md#isaac-protocol: 60 steps at 60 Hz per phase
+        max_displacement_m=0.02,  # docs/sources.md#isaac-protocol: start-to-end displacement <= 2 cm
         max_rotation_rad=None,
-        max_contact_force_n=500.0,  # reference 7.2: no link net contact force > 500 N
+        max_contact_force_n=500.0,  # docs/sources.md#isaac-protocol: no link net contact force > 500 N
         # none: the reference has no penetration pre-filter (its 500 N rule is the guard)
         max_initial_penetration_m=None,
         judge_over_trajectory=False,
-        displacement_from_initial=False,  # start = after the settle (reference 7.2)
-        # reference 7.2: use_controller=False, targets = the planned q; no pregrasp
+        displacement_from_initial=False,  # start = after the settle (docs/sources.md#isaac-protocol)
+        # docs/sources.md#isaac-protocol: use_controller=False, targets = the planned q; no pregrasp
         squeeze=SqueezeRule(rule="none", pregrasp_open_rad=0.0),
-        sequential_directions=True,  # reference 7.2: six phases, no reset
-        contact_force_rule="link_net",  # reference 7.2: net contact force per link, last step
+        sequential_directions=True,  # docs/sources.md#isaac-protocol: six phases, no reset
+        contact_force_rule="link_net",  # docs/sources.md#isaac-protocol: net contact force per link, last step
     ),
-    # DexGraspBench main "fc" protocol (anchors 1.2, 1.4, 10).
+    # DexGraspBench main "fc" protocol (docs/sources.md#dexgraspbench-scene, docs/sources.md#dexgraspbench-shake, docs/sources.md#mujoco-shake).
     "bench": ShakeProtocol(
         name="bench",
-        # dt 4 ms, implicitfast, elliptic, impratio 10, noslip 2 (anchors 1.2)
+        # dt 4 ms, implicitfast, elliptic, impratio 10, noslip 2 (docs/sources.md#dexgraspbench-scene)
         physics=PhysicsOptions(timestep_s=0.004, noslip_iterations=2),
         material=ContactMaterial(
-            friction=(0.6, 0.02, 0.0001),  # mu 0.6 / 0.02 (anchors 1.2)
+            friction=(0.6, 0.02, 0.0001),  # mu 0.6 / 0.02 (docs/sources.md#dexgraspbench-scene)
             condim=4,
-            hand_solref=(0.005, 1.0),  # anchors 10: hand geoms solref
-            hand_solimp=(0.5, 0.99, 0.0001),  # anchors 10: hand geoms solimp[:3]
+            hand_solref=(0.005, 1.0),  # docs/sources.md#mujoco-shake: hand geoms solref
+            hand_solimp=(0.5, 0.99, 0.0001),  # docs/sources.md#mujoco-shake: hand geoms solimp[:3]
         ),
         object_mass_kg=0.1,
-        force_n=1.0,  # 10 x m N (anchors 1.4)
+        force_n=1.0,  # 10 x m N (docs/sources.md#dexgraspbench-shake)
         close_s=0.4,
         squeeze_s=0.4,
         hold_s=2.0,

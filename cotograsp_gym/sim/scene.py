@@ -1,7 +1,7 @@
 """Scene assembly with MjSpec: a hand whose palm follows a mocap body through a weld.
 
 The palm body gets a free joint and is welded to a mocap body (as DexGraspBench does,
-reference/anchors.md 1.2): moving the mocap moves the hand, softly, and the palm frame is
+docs/sources.md#dexgraspbench-scene): moving the mocap moves the hand, softly, and the palm frame is
 the mocap frame, so a grasp's (R, t) is the palm pose in the object (= world) frame.
 Gravity is off: forces on the object are applied explicitly by the shake test.
 """
@@ -18,7 +18,7 @@ from cotograsp_gym.hands.spec import HandSpec, load_hand
 
 MOCAP_BODY = "hand_mocap"
 WELD_NAME = "hand_weld"
-# Weld softness of DexGraspBench's mocap hand (reference/anchors.md 1.2).
+# Weld softness of DexGraspBench's mocap hand (docs/sources.md#dexgraspbench-scene).
 WELD_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
 
 
@@ -29,12 +29,12 @@ class PhysicsOptions:
     Attributes:
         timestep_s: integration step (0.002 s: the hand MJCF's own and the paper protocol's).
         integrator: MuJoCo integrator (implicitfast: stable with position actuators and tiny
-            finger inertias; Euler blew up for Allegro, reference/assets.md 2b).
+            finger inertias; Euler blew up for Allegro, docs/sources.md#allegro-mjcf-sources).
         cone: friction cone (elliptic: 18 of 22 stable box grasps in the survey used it,
-            reference/assets.md 4).
+            docs/sources.md#physics-prototype).
         impratio: friction-to-normal impedance ratio (10, with the elliptic cone, as above).
         noslip_iterations: MuJoCo's no-slip solver iterations (0 = off, MuJoCo's default;
-            DexGraspBench uses 2, reference/anchors.md 1.2).
+            DexGraspBench uses 2, docs/sources.md#dexgraspbench-scene).
         hand_kp / hand_kv: where set, every hand position actuator gets this stiffness
             (N m / rad) and damping (N m s / rad) in place of the hand model's own; the
             actuators' force limits are kept.

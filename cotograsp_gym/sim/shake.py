@@ -15,7 +15,7 @@ One grasp is scored in three phases, all on one compiled :class:`GraspScene`:
 3. **Shake**, targets held at the squeeze: a constant force ``force_n`` on the object along
    +x, +y, +z, -x, -y, -z (world = object frame) for ``hold_s`` each, either as six
    trajectories from the settled state in one batched ``mujoco.rollout`` or, where
-   ``sequential_directions`` is set (the authors' Isaac protocol, reference 7.2), as one
+   ``sequential_directions`` is set (the authors' Isaac protocol, docs/sources.md#isaac-protocol), as one
    trajectory with the six phases one after another and no reset.
 
 A grasp succeeds if the object moved at most ``max_displacement_m`` (and rotated at most
@@ -58,7 +58,7 @@ from cotograsp_gym.sim.squeeze import SqueezeRule
 
 DIRECTIONS = np.array(
     [[1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], dtype=np.float64
-)  # reference protocol order: +x, +y, +z, -x, -y, -z (reference 7.2)
+)  # reference protocol order: +x, +y, +z, -x, -y, -z (docs/sources.md#isaac-protocol)
 DIRECTION_NAMES = ("+x", "+y", "+z", "-x", "-y", "-z")
 # ours: 10x the fastest free flight of any preset (bench: 1 N on 0.1 kg for 2 s = 20 m/s), so
 # a dropped object is a "displacement" failure and only a blow-up exceeds it.
@@ -429,7 +429,7 @@ class ShakeTest:
         n_hold: int,
     ) -> tuple[list[NDArray[np.float64]], NDArray[np.bool_]]:
         """The six directions as consecutive phases of one trajectory per grasp (no reset
-        between them, reference 7.2).
+        between them, docs/sources.md#isaac-protocol).
 
         Args:
             settled: (G, nstate) settled states.

@@ -2,17 +2,17 @@
 
 Position-controlled hands hold nothing if the target is the grasp itself: the fingers stop
 where the planner put them and press with no force (0 % success measured without a squeeze,
-reference/anchors.md 10). How the squeeze is made is a protocol choice, and the field does
-not agree on it (reference/anchors_squeeze_and_speed.md 2), so it is a named rule:
+docs/sources.md#mujoco-shake). How the squeeze is made is a protocol choice, and the field does
+not agree on it (docs/sources.md#squeeze-rules-field), so it is a named rule:
 
 - ``uniform``: every closing joint is driven ``squeeze_torque_nm / kp`` further closed, so a
   blocked joint presses with ``squeeze_torque_nm`` whatever the hand's actuator gain
-  ("squeeze force ~ kp dq", reference/anchors.md 9, BODex#26). Fingers that touch nothing
+  ("squeeze force ~ kp dq", docs/sources.md#squeeze-kp). Fingers that touch nothing
   close too, and may invent contacts the planner never planned.
 - ``contact-chain``: the same step, but only on the closing joints of kinematic chains
   (palm -> body) that end in a hand body touching the object at the planned grasp (within
   ``contact_distance_m``); the other fingers hold their planned joints (Dexonomy's choice of
-  joints, anchors_squeeze_and_speed.md 2).
+  joints, docs/sources.md#squeeze-rules-field).
 - ``contact-normal`` (ours, in the spirit of Dexonomy's ``tau = sum J^T f, dq = tau / kp``):
   each touching body's closest point is pushed along the object's inward normal with a force
   ``w_b * contact_force_n``; the weights w_b >= 0 come from a small non-negative least
@@ -135,10 +135,9 @@ class SqueezeRule:
             limit, Shadow J1 0.7245 N m; gives 3-6 N at the fingertip, ~5x the bench
             protocol's 1 N perturbation at mu 0.6).
         contact_distance_m: a hand body closer than this to the object at the planned grasp
-            touches it (5 mm: the reference's contact threshold, reference 8.1).
+            touches it (5 mm: the reference's contact threshold, docs/sources.md#ref-tc).
         contact_force_n: push per touching body of ``contact-normal`` at weight 1 (10 N:
-            Dexonomy scales its QP forces, pressure <= 1, by 10, anchors_squeeze_and_speed.md
-            2; on the quick reference grasps SR rose from 3 N to 10 N and no further at 30 N,
+            Dexonomy scales its QP forces, pressure <= 1, by 10, docs/sources.md#squeeze-rules-field; on the quick reference grasps SR rose from 3 N to 10 N and no further at 30 N,
             where the actuators' force limits bind).
     """
 

@@ -2,7 +2,7 @@
 (template) embedding concatenated to every W token, predicting the zone label map over W of
 the requested template.
 
-Training shares the template-independent part per handprint (DESIGN 9): the DGCNN features
+Training shares the template-independent part per handprint (docs/sources.md#cpu-budget): the DGCNN features
 and their kNN projection onto W are computed once per handprint; only the embedding
 concatenation, the transformer, the posterior and the decoder run per (handprint, template).
 :func:`template_batch_loss` does exactly that.

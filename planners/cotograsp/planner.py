@@ -3,13 +3,13 @@
 Per call (``plan(obs, n, seed)``) for the requested template T, at most ``max_rounds``
 rounds of:
 
-1. **Topology-conditioned pose sampling** (paper supp. E, reference 6.2-6.3): a template
+1. **Topology-conditioned pose sampling** (paper supp. E, docs/sources.md#ref-pose-sampling and docs/sources.md#ref-palm-pose-sampling): a template
    with a palm zone gets convex-hull palm poses (palm facing the object, 1.5 cm out), any
    other template distal poses placing the object in the truncated sub-workspace of T's
    zones (collision-free against the open hand). ``2 x (still needed)`` poses per round,
    at least ``candidates``.
 2. **Network**: the object in each palm frame, normals flipped inward (a negative mould of
-   the hand, reference 6.1), N_P random points, with T's embedding -> Phi once per pose;
+   the hand, docs/sources.md#ref-object-input), N_P random points, with T's embedding -> Phi once per pose;
    ``z_samples`` latents z ~ N(0, I) per pose go through the (cheap) AdaLN decoder ->
    label maps hat Lambda over W, decoded with the checkpoint's calibrated background
    threshold (``cotograsp_gym.planners.cotograsp.calibration``; ours) or argmax (paper).
@@ -29,7 +29,7 @@ rounds of:
    the requested label, then the highest Tversky score, then the lowest energy. The
    requested label is mostly lost in the optimiser, not in the predicted map
    (``benchmarks/compliance_stages.py``).
-8. **Q_s*** (paper supp. J; ``supply_squeeze``, on by default since issue 19): each grasp
+8. **Q_s*** (paper supp. J; ``supply_squeeze``, on by default since commit 707b693): each grasp
    carries the squeezed configuration (the template's digits moved toward the centroid of
    the observed points, :mod:`cotograsp_gym.planners.cotograsp.squeezed`) as its planner-supplied squeeze
    target, which the protocols execute instead of their own squeeze rule.
@@ -80,7 +80,7 @@ from cotograsp_gym.planners.pipeline.pose_sampling import Poses
 
 CANDIDATES = 4  # ours: at least this many poses per round (reference: 2 x still needed)
 Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed once per pose)
-# ours (issue 19): optimised candidates per returned grasp, the best by the planner's own
+# ours: optimised candidates per returned grasp, the best by the planner's own
 # contact estimate. On 16 default objects x all topologies (paper protocol, stage-5
 # checkpoints, results/reference/cotograsp_verify/) 3 against 1 raised the planned-grasp TC
 # 21.1 -> 31.8 % (Shadow) / 24.4 -> 44.4 % (Allegro) and TC per attempt 5.4 -> 6.0 / 7.2 ->
@@ -88,7 +88,7 @@ Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed
 # back, 1 thread, 2026-12-16); 1 = the paper
 VERIFY_CANDIDATES = 3
 # The paper's Q_s* (supp. J: the executed grasp converges on the squeezed configuration) as
-# the planner-supplied squeeze, on by default since issue 19. Measured on the same 16
+# the planner-supplied squeeze, on by default since commit 707b693. Measured on the same 16
 # default objects x all topologies (verify 3, paper protocol, the recorded grasps re-scored
 # with benchmarks/rescore.py --squeeze-rules own,barycentre, 2026-12-16): Shadow TC per
 # attempt 5.95 [3.9, 8.3] -> 11.3 [8.3, 14.3] %, TC (paper's) 13.0 -> 30.0 %, H_TC 0.63 ->

@@ -10,7 +10,7 @@ solution of the stacked point Jacobians, ``dq = J^T (J J^T + lambda I)^-1 d``, s
 joints upstream of those links move. Palm zones give nothing (the palm pose is fixed).
 
 The step is a position squeeze (BODex's "about 1 cm into the object along the normal",
-reference/anchors_squeeze_and_speed.md 2), not a force: what the fingers press with then
+docs/sources.md#squeeze-rules-field), not a force: what the fingers press with then
 depends on each protocol's actuator gains. Kinematics on the hand's standalone MuJoCo model
 (palm frame = world frame).
 """
@@ -27,7 +27,7 @@ from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import HandSpec
 from cotograsp_gym.hands.handprint import load_handprint
 
-# BODex squeezes each contact ~1 cm beyond the surface (anchors_squeeze_and_speed.md 2)
+# BODex squeezes each contact ~1 cm beyond the surface (docs/sources.md#squeeze-rules-field)
 SQUEEZE_STEP_M = 0.01
 # ours: Tikhonov damping of the least squares, m^2; keeps dq bounded near singular poses
 # (a straight finger) at a ~1 mm cost in reached displacement for typical 5 cm levers

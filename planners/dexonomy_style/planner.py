@@ -1,6 +1,6 @@
 """The ``dexonomy-style`` planner: a template-driven type-conditioned synthesiser after Dexonomy.
 
-Dexonomy (RSS 2025; reference anchors.md 2.2) synthesises a grasp of a requested type from one
+Dexonomy (RSS 2025; docs/sources.md#dexonomy-pipeline) synthesises a grasp of a requested type from one
 annotated template per (hand, type) in three stages. We follow it on what a planner sees (the
 observed surface points and normals), all requests of a unit batched in torch:
 
@@ -52,7 +52,7 @@ from cotograsp_gym.planners.dexonomy_style.qp import solve_contact_forces
 from cotograsp_gym.planners.dexonomy_style.structure import hand_structure, pose_body_points
 
 # ---- init (Dexonomy gen_init: 1024 points x 8 in-plane rotations, Adam lr 1e-2, 100 steps, on
-# a GPU; reference anchors.md 2.2). Ours, sized for 2 CPU cores; see README "Choosing the defaults".
+# a GPU; docs/sources.md#dexonomy-pipeline). Ours, sized for 2 CPU cores; see README "Choosing the defaults".
 N_INIT_POINTS = 24  # ours: 24 x 8 = 192 candidates per topology (README, Choosing the defaults)
 N_INPLANE = 8  # Dexonomy n_init_inplane
 INIT_STEPS = 30  # ours (Dexonomy 100): CPU budget, part of the 5.6x speed-up in the README table

@@ -1,6 +1,6 @@
 """A small batched contact-force QP in torch (Dexonomy's wrench-error check and squeeze forces).
 
-Dexonomy (reference anchors.md 2.2, anchors_squeeze_and_speed.md 2) solves, per grasp, for
+Dexonomy (docs/sources.md#dexonomy-pipeline, docs/sources.md#squeeze-rules-field) solves, per grasp, for
 contact forces inside linearised friction cones that balance a zero external wrench, and
 keeps grasps whose wrench error is small; the same forces drive its squeeze. Here, for B
 grasps of C contacts each (padded, with a mask):
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import torch
 
-N_EDGES = 4  # Dexonomy's QP uses a pyramidal cone (reference anchors.md 2.2: "pyramidal cone")
+N_EDGES = 4  # Dexonomy's QP uses a pyramidal cone (docs/sources.md#dexonomy-pipeline: "pyramidal cone")
 # ours: a fixed budget, not convergence. Every iterate is feasible, so the residual after 60
 # steps is an upper bound on the optimum (filters err on the side of rejecting). Measured on
 # 500 init candidates (default/mug_01, 2026-12-16): 95th-percentile excess over a 1000-step

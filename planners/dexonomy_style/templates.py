@@ -1,6 +1,6 @@
 """Derive the Dexonomy-style type templates of a hand and write them as hand data.
 
-Dexonomy (reference anchors.md 2.1) represents a grasp type by one human-annotated template
+Dexonomy (docs/sources.md#dexonomy-templates) represents a grasp type by one human-annotated template
 per (hand, type): a joint vector, contact annotations (body, point and normal in the body
 frame) and required body groups. We have no human annotator; each template is derived from
 data the project already has:

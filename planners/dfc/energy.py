@@ -4,7 +4,7 @@ A grasp state is a pose vector ``x = [t (3), r6 (6), q (J)]`` (palm translation 
 frame, the 6-D rotation [first column, second column] of the palm orientation R, joint
 angles) plus ``K`` contact indices into a set of hand-surface candidate points. With the
 contact points ``x_k`` (object frame) and the object's outward normals ``n_k`` at their
-nearest observed surface points, the energy is DexGraspNet's (reference/anchors.md 3.1)
+nearest observed surface points, the energy is DexGraspNet's (docs/sources.md#dexgraspnet-energy)
 
     E = E_fc + w_dis E_dis + w_pen E_pen + w_spen E_spen + w_joints E_joints
 
@@ -17,7 +17,7 @@ nearest observed surface points, the energy is DexGraspNet's (reference/anchors.
 - ``E_pen = sum_s max(0, r_s - d(c_s))``: depth of the hand's collision spheres
   (:class:`~cotograsp_gym.planners.common.hand_geometry.HandSpheres`) inside the observed object, d looked
   up on a voxel grid of the same point-cloud SDF (:mod:`cotograsp_gym.planners.common.grid_sdf`). This is
-  the hand-side form; DexGraspNet sums object points inside the hand instead (anchors 3.1).
+  the hand-side form; DexGraspNet sums object points inside the hand instead (docs/sources.md#dexgraspnet-energy).
   The hand side needs B x S nearest-point queries instead of B x M x S distances (S = 142
   spheres on Shadow, 173 on Allegro; M = 2048 points), which is what keeps an iteration at a
   few milliseconds on a CPU.
@@ -25,7 +25,7 @@ nearest observed surface points, the energy is DexGraspNet's (reference/anchors.
   non-adjacent bodies (HandSpheres' pair rule), restricted to the pairs that came within
   ``SELF_PAIR_MARGIN_M`` of touching in a dense sample of the joint box (:func:`self_pairs`;
   equal to ``HandSpheres.self_penetration`` on fresh samples, tests/test_dfc.py). DexGraspNet
-  uses fixed keypoints with a 2 cm threshold instead (anchors 3.1).
+  uses fixed keypoints with a 2 cm threshold instead (docs/sources.md#dexgraspnet-energy).
 - ``E_joints = sum_j max(0, q_j - q_max) + max(0, q_min - q_j)`` (radians).
 
 Every term is returned per grasp in :class:`EnergyTerms`; weights are :class:`EnergyWeights`.
@@ -51,7 +51,7 @@ from cotograsp_gym.planners.common.hand_geometry import (
     rotation_from_6d_torch,
 )
 
-N_CONTACTS = 4  # DexGraspNet n_contact = 4 (anchors 3.1); DFC uses 5 on MANO (anchors 4.1)
+N_CONTACTS = 4  # DexGraspNet n_contact = 4 (docs/sources.md#dexgraspnet-energy); DFC uses 5 on MANO (docs/sources.md#dfc-energy)
 # Self-penetration pairs (:func:`self_pairs`): a sphere pair is kept for E_spen if its surfaces
 # come within SELF_PAIR_MARGIN_M of each other in any of SELF_PAIR_SAMPLES joint vectors drawn
 # from the joint box widened by SELF_PAIR_WIDEN of each range per side (E_joints is soft, so the
@@ -72,7 +72,7 @@ SELF_PAIR_SEED = 0  # fixed, so every process builds the same pair list
 class EnergyWeights:
     """Weights of the energy terms (E_fc has weight 1).
 
-    Defaults are DexGraspNet's main-branch (Shadow) weights (anchors 3.1);
+    Defaults are DexGraspNet's main-branch (Shadow) weights (docs/sources.md#dexgraspnet-energy);
     :meth:`for_hand` takes the hand's w_spen from its folder (the allegro branch's 30 for Allegro).
     """
 

@@ -1,6 +1,6 @@
 """Initial grasps around an observed object, as DexGraspNet's ``initialize_convex_hull``.
 
-DexGraspNet (reference/anchors.md 3.2, "Initialisation"), with what we changed and why:
+DexGraspNet (docs/sources.md#dexgraspnet-annealing, "Initialisation"), with what we changed and why:
 
 1. The object's convex hull is inflated radially (every vertex pushed ``inflate_m`` away
    from the centre) and points are sampled on it: 100 x n area-weighted samples, then n by

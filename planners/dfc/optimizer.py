@@ -1,11 +1,11 @@
 """Annealed Metropolis-adjusted gradient steps with contact resampling (DexGraspNet / DFC).
 
-One iteration, batched over B grasps (reference/anchors.md 3.2, DexGraspNet's "Annealing"):
+One iteration, batched over B grasps (docs/sources.md#dexgraspnet-annealing, DexGraspNet's "Annealing"):
 
 1. **Gradient proposal.** ``v <- mu * mean_batch(g^2) + (1 - mu) * v`` (mu = 0.98) and
    ``x' = x - s_t * g / (sqrt(v) + 1e-6)``: an RMSProp-normalised step, so every coordinate
    moves about s_t per iteration (metres for t, radians for q). Optionally plus Gaussian
-   noise ``noise * s_t * N(0, 1)`` (DFC's Langevin term, anchors 4.2; DexGraspNet: none).
+   noise ``noise * s_t * N(0, 1)`` (DFC's Langevin term, docs/sources.md#dfc-langevin; DexGraspNet: none).
 2. **Contact resampling.** Each of the K contact indices is redrawn uniformly with
    probability ``switch_probability`` (DexGraspNet 0.5, its allegro branch 0.1; ours 0.1:
    with 0.5, 94 % of the proposals move a contact, most are rejected and the pose step with

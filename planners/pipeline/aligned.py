@@ -1,6 +1,6 @@
 """Aligned distance, label projection onto the workspace and kNN feature projection.
 
-Aligned distance (reference 4.2; GenDexGrasp): for a source point x with unit normal n_x
+Aligned distance (docs/sources.md#ref-aligned-distance; GenDexGrasp): for a source point x with unit normal n_x
 (pointing from the surface into free space) and a query point y,
 
     A(x, y) = exp(gamma * (1 - cos)) * ||y - x||,   cos = (y - x) . n_x / (||y - x|| + 1e-5)
@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import torch
 
-GAMMA = 2.0  # reference 4.2 / paper Table (aligned-distance scaling)
-DELTA_S = 0.1  # reference 4.3: D = sqrt(min A / delta_s)
-CONTACT_THRESHOLD = 0.8  # reference 4.3 / paper epsilon (a contact value, not a length)
+GAMMA = 2.0  # docs/sources.md#ref-aligned-distance / paper Table (aligned-distance scaling)
+DELTA_S = 0.1  # docs/sources.md#ref-label-projection: D = sqrt(min A / delta_s)
+CONTACT_THRESHOLD = 0.8  # docs/sources.md#ref-label-projection / paper epsilon (a contact value, not a length)
 KNN_K = 5  # paper Table (projection kNN)
 MAX_ELEMENTS = 8_000_000  # ours: at most 32 MB of float32 distances per chunk
 
@@ -82,7 +82,7 @@ def aligned_knn(x, nx, y, k: int = KNN_K, gamma: float = GAMMA):
 
 
 def contact_value(a_min: torch.Tensor, normalise: bool = True) -> torch.Tensor:
-    """Reference 4.3: c = 1 - 2 (sigmoid(4 (D - 0.2)) - 0.5), D = sqrt(A / 0.1), in [0, 1].
+    """docs/sources.md#ref-label-projection: c = 1 - 2 (sigmoid(4 (D - 0.2)) - 0.5), D = sqrt(A / 0.1), in [0, 1].
 
     ``normalise`` min-max normalises c over the M query points of each sample, as the
     reference does (a no-op when some query is within A <= 4 mm and another is far).
@@ -106,7 +106,7 @@ def project_labels(
     normalise: bool = True,
     gamma: float = GAMMA,
 ) -> torch.Tensor:
-    """Zone label map over W from labelled source points (reference 4.3, paper Lambda_m).
+    """Zone label map over W from labelled source points (docs/sources.md#ref-label-projection, paper Lambda_m).
 
     Args:
         points, normals: (B, N, 3) source surface (e.g. posed handprints, palm frame).
@@ -141,7 +141,7 @@ def knn_project(
     gamma: float = GAMMA,
     scale_m: float = 1.0,
 ) -> torch.Tensor:
-    """Per-point features pulled onto W (reference 4.4, paper eq. features_projection).
+    """Per-point features pulled onto W (docs/sources.md#ref-feature-projection, paper eq. features_projection).
 
     F_W[j] = (1 / k) sum_{i in kNN_A(w_j)} f_i exp(-A(p_i, w_j) / scale_m): unnormalised
     weights, so the features of W points far from the surface decay. ``scale_m = 1`` is the

@@ -42,11 +42,11 @@ from cotograsp_gym.planners.pipeline.pose_sampling import Poses, PoseSampler
 
 # "verification": cotograsp's check of its optimised grasps (0 where a planner has none)
 STAGES = ("pose_sampling", "network", "label_check", "force_closure", "optimisation", "verification")
-LABEL_TOLERANCE = 1  # paper / reference 6.4: at most one missing or extra zone
+LABEL_TOLERANCE = 1  # paper / docs/sources.md#ref-checks: at most one missing or extra zone
 MIN_ZONES = 2  # ours: fewer than two contacts cannot be force closure
 MAX_ROUNDS = 20  # paper: at most 20 resampling rounds (the reference stops at 15)
 # ours: poses per network call; cotograsp's predict_labels costs 14 / 16 / 24 ms per pose at
-# 4 / 32 / 128 poses per call (Shadow, 2 threads, issue 14), so larger calls cost more per pose
+# 4 / 32 / 128 poses per call (Shadow, 2 threads, measured), so larger calls cost more per pose
 NETWORK_CHUNK = 32
 
 Candidate = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]  # R (3, 3), t (3,), labels (N_W,)

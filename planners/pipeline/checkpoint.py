@@ -3,7 +3,7 @@
 (config, seed, data hash, W hash, metrics, the command that reproduces it).
 
 The workspace W is a buffer of the model, so it is inside the weights file; its hash is in
-the metadata and is checked on load (reference 10.9: a different W silently breaks a model).
+the metadata and is checked on load (docs/sources.md#ref-workspace: a different W silently breaks a model).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Force-closure check on contact points (paper supp. D, reference 6.4 item 3).
+"""Force-closure check on contact points (paper supp. D, docs/sources.md#ref-checks item 3).
 
 Each contact i at b_i with inward unit normal n_i (into the object) gets a linearised
 friction cone of ``N_EDGES`` distinct edges f = normalise(mu cos(th) t1 + mu sin(th) t2 + n),
@@ -18,9 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-MU = 0.3  # paper supp. D / reference 6.4
-N_EDGES = 8  # reference 6.4 (8 requested; here all distinct)
-SNAP_DISTANCE_M = 0.03  # reference 6.4: barycentres farther than 3 cm from the object are dropped
+MU = 0.3  # paper supp. D / docs/sources.md#ref-checks
+N_EDGES = 8  # docs/sources.md#ref-checks (8 requested; here all distinct)
+SNAP_DISTANCE_M = 0.03  # docs/sources.md#ref-checks: barycentres farther than 3 cm from the object are dropped
 INSIDE_TOLERANCE = 1e-9  # ours: facet offsets must be below -tol (strict interior)
 
 

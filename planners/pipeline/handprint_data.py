@@ -1,7 +1,7 @@
 """Handprint data set: random valid joint configurations and their labelled handprints.
 
 The paper draws 10,000 self-collision-free configurations uniformly inside the joint limits
-(reference 4.1) and stores each 2048-point labelled handprint. Posing a handprint is a
+(docs/sources.md#ref-workspace) and stores each 2048-point labelled handprint. Posing a handprint is a
 deterministic forward kinematics of the fixed body-local handprint, so we store only the
 joint vectors and pose on demand (2048 x 7 floats per configuration are recomputed in
 ~0.1 ms each, batched); the content hash covers the joint vectors *and* the handprint they
@@ -23,7 +23,7 @@ from cotograsp_gym.hands.handprint import Handprint, load_handprint
 from cotograsp_gym.hands.kinematics import hand_kinematics
 from cotograsp_gym.hands.self_collision import sample_valid_joint_angles
 
-PAPER_N_CONFIGS = 10_000  # reference 4.1
+PAPER_N_CONFIGS = 10_000  # docs/sources.md#ref-workspace
 POSE_BATCH = 256  # ours: configurations posed per FK call (memory ~ 256 x 2048 x 6 floats)
 
 

@@ -2,11 +2,11 @@
 
 - :class:`StaticGraphDGCNN`: kNN graph computed once on the 6-D input (xyz + normal), edge
   feature concat(neighbour, centre), a chain of 1x1 layers with a max over neighbours after
-  each, global mean feature tiled, fused by a last layer (reference 5.2, DRO-Grasp).
+  each, global mean feature tiled, fused by a last layer (docs/sources.md#ref-network, DRO-Grasp).
 - :class:`TransformerEncoder`: pre-LN blocks with sinusoidal positional encoding by token
   index (computed on the fly, never a 653 MB buffer), full attention (paper) or windowed
   attention along the space-filling-curve order with shifted windows on odd layers (CPU
-  variant, DESIGN 9; a documented deviation).
+  variant, docs/sources.md#cpu-budget; a documented deviation).
 - :class:`MAB`, :class:`PMA`, :class:`SAB`: Set-Transformer pooling.
 - :class:`LatentEncoder` (ResNet FC -> mu, logvar) and :class:`AdaLNDecoder`.
 - :class:`ContactMapCVAE`: input surface -> DGCNN -> kNN projection onto W -> (optional
@@ -75,8 +75,8 @@ class NetConfig:
         return replace(self, **changes)
 
 
-PAPER_CONFIG = NetConfig()  # supplementary Table; reference 5.2 (89 M parameters for Shadow)
-SMALL_CPU_CONFIG = NetConfig(  # ours: sized by DESIGN 9-style measurements on 2 shared cores
+PAPER_CONFIG = NetConfig()  # supplementary Table; docs/sources.md#ref-network (89 M parameters for Shadow)
+SMALL_CPU_CONFIG = NetConfig(  # ours: sized by measurements like docs/sources.md#cpu-budget on 2 shared cores
     n_input_points=256,
     n_workspace=1024,
     dgcnn_widths=(32, 32, 64),
@@ -385,7 +385,7 @@ class ContactMapCVAE(nn.Module):
 
     def loss(self, surface, labels, topology=None, beta: float | None = None,
              free_bits_nats: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
-        """CE over all W points + beta * KL (mean over batch and latent dims, reference 5.3).
+        """CE over all W points + beta * KL (mean over batch and latent dims, docs/sources.md#ref-loss).
 
         ``beta`` None = ``config.beta``; ``free_bits_nats`` > 0 floors each dimension's KL
         (:func:`kl_penalty`). ``parts["kl"]`` is the raw KL either way.

@@ -1,4 +1,4 @@
-"""Energy-based joint optimiser (paper eq. joint_optimization and supp. D; reference 6.5).
+"""Energy-based joint optimiser (paper eq. joint_optimization and supp. D; docs/sources.md#ref-optimiser).
 
 Only the joint vector Q moves; the palm pose (R, t) from the sampler stays fixed. For a
 batch of grasps, each with its target contact points (W points with a predicted zone,
@@ -39,7 +39,7 @@ from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
 from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
 
 TERMS = ("dist", "pen", "spen", "joints", "rep")
-# the env's contact distance (cotograsp_gym.sim.contacts.CONTACT_DISTANCE_M, reference 8.1), so
+# the env's contact distance (cotograsp_gym.sim.contacts.CONTACT_DISTANCE_M, docs/sources.md#ref-tc), so
 # the planner's own estimate reads contacts as the scorer does, on its observed point cloud
 CONTACT_ESTIMATE_M = 0.005
 # ours: ... and within this of an observed point (about 3x the spacing of 2048 points on a
@@ -49,13 +49,13 @@ EDGE_GUARD_M = 0.015
 
 @dataclass(frozen=True)
 class OptimiserConfig:
-    lr: float = 0.05  # reference 6.5
-    iterations: int = 75  # reference 6.5
-    clones: int = 2  # reference 6.5: opt_start and open
+    lr: float = 0.05  # docs/sources.md#ref-optimiser
+    iterations: int = 75  # docs/sources.md#ref-optimiser
+    clones: int = 2  # docs/sources.md#ref-optimiser: opt_start and open
     weights: dict = field(default_factory=lambda: {"dist": 1.0, "pen": 0.5, "spen": 0.01, "joints": 1.0, "rep": 0.01})  # paper supp. D
     rep_margin_m: float = 0.005  # paper supp. D
     late_fraction: float = 1.0 / 3.0  # reference: E_spen, E_rep from iteration 75 // 3
-    handprint_points: int = 512  # reference 1.5 (optimiser N_H)
+    handprint_points: int = 512  # docs/sources.md#ref-handprint (optimiser N_H)
     start_poses: tuple[str, ...] = ("opt_start", "open")
     # E_pen / E_rep signed distances from the voxel nearest-point lookup (cotograsp_gym.planners.common.grid_sdf)
     # instead of a k-d tree query per point per iteration. Off: measured 28 % less optimiser

@@ -1,4 +1,4 @@
-"""Topology-conditioned palm poses (paper supp. E, reference 6.2-6.3).
+"""Topology-conditioned palm poses (paper supp. E, docs/sources.md#ref-pose-sampling and docs/sources.md#ref-palm-pose-sampling).
 
 A pose is the palm frame in the object frame: rotation R (columns = palm axes) and
 translation t, so a palm-frame point x sits at R x + t in the object frame and an object
@@ -37,10 +37,10 @@ from cotograsp_gym.planners.common.hand_geometry import HandSpheres
 from cotograsp_gym.planners.pipeline.handprint_data import generate_handprint_dataset
 
 PALM_CLEARANCE_M = 0.01  # paper supp. E: 1 cm between the object and the palm
-VOXEL_M = 0.005  # reference 6.2: sub-workspace voxel size
+VOXEL_M = 0.005  # docs/sources.md#ref-pose-sampling: sub-workspace voxel size
 MAX_ATTEMPTS_PER_POSE = 50  # ours: bound on rejection sampling
 N_WORKSPACE_CONFIGS = 400  # ours: configurations whose handprints make the sub-workspaces
-# The palm offset and the reference 6.2 distal filters are hand facts: HandSpec.planning
+# The palm offset and the authors' distal filter (docs/sources.md#ref-pose-sampling)s are hand facts: HandSpec.planning
 # (hands/<id>/planning.toml).
 
 
@@ -137,7 +137,7 @@ class PoseSampler:
         return selected[self.filter_mask(selected)] if truncated else selected
 
     def filter_mask(self, points: NDArray[np.float64]) -> NDArray[np.bool_]:
-        """Radial, half-space (in front of the palm) and height filters (reference 6.2)."""
+        """Radial, half-space (in front of the palm) and height filters (docs/sources.md#ref-pose-sampling)."""
         f = self.hand.planning
         radial = np.linalg.norm(points - f.distal_centre_m, axis=1) < f.distal_radius_m
         front = points @ self.hand.palm_normal >= 0.0

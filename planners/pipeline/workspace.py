@@ -1,11 +1,11 @@
 """The canonical workspace W: FPS over the union of handprints, ordered along a Morton curve.
 
-Reference 4.1 runs a Python FPS over all 20.48 M handprint points; we run FPS over a seeded
+The authors' code (docs/sources.md#ref-workspace) runs a Python FPS over all 20.48 M handprint points; we run FPS over a seeded
 random subset of ``max_candidates`` points of the union (W has at most 8192 points, so a
 200k-point subset covers the reach as well, in seconds). The points are then sorted along a
 3-D Morton (Z-order) curve, each axis min-max normalised and quantised to ``bits`` bits, so
 that the token index is spatially coherent (the transformer's positional encoding is by
-index; reference 4.5 uses a Hilbert curve for the same purpose). The order is part of W:
+index; the authors' code uses a Hilbert curve, docs/sources.md#ref-workspace for the same purpose). The order is part of W:
 :func:`workspace_hash` hashes the ordered float32 array, and every checkpoint stores both.
 """
 
@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from cotograsp_gym.geometry import farthest_point_sampling
 
-PAPER_N_WORKSPACE = 8192  # reference 5.2 / paper Table
+PAPER_N_WORKSPACE = 8192  # docs/sources.md#ref-network / paper Table
 MAX_CANDIDATES = 200_000  # ours
 MORTON_BITS = 10  # ours: 1024 cells per axis (~0.2 mm over a 20 cm reach)
 

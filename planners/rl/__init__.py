@@ -1,4 +1,4 @@
-"""RL fine-tuning of the energy-based joint optimiser's step (issue 9).
+"""RL fine-tuning of the energy-based joint optimiser's step.
 
 - :mod:`cotograsp_gym.planners.rl.stepper`: the optimiser of :mod:`cotograsp_gym.planners.pipeline.optimiser`, one
   iteration at a time, with per-iteration term weights and step size.

@@ -16,7 +16,7 @@ seeds as the evaluation). Then:
   constant actions. Its union is the part of the oracle that is luck: outcomes that flip under
   a physically negligible change cannot be predicted by any policy.
 
-``--action residual`` (issue 20) measures the residual action of :mod:`cotograsp_gym.planners.rl.residual`
+``--action residual`` measures the residual action of :mod:`cotograsp_gym.planners.rl.residual`
 instead, on the same starts, in the same run as the 12 step actions above (so the baseline is
 re-measured under the current protocol): :func:`residual_candidates` per channel (palm pose,
 per-digit closing, per-digit squeeze, one combination), all optimised in one batch per case
@@ -79,7 +79,7 @@ class ConstantController:
         return np.tile(self.action, (len(observation), 1)), None
 
 
-# Residual candidates (issue 20), in action units of cotograsp_gym.planners.rl.residual, constant over the
+# Residual candidates, in action units of cotograsp_gym.planners.rl.residual, constant over the
 # episode's 15 steps: a palm translation of 1/3 -> 15 * 0.002 m / 3 = 1 cm (2/3 of the palm's
 # planned clearance, 1.5 cm), a rotation of 2/3 -> 0.1 rad (1.2 cm at a 12 cm reach), a digit
 # opening of -1 -> 0.3 rad (the largest offset), -0.5 -> 0.15 rad, a closing of 1/3 -> 0.1 rad

@@ -140,7 +140,7 @@ PROPOSAL_SOURCES = {"template": TemplateProposals, "cotograsp": CoToGraspProposa
 
 
 class PooledProposals:
-    """Proposals drawn from a pool per (object, topology), filled on first use (issue 20).
+    """Proposals drawn from a pool per (object, topology), filled on first use.
 
     The CoToGrasp source's network and checks cost more than the rest of an episode (measured
     in ``results/reference/rl_throughput/``), so batching the optimiser and the scoring alone

@@ -28,7 +28,7 @@ which the position-controlled hold depends on: a constant +0.05 rad on those joi
 the plain optimiser held 34 vs 31 of 63 Shadow and 31 vs 26 of 60 Allegro grasps (CoToGrasp
 starts, 3 training objects), +0.1 rad 20 and 9. ``press=False`` gives the 6-D action of
 the first policies (``checkpoints/shadow``, ``checkpoints/shadow_cotograsp_starts``).
-``residual=True`` (issue 20) extends the 7-D action with a palm-pose residual, per-digit
+``residual=True`` extends the 7-D action with a palm-pose residual, per-digit
 closing offsets and a per-digit squeeze (:mod:`cotograsp_gym.planners.rl.residual`: 7 + 6 + 2 D, D the
 hand's digits; Shadow 23-D); the squeeze part of the last step's action sets the grasp's
 ``squeeze_joints_rad``. Actions with NaN / inf or entries outside [-1, 1] (beyond 1e-6) are

@@ -1,4 +1,4 @@
-"""The *residual* refinement action (issue 20): palm pose, per-digit closing and per-digit squeeze
+"""The *residual* refinement action: palm pose, per-digit closing and per-digit squeeze
 on top of the optimiser's step.
 
 The 7-D step action of :mod:`cotograsp_gym.planners.rl.refine_env` (term weights, step size, press) cannot

@@ -1,5 +1,5 @@
 """Batched rollouts of ``CoToGraspRefine-v0``: an SB3 ``VecEnv`` whose N sub-environments are N
-rows of one :class:`cotograsp_gym.planners.rl.stepper.SteppedOptimiser` on one object (issue 20).
+rows of one :class:`cotograsp_gym.planners.rl.stepper.SteppedOptimiser` on one object.
 
 Every reset draws one object (through the inner ``CoToGrasp-v1`` env) and N requested
 topologies; each row gets its own proposal (the CoToGrasp source proposes all rows in one

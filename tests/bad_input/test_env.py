@@ -1,4 +1,4 @@
-"""Bad input to ``CoToGrasp-v1`` (issue 22 items 9, 12, 13): each test reproduces one reported
+"""Bad input to ``CoToGrasp-v1``: each test reproduces one reported
 case and asserts the new behaviour. Add a case as one more parameter or test."""
 
 from __future__ import annotations

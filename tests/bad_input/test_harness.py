@@ -1,4 +1,4 @@
-"""Bad input to the benchmark harness (issue 22 items 3, 4, 5, 8, 10, 12, 13): each test
+"""Bad input to the benchmark harness: each test
 reproduces one reported case and asserts the new behaviour. Add a case as one more test."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Bad input to the object pipeline (issue 22 items 1, 2, 6, 7, 11): each test builds the
+"""Bad input to the object pipeline: each test builds the
 case from scratch (synthetic meshes in a temporary folder) and asserts what happens now.
 Add a case as one more test here: a fixture folder, the bad input, the expected outcome.
 """

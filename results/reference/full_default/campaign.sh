@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole-default-set campaign of issues 19 and 21: every planner x both hands x the 64
+# The whole-default-set campaign: every planner x both hands x the 64
 # default objects x every topology x 2 attempts under the paper protocol, then the same
 # grasps re-scored under the reference protocol (and bench for the three strongest).
 #

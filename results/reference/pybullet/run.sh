@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 21's second object family: the 40 pybullet_data random_urdfs shapes of
+# The second object family: the 40 pybullet_data random_urdfs shapes of
 # objects/pybullet.toml (needs `pip install -e ".[pybullet]"`), which no planner was tuned on
 # (every planner default was chosen on the default set). Paper protocol, every topology, one
 # attempt per (object, topology) (the budget of the sessions that ran it: README.md beside
