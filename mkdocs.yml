@@ -1,0 +1,74 @@
+site_name: cotograsp-gym
+site_description: Contact-topology-conditioned dexterous grasping in MuJoCo, a benchmark and planner library
+docs_dir: docs
+# build/ is ignored by git; the API link tree of docs/hooks/api_tree.py lives there too
+site_dir: build/site
+strict: true
+
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+
+# builds build/api_src (the folders at their import paths) and adds the figures the pages show
+hooks:
+  - docs/hooks/api_tree.py
+
+exclude_docs: |
+  hooks/
+
+markdown_extensions:
+  - attr_list
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+
+# every broken link, missing anchor or page left out of the nav is a warning, and strict
+# mode makes a warning fail the build
+validation:
+  omitted_files: warn
+  not_found: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn
+
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          # the link tree in which planners/, benchmarks/, hands/ and objects/ sit at their
+          # import paths (cotograsp_gym.planners, ...): griffe reads it without importing
+          paths: [build/api_src]
+          options:
+            docstring_style: null
+            show_source: false
+            show_root_heading: true
+            heading_level: 2
+            members_order: source
+            filters: ["!^_"]
+
+nav:
+  - Home: index.md
+  - Getting started: getting_started.md
+  - The environment: environment.md
+  - Objects: objects.md
+  - Hands: hands.md
+  - Planners: planners.md
+  - The harness and reports: harness.md
+  - Reproducing the paper: reproducing.md
+  - Speed: speed.md
+  - Sources: sources.md
+  - Changelog: changelog.md
+  - API:
+      - Core: api/core.md
+      - Environments: api/envs.md
+      - Simulation: api/sim.md
+      - Hands: api/hands.md
+      - Objects: api/objects.md
+      - Records and metrics: api/metrics.md
+      - Planners: api/planners.md
+      - Benchmarks: api/benchmarks.md
