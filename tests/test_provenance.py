@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import re
 import subprocess
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+THIS_FILE = Path(__file__).resolve()  # it spells out the rules and plants lines that break them
 # The code and documentation files; data (records, CSVs, images) is not checked.
 SUFFIXES = {".py", ".md", ".toml", ".sh", ".txt", ".xml", ".yml", ".yaml", ".cfg", ".ini",
             ".json", ".rst", ""}
@@ -62,7 +63,7 @@ def anchors_of(text: str) -> set[str]:
     return ids
 
 
-@lru_cache(maxsize=None)
+@cache
 def page_anchors(page: str, root: Path = ROOT) -> frozenset[str] | None:
     """Anchors of ``docs/<page>``, or None when the page does not exist."""
     path = root / "docs" / page
@@ -93,7 +94,7 @@ def tracked_text_files() -> list[Path]:
         pytest.skip("not a git checkout: nothing tracked to check")
     paths = [ROOT / p for p in out.decode().split("\0") if p]
     return [p for p in paths if p.suffix in SUFFIXES and p.is_file()
-            and p.stat().st_size <= MAX_BYTES]
+            and p.stat().st_size <= MAX_BYTES and p.resolve() != THIS_FILE]
 
 
 def test_tracked_files_cite_only_what_a_reader_can_open():

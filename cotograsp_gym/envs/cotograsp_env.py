@@ -1,4 +1,4 @@
-"""``CoToGrasp-v0``: score one grasp of a requested contact topology on an object."""
+"""``CoToGrasp-v1``: score one grasp of a requested contact topology on an object."""
 
 from __future__ import annotations
 
