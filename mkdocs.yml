@@ -44,7 +44,11 @@ plugins:
           # import paths (cotograsp_gym.planners, ...): griffe reads it without importing
           paths: [build/api_src]
           options:
-            docstring_style: null
+            # Args / Returns / Attributes sections; a parameter named there without a type
+            # annotation in the code is fine (types are in the prose where they matter)
+            docstring_style: google
+            docstring_options:
+              warn_missing_types: false
             show_source: false
             show_root_heading: true
             heading_level: 2
@@ -54,6 +58,7 @@ plugins:
 nav:
   - Home: index.md
   - Getting started: getting_started.md
+  - Layout: layout.md
   - The environment: environment.md
   - Objects: objects.md
   - Hands: hands.md

@@ -1,5 +1,5 @@
 """Shared fixtures. Tests run single-threaded in torch: two OpenMP threads on a shared
-2-core machine oversubscribe badly (docs/sources.md#mujoco-enum-patch)."""
+2-core machine oversubscribe badly (docs/sources.md#torch-threads)."""
 
 from __future__ import annotations
 
