@@ -61,9 +61,13 @@ def build_tree(root: Path) -> Path:
     return tree
 
 
-def on_config(config, **kwargs):
-    build_tree(Path(config.config_file_path).resolve().parent)
-    return config
+REPO_ROOT = Path(__file__).resolve().parents[2]  # docs/hooks/api_tree.py -> the repository
+
+
+def on_startup(command, dirty, **kwargs):
+    # The first event of a build, before any plugin reads its config: mkdocstrings drops
+    # search paths that do not exist yet, so the tree must be there before it starts.
+    build_tree(REPO_ROOT)
 
 
 # Figures the pages show, taken from where the repository keeps them (not copied into docs/):
@@ -88,7 +92,6 @@ FIGURES = {
 def on_files(files, config, **kwargs):
     from mkdocs.structure.files import File
 
-    root = Path(config.config_file_path).resolve().parent
     for uri, source in FIGURES.items():
-        files.append(File.generated(config, uri, abs_src_path=str(root / source)))
+        files.append(File.generated(config, uri, abs_src_path=str(REPO_ROOT / source)))
     return files
