@@ -49,10 +49,10 @@ def _link_folder(source: Path, target: Path, prefix: str, mapping: dict[str, str
             os.symlink(entry.resolve(), target / entry.name)
 
 
-def build_tree(root: Path) -> Path:
-    """Write the link tree under ``root/build/api_src``; returns its path."""
+def build_tree(root: Path, tree: Path | None = None) -> Path:
+    """Write the link tree (default ``root/build/api_src``); returns its path."""
     mapping = folder_map(root / "setup.py")
-    tree = root / TREE
+    tree = root / TREE if tree is None else tree
     if tree.exists():
         shutil.rmtree(tree)
     # parents before children: cotograsp_gym first, then cotograsp_gym.hands.assets, ...
