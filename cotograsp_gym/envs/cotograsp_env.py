@@ -1,4 +1,4 @@
-"""``CoToGrasp-v0``: score one grasp of a requested contact topology on an object."""
+"""``CoToGrasp-v1``: score one grasp of a requested contact topology on an object."""
 
 from __future__ import annotations
 
@@ -41,9 +41,9 @@ JOINT_LIMIT_TOLERANCE_RAD = 1e-4
 # planner bug (+-100 rad in the report), and nothing a shipped planner makes comes near it.
 PLANNER_TARGET_REFUSE_RAD = 0.5
 PLANNER_TARGETS = ("squeeze_joints_rad", "pregrasp_joints_rad")
-OBSERVED_POINTS = 2048  # object surface points per observation (issue 4: 2048 served)
+OBSERVED_POINTS = 2048  # object surface points per observation (docs/sources.md#ref-object-input: 2048 served)
 POINT_BOUND_M = 1.0  # observation bound on object-frame coordinates (objects are <= 25 cm)
-# DexGraspBench penetration pre-filter, 1 cm (anchors 1.4): the penetration reward's scale
+# DexGraspBench penetration pre-filter, 1 cm (docs/sources.md#dexgraspbench-shake): the penetration reward's scale
 # where a protocol has no pre-filter (reference)
 PENETRATION_SCALE_M = 0.01
 

@@ -7,7 +7,7 @@ The sha256 of ``<name>.pt`` (``weights_sha256``) is checked before the weights a
 damaged file (bytes flipped, cut short) is refused (:class:`DamagedFileError`, naming the
 file and the retrain command), never loaded as a different network (docs/bad_input.md).
 The workspace W is a buffer of the model, so it is inside the weights file; its hash is in
-the metadata and is checked on load too (a different W silently breaks a model).
+the metadata and is checked on load (docs/sources.md#ref-workspace: a different W silently breaks a model).
 """
 
 from __future__ import annotations
