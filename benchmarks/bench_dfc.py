@@ -57,7 +57,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--summarize",
         type=Path,
         default=None,
-        help="summarise a run folder's episodes.jsonl and exit",
+        help="summarise a run folder's records (episodes.jsonl.gz or episodes.jsonl) and exit",
     )
     return parser.parse_args(argv)
 
@@ -155,11 +155,9 @@ def summarize(run_dir: Path) -> None:
 
     from cotograsp_gym.taxonomy import get_topology
 
-    records = [
-        json.loads(line)
-        for line in (run_dir / "episodes.jsonl").read_text().splitlines()
-        if line.strip()
-    ]
+    from cotograsp_gym.benchmarks.run_folder import read_records
+
+    records = read_records(run_dir)  # either record layout
     groups = defaultdict(list)
     for record in records:
         groups[(record["planner"], record["hand"])].append(record)

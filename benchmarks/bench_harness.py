@@ -9,12 +9,13 @@ checks that both runs wrote the same episode records (same seeds, any worker cou
 
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from cotograsp_gym.benchmarks import run_folder
 
 RUN = Path(__file__).resolve().parent / "run.py"
 SUITE = ["--planners", "random,template", "--hands", "shadow", "--objects",
@@ -23,7 +24,7 @@ SUITE = ["--planners", "random,template", "--hands", "shadow", "--objects",
 
 
 def records(out: Path) -> dict:
-    rows = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    rows = run_folder.read_records(out)
     return {r["episode_key"]: {k: v for k, v in r.items() if not k.endswith("_time_s")} for r in rows}
 
 

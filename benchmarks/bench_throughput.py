@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cotograsp_gym.benchmarks import run_folder
+
 REPO = Path(__file__).resolve().parent.parent
 REFERENCE = REPO / "tests" / "data" / "reference_grasps.json"
 UNIT_OBJECT = "default/mug_01"  # ours: a non-convex default object (convexity 0.28)
@@ -157,7 +159,7 @@ def harness_rows(planner_names: list[str]) -> list[str]:
             check=False, capture_output=True, text=True,
         )
         wall = time.perf_counter() - start
-        n = len((out / "episodes.jsonl").read_text().splitlines()) if (out / "episodes.jsonl").is_file() else 0
+        n = len(run_folder.read_records(out))
     row = f"| {','.join(planner_names)} | --quick-full, --workers 2 | {n} | {wall:.0f} | {n / wall:.2f} |"
     print(row, flush=True)
     return ["| planners | run | grasps | wall (s) | grasps/s |", "| --- | --- | --- | --- | --- |", row]

@@ -6,7 +6,9 @@ The runs must share the protocol; an episode key (``episode_key``: planner, hand
 topology, attempt) may appear in one run only. ``OUT/manifest.json`` is the first run's manifest with the
 planners of all runs in ``args`` and ``planner_sources`` (a planner name must come from the
 same place, e.g. one version of its package, in every run) and every run's arguments and git
-sha under ``merged_from``. Then ``python benchmarks/report.py OUT`` writes the tables.
+sha under ``merged_from``. Then ``python benchmarks/report.py OUT`` writes the tables. The runs
+may be of either record layout (``cotograsp_gym.record_files``); ``OUT`` gets the compact one
+(``episodes.jsonl.gz``, each record's JSON text as in its run).
 """
 
 from __future__ import annotations
@@ -14,6 +16,9 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+
+from cotograsp_gym import record_files
+from cotograsp_gym.benchmarks import run_folder
 
 
 def merge(out: Path, runs: list[Path]) -> int:
@@ -28,18 +33,15 @@ def merge(out: Path, runs: list[Path]) -> int:
                 raise SystemExit(f"planner {name!r} is {sources[name]} in one run and {source} in "
                                  f"{run}; not merged")
     out.mkdir(parents=True, exist_ok=True)
-    seen, lines = set(), []
+    seen, records = set(), []
     for run in runs:
-        for line in (run / "episodes.jsonl").read_text().splitlines():
-            if not line.strip():
-                continue
-            record = json.loads(line)
+        for record in run_folder.read_records_strict(run):
             key = record["episode_key"]
             if key in seen:
                 raise SystemExit(f"episode {key} appears in more than one run; not merged")
             seen.add(key)
-            lines.append(line)
-    (out / "episodes.jsonl").write_text("\n".join(lines) + "\n")
+            records.append(record)
+    record_files.write_records(out / record_files.COMPACT, records, sort_keys=False)
     manifest = dict(manifests[0])
     names = [p for m in manifests for p in m["args"]["planner_names"]]
     manifest["args"] = dict(manifest["args"], planner_names=names, planners=",".join(names))
@@ -49,7 +51,7 @@ def merge(out: Path, runs: list[Path]) -> int:
         {"args": m["args"], "folder": run.name, "git_sha": m.get("git_sha")} for m, run in zip(manifests, runs)
     ]
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
-    return len(lines)
+    return len(records)
 
 
 def main() -> None:

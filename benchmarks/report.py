@@ -3,7 +3,7 @@
     python benchmarks/report.py results/<run-id> [--compat-scope all|planner] [--no-plots]
         [--compare-paper] [--gallery]
 
-Reads ``RUN_DIR/episodes.jsonl`` (one episode record per line, see
+Reads ``RUN_DIR/episodes.jsonl.gz`` or ``RUN_DIR/episodes.jsonl`` (one episode record per line, see
 :mod:`cotograsp_gym.metrics`) and ``RUN_DIR/manifest.json`` if present, and writes into
 ``RUN_DIR``:
 
@@ -69,7 +69,7 @@ from cotograsp_gym.benchmarks.report_plots import plot_per_topology_sr, plot_typ
 from cotograsp_gym.benchmarks.report_tables import FILTERS, _filtered, _groups, build_tables
 from cotograsp_gym import metrics
 
-EPISODES = "episodes.jsonl"
+EPISODES = "episodes.jsonl"  # the plain layout's name; readers also find episodes.jsonl.gz
 MANIFEST = "manifest.json"
 # Manifest keys not printed: they change between an interrupted and a resumed run.
 VOLATILE_KEY = re.compile(
@@ -82,27 +82,22 @@ VOLATILE_KEY = re.compile(
 
 
 def load_episodes(path: str | Path) -> tuple[list[dict[str, Any]], int]:
-    """The records of an ``episodes.jsonl`` and the number of lines that were not a JSON
-    object (blank lines are not counted). A missing file reads as no records."""
-    path = Path(path)
-    if not path.exists():
-        return [], 0
-    records, bad = [], 0
-    with path.open(encoding="utf-8") as handle:
-        for line in handle:
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError:
-                bad += 1
-                continue
-            if isinstance(record, dict):
-                records.append(record)
-            else:
-                bad += 1
-    return records, bad
+    """The records of a run folder's records file (``episodes.jsonl.gz`` or the older
+    ``episodes.jsonl``; ``path`` is the folder or either file) and the number of lines that
+    were not a JSON object (blank lines are not counted; a torn last gzip member counts as
+    one). A missing file reads as no records; a re-scoring stored as differences is joined
+    to its source (:mod:`cotograsp_gym.record_files`).
+
+    Raises:
+        RecordFileError: a damaged compact file, or a re-scoring whose source is missing or
+            changed.
+    """
+    from cotograsp_gym import record_files
+
+    parsed = record_files.parse(path)
+    records = [value for _, value in parsed.values if isinstance(value, dict)]
+    bad = parsed.cut_lines + len(parsed.values) - len(records)
+    return record_files.join_rescored(parsed.path.parent, records), bad
 
 
 def load_manifest(run_dir: str | Path) -> dict[str, Any] | None:
@@ -330,7 +325,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.run_dir.is_dir():
         print(f"error: {args.run_dir} is not a folder", file=sys.stderr)
         return 2
-    if not (args.run_dir / EPISODES).exists():
+    from cotograsp_gym.record_files import records_file
+
+    if not records_file(args.run_dir / EPISODES).is_file():
         print(
             f"warning: {args.run_dir / EPISODES} not found; writing an empty report",
             file=sys.stderr,

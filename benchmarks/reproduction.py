@@ -4,9 +4,9 @@ plots a reader wants and (optionally) the grasp gallery.
     python -m cotograsp_gym.benchmarks.reproduction OUT_DIR RUN_DIR[:PLANNERS] [RUN_DIR ...] [--gallery [--gallery-protocols paper]] [--resamples B]
     python benchmarks/report.py RUN_DIR --compare-paper [--gallery]     # the same, OUT = RUN_DIR
 
-Reads every ``RUN_DIR/episodes.jsonl`` (runs of different protocols may be given together:
-each record carries its protocol, and records are told apart by (protocol, episode key)) and
-writes into ``OUT_DIR``:
+Reads every ``RUN_DIR/episodes.jsonl`` (or ``episodes.jsonl.gz``, the compact layout; runs
+of different protocols may be given together: each record carries its protocol, and records
+are told apart by (protocol, episode key)) and writes into ``OUT_DIR``:
 
 - ``compare_paper.md`` / ``compare_paper.csv``: :mod:`cotograsp_gym.benchmarks.compare_paper`, and its short
   form ``headline.md`` (SR, SR Avg. Topo., H_TC, TC per paper method, paper / ours);
@@ -39,7 +39,7 @@ import pandas as pd
 from cotograsp_gym.benchmarks.run_folder import ResultsFileError, read_records_strict
 from cotograsp_gym import intervals, metrics
 
-EPISODES = "episodes.jsonl"
+EPISODES = "episodes.jsonl"  # the plain layout's name; read_records_strict also finds episodes.jsonl.gz
 MANIFEST = "manifest.json"
 
 

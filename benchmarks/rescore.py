@@ -7,9 +7,13 @@
 Every recorded grasp (records with a grasp; planner-supplied pregrasp / squeeze targets
 kept) is scored again in ``CoToGrasp-v1`` under each (protocol, squeeze rule) pair, with the
 same requested topology. Each pair gets its own run folder ``<out>/<protocol>__<rule>/``
-with an ``episodes.jsonl`` of the re-scored records (the original record with the scoring
-fields replaced and ``protocol``, ``squeeze_rule``, ``squeeze_source`` set) and the usual
-report (``benchmarks/report.py``). Work goes unit by unit ((pair, planner, hand, object)),
+with the re-scored records (the original record with the scoring fields replaced and
+``protocol``, ``squeeze_rule``, ``squeeze_source`` set) and the usual report
+(``benchmarks/report.py``). The records are stored once: ``episodes.jsonl.gz`` holds each
+record's ``episode_key`` and the fields that differ from its source record, and
+``rescored_from.json`` names the source and a digest of its records; every reader joins the
+two back (``cotograsp_gym.record_files``) and refuses a source that is missing or changed.
+A pair folder of an older re-scoring (whole records in ``episodes.jsonl``) is resumed as it is. Work goes unit by unit ((pair, planner, hand, object)),
 appended as each finishes, so a killed run resumes where it stopped (``--resume``).
 
 ``<out>/comparison.md`` / ``comparison.csv`` then lay the pairs side by side per planner x
@@ -26,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import multiprocessing
 import sys
 import time
@@ -37,6 +40,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from cotograsp_gym import record_files
 from cotograsp_gym.benchmarks import run_folder
 from cotograsp_gym.records import score_fields
 
@@ -50,7 +54,8 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     from cotograsp_gym.sim.squeeze import SQUEEZE_RULES
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--records", type=Path, required=True, help="an episodes.jsonl of a benchmark run")
+    parser.add_argument("--records", type=Path, required=True,
+                        help="a benchmark run folder, or its episodes.jsonl (either record layout)")
     parser.add_argument("--protocols", default="paper", help=f"comma list of {sorted(PROTOCOLS)}")
     parser.add_argument(
         "--squeeze-rules", default="uniform",
@@ -70,21 +75,17 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     args.squeeze_rules = _choices("squeeze rule", args.squeeze_rules, [*SQUEEZE_RULES, "own", PROTOCOL_ONLY, PLANNER_SQUEEZE])
     if args.workers < 1:
         parser.error(f"--workers must be >= 1, got {args.workers}")
-    if not args.records.is_file():
-        parser.error(f"--records {args.records} is not a file")
+    if not record_files.records_file(args.records).is_file():
+        parser.error(f"--records {args.records} is not a run folder or a records file")
     args.attempt_indices = _attempt_indices(parser, args.attempts)
     # read here, so that a file without records is a usage error before --out is made
     args.on_file = run_folder.read_episode_file(args.records)
     if not args.on_file.records:
         parser.error(
-            f"--records {args.records} holds no episode records ({_line_count(args.records)} line(s), none a JSON "
-            f"object with an episode_key); give the episodes.jsonl of a run folder"
+            f"--records {args.records} holds no episode records ({args.on_file.skipped} line(s), none a JSON "
+            f"object with an episode_key); give a run folder or its episodes.jsonl(.gz)"
         )
     return args
-
-
-def _line_count(path: Path) -> int:
-    return sum(1 for line in path.read_text(errors="replace").splitlines() if line.strip())
 
 
 def _attempt_indices(parser: argparse.ArgumentParser, text: str) -> set[int] | None:
@@ -235,7 +236,7 @@ def plan_units(records: list[dict[str, Any]], args: argparse.Namespace,
     units = []
     for protocol in args.protocols:
         for rule in args.squeeze_rules:
-            done = {r["episode_key"] for r in run_folder.read_records(args.out / pair_name(protocol, rule) / "episodes.jsonl")}
+            done = {r["episode_key"] for r in run_folder.read_records(args.out / pair_name(protocol, rule))}
             groups: dict[tuple, list[dict[str, Any]]] = {}
             for record in records:
                 if rule == PLANNER_SQUEEZE and record.get("requested_topology") is None:
@@ -253,7 +254,7 @@ def comparison(out: Path, pairs: Sequence[str]) -> pd.DataFrame:
 
     rows = []
     for pair in pairs:
-        records = run_folder.read_records(out / pair / "episodes.jsonl")
+        records = run_folder.read_records(out / pair)
         if not records:
             continue
         frame = metrics.as_frame(records)
@@ -360,8 +361,7 @@ def main(argv: Iterable[str] | None = None) -> int:
         raise SystemExit(f"no scored grasps to re-score in {args.records} for these filters")
     out: Path = run_folder.open_out(args.out, args.resume)
     pairs = [pair_name(p, r) for p in args.protocols for r in args.squeeze_rules]
-    for pair in pairs:
-        (out / pair).mkdir(exist_ok=True)
+    sinks = {pair: _open_pair(out / pair, args.records, on_file) for pair in pairs}
     units = plan_units(records, args, on_file)
     command = " ".join(["python", "benchmarks/rescore.py", *argv])
     (out / "command.txt").write_text(command + "\n")
@@ -370,9 +370,7 @@ def main(argv: Iterable[str] | None = None) -> int:
     done = 0
     with multiprocessing.get_context("spawn").Pool(args.workers) if args.workers > 1 else _Inline() as pool:
         for pair, scored in pool.imap_unordered(rescore_unit, units):
-            with open(out / pair / "episodes.jsonl", "a") as sink:
-                for record in scored:
-                    sink.write(json.dumps(record) + "\n")
+            sinks[pair].append(scored)
             done += len(scored)
             rate = done / max(time.perf_counter() - start, 1e-9)
             print(f"\r{done} scored ({rate:.1f}/s)", end="", flush=True)
@@ -383,6 +381,37 @@ def main(argv: Iterable[str] | None = None) -> int:
         write_report(out / pair, plots=False)
     print(write_comparison(out, pairs, command).read_text())
     return 0
+
+
+@dataclasses.dataclass
+class _PairSink:
+    """Where one pair's re-scored records go: ``path``, and the source records by key when
+    they are stored as differences (None: whole records, an older pair folder)."""
+
+    path: Path
+    source: dict[str, dict[str, Any]] | None
+
+    def append(self, scored: list[dict[str, Any]]) -> None:
+        if self.source is not None:
+            scored = [record_files.difference(r, self.source[r["episode_key"]]) for r in scored]
+        run_folder.append_unit(self.path, scored, sort_keys=False)  # one fsync'd gzip member per unit
+
+
+def _open_pair(folder: Path, source: Path, on_file: list[dict[str, Any]]) -> _PairSink:
+    """Make (or resume) a pair folder: a new one stores differences from ``source`` (its
+    ``rescored_from.json`` written now); one being resumed keeps its form, after a check that
+    its source has not changed (the join refuses otherwise)."""
+    folder.mkdir(exist_ok=True)
+    path = run_folder.writer_path(folder)
+    found = run_folder.read_episode_file(path)  # joins: refuses a changed source
+    run_folder.tidy_for_resume(path, found)
+    keys = [r["episode_key"] for r in on_file]
+    if record_files.read_rescored_from(folder) is not None:
+        return _PairSink(path, {r["episode_key"]: r for r in on_file})
+    if found.records or path.name != record_files.COMPACT or len(set(keys)) != len(keys):
+        return _PairSink(path, None)  # an older whole-record folder, or a source with repeated keys
+    record_files.write_rescored_from(folder, source, repository=REPO_ROOT)
+    return _PairSink(path, {r["episode_key"]: r for r in on_file})
 
 
 class _Inline:

@@ -7,9 +7,11 @@
 The unit of work is (planner, hand, object): the planner answers all of the unit's
 (topology, attempt) requests in one ``plan_unit`` call (``cotograsp_gym.planners.base``) and the env's
 scoring engine scores them in one batch (``CoToGraspEnv.score_grasps``). Every grasp is one
-episode record appended to ``<out>/episodes.jsonl`` when its unit finishes (flushed unit by
-unit): a killed run loses at most the units in flight and ``--resume`` skips every episode
-already on file. Each episode has its own seed, derived from (run seed, episode key), and a
+episode record appended to ``<out>/episodes.jsonl.gz`` when its unit finishes (one gzip
+member per unit, fsync'd; ``cotograsp_gym.record_files``): a killed run loses at most the
+units in flight and ``--resume`` skips every episode already on file (a torn last member is
+dropped and its unit runs again; an older run's plain ``episodes.jsonl`` is resumed in its own
+layout). Each episode has its own seed, derived from (run seed, episode key), and a
 unit's grasps depend only on its requests: a partly done unit is re-planned whole and only
 its missing episodes are scored, so the records do not depend on the number of workers, on
 the order units finish in, or on how often the run was resumed. Planner errors, bad objects and simulator errors are recorded per episode and the run
@@ -650,14 +652,13 @@ def main(argv: Iterable[str] | None = None) -> int:
 
 def _run_locked(args: argparse.Namespace) -> int:
     out: Path = args.out
-    episodes_path = out / "episodes.jsonl"
+    episodes_path = run_folder.writer_path(out)
     on_file = run_folder.read_episode_file(episodes_path)
     existing = on_file.records
     run_folder.check_resume(out, vars(args), existing, lambda key: episode_seed(args.seed, key))
     if on_file.skipped:
         print(on_file.skipped_message(episodes_path))
-    if existing or on_file.skipped:  # rewrite without a partly written last line
-        episodes_path.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in existing))
+    run_folder.tidy_for_resume(episodes_path, on_file)
     done = {r["episode_key"] for r in existing}
     episodes = plan_episodes(args)
     todo = [e for e in episodes if e.key not in done]
@@ -669,11 +670,9 @@ def _run_locked(args: argparse.Namespace) -> int:
         print(f"planner|hand {pair} skipped: the planner does not support this hand as installed")
     from tqdm import tqdm
     units = plan_units(episodes, done)
-    with open(episodes_path, "a") as sink, tqdm(total=len(todo), unit="grasp") as bar:
+    with tqdm(total=len(todo), unit="grasp") as bar:
         for unit_records in execute(units, args.workers, args.backend, args.protocol, args.objects):
-            for record in unit_records:
-                sink.write(json.dumps(record, sort_keys=True) + "\n")
-            sink.flush()
+            run_folder.append_unit(episodes_path, unit_records)  # one fsync'd gzip member per unit
             bar.update(len(unit_records))
     records = read_records(episodes_path)
     failed = [r for r in records if r.get("status") != "ok"]

@@ -1,10 +1,17 @@
 """The run folder of ``benchmarks/run.py``: its records, its lock and what a resume may change.
 
+The records are ``episodes.jsonl.gz`` (the compact layout the harness writes) or
+``episodes.jsonl`` (the plain layout of older runs); a re-scoring folder may store them as
+differences from its source run. :mod:`cotograsp_gym.record_files` reads and writes both
+layouts and joins re-scorings; every reader here accepts either, given the folder or the
+path of either file name.
+
 - :func:`read_records_strict` reads it strictly for the reproduction report: the first line
-  that is not a valid record is an error naming the file and the line.
-- :func:`read_episode_file` reads ``episodes.jsonl`` and keeps only records (JSON objects
-  with a string ``episode_key``); a line cut by a kill and a line that is JSON but not a
-  record (``{"note": 1}``, ``null``, ``[1]``) are skipped and counted, never fatal.
+  that is not a valid record is an error naming the file and the line (or byte offset).
+- :func:`read_episode_file` reads the records and keeps only records (JSON objects
+  with a string ``episode_key``); a line cut by a kill (a torn last gzip member) and a line
+  that is JSON but not a record (``{"note": 1}``, ``null``, ``[1]``) are skipped and counted,
+  never fatal; a damaged compact file is an error naming its byte offset.
 - :class:`RunFolderLock` is an advisory lock (``run.lock``, holding the owner's pid, host and
   start time) so that two runs, or two resumes, never write one folder at once. The lock is
   an ``flock`` on the file: the system releases it when its process dies, however it dies,
@@ -28,10 +35,12 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from cotograsp_gym import record_files
 from cotograsp_gym.errors import CoToGraspError
+from cotograsp_gym.record_files import COMPACT, RecordFileError, records_file
 from cotograsp_gym.records import FIELD_NAMES
 
-EPISODES = "episodes.jsonl"
+EPISODES = "episodes.jsonl"  # the plain layout's file name (records_file finds either)
 MANIFEST = "manifest.json"
 LOCK = "run.lock"
 # Arguments that say how a run is executed, not what its records hold: a resume may change
@@ -68,14 +77,19 @@ class EpisodeFile:
     """What :func:`read_episode_file` found.
 
     Attributes:
-        records: the records, in file order.
-        cut_lines: lines that are not JSON (a line cut by a killed run).
+        records: the records, in file order (a re-scoring stored as differences: joined).
+        cut_lines: lines that are not JSON (a line cut by a killed run; a torn last gzip
+            member counts as one).
         not_records: lines that are JSON but not a record (no string ``episode_key``).
+        path: the file read (``episodes.jsonl.gz`` or ``episodes.jsonl``).
+        torn_at: compact layout: the byte offset of a torn last member, else None.
     """
 
     records: list[dict[str, Any]] = field(default_factory=list)
     cut_lines: int = 0
     not_records: int = 0
+    path: Path | None = None
+    torn_at: int | None = None
 
     @property
     def skipped(self) -> int:
@@ -84,7 +98,9 @@ class EpisodeFile:
     def skipped_message(self, path: Path) -> str:
         return (
             f"{path}: skipped {self.skipped} line(s) that are not episode records "
-            f"({self.cut_lines} not JSON, {self.not_records} JSON without an episode_key)"
+            f"({self.cut_lines} not JSON"
+            + (f", a torn last gzip member at byte {self.torn_at} among them" if self.torn_at is not None else "")
+            + f", {self.not_records} JSON without an episode_key)"
         )
 
 
@@ -94,23 +110,60 @@ def is_record(value: Any) -> bool:
 
 
 def read_episode_file(path: Path) -> EpisodeFile:
-    """The records of an episodes file, skipping (and counting) every line that is not one."""
-    found = EpisodeFile()
-    if not path.is_file():
-        return found
-    for line in path.read_text().splitlines():
-        if not line.strip():
-            continue
-        try:
-            value = json.loads(line)
-        except json.JSONDecodeError:
-            found.cut_lines += 1
-            continue
+    """The records of a run folder's records file (either layout; ``path`` is the folder or
+    the file), skipping (and counting) every line that is not one.
+
+    Raises:
+        RecordFileError: a damaged compact file (names the byte offset), both layouts in one
+            folder, or a re-scoring whose source is missing or changed.
+    """
+    parsed = record_files.parse(path)
+    found = EpisodeFile(cut_lines=parsed.cut_lines, path=parsed.path, torn_at=parsed.torn_at)
+    for _, value in parsed.values:
         if is_record(value):
             found.records.append(value)
         else:
             found.not_records += 1
+    found.records = record_files.join_rescored(parsed.path.parent, found.records)
     return found
+
+
+def writer_path(out: Path) -> Path:
+    """The records file a run appends to in ``out``: ``episodes.jsonl`` of an older run that
+    is being resumed (a folder keeps one layout), else ``episodes.jsonl.gz``."""
+    plain = Path(out) / EPISODES
+    return plain if plain.is_file() and not (Path(out) / COMPACT).is_file() else Path(out) / COMPACT
+
+
+def tidy_for_resume(path: Path, found: EpisodeFile) -> None:
+    """Make the records file ``path`` hold only its records before a resume appends (``found``:
+    what :func:`read_episode_file` read of it): a torn last gzip member is truncated (its unit
+    runs again); a line that is not a record (either layout) or a cut plain line makes the
+    file be rewritten with the records only, as stored (a re-scoring's differences stay
+    differences)."""
+    if not path.is_file() or not (found.skipped or found.torn_at is not None):
+        return
+    if found.not_records or path.name != COMPACT:
+        stored = [value for _, value in record_files.parse(path).values if is_record(value)]
+        if path.name == COMPACT:
+            record_files.write_records(path, stored, sort_keys=False)
+        else:
+            path.write_text("".join(record_files.record_line(r, sort_keys=False) for r in stored))
+    else:
+        record_files.drop_torn_member(path)
+
+
+def append_unit(path: Path, records: Iterable[Mapping[str, Any]], *, sort_keys: bool = True) -> None:
+    """Append one unit's records to ``path``: one fsync'd gzip member (compact layout) or
+    flushed lines (plain layout, an older run being resumed)."""
+    lines = [record_files.record_line(r, sort_keys=sort_keys) for r in records]
+    if path.name.endswith(".gz"):
+        record_files.append_member(path, lines)
+    else:
+        with open(path, "a", encoding="utf-8") as sink:
+            sink.write("".join(lines))
+            sink.flush()
+            os.fsync(sink.fileno())
 
 
 def open_out(out: Path, resume: bool) -> Path:
@@ -333,43 +386,47 @@ class ResultsFileError(CoToGraspError):
 
 
 def read_records_strict(path: str | Path) -> list[dict[str, Any]]:
-    """The records of an ``episodes.jsonl``, checked (blank lines are skipped): the strict
-    reader of the reproduction report and the gallery (:func:`read_episode_file` skips and
-    counts what this one refuses).
+    """The records of a run folder (either layout; ``path`` is the folder or the file),
+    checked (blank lines are skipped): the strict reader of the reproduction report and the
+    gallery (:func:`read_episode_file` skips and counts what this one refuses). A re-scoring
+    stored as differences is joined to its source first.
 
     Raises:
-        ResultsFileError: ``<path>:<line>: <what is wrong>`` for a missing file, a line that
-            is not JSON, not an object, lacks a required field or has a field of the wrong type.
+        ResultsFileError: ``<path>:<line>: <what is wrong>`` (compact layout: ``<path>: member
+            at byte <offset>, line <k>: ...``) for a missing file, a line that is not JSON (a
+            torn last member), not an object, lacks a required field or has a field of the
+            wrong type; a re-scoring whose source is missing or changed.
     """
     path = Path(path)
-    if not path.is_file():
-        raise ResultsFileError(f"{path}: no such results file")
+    if not records_file(path).is_file():
+        raise ResultsFileError(f"{path}: no such results file (neither {EPISODES} nor {COMPACT})")
+    try:
+        parsed = record_files.parse(path, strict=True)
+        values = [(where, record) for where, record in parsed.values]
+        dicts = [record for _, record in values if isinstance(record, dict)]
+        if len(dicts) == len(values) and all("episode_key" in r for r in dicts):
+            joined = iter(record_files.join_rescored(parsed.path.parent, dicts))
+            values = [(where, next(joined)) for where, _ in values]
+        elif record_files.read_rescored_from(parsed.path.parent) is not None:
+            bad = next(where for where, r in values if not isinstance(r, dict) or "episode_key" not in r)
+            raise ResultsFileError(f"{bad}: not a record of a re-scoring (no episode_key to join on)")
+    except RecordFileError as error:
+        raise ResultsFileError(str(error)) from None
     records = []
-    with path.open(encoding="utf-8") as handle:
-        for number, line in enumerate(handle, start=1):
-            text = line.strip()
-            if not text:
-                continue
-            try:
-                record = json.loads(text)
-            except json.JSONDecodeError as error:
+    for where, record in values:
+        if not isinstance(record, dict):
+            raise ResultsFileError(f"{where}: not an episode record (a JSON {type(record).__name__})")
+        missing = [k for k in REQUIRED if k not in record]
+        if missing:
+            raise ResultsFileError(f"{where}: record lacks {missing}")
+        for key, types in FIELD_TYPES.items():
+            if key in record and not isinstance(record[key], types):
                 raise ResultsFileError(
-                    f"{path}:{number}: not JSON ({error.msg}, column {error.colno}); a line cut by a "
-                    "killed run: resume the run or remove the line"
-                ) from None
-            if not isinstance(record, dict):
-                raise ResultsFileError(f"{path}:{number}: not an episode record (a JSON {type(record).__name__})")
-            missing = [k for k in REQUIRED if k not in record]
-            if missing:
-                raise ResultsFileError(f"{path}:{number}: record lacks {missing}")
-            for key, types in FIELD_TYPES.items():
-                if key in record and not isinstance(record[key], types):
-                    raise ResultsFileError(
-                        f"{path}:{number}: field {key!r} is {record[key]!r}, expected "
-                        f"{' or '.join('null' if t is type(None) else t.__name__ for t in types)}"
-                    )
-            unknown = sorted(set(record) - set(FIELD_NAMES))
-            if unknown:
-                raise ResultsFileError(f"{path}:{number}: unknown fields {unknown} (not an episode record)")
-            records.append(record)
+                    f"{where}: field {key!r} is {record[key]!r}, expected "
+                    f"{' or '.join('null' if t is type(None) else t.__name__ for t in types)}"
+                )
+        unknown = sorted(set(record) - set(FIELD_NAMES))
+        if unknown:
+            raise ResultsFileError(f"{where}: unknown fields {unknown} (not an episode record)")
+        records.append(record)
     return records

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import subprocess
 import sys
@@ -24,8 +25,15 @@ def run(out: Path, *extra: str, check: bool = True) -> subprocess.CompletedProce
     return result
 
 
+def plain_text(out: Path) -> str:
+    """The records of a run (written in the compact layout) as the plain layout's text."""
+    return gzip.decompress((out / "episodes.jsonl.gz").read_bytes()).decode()
+
+
 def records(out: Path) -> dict[str, dict]:
-    rows = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    from cotograsp_gym.benchmarks.run_folder import read_records
+
+    rows = read_records(out)
     for row in rows:  # wall times differ between runs; everything else must not
         row.pop("planner_time_s")
         row.pop("sim_time_s")
@@ -55,17 +63,19 @@ def test_run_writes_manifest_and_one_record_per_episode(full_run):
 
 
 def test_resume_adds_nothing_to_a_finished_run(full_run):
-    before = (full_run / "episodes.jsonl").read_text()
+    assert not (full_run / "episodes.jsonl").exists()  # a new run writes the compact layout
+    before = (full_run / "episodes.jsonl.gz").read_bytes()
     result = run(full_run, "--resume")
     assert "0 to run" in result.stdout
-    assert (full_run / "episodes.jsonl").read_text() == before
+    assert (full_run / "episodes.jsonl.gz").read_bytes() == before
 
 
 def test_killed_run_resumes_to_the_same_records(full_run, tmp_path):
     out = tmp_path / "killed"
     out.mkdir()
-    lines = (full_run / "episodes.jsonl").read_text().splitlines(keepends=True)
-    # 5 complete records and half of the sixth, as a kill during a write leaves it
+    lines = plain_text(full_run).splitlines(keepends=True)
+    # an older run (plain layout): 5 complete records and half of the sixth, as a kill
+    # during a write leaves it; it resumes in its own layout
     (out / "episodes.jsonl").write_text("".join(lines[:5]) + lines[5][: len(lines[5]) // 2])
     result = run(out, "--resume")
     assert "5 on file, 11 to run" in result.stdout
@@ -136,7 +146,7 @@ def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch, 
                              "--no-report", "--out", str(tmp_path / "err")])
     finally:
         planners._REGISTRY.pop("broken")
-    rows = [json.loads(line) for line in (tmp_path / "err" / "episodes.jsonl").read_text().splitlines()]
+    rows = harness.read_records(tmp_path / "err")
     broken = [r for r in rows if r["planner"] == "broken"]
     assert code == 1
     assert broken and all(r["status"] == "planner_error" and "no grasp today" in r["error"] for r in broken)
@@ -225,7 +235,7 @@ def test_killed_and_resumed_run_gives_the_same_tables(full_run, tmp_path):
     spec.loader.exec_module(report)
     out = tmp_path / "killed"
     out.mkdir()
-    lines = (full_run / "episodes.jsonl").read_text().splitlines(keepends=True)
+    lines = plain_text(full_run).splitlines(keepends=True)
     (out / "episodes.jsonl").write_text("".join(lines[:7]))
     run(out, "--resume")
     report.write_report(full_run, plots=False)

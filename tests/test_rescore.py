@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 from pathlib import Path
 
 import pytest
 
-from cotograsp_gym.benchmarks import rescore
+from cotograsp_gym.benchmarks import rescore, run_folder
+from cotograsp_gym.record_files import COMPACT, RESCORED_FROM
 from cotograsp_gym.records import EpisodeRecord
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "reference_grasps.json").read_text())["grasps"]
@@ -34,13 +36,13 @@ def test_rescoring_writes_one_run_per_pair_and_resumes(records_file, tmp_path):
     out = tmp_path / "rescored"
     argv = ["--records", str(records_file), "--protocols", "paper", "--squeeze-rules", "uniform,none,barycentre", "--out", str(out)]
     assert rescore.main(argv) == 0
-    uniform = [json.loads(line) for line in (out / "paper__uniform" / "episodes.jsonl").read_text().splitlines()]
+    uniform = run_folder.read_records(out / "paper__uniform")
     assert len(uniform) == 4 and {r["squeeze_rule"] for r in uniform} == {"uniform"}
     assert {r["squeeze_source"] for r in uniform} == {"uniform"}
-    none = [json.loads(line) for line in (out / "paper__none" / "episodes.jsonl").read_text().splitlines()]
+    none = run_folder.read_records(out / "paper__none")
     assert {r["squeeze_source"] for r in none} == {"none"}
     # Q_s* needs a requested template: only the conditioned grasps, each with the planner's squeeze
-    supplied = [json.loads(line) for line in (out / "paper__barycentre" / "episodes.jsonl").read_text().splitlines()]
+    supplied = run_folder.read_records(out / "paper__barycentre")
     assert len(supplied) == 2 and {r["squeeze_source"] for r in supplied} == {"planner"}
     table = (out / "comparison.csv").read_text()
     assert "paper,uniform,p,allegro" in table and "paper,barycentre,p,allegro" in table
@@ -49,7 +51,12 @@ def test_rescoring_writes_one_run_per_pair_and_resumes(records_file, tmp_path):
     with pytest.raises(SystemExit, match="--resume"):
         rescore.main(argv)
     assert rescore.main([*argv, "--resume"]) == 0
-    assert len((out / "paper__uniform" / "episodes.jsonl").read_text().splitlines()) == 4
+    assert len(run_folder.read_records(out / "paper__uniform")) == 4
+    # stored once: each pair holds only what differs from the source, joined back on reading
+    stored = [json.loads(line) for line in gzip.decompress((out / "paper__uniform" / COMPACT).read_bytes()).splitlines()]
+    assert len(stored) == 4 and all("grasp" not in r and "planner" not in r for r in stored)
+    meta = json.loads((out / "paper__uniform" / RESCORED_FROM).read_text())
+    assert (meta["source"], meta["folder"]) == (".", "rescored/paper__uniform")  # relative to tmp_path
     summary = rescore.summarise_folders(tmp_path)
     assert "## p, allegro" in summary.read_text()
 
@@ -72,7 +79,7 @@ def test_protocol_only_drops_the_planners_squeeze(tmp_path):
     assert rescore.main(argv) == 0
 
     def scored(pair):
-        return [json.loads(line) for line in (out / pair / "episodes.jsonl").read_text().splitlines()]
+        return run_folder.read_records(out / pair)
 
     own, only, none = scored("reference__own"), scored("reference__protocol-only"), scored("reference__none")
     assert {r["squeeze_source"] for r in own} == {"planner"}

@@ -3,6 +3,7 @@ reproduces one reported case and asserts the new behaviour. Add a case as one mo
 
 from __future__ import annotations
 
+import gzip
 import json
 import os
 import signal
@@ -35,9 +36,15 @@ def one_run(harness, tmp_path_factory) -> Path:
     return out
 
 
+def plain_text(run: Path) -> str:
+    """The records of a run (written in the compact layout) as the plain layout's text."""
+    return gzip.decompress((run / "episodes.jsonl.gz").read_bytes()).decode()
+
+
 def copy_run(source: Path, target: Path, *, manifest: bool = True) -> Path:
+    """A copy of ``source`` in the plain layout of older runs (a resume keeps that layout)."""
     target.mkdir()
-    (target / "episodes.jsonl").write_text((source / "episodes.jsonl").read_text())
+    (target / "episodes.jsonl").write_text(plain_text(source))
     if manifest:
         (target / "manifest.json").write_text((source / "manifest.json").read_text())
     return target
@@ -57,7 +64,7 @@ def parse_error(harness, capsys, *argv: str) -> str:
 def test_item3_json_lines_that_are_not_records_are_skipped_and_counted(harness, one_run, tmp_path, capsys):
     run, run_folder = harness
     out = copy_run(one_run, tmp_path / "junk")
-    record_line = (one_run / "episodes.jsonl").read_text()
+    record_line = plain_text(one_run)
     with open(out / "episodes.jsonl", "a") as sink:
         sink.write('{"note": 1}\nnull\n[1, 2]\n"text"\n{"episode_key": 3}\n{"episode_key": "cu')
     found = run_folder.read_episode_file(out / "episodes.jsonl")
@@ -152,7 +159,7 @@ def test_item5_records_are_checked_when_the_manifest_is_missing(harness, one_run
 
 def test_item5_workers_backend_and_report_may_change_on_resume(harness, one_run):
     run, run_folder = harness
-    records = run_folder.read_records(one_run / "episodes.jsonl")
+    records = run_folder.read_records(one_run / "episodes.jsonl")  # the plain name finds the .gz
     args = run.parse_args([*ONE[:-1], "--out", str(one_run), "--resume", "--workers", "3", "--backend", "ray"])
     run_folder.check_resume(one_run, vars(args), records, lambda key: run.episode_seed(args.seed, key))
     # spelled differently, resolved the same: `--planners template` vs the same list
