@@ -3,11 +3,11 @@
 # default objects x every topology x 2 attempts under the paper protocol, then the same
 # grasps re-scored under the reference protocol (and bench for the three strongest).
 #
-#     bash results/reference/full_default/campaign.sh [STEP ...]     # from the repository root
+#     bash benchmarks/scripts/full_default_campaign.sh [STEP ...]   # from anywhere
 #
 # Every step is resumable: a run folder that exists is continued (--resume), so a killed
 # campaign (or a session that ends) loses only the units in flight. Steps, in the order they
-# run (their planning cost measured on the 2-core CPU box: README.md beside this script):
+# run (their planning cost measured on the 2-core CPU box: results/reference/full_default/README.md):
 #   cotograsp        paper_cotograsp/                 the method (Q_s* supplied, verify 3)
 #   baselines        paper_baselines/                 dexonomy-style, template, random
 #   reference        reference_cotograsp/, reference_baselines/  (re-scored, no re-planning)
@@ -21,12 +21,12 @@
 #   reference-rest   reference_<rest>/                every other paper run re-scored, and every
 #                    reference-protocol-only_<run>/   run's squeeze-supplying planners re-scored
 #                                                     with that squeeze dropped (the reference
-#                                                     code's path; README.md beside this file)
+#                                                     code's path; the campaign's README.md)
 #   bench            bench_<source>/                  the three planners with the highest SR
-#   report           report/                          python -m benchmarks.reproduction
-#   additions        additions.md                     what our verification changes (additions.py)
+#   report           report/                          python -m cotograsp_gym.benchmarks.reproduction
+#   additions        additions.md                     what our verification changes (full_default_additions.py)
 set -euo pipefail
-cd "$(dirname "$0")/../../.."
+cd "$(dirname "$0")/../.."  # the repository root
 ROOT=results/reference/full_default
 COMMON=(--hands shadow,allegro --objects default --topologies all --attempts 2 --protocol paper --workers 2)
 
@@ -41,7 +41,7 @@ rescore_run() {  # source-folder protocol out [planners [squeeze-rule]]
   local out=$ROOT/$3 resume=()
   [[ -d $out ]] && resume=(--resume)
   echo "$(date -u +%FT%T) re-score $1 under $2 -> $out"
-  python benchmarks/rescore.py --records "$ROOT/$1/episodes.jsonl" --protocols "$2" --squeeze-rules "${5:-own}" \
+  python benchmarks/rescore.py --records "$ROOT/$1" --protocols "$2" --squeeze-rules "${5:-own}" \
     --planners "${4:-all}" --workers 2 --out "$out" "${resume[@]}"
 }
 
@@ -49,9 +49,9 @@ strongest() {  # the three planners with the highest paper-protocol SR (mean of 
   python - "$ROOT" <<'EOF'
 import sys
 from pathlib import Path
-from benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.run_folder import read_records
 from cotograsp_gym import metrics
-records = [r for p in sorted(Path(sys.argv[1]).glob("paper_*/episodes.jsonl")) for r in read_records(p)]
+records = [r for p in sorted(Path(sys.argv[1]).glob("paper_*")) for r in read_records(p)]
 sr = metrics.summarise(records).groupby("planner")["SR"].mean()
 sr = sr[[p for p in sr.index if not p.startswith("cotograsp-")]]  # planners, not ablations
 print(",".join(sr.sort_values(ascending=False).index[:3]))
@@ -59,20 +59,20 @@ EOF
 }
 
 among() {  # planners (comma list) folder: those of the planners that have records in the folder
-  python - "$1" "$2/episodes.jsonl" <<'EOF'
+  python - "$1" "$2" <<'EOF'
 import sys
 from pathlib import Path
-from benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.run_folder import read_records
 present = {r["planner"] for r in read_records(Path(sys.argv[2]))}
 print(",".join(p for p in sys.argv[1].split(",") if p in present))
 EOF
 }
 
 squeezing() {  # folder: the planners whose grasps there carry a planner-supplied squeeze (comma list)
-  python - "$1/episodes.jsonl" <<'EOF'
+  python - "$1" <<'EOF'
 import sys
 from pathlib import Path
-from benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.run_folder import read_records
 print(",".join(sorted({r["planner"] for r in read_records(Path(sys.argv[1])) if r.get("squeeze_source") == "planner"})))
 EOF
 }
@@ -85,10 +85,10 @@ reference_runs() {  # the reference-protocol folders of the report: per paper ru
     if [[ -d $ROOT/reference-protocol-only_$src/reference__protocol-only ]]; then
       only=$ROOT/reference-protocol-only_$src/reference__protocol-only
       echo "$only"
-      rest=$(python - "$ROOT/reference_$src/reference__own/episodes.jsonl" "$only/episodes.jsonl" <<'EOF'
+      rest=$(python - "$ROOT/reference_$src/reference__own" "$only" <<'EOF'
 import sys
 from pathlib import Path
-from benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.run_folder import read_records
 dropped = {r["planner"] for r in read_records(Path(sys.argv[2]))}
 print(",".join(sorted({r["planner"] for r in read_records(Path(sys.argv[1]))} - dropped)))
 EOF
@@ -122,8 +122,8 @@ step() {
              if [[ -n $here ]]; then rescore_run "$f" bench "bench_${f#paper_}" "$here"; fi  # a folder without them has nothing to do
            done; shopt -u nullglob ;;
     report) local runs; shopt -s nullglob; runs=("$ROOT"/paper_* $(reference_runs) "$ROOT"/bench_*/bench__own); shopt -u nullglob
-            python -m benchmarks.reproduction "$ROOT/report" "${runs[@]}" --gallery --gallery-protocols paper ;;
-    additions) python "$ROOT/additions.py" ;;
+            python -m cotograsp_gym.benchmarks.reproduction "$ROOT/report" "${runs[@]}" --gallery --gallery-protocols paper ;;
+    additions) python benchmarks/scripts/full_default_additions.py ;;
     *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report additions" >&2; exit 2 ;;
   esac
 }

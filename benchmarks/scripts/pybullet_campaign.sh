@@ -2,17 +2,17 @@
 # The second object family: the 40 pybullet_data random_urdfs shapes of
 # objects/pybullet.toml (needs `pip install -e ".[pybullet]"`), which no planner was tuned on
 # (every planner default was chosen on the default set). Paper protocol, every topology, one
-# attempt per (object, topology) (the budget of the sessions that ran it: README.md beside
-# this file; `--attempts 2 --resume` is not allowed on a folder of one attempt, so a longer
+# attempt per (object, topology) (the budget of the sessions that ran it:
+# results/reference/pybullet/README.md; `--attempts 2 --resume` is not allowed on a folder of one attempt, so a longer
 # run goes to a new folder). Run folders:
 #   paper_shadow/                cotograsp and the strongest conditioned baseline of the
 #                                default set (dexonomy-style), Shadow (the paper's hand)
 #   paper_shadow_unconditioned/  goag and dfc, Shadow: claim (a) on this family
 #   paper_allegro/               cotograsp and dexonomy-style, Allegro
 #
-#     bash results/reference/pybullet/run.sh [FOLDER ...]   # from the repository root; resumes
+#     bash benchmarks/scripts/pybullet_campaign.sh [FOLDER ...]   # from anywhere; resumes
 set -euo pipefail
-cd "$(dirname "$0")/../../.."
+cd "$(dirname "$0")/../.."  # the repository root
 root=results/reference/pybullet
 
 run() {  # folder planners hand
@@ -25,10 +25,10 @@ run() {  # folder planners hand
   # exit code 1 = an episode failed or an object was skipped; pybullet/002 always is (two
   # disconnected parts, manifest.json), so go on only if every episode ran cleanly
   if [[ $rc -eq 1 ]]; then
-    python - "$out/episodes.jsonl" <<'PY' || exit 1
+    python - "$out" <<'PY' || exit 1
 import sys
 from pathlib import Path
-from benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.run_folder import read_records
 bad = [r for r in read_records(Path(sys.argv[1])) if r.get("status") != "ok"]
 if bad:
     sys.exit(f"{len(bad)} episodes did not run cleanly in {sys.argv[1]}")
@@ -48,4 +48,4 @@ for f in "${folders[@]}"; do
 done
 # the reproduction report of this family alone, from every folder that exists
 shopt -s nullglob
-python -m benchmarks.reproduction "$root/report" "$root"/paper_*
+python -m cotograsp_gym.benchmarks.reproduction "$root/report" "$root"/paper_*

@@ -1,6 +1,6 @@
 """What our addition to the paper's pipeline changes, on the campaign's paper-protocol runs.
 
-    python results/reference/full_default/additions.py        # from the repository root; writes additions.md
+    python benchmarks/scripts/full_default_additions.py   # writes results/reference/full_default/additions.md
 
 The addition: verification of the optimised grasp (``cotograsp``, the best of 3 candidates
 per grasp) against the paper's pipeline (``cotograsp-no-verify``). (``cotograsp-rl`` is not
@@ -8,7 +8,7 @@ compared here: the shipped Shadow policy refines template proposals, not the CVA
 is no ablation of ``cotograsp``.)
 
 Each row is ``statistic(with) - statistic(without)`` with the claims' bootstrap interval and
-outcome (:func:`benchmarks.claims.compare`: "supported" = the addition raises it), on the
+outcome (:func:`cotograsp_gym.benchmarks.claims.compare`: "supported" = the addition raises it), on the
 report's filters: none for SR and H_TC (the paper's Table 2), compatible for SR Avg. Topo.
 and TC (Table 3), the compatible pairs decided as in the report.
 """
@@ -18,9 +18,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from benchmarks import claims, reproduction
+from cotograsp_gym.benchmarks import claims, reproduction
 
-HERE = Path(__file__).resolve().parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
+HERE = REPO_ROOT / "results" / "reference" / "full_default"  # the campaign's run folders
 ADDITIONS = (  # (with, without, what the addition is)
     ("cotograsp", "cotograsp-no-verify", "verification of 3 candidates"),
 )
@@ -35,7 +36,7 @@ def main() -> int:
         "",
         " ".join(__doc__.split("\n\n")[2:4]).replace("\n", " ").replace("``", "`"),
         "",
-        f"Runs: {', '.join(r.name for r in runs)}. Made by `python {Path(__file__).relative_to(HERE.parents[2])}`.",
+        f"Runs: {', '.join(r.name for r in runs)}. Made by `python {Path(__file__).resolve().relative_to(REPO_ROOT)}`.",
         "",
         "| addition | hand | statistic | filter | with | without | difference [95 % CI] | outcome |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
