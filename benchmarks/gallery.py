@@ -289,7 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from cotograsp_gym.benchmarks.run_folder import ResultsFileError, read_records_strict
 
     try:
-        records = read_records_strict(args.run_dir / "episodes.jsonl")
+        records = read_records_strict(args.run_dir)  # either record layout
     except ResultsFileError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -214,14 +214,15 @@ def write_report(
     """Write ``summary.md``, the CSVs and the plots of a run folder; return their paths (sorted).
 
     Args:
-        run_dir: folder holding ``episodes.jsonl`` (and optionally ``manifest.json``).
+        run_dir: folder holding ``episodes.jsonl.gz`` or ``episodes.jsonl`` (and optionally
+            ``manifest.json``).
         compat_scope: scope of the compatibility filter, ``"all"`` (default: pairs no planner
             of the run succeeded on are left out) or ``"planner"`` (each planner's own).
         plots: whether to write the PNG plots.
 
     Raises:
         FileNotFoundError: if ``run_dir`` is not a folder (a folder without
-            ``episodes.jsonl`` gives an empty report).
+            records gives an empty report).
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -300,7 +301,7 @@ def write_report(
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("run_dir", type=Path, help="results/<run-id> folder with episodes.jsonl")
+    parser.add_argument("run_dir", type=Path, help="results/<run-id> folder with episodes.jsonl.gz or episodes.jsonl")
     parser.add_argument(
         "--compat-scope",
         choices=("all", "planner"),

@@ -191,7 +191,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("out_dir", type=Path, help="folder for the report (created if missing)")
     parser.add_argument("run_dirs", nargs="+",
-                        help="run folders with episodes.jsonl; RUN_DIR:PLANNER[,PLANNER...] reads only those planners")
+                        help="run folders (either record layout); RUN_DIR:PLANNER[,PLANNER...] reads only those planners")
     parser.add_argument("--gallery", action="store_true", help="also render the grasp gallery (MuJoCo, EGL)")
     parser.add_argument("--gallery-protocols", help="comma list: the gallery shows these protocols' grasps only")
     parser.add_argument("--no-plots", action="store_true")

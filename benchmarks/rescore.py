@@ -1,6 +1,6 @@
 """Re-score recorded grasps under other protocols and squeeze rules (no re-planning).
 
-    python benchmarks/rescore.py --records results/reference/acceptance/episodes.jsonl \\
+    python benchmarks/rescore.py --records results/reference/acceptance \\
         --protocols paper,reference,bench --squeeze-rules uniform,contact-chain,contact-normal,none \\
         [--planners all] [--attempts 0,1] [--workers 2] --out results/reference/protocols
 
@@ -13,8 +13,9 @@ with the re-scored records (the original record with the scoring fields replaced
 record's ``episode_key`` and the fields that differ from its source record, and
 ``rescored_from.json`` names the source and a digest of its records; every reader joins the
 two back (``cotograsp_gym.record_files``) and refuses a source that is missing or changed.
-A pair folder of an older re-scoring (whole records in ``episodes.jsonl``) is resumed as it is. Work goes unit by unit ((pair, planner, hand, object)),
-appended as each finishes, so a killed run resumes where it stopped (``--resume``).
+A pair folder of an older re-scoring (whole records in ``episodes.jsonl``) is resumed as it is.
+Work goes unit by unit ((pair, planner, hand, object)), appended as each finishes (one
+fsync'd gzip member per unit), so a killed run resumes where it stopped (``--resume``).
 
 ``<out>/comparison.md`` / ``comparison.csv`` then lay the pairs side by side per planner x
 hand: SR, TC per attempt, TC as the paper defines it, TC_core, and two measures of what the

@@ -1,6 +1,7 @@
 """Benchmark metrics: pure functions over episode records (numpy + pandas; no MuJoCo, no torch).
 
-An *episode record* is one line of ``results/<run-id>/episodes.jsonl``, written by
+An *episode record* is one line of ``results/<run-id>/episodes.jsonl.gz`` (or of an older
+run's plain ``episodes.jsonl``; :mod:`cotograsp_gym.record_files`), written by
 ``benchmarks/run.py``: one grasp attempt of one planner on one object, for one requested
 topology (``None`` for unconditioned planners), scored by ``CoToGrasp-v1``. Every function
 here takes either a sequence of such mappings or the normalised frame :func:`as_frame` makes

@@ -1,4 +1,7 @@
-"""The episode record: one scored grasp attempt, as a line of ``episodes.jsonl``.
+"""The episode record: one scored grasp attempt, as a line of ``episodes.jsonl.gz``.
+
+(The files, their two layouts and re-scorings stored as differences:
+:mod:`cotograsp_gym.record_files`.)
 
 One schema for every writer and reader of records: the benchmark harness
 (``benchmarks/run.py``) writes :class:`EpisodeRecord` dicts, :func:`score_fields` turns the
