@@ -428,5 +428,16 @@ class _Inline:
         return map(function, items)
 
 
+def cli(argv: Iterable[str] | None = None) -> int:
+    """The command line: :func:`main`, with a user error (a re-scoring whose source changed, a
+    damaged records file) as one line instead of a traceback."""
+    from cotograsp_gym.errors import CoToGraspError
+
+    try:
+        return main(argv)
+    except CoToGraspError as error:
+        raise SystemExit(f"rescore.py: error: {error}") from None
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(cli())

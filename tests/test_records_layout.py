@@ -248,7 +248,7 @@ def test_a_join_with_a_missing_source_is_refused(pair):
 
 
 def test_a_rescoring_moved_away_from_its_source_is_refused_until_made_whole(pair, tmp_path):
-    source, folder, again = pair
+    _, folder, again = pair
     moved = tmp_path / "elsewhere"
     shutil.copytree(folder, moved)
     with pytest.raises(RecordFileError, match="was written for folder 'results/rescored/reference__own'"):
