@@ -299,8 +299,24 @@ def test_mesh_scale_is_part_of_the_cache_key_and_the_frame_offset_is_reported(tm
     assert len(os.listdir(tmp_path / "cache" / "objects")) == 2
 
 
-def test_predecomposed_without_its_loader_is_a_clear_error(tmp_path, monkeypatch):
-    monkeypatch.setattr(grasp_objects, "PREDECOMPOSED_MODULE", "cotograsp_gym.objects.not_here")
-    ref = ObjectRef(mesh_path=str(cube_obj(tmp_path / "c.obj")), scale=0.01, predecomposed=True)
-    with pytest.raises(CoToGraspError, match="pre-decomposed object loader.*not in this copy"):
-        grasp_objects.resolve_object(ref, cache_dir=tmp_path / "cache")
+PREDECOMPOSED_L = Path(__file__).resolve().parent / "data" / "predecomposed_l.obj"
+
+
+def test_a_predecomposed_mesh_keeps_its_pieces_and_its_frame(tmp_path):
+    """A row flagged predecomposed loads the OBJ's 'o' groups as the collision pieces (no
+    second decomposition); its grasps are shifted by the centring, as any mesh file's."""
+    shifted = tmp_path / "l.obj"  # the fixture moved by +1 file unit along x: not centred
+    shifted.write_text("".join(
+        f"v {float(x) + 1.0} {y} {z}\n" if line.startswith("v ") else line + "\n"
+        for line in PREDECOMPOSED_L.read_text().splitlines()
+        for x, y, z in [line.split()[1:4] if line.startswith("v ") else (0, 0, 0)]
+    ))
+    ref = ObjectRef(mesh_path=str(shifted), scale=0.08, predecomposed=True)
+    spec = grasp_objects.resolve_object(ref, cache_dir=tmp_path / "cache")
+    assert spec.id.startswith("predecomposed/") and spec.meta["decomposition"] == "pre-decomposed"
+    assert len(spec.meta["piece_names"]) == 2
+    offset = grasp_objects.frame_offset_m(ref, spec)
+    assert np.allclose(offset, spec.meta["centre_offset_m"]) and offset[0] == pytest.approx(0.08, abs=1e-9)
+    # the same file unflagged goes through the mesh pipeline: another object
+    plain = grasp_objects.resolve_object(ObjectRef(mesh_path=str(shifted), scale=0.08), cache_dir=tmp_path / "cache")
+    assert plain.id != spec.id and plain.meta["decomposition"] != "pre-decomposed"

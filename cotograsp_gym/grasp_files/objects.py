@@ -16,18 +16,15 @@ is that centre, to subtract from a file's palm translations (rotations are uncha
 
 from __future__ import annotations
 
-import importlib
 import os
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cotograsp_gym.errors import CoToGraspError
 from cotograsp_gym.grasp_files.table import ObjectRef
 from cotograsp_gym.objects.spec import ObjectSpec
 
-PREDECOMPOSED_MODULE = "cotograsp_gym.objects.predecomposed"
 # The object cache's pieces budget for a mesh file: the default of _mesh_object (sources.py).
 MAX_PIECES = 24
 
@@ -61,7 +58,6 @@ def resolve_object(ref: ObjectRef, cache_dir: str | os.PathLike | None = None) -
     Raises:
         UnknownObjectError: an unregistered id (listing the valid ones).
         InvalidMeshError: a mesh the pipeline cannot use (naming the file and problem).
-        CoToGraspError: a predecomposed mesh when the pre-decomposed loader is not installed.
     """
     if ref.object_id is not None:
         from cotograsp_gym.objects.sets import get_object
@@ -73,17 +69,9 @@ def resolve_object(ref: ObjectRef, cache_dir: str | os.PathLike | None = None) -
 
         raise AssetNotFoundError(f"mesh file {str(path)!r} does not exist")
     if ref.predecomposed:
-        try:
-            module = importlib.import_module(PREDECOMPOSED_MODULE)
-        except ModuleNotFoundError as error:
-            if error.name != PREDECOMPOSED_MODULE:
-                raise
-            raise CoToGraspError(
-                f"{path}: flagged predecomposed, but the pre-decomposed object loader "
-                f"({PREDECOMPOSED_MODULE}) is not in this copy of cotograsp-gym; drop the flag "
-                "to process the mesh with the ordinary pipeline"
-            ) from None
-        return module.predecomposed_object(path, scale=ref.scale, cache_dir=cache_dir)
+        from cotograsp_gym.objects.predecomposed import predecomposed_object
+
+        return predecomposed_object(path, scale=ref.scale, cache_dir=cache_dir)
     from cotograsp_gym.objects.sources import _mesh_object
     from cotograsp_gym.paths import cache_root
 
