@@ -322,7 +322,7 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
 
     manifest_path = out / "manifest.json"
     previous = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
-    sources = _planner_sources(args.planner_names)
+    sources = _planner_sources(getattr(args, "planner_names", []))  # score.py: no planners
     for name, then in (previous.get("planner_sources") or {}).items():
         if name in sources and sources[name] != then:  # e.g. another version of its package
             raise run_folder.ResumeMismatchError(
@@ -341,7 +341,7 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
         "skipped_objects": args.skipped_objects,
         # objects whose mesh units were guessed or given (id -> note): the 1/1000 of a
         # millimetre scan is part of what the run measured
-        "object_units": _object_units(args.object_ids),
+        "object_units": _object_units(getattr(args, "object_ids", [])),
         "skipped_planner_hands": getattr(args, "skipped_planner_hands", []),
         "started_utc": previous.get("started_utc", datetime.now(timezone.utc).isoformat(timespec="seconds")),
         "resumed_utc": previous.get("resumed_utc", []) + ([datetime.now(timezone.utc).isoformat(timespec="seconds")] if previous else []),

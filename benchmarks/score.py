@@ -9,7 +9,8 @@ The grasps are read into a :class:`~cotograsp_gym.grasp_files.GraspTable`
 (:func:`cotograsp_gym.grasp_files.formats.read_grasps`) and scored object by object by
 :mod:`cotograsp_gym.grasp_files.scoring`: a unit of work is up to ``--chunk`` grasps of one
 object, scored in one batch by ``CoToGraspEnv.score_grasps`` (the harness's call per unit).
-Each unit's records are appended to ``<out>/episodes.jsonl`` when it finishes (flushed), so a
+Each unit's records are appended to ``<out>/episodes.jsonl.gz`` when it finishes (one fsync'd
+gzip member, as the harness writes them), so a
 killed run loses at most the units in flight, and ``--resume`` scores only the grasps not on
 file.
 
@@ -40,7 +41,6 @@ from cotograsp_gym.grasp_files.scoring import (
     score_table,
 )
 
-EPISODES = "episodes.jsonl"
 NOTES = "grasp_notes.jsonl"
 
 
@@ -131,28 +131,27 @@ def _main(args: argparse.Namespace) -> int:
     )
     out = run_folder.open_out(args.out, args.resume)
     with run_folder.RunFolderLock(out):
-        episodes_path, notes_path = out / EPISODES, out / NOTES
+        # the harness's records file: episodes.jsonl.gz, one fsync'd gzip member per unit
+        # (a plain episodes.jsonl of an older folder being resumed keeps its layout)
+        episodes_path, notes_path = run_folder.writer_path(out), out / NOTES
         on_file = run_folder.read_episode_file(episodes_path)
         existing = on_file.records
         run_folder.check_resume(out, vars(run_args), existing, lambda key: None)
         if on_file.skipped:
             print(on_file.skipped_message(episodes_path))
-        if existing or on_file.skipped:  # rewrite without a partly written last line
-            episodes_path.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in existing))
+        run_folder.tidy_for_resume(episodes_path, on_file)  # drop a cut last line or torn member
         done = frozenset(r["episode_key"] for r in existing)
         write_manifest(out, run_args, len(table))
         print(f"{out}: {len(table)} grasps ({fmt}, hand {table.hand}), {len(done)} on file, "
               f"{len(table) - len(done & _all_keys(table, args.label))} to score")
-        with open(episodes_path, "a") as sink, open(notes_path, "a") as notes_sink:
+        with open(notes_path, "a") as notes_sink:
             for results in score_table(table, protocol=args.protocol, workers=args.workers, label=args.label,
                                        chunk=args.chunk, progress=not args.no_progress,
                                        cache_dir=args.cache_dir, done=done):
                 for _, note in results:  # notes first: a kill between the two repeats a note, never loses one
                     notes_sink.write(json.dumps(note, sort_keys=True) + "\n")
                 notes_sink.flush()
-                for record, _ in results:
-                    sink.write(json.dumps(record, sort_keys=True) + "\n")
-                sink.flush()
+                run_folder.append_unit(episodes_path, [record for record, _ in results])
         records = run_folder.read_records(episodes_path)
         failed = [r for r in records if r.get("status") != "ok"]
         if failed:

@@ -90,7 +90,9 @@ def harness():
 
 
 def records(out: Path) -> list[dict]:
-    return [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    from cotograsp_gym.benchmarks import run_folder
+
+    return run_folder.read_records(out)  # either layout (the harness writes episodes.jsonl.gz)
 
 
 # ------------------------------------------------------------------------- discovery
@@ -282,6 +284,11 @@ def test_a_bad_planner_spec_is_named_with_the_valid_forms(clean_planners, harnes
         harness.cli(["--planners", f"random,{spec}", "--hands", "shadow", *ONE_OBJECT, "--out", str(tmp_path / "x")])
 
 
+def record(planner: str, hand: str) -> dict:
+    """A record with the fields every reader requires (run_folder.REQUIRED)."""
+    return {"episode_key": f"{planner}|{hand}|o|m3|0", "planner": planner, "hand": hand, "object": "o"}
+
+
 def test_merged_runs_keep_every_planner_source_and_refuse_two_of_one_name(tmp_path):
     from cotograsp_gym.benchmarks.merge_runs import merge
 
@@ -291,7 +298,7 @@ def test_merged_runs_keep_every_planner_source_and_refuse_two_of_one_name(tmp_pa
         manifest = {"protocol": {"name": "paper"}, "args": {"planner_names": [planner]},
                     "n_episodes_planned": 1, "planner_sources": {planner: source}}
         (folder / "manifest.json").write_text(json.dumps(manifest))
-        (folder / "episodes.jsonl").write_text(json.dumps({"episode_key": f"{planner}|shadow|o|m3|0"}) + "\n")
+        (folder / "episodes.jsonl").write_text(json.dumps(record(planner, "shadow")) + "\n")
         return folder
 
     ours = {"kind": "built-in", "target": "x:Y", "distribution": None, "version": None}
@@ -301,7 +308,7 @@ def test_merged_runs_keep_every_planner_source_and_refuse_two_of_one_name(tmp_pa
     merged = json.loads((tmp_path / "ab" / "manifest.json").read_text())
     assert merged["planner_sources"] == {"random": ours, "my-planner": theirs}
     newer = run_folder("c", "my-planner", dict(theirs, version="0.2.0"))
-    (newer / "episodes.jsonl").write_text(json.dumps({"episode_key": "my-planner|allegro|o|m3|0"}) + "\n")
+    (newer / "episodes.jsonl").write_text(json.dumps(record("my-planner", "allegro")) + "\n")
     with pytest.raises(SystemExit, match=r"planner 'my-planner' is .*0\.1\.0.* in one run and .*0\.2\.0"):
         merge(tmp_path / "bc", [b, newer])
     assert not (tmp_path / "bc").exists()  # refused before writing anything

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import subprocess
 import sys
@@ -37,7 +38,10 @@ def same(a, b) -> bool:
 
 
 def lines(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    """The records of a run folder (either layout)."""
+    from cotograsp_gym.benchmarks import run_folder
+
+    return run_folder.read_records(path)
 
 
 def without_times(records: list[dict]) -> dict[str, dict]:
@@ -62,14 +66,14 @@ def round_trip(tmp_path_factory):
     code = harness.main(["--planners", "template,random", "--hands", "shadow,allegro", "--objects", OBJECT,
                          "--topologies", "m3,m21", "--attempts", "1", "--out", str(root / "harness"), "--no-report"])
     assert code == 0
-    records = lines(root / "harness" / "episodes.jsonl")
+    records = lines(root / "harness")
     scored = {}
     for hand in ("shadow", "allegro"):
         mine = [r for r in records if r["hand"] == hand]
         path = write_grasp_file(root / f"{hand}.npz", table_from_records(mine))
         out = root / f"{hand}.score"
         assert score_cli.main([str(path), "--out", str(out), "--protocol", "paper", "--no-progress"]) == 0
-        scored[hand] = (mine, lines(out / "episodes.jsonl"), out)
+        scored[hand] = (mine, lines(out), out)
     return root, scored
 
 
@@ -104,13 +108,15 @@ def test_resume_after_a_kill_scores_only_what_is_missing(round_trip, tmp_path):
     root, scored = round_trip
     out = tmp_path / "killed"
     out.mkdir()
-    full = (scored["shadow"][2] / "episodes.jsonl").read_text().splitlines(keepends=True)
-    (out / "episodes.jsonl").write_text(full[0] + full[1][: len(full[1]) // 2])  # a kill mid-write
+    full = gzip.decompress((scored["shadow"][2] / "episodes.jsonl.gz").read_bytes()).decode().splitlines(keepends=True)
+    first = gzip.compress(full[0].encode())
+    second = gzip.compress(full[1].encode())
+    (out / "episodes.jsonl.gz").write_bytes(first + second[: len(second) // 2])  # a kill mid-write: a torn member
     args = [str(root / "shadow.npz"), "--out", str(out), "--no-progress", "--no-report", "--chunk", "1"]
     with pytest.raises(SystemExit, match="not empty: pass --resume"):
         score_cli.main(args)
     assert score_cli.main([*args, "--resume"]) == 0
-    assert without_times(lines(out / "episodes.jsonl")) == without_times(lines(scored["shadow"][2] / "episodes.jsonl"))
+    assert without_times(lines(out)) == without_times(lines(scored["shadow"][2]))
     with pytest.raises(SystemExit, match="--protocol was 'paper'"):
         score_cli.main([*args, "--resume", "--protocol", "bench"])
 
@@ -120,7 +126,7 @@ def test_two_workers_give_the_same_records(round_trip, tmp_path):
     out = tmp_path / "two"
     assert score_cli.main([str(root / "allegro.npz"), "--out", str(out), "--workers", "2", "--chunk", "2",
                            "--no-progress", "--no-report"]) == 0
-    assert without_times(lines(out / "episodes.jsonl")) == without_times(lines(scored["allegro"][2] / "episodes.jsonl"))
+    assert without_times(lines(out)) == without_times(lines(scored["allegro"][2]))
 
 
 def test_hand_is_checked_against_the_file(round_trip, tmp_path):
