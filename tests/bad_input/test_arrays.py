@@ -1,4 +1,4 @@
-"""Numeric arrays that users give (issue 39 items 11, 12): every entry point refuses complex,
+"""Numeric arrays that users give (docs/bad_input.md, "Numeric arrays"): every entry point refuses complex,
 bool, string, object and ragged input and a wrong shape with the same error type and wording
 (``cotograsp_gym.validation.real_array``), instead of coercing it. Add a case as one more
 parameter."""

@@ -1,4 +1,4 @@
-"""Damaged members of a cached ``arrays.npz`` (issue 39 items 1, 2): bad deflate data, a bad
+"""Damaged members of a cached ``arrays.npz`` (docs/bad_input.md, "The object cache"): bad deflate data, a bad
 CRC, an object array, a wrong dtype or shape are each a cache miss: the entry is rebuilt and
 the object loads with the right arrays; never a crash (``zlib.error``, "Object arrays cannot
 be loaded") and never a silent load of the damaged array. Each case corrupts a real entry

@@ -1,4 +1,4 @@
-"""Damaged checkpoints (issue 39 items 4, 5): every shipped checkpoint loads unchanged, and a
+"""Damaged checkpoints (docs/bad_input.md, "Checkpoints and policies"): every shipped checkpoint loads unchanged, and a
 copy with 64 bytes XORed in the middle, a copy cut short, or a cut-short metadata JSON is
 refused with an error naming the file and the command that retrains it (not a silent load,
 a bare ``JSONDecodeError`` or ``OSError: [Errno 22]``)."""

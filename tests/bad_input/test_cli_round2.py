@@ -1,8 +1,9 @@
-"""Bad input to the command lines and the new file inputs, second round (issue 39 items 3,
-7, 8, 9, 10, 14): each test reproduces one reported case and asserts the new behaviour."""
+"""Bad input to the command lines and the new file inputs, second round
+(docs/bad_input.md: mesh files, the harness and re-scoring): each test reproduces one reported case and asserts the new behaviour."""
 
 from __future__ import annotations
 
+import gzip
 import json
 import subprocess
 import sys
@@ -38,7 +39,7 @@ def _rescore(*argv: str, cwd: Path | None = None) -> subprocess.CompletedProcess
 
 @pytest.mark.parametrize("attempts", ["x", "0,x", "-1", ","])
 def test_item3_rescore_attempts_that_are_not_indices_are_a_usage_error(one_run, tmp_path, attempts):
-    result = _rescore("--records", str(one_run / "episodes.jsonl"), "--attempts", attempts, "--out", str(tmp_path / "o"))
+    result = _rescore("--records", str(one_run), "--attempts", attempts, "--out", str(tmp_path / "o"))
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
     assert f"--attempts {attempts!r}" in result.stderr and "attempt indices >= 0" in result.stderr
@@ -62,7 +63,7 @@ def test_item7_rescore_of_a_file_without_records_says_so_and_writes_nothing(tmp_
 
 
 def test_item7_filters_that_leave_nothing_still_say_so_without_an_out_folder(one_run, tmp_path):
-    result = _rescore("--records", str(one_run / "episodes.jsonl"), "--attempts", "5", "--out", str(tmp_path / "o"))
+    result = _rescore("--records", str(one_run), "--attempts", "5", "--out", str(tmp_path / "o"))
     assert result.returncode == 1 and "no scored grasps to re-score" in result.stderr
     assert not (tmp_path / "o").exists()
 
@@ -72,7 +73,7 @@ def test_item7_filters_that_leave_nothing_still_say_so_without_an_out_folder(one
 
 def test_item14_rescore_notes_a_cut_last_record(one_run, tmp_path):
     records = tmp_path / "episodes.jsonl"
-    text = (one_run / "episodes.jsonl").read_text()
+    text = gzip.decompress((one_run / "episodes.jsonl.gz").read_bytes()).decode()
     records.write_text(text + text[: len(text) // 2])  # a second record cut by a kill
     result = _rescore("--records", str(records), "--out", str(tmp_path / "o"))
     assert result.returncode == 0, result.stderr

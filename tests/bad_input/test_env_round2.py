@@ -1,4 +1,4 @@
-"""Bad input to ``CoToGrasp-v1``, second round (issue 39 items 6, 13, 14): each test
+"""Bad input to ``CoToGrasp-v1``, second round (docs/bad_input.md: topologies, planner-supplied joint targets, objects): each test
 reproduces one reported case and asserts the new behaviour."""
 
 from __future__ import annotations
