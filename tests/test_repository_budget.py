@@ -7,9 +7,10 @@ each number (docs/results.md, "How large the repository may grow"):
   conversion (``results/`` 392.9 MB of it, 374 MB of them plain ``episodes.jsonl`` text) and
   247,996,272 bytes after the first part of it (every ``full_default`` re-scoring under
   ``reference_*`` and ``reference-protocol-only_*`` stored as differences from its source:
-  160,877,301 bytes of plain records became 2,502,978 bytes). The budget is that plus 4 MB
-  for the code and documentation landing beside it; no plain-layout run of the default set
-  fits in that headroom (one planner's is 8-10 MB). The next target, once the rest is
+  160,877,301 bytes of plain records became 2,502,978 bytes), and 252,619,322 bytes once the
+  work landing beside it was in (the five real YCB test scans of ``tests/data/meshes/ycb``
+  are 4.1 MB of that). The budget is that plus about 4.4 MB of headroom for code and
+  documentation; no plain-layout run of the default set fits in it (one planner's is 8-10 MB). The next target, once the rest is
   converted (the ``bench_*``, ``protocols/`` and ``subset16_qs`` re-scorings to differences,
   about 70.5 MB of plain text to about 1.1 MB at the ratio measured above; every other plain
   ``episodes.jsonl``, 139.0 MB, to the compact layout at the 4.26x measured on
@@ -30,7 +31,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-TREE_BUDGET_BYTES = 252_000_000  # 247,996,272 after this session's conversion + 4 MB (docstring)
+TREE_BUDGET_BYTES = 257_000_000  # 252,619,322 measured (conversion + real scans) + ~4.4 MB (docstring)
 FILE_LIMIT_BYTES = 8_000_000  # a compact record file of the default set fits, a plain run does not
 NOT_YET_CONVERTED = {  # path -> its size in bytes (plain episodes.jsonl; the next conversion)
     "results/reference/full_default/paper_baselines/episodes.jsonl": 27_750_530,
