@@ -60,10 +60,21 @@ nav:
   - Getting started: getting_started.md
   - Layout: layout.md
   - The environment: environment.md
-  - Objects: objects.md
+  - Score your grasps:
+      - Scoring a grasp file: score_your_grasps.md
+      - The grasp file format: grasp_format.md
+      - Frames and joints against other formats: conventions.md
+  - Objects:
+      - The object sets: objects.md
+      - Outside and pre-decomposed objects: objects_outside.md
+      - Mesh repair: mesh_repair.md
   - Hands: hands.md
-  - Planners: planners.md
+  - Planners:
+      - The planners: planners.md
+      - Write a planner: write_a_planner.md
   - The harness and reports: harness.md
+  - Results and record layouts: results.md
+  - Bad input: bad_input.md
   - Reproducing the paper: reproducing.md
   - Speed: speed.md
   - Sources: sources.md
