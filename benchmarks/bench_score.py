@@ -75,6 +75,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
 
+    from cotograsp_gym.benchmarks import run_folder
     from cotograsp_gym.benchmarks.score import main as score_main
 
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
@@ -113,8 +114,7 @@ def main(argv=None) -> int:
             score_main([str(path), "--out", str(out), "--workers", str(workers), "--protocol", args.protocol,
                         "--no-report", "--no-progress"])
             timings[workers] = time.perf_counter() - start
-            records = sorted((json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()),
-                             key=lambda r: r["attempt"])
+            records = sorted(run_folder.read_records(out), key=lambda r: r["attempt"])  # either layout
             if [(r["is_success"], r["topology_label"]) for r in records] != verdicts:
                 raise SystemExit(f"score with {workers} workers gave other verdicts than the harness's scoring")
 
