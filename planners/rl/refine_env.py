@@ -284,7 +284,7 @@ class CoToGraspRefineEnv(gym.Env, EzPickle):
     def step(self, action):
         if self._done or self._stepper is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        action = check_actions(action, self.n_action, rows=1)  # (n_action,) only: not (n_action, 1)
+        action = check_actions(action, self.n_action, single=True)  # (n_action,) only: not (n_action, 1)
         apply_action(self._stepper, action[:, : n_action(self.press)], self.iterations_per_step, self._press_mask)
         if self.residual is not None:
             self.residual.apply_step(self._stepper, action)

@@ -66,14 +66,18 @@ def n_residual_action(n_digits: int) -> int:
     return N_ACTION_PRESS + 6 + 2 * int(n_digits)
 
 
-def check_actions(action, n_action: int, name: str = "action", rows: int | None = None) -> NDArray[np.float64]:
+def check_actions(
+    action, n_action: int, name: str = "action", rows: int | None = None, single: bool = False
+) -> NDArray[np.float64]:
     """(rows, n_action) float64 actions in [-1, 1] (float noise up to 1e-6 clipped).
 
     Args:
         action: (n_action,) one action, or (rows, n_action) actions (real numbers:
             :func:`cotograsp_gym.validation.real_array`).
-        rows: the number of rows required (None: any; 1 also requires the (n_action,) shape
-            of one action).
+        rows: the number of rows required, as a (rows, n_action) array (None: any number,
+            or one (n_action,) action).
+        single: exactly one action of shape (n_action,) (the refinement env's step), not a
+            (1, n_action) row.
 
     Raises:
         InvalidArgumentError (a ValueError): complex, bool, string, object or ragged input,
@@ -81,7 +85,7 @@ def check_actions(action, n_action: int, name: str = "action", rows: int | None 
         ValueError: a NaN / inf / out-of-range entry: names the first bad value, its index
             and the valid range.
     """
-    if rows == 1:
+    if single:
         a = validation.real_array(name, action, (n_action,))[None]
     elif rows is not None:
         a = validation.real_array(name, action, (rows, n_action))

@@ -133,3 +133,16 @@ def test_item11_the_residual_check_refuses_complex_and_a_flat_batch():
         check_actions(np.zeros(14), 7)  # two rows run together are not two rows
     assert check_actions(np.zeros(7), 7).shape == (1, 7)
     assert check_actions(np.zeros((3, 7)), 7).shape == (3, 7)
+
+
+def test_one_row_of_a_vec_env_is_a_row_and_one_refine_step_is_one_action():
+    """A 1-env VecEnv gets (1, n_action) from SB3 (rows=1); the refinement env's step takes
+    only (n_action,) (single=True): the two are different requests, not one."""
+    from cotograsp_gym.planners.rl.residual import check_actions
+
+    assert check_actions(np.zeros((1, 7)), 7, rows=1).shape == (1, 7)
+    with pytest.raises(InvalidArgumentError, match=r"must have shape \(1, 7\), got \(7,\)"):
+        check_actions(np.zeros(7), 7, rows=1)
+    assert check_actions(np.zeros(7), 7, single=True).shape == (1, 7)
+    with pytest.raises(InvalidArgumentError, match=r"must have shape \(7,\), got \(1, 7\)"):
+        check_actions(np.zeros((1, 7)), 7, single=True)
