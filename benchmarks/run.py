@@ -267,11 +267,6 @@ def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]
     return [r for r, e in zip(records, episodes) if e.key not in done]
 
 
-def run_episode(episode: Episode) -> dict[str, Any]:
-    """Plan and score one episode as a unit of one (see :func:`run_unit`)."""
-    return run_unit(([episode], frozenset()))[0]
-
-
 def plan_units(episodes: list[Episode], done: set[str]) -> list[tuple[list[Episode], frozenset[str]]]:
     """The units (planner, hand, object) that still have an episode to run, each complete.
 
@@ -674,22 +669,33 @@ def _run_locked(args: argparse.Namespace) -> int:
         for unit_records in execute(units, args.workers, args.backend, args.protocol, args.objects):
             run_folder.append_unit(episodes_path, unit_records)  # one fsync'd gzip member per unit
             bar.update(len(unit_records))
-    records = read_records(episodes_path)
-    failed = [r for r in records if r.get("status") != "ok"]
-    if failed:
-        print(f"{len(failed)} of {len(records)} episodes did not run cleanly; first error: {failed[0].get('error')}")
+    failed = say_failures(read_records(episodes_path), "episodes did not run cleanly")
     if args.skipped_objects:
         print(f"{len(args.skipped_objects)} objects skipped (listed in manifest.json)")
     if not args.no_report:
-        try:
-            from cotograsp_gym.benchmarks.report import write_report
-        except ImportError as error:
-            print(f"report skipped: {error}")
-        else:
-            written = write_report(out)
-            print(headline(out))
-            print(f"{len(written)} report files (summary.md, CSVs, plots) in {out}")
+        report_and_headline(out)
     return 1 if failed or args.skipped_objects else 0
+
+
+def say_failures(records: list[dict[str, Any]], what: str) -> list[dict[str, Any]]:
+    """The records whose ``status`` is not "ok", said in one line with the first error."""
+    failed = [r for r in records if r.get("status") != "ok"]
+    if failed:
+        print(f"{len(failed)} of {len(records)} {what}; first error: {failed[0].get('error')}")
+    return failed
+
+
+def report_and_headline(out: Path, also: str = "") -> None:
+    """Write the run folder's report (``report.write_report``) and print its headline;
+    without the ``report`` extra, say that the report was skipped and why."""
+    try:
+        from cotograsp_gym.benchmarks.report import write_report
+    except ImportError as error:
+        print(f"report skipped: {error}")
+        return
+    written = write_report(out)
+    print(headline(out))
+    print(f"{len(written)} report files (summary.md, CSVs, plots){also} in {out}")
 
 
 def cli(argv: list[str] | None = None) -> int:

@@ -109,7 +109,7 @@ def main(argv: Iterable[str] | None = None) -> int:
 
 def _main(args: argparse.Namespace) -> int:
     from cotograsp_gym.benchmarks import run_folder
-    from cotograsp_gym.benchmarks.run import headline, write_manifest
+    from cotograsp_gym.benchmarks.run import report_and_headline, say_failures, write_manifest
 
     from cotograsp_gym.grasp_files.formats import detect_format, read_grasps
 
@@ -152,19 +152,9 @@ def _main(args: argparse.Namespace) -> int:
                     notes_sink.write(json.dumps(note, sort_keys=True) + "\n")
                 notes_sink.flush()
                 run_folder.append_unit(episodes_path, [record for record, _ in results])
-        records = run_folder.read_records(episodes_path)
-        failed = [r for r in records if r.get("status") != "ok"]
-        if failed:
-            print(f"{len(failed)} of {len(records)} grasps did not score cleanly; first error: {failed[0].get('error')}")
+        failed = say_failures(run_folder.read_records(episodes_path), "grasps did not score cleanly")
         if not args.no_report:
-            try:
-                from cotograsp_gym.benchmarks.report import write_report
-            except ImportError as error:
-                print(f"report skipped: {error}")
-            else:
-                written = write_report(out)
-                print(headline(out))
-                print(f"{len(written)} report files (summary.md, CSVs, plots) and {NOTES} in {out}")
+            report_and_headline(out, also=f" and {NOTES}")
     return 1 if failed else 0
 
 
