@@ -449,15 +449,3 @@ def union_mesh(pieces: list[Points]) -> tuple[NDArray[np.float64], NDArray[np.in
     vertices = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
     faces = np.asarray(mesh.tri_verts, dtype=np.int64)
     return vertices, faces
-
-
-def hull_mesh(points_m: Points) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Convex hull (vertices, outward-wound faces) of a point cloud."""
-    import manifold3d
-
-    hull = manifold3d.Manifold.hull_points(np.asarray(points_m, dtype=np.float64))
-    mesh = hull.to_mesh64() if hasattr(hull, "to_mesh64") else hull.to_mesh()
-    return (
-        np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3],
-        np.asarray(mesh.tri_verts, dtype=np.int64),
-    )

@@ -37,7 +37,6 @@ import numpy as np
 from mujoco import rollout
 from numpy.typing import NDArray
 
-from cotograsp_gym.geometry import quat_to_matrix
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands.spec import HandSpec
 from cotograsp_gym.sim.contacts import (
@@ -608,7 +607,3 @@ class ShakeTest:
         data.qacc_warmstart[:] = 0.0
         mujoco.mj_forward(self.model, data)
         return data
-
-    def object_pose_rotation(self, state: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Object orientation (3, 3) in a full-physics state."""
-        return quat_to_matrix(state[self._object_quat])
