@@ -20,9 +20,8 @@ import pandas as pd
 from cotograsp_gym.errors import UnknownHandError, UnknownNameError, UnknownTopologyError
 from cotograsp_gym.records import reader_defaults
 from cotograsp_gym.taxonomy import get_topology
+from cotograsp_gym.topology import NONE, UNKNOWN  # the labels' one home
 
-UNKNOWN = "unknown"  # label of a grasp matching no template well enough (cotograsp_gym.topology)
-NONE = "none"  # label of a grasp touching fewer than 2 zones (cotograsp_gym.topology)
 APART = (UNKNOWN, NONE)  # labels counted apart from the entropies
 
 

@@ -22,6 +22,7 @@ from cotograsp_gym.hands.spec import HandSpec, load_hand
 from cotograsp_gym.objects.sets import resolve_objects
 from cotograsp_gym.objects.spec import SURFACE_POOL_POINTS, ObjectSpec
 from cotograsp_gym.sim.contacts import ContactConfig
+from cotograsp_gym.sim.protocols import DEXGRASPBENCH_MAX_PENETRATION_M
 from cotograsp_gym.sim.scoring import GraspScore, GraspScorer
 from cotograsp_gym.sim.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
 from cotograsp_gym.sim.squeeze import SqueezeRule, check_squeeze_rule
@@ -43,9 +44,9 @@ PLANNER_TARGET_REFUSE_RAD = 0.5
 PLANNER_TARGETS = ("squeeze_joints_rad", "pregrasp_joints_rad")
 OBSERVED_POINTS = 2048  # object surface points per observation (docs/sources.md#ref-object-input: 2048 served)
 POINT_BOUND_M = 1.0  # observation bound on object-frame coordinates (objects are <= 25 cm)
-# DexGraspBench penetration pre-filter, 1 cm (docs/sources.md#dexgraspbench-shake): the penetration reward's scale
-# where a protocol has no pre-filter (reference)
-PENETRATION_SCALE_M = 0.01
+# the penetration reward's scale where a protocol has no pre-filter (reference): the
+# DexGraspBench pre-filter of the other protocols, 1 cm
+PENETRATION_SCALE_M = DEXGRASPBENCH_MAX_PENETRATION_M
 
 
 @dataclass(frozen=True)

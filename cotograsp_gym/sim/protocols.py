@@ -20,6 +20,10 @@ from cotograsp_gym.sim.scene import ContactMaterial, PhysicsOptions
 from cotograsp_gym.sim.squeeze import SqueezeRule
 
 CONTACT_FORCE_RULES = ("per_contact", "link_net")
+# DexGraspBench's pre-filter: a grasp whose initial penetration exceeds 1 cm fails
+# (docs/sources.md#dexgraspbench-shake); the paper and bench protocols use it, and the env
+# scales its penetration reward by it where a protocol has none
+DEXGRASPBENCH_MAX_PENETRATION_M = 0.01
 
 
 class UnknownProtocolError(UnknownNameError):
@@ -111,7 +115,7 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         max_displacement_m=0.02,  # docs/sources.md#isaac-protocol
         max_rotation_rad=None,  # the reference checks position only
         max_contact_force_n=500.0,  # docs/sources.md#isaac-protocol: no link force above 500 N
-        max_initial_penetration_m=0.01,  # DexGraspBench pre-filter, 1 cm (docs/sources.md#dexgraspbench-shake)
+        max_initial_penetration_m=DEXGRASPBENCH_MAX_PENETRATION_M,
         judge_over_trajectory=False,  # reference: start vs end displacement
         displacement_from_initial=False,  # reference: start = after the settle
         # Only fingers that touch squeeze (env v1): on the recorded acceptance grasps
@@ -175,7 +179,7 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         max_displacement_m=0.05,  # 5 cm
         max_rotation_rad=float(np.deg2rad(15.0)),  # 15 deg
         max_contact_force_n=None,
-        max_initial_penetration_m=0.01,  # > 1 cm fails
+        max_initial_penetration_m=DEXGRASPBENCH_MAX_PENETRATION_M,
         judge_over_trajectory=True,  # DexGraspBench early-stops on failure during the hold
         displacement_from_initial=True,  # DexGraspBench: vs the initial object pose
     ),

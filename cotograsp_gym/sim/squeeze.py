@@ -42,6 +42,12 @@ from scipy.optimize import nnls
 
 from cotograsp_gym.errors import UnknownNameError
 from cotograsp_gym.hands.spec import HandSpec
+from cotograsp_gym.sim.contacts import CONTACT_DISTANCE_M
+
+# ours: each closing joint opens this far before the approach (a DRO-style pregrasp; enough
+# to clear a few mm of finger penetration at a 5 cm lever); the default of every squeeze
+# rule and the dexonomy-style planner's pregrasp
+PREGRASP_OPEN_RAD = 0.2
 
 SQUEEZE_RULES = ("uniform", "contact-chain", "contact-normal", "none")
 CONTACT_RULES = ("contact-chain", "contact-normal")
@@ -127,24 +133,24 @@ class SqueezeRule:
 
     Attributes:
         rule: one of :data:`SQUEEZE_RULES`.
-        pregrasp_open_rad: opening of each closing joint before the approach (0.2 rad: DRO-style
-            pregrasp; enough to clear a few mm of finger penetration at a 5 cm lever; 0 = no
-            approach, as the authors' Isaac protocol).
+        pregrasp_open_rad: opening of each closing joint before the approach
+            (:data:`PREGRASP_OPEN_RAD`; 0 = no approach, as the authors' Isaac protocol).
         squeeze_torque_nm: closing torque a blocked joint exerts at the squeeze target of
             ``uniform`` / ``contact-chain`` (0.3 N m: below every finger actuator's force
             limit, Shadow J1 0.7245 N m; gives 3-6 N at the fingertip, ~5x the bench
             protocol's 1 N perturbation at mu 0.6).
         contact_distance_m: a hand body closer than this to the object at the planned grasp
-            touches it (5 mm: the reference's contact threshold, docs/sources.md#ref-tc).
+            touches it (:data:`cotograsp_gym.sim.contacts.CONTACT_DISTANCE_M`, the
+            classifier's: the reference's contact threshold, docs/sources.md#ref-tc).
         contact_force_n: push per touching body of ``contact-normal`` at weight 1 (10 N:
             Dexonomy scales its QP forces, pressure <= 1, by 10, docs/sources.md#squeeze-rules-field; on the quick reference grasps SR rose from 3 N to 10 N and no further at 30 N,
             where the actuators' force limits bind).
     """
 
     rule: str = "uniform"
-    pregrasp_open_rad: float = 0.2
+    pregrasp_open_rad: float = PREGRASP_OPEN_RAD
     squeeze_torque_nm: float = 0.3
-    contact_distance_m: float = 0.005
+    contact_distance_m: float = CONTACT_DISTANCE_M
     contact_force_n: float = 10.0
 
     def __post_init__(self) -> None:

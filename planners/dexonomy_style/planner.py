@@ -50,6 +50,7 @@ from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
 from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
 from cotograsp_gym.planners.dexonomy_style.qp import solve_contact_forces
 from cotograsp_gym.planners.dexonomy_style.structure import hand_structure, pose_body_points
+from cotograsp_gym.sim.squeeze import PREGRASP_OPEN_RAD as SQUEEZE_RULE_PREGRASP_OPEN_RAD
 
 # ---- init (Dexonomy gen_init: 1024 points x 8 in-plane rotations, Adam lr 1e-2, 100 steps, on
 # a GPU; docs/sources.md#dexonomy-pipeline). Ours, sized for 2 CPU cores; see README "Choosing the defaults".
@@ -82,7 +83,7 @@ REFINE_MU = 0.6  # Dexonomy's refine-filter friction
 REFINE_RESIDUAL = 0.05  # ours: QP wrench error per unit normal force (Dexonomy 0.001 on its scale)
 # ---- squeeze (Dexonomy: f = 10 x the QP wrenches, per-contact pressure <= 1)
 SQUEEZE_FORCE_N = 10.0  # Dexonomy's factor 10 on a solution whose largest contact force is 1
-PREGRASP_OPEN_RAD = 0.2  # the env's squeeze-rule pregrasp opening (cotograsp_gym/sim/squeeze.py)
+PREGRASP_OPEN_RAD = SQUEEZE_RULE_PREGRASP_OPEN_RAD  # the env's squeeze-rule pregrasp opening
 
 
 @dataclass(frozen=True)

@@ -37,11 +37,12 @@ from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import hand_kinematics
 from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
 from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
+from cotograsp_gym.sim.contacts import CONTACT_DISTANCE_M
 
 TERMS = ("dist", "pen", "spen", "joints", "rep")
 # the env's contact distance (cotograsp_gym.sim.contacts.CONTACT_DISTANCE_M, docs/sources.md#ref-tc), so
 # the planner's own estimate reads contacts as the scorer does, on its observed point cloud
-CONTACT_ESTIMATE_M = 0.005
+CONTACT_ESTIMATE_M = CONTACT_DISTANCE_M
 # ours: ... and within this of an observed point (about 3x the spacing of 2048 points on a
 # 10 cm object), so that a point beyond an edge, in the plane of a face, does not count
 EDGE_GUARD_M = 0.015
