@@ -30,7 +30,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from cotograsp_gym.planners.dfc.energy import EnergyTerms
@@ -159,8 +158,3 @@ def anneal(
         if (t + 1) % config.history_every == 0 or t + 1 == config.n_iter:
             history.append(_record(t + 1, step, temperature, float(accept.double().mean()), terms))
     return OptimizationResult(pose, contacts, terms, history)
-
-
-def history_array(history: list[dict[str, float]], key: str) -> np.ndarray:
-    """One column of an energy curve."""
-    return np.array([row[key] for row in history])
