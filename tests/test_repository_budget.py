@@ -9,12 +9,15 @@ each number (docs/results.md, "How large the repository may grow"):
   ``reference_*`` and ``reference-protocol-only_*`` stored as differences from its source:
   160,877,301 bytes of plain records became 2,502,978 bytes), and 252,619,322 bytes once the
   work landing beside it was in (the five real YCB test scans of ``tests/data/meshes/ycb``
-  are 4.1 MB of that). The budget is that plus about 4.4 MB of headroom for code and
-  documentation; no plain-layout run of the default set fits in it (one planner's is 8-10 MB). The next target, once the rest is
-  converted (the ``bench_*``, ``protocols/`` and ``subset16_qs`` re-scorings to differences,
-  about 70.5 MB of plain text to about 1.1 MB at the ratio measured above; every other plain
-  ``episodes.jsonl``, 139.0 MB, to the compact layout at the 4.26x measured on
-  ``results/reference/acceptance``, about 32.6 MB), is about 75 MB: lower the budget then.
+  are 4.1 MB of that). The second part (the ``full_default/bench_*`` and
+  ``cotograsp_verify/subset16_qs`` re-scorings as differences: 32,766,411 bytes of plain
+  records became 461,630 bytes) left 220,326,322 bytes. The budget is that plus about 4.7 MB
+  of headroom for code and documentation; no plain-layout run of the default set fits in it
+  (one planner's is 8-10 MB). The next target, once the rest is converted (the
+  ``protocols/`` re-scorings to differences, 38.8 MB of plain text to about 0.6 MB at the
+  ratio measured above; every other plain ``episodes.jsonl``, 139.0 MB, to the compact
+  layout at the 4.26x measured on ``results/reference/acceptance``, about 32.6 MB), is about
+  75 MB: lower the budget then.
 - :data:`FILE_LIMIT_BYTES`: 8 MB. The largest run on file, ``paper_baselines`` (3 planners x
   5,248 grasps), is 27.8 MB plain and about 6.5 MB compact, so every compact record file
   fits, while a new plain-layout run of the default set (8-28 MB) does not.
@@ -31,21 +34,18 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-TREE_BUDGET_BYTES = 257_000_000  # 252,619,322 measured (conversion + real scans) + ~4.4 MB (docstring)
+TREE_BUDGET_BYTES = 225_000_000  # 220,326,322 measured (two conversions + real scans) + ~4.7 MB (docstring)
 FILE_LIMIT_BYTES = 8_000_000  # a compact record file of the default set fits, a plain run does not
 NOT_YET_CONVERTED = {  # path -> its size in bytes (plain episodes.jsonl; the next conversion)
     "results/reference/full_default/paper_baselines/episodes.jsonl": 27_750_530,
-    "results/reference/full_default/bench_baselines/bench__own/episodes.jsonl": 12_190_203,
     "results/reference/full_default/paper_cotograsp-no-verify/episodes.jsonl": 10_268_527,
     "results/reference/full_default/paper_cotograsp-no-label-check/episodes.jsonl": 10_190_573,
     "results/reference/full_default/paper_cotograsp-no-fc/episodes.jsonl": 10_161_378,
     "results/reference/full_default/paper_cotograsp/episodes.jsonl": 10_136_417,
-    "results/reference/full_default/bench_cotograsp/bench__own/episodes.jsonl": 10_068_641,
     "results/reference/full_default/paper_cotograsp-no-check/episodes.jsonl": 10_004_836,
     "results/reference/acceptance/episodes.jsonl": 9_337_840,
     "results/reference/dexonomy_style/default/episodes.jsonl": 9_210_783,
     "results/reference/full_default/paper_dfc/episodes.jsonl": 8_506_573,
-    "results/reference/full_default/bench_dfc/bench__own/episodes.jsonl": 8_425_708,
 }
 
 
