@@ -1,10 +1,15 @@
-"""The benchmark harness and its measurements (a package: ``from benchmarks import run``).
+"""The benchmark harness, its report, the paper's reproduction, re-scoring and measurements.
 
-- :mod:`cotograsp_gym.benchmarks.run`: the harness (planners x hands x objects x topologies, scored in
-  ``CoToGrasp-v1``); ``python benchmarks/run.py`` or ``python -m cotograsp_gym.benchmarks.run``.
-- :mod:`cotograsp_gym.benchmarks.run_folder`: the run folder (``episodes.jsonl.gz`` or an older run's ``episodes.jsonl``, the lock, ``--resume``).
-- :mod:`cotograsp_gym.benchmarks.report`: the report of a run folder (tables, CSVs, plots), with
-  :mod:`cotograsp_gym.benchmarks.report_tables`, :mod:`cotograsp_gym.benchmarks.report_plots` and
-  :mod:`cotograsp_gym.benchmarks.report_format`.
-- ``bench_*.py``: timing and behaviour measurements of single parts (see ``README.md`` here).
+- :mod:`cotograsp_gym.benchmarks.run`: the harness (planners x hands x objects x topologies,
+  scored in ``CoToGrasp-v1``); ``python benchmarks/run.py`` or ``cotograsp-run``.
+- :mod:`cotograsp_gym.benchmarks.score`: grasps made elsewhere scored into a run folder
+  (``cotograsp-score``).
+- :mod:`cotograsp_gym.benchmarks.report`: the report of a run folder (``cotograsp-report``).
+- :mod:`cotograsp_gym.benchmarks.harness`: run folders (records in either layout, the lock,
+  resume) and their layout conversion.
+- :mod:`cotograsp_gym.benchmarks.reporting`: the report's tables, plots, formatting, gallery.
+- :mod:`cotograsp_gym.benchmarks.reproduction`: the paper's numbers, claims and comparison.
+- :mod:`cotograsp_gym.benchmarks.rescoring`: the same grasps judged again, merged runs,
+  compliance by stage.
+- :mod:`cotograsp_gym.benchmarks.measurements`: ``bench_*.py`` timing and behaviour scripts.
 """

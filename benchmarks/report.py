@@ -36,8 +36,8 @@ that name times or hosts are not printed. A resumed run therefore gives byte-ide
 Unreadable lines (a line cut by a killed run) are skipped and counted in ``summary.md``.
 
 ``--compare-paper`` adds the reproduction report (our numbers next to the paper's, the
-paper's claims (a)-(e) tested, more plots: :mod:`cotograsp_gym.benchmarks.reproduction`); ``--gallery``
-the grasp gallery (:mod:`cotograsp_gym.benchmarks.gallery`). Both read the records strictly: a corrupt
+paper's claims (a)-(e) tested, more plots: :mod:`cotograsp_gym.benchmarks.reproduction.report`); ``--gallery``
+the grasp gallery (:mod:`cotograsp_gym.benchmarks.reporting.gallery`). Both read the records strictly: a corrupt
 line is an error naming the file and line.
 
 Importable: ``write_report(run_dir) -> list[Path]`` (``benchmarks/run.py`` calls it at the end).
@@ -56,7 +56,7 @@ from typing import Any
 
 import pandas as pd
 
-from cotograsp_gym.benchmarks.report_format import (  # noqa: F401  (re-exported: importable from here, as before)
+from cotograsp_gym.benchmarks.reporting.formatting import (  # noqa: F401  (re-exported: importable from here, as before)
     NA,
     _safe_name,
     dec,
@@ -65,8 +65,8 @@ from cotograsp_gym.benchmarks.report_format import (  # noqa: F401  (re-exported
     pct,
     pct_interval,
 )
-from cotograsp_gym.benchmarks.report_plots import plot_per_topology_sr, plot_type_freq
-from cotograsp_gym.benchmarks.report_tables import FILTERS, _filtered, _groups, build_tables
+from cotograsp_gym.benchmarks.reporting.plots import plot_per_topology_sr, plot_type_freq
+from cotograsp_gym.benchmarks.reporting.tables import FILTERS, _filtered, _groups, build_tables
 from cotograsp_gym import metrics
 
 EPISODES = "episodes.jsonl"  # the plain layout's name; readers also find episodes.jsonl.gz
@@ -313,7 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--compare-paper",
         action="store_true",
         help="also write the reproduction report (compare_paper.md/csv, claims.md/json, plots; "
-        "benchmarks/reproduction.py)",
+        "benchmarks/reproduction/report.py)",
     )
     parser.add_argument(
         "--gallery",
@@ -335,14 +335,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     paths = write_report(args.run_dir, compat_scope=args.compat_scope, plots=not args.no_plots)
     if args.compare_paper or args.gallery:
-        from cotograsp_gym.benchmarks.reproduction import ResultsFileError, write_reproduction
+        from cotograsp_gym.benchmarks.reproduction.report import ResultsFileError, write_reproduction
 
         try:
             if args.compare_paper:
                 paths += write_reproduction(args.run_dir, [args.run_dir], plots=not args.no_plots)
             if args.gallery:
-                from cotograsp_gym.benchmarks.gallery import write_gallery
-                from cotograsp_gym.benchmarks.run_folder import read_records_strict
+                from cotograsp_gym.benchmarks.reporting.gallery import write_gallery
+                from cotograsp_gym.benchmarks.harness.run_folder import read_records_strict
 
                 paths += write_gallery(args.run_dir, read_records_strict(args.run_dir / EPISODES))
         except ResultsFileError as error:

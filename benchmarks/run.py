@@ -44,8 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from cotograsp_gym.benchmarks import run_folder
-from cotograsp_gym.benchmarks.run_folder import read_records  # importable from here, as before
+from cotograsp_gym.benchmarks.harness import run_folder
+from cotograsp_gym.benchmarks.harness.run_folder import read_records  # importable from here, as before
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = REPO_ROOT / "results"

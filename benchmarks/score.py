@@ -17,7 +17,7 @@ file.
 The run folder is the harness's (``benchmarks/run.py``), made with its code: the records are
 :class:`~cotograsp_gym.records.EpisodeRecord` s, ``manifest.json`` is the harness's manifest
 (its ``args`` name the grasp file, its sha256, format, protocol, hand and label), the folder
-lock and the resume check are :mod:`cotograsp_gym.benchmarks.run_folder`'s, and
+lock and the resume check are :mod:`cotograsp_gym.benchmarks.harness.run_folder`'s, and
 ``summary.md``, the CSVs and the plots are the report's (``benchmarks/report.py``); the
 headline is printed at the end. ``grasp_notes.jsonl`` holds, per grasp, what the reader or
 importer noted and the joints the simulation held at their limits. The exit code is 1 if any
@@ -108,7 +108,7 @@ def main(argv: Iterable[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from cotograsp_gym.benchmarks import run_folder
+    from cotograsp_gym.benchmarks.harness import run_folder
     from cotograsp_gym.benchmarks.run import report_and_headline, say_failures, write_manifest
 
     from cotograsp_gym.grasp_files.formats import detect_format, read_grasps

@@ -23,7 +23,7 @@ many small files); and float32 grasp columns would change the records' values (a
 read back would no longer be the grasp that was scored). Gzip'd text is about 4x smaller than
 the plain file (``docs/results.md`` has the measured sizes).
 
-**Re-scorings stored once.** A re-scoring (``benchmarks/rescore.py``) scores a run's grasps
+**Re-scorings stored once.** A re-scoring (``benchmarks/rescoring/rescore.py``) scores a run's grasps
 again under another protocol: its records repeat the source's grasp and request fields. A
 re-scoring folder with a ``rescored_from.json`` stores, per record, only ``episode_key`` and
 the fields whose value differs from the source record with that key (a field the re-scored
@@ -87,7 +87,7 @@ def records_file(path: str | Path) -> Path:
     if plain.is_file() and compact.is_file():
         raise RecordFileError(
             f"{folder} holds both {PLAIN} and {COMPACT}: one run folder has one layout; "
-            f"keep the one that is whole (benchmarks/convert_records.py deletes the plain file "
+            f"keep the one that is whole (benchmarks/harness/convert_records.py deletes the plain file "
             f"only after checking the compact one)"
         )
     if compact.is_file():
@@ -485,7 +485,7 @@ def source_path(folder: str | Path, meta: RescoredFrom) -> Path:
         raise RecordFileError(
             f"{folder / RESCORED_FROM}: it was written for folder {meta.folder!r} (relative to its root) "
             f"but lies in {folder}: a re-scoring folder moves with its source, or is converted back "
-            "to whole records first (benchmarks/convert_records.py --whole)"
+            "to whole records first (benchmarks/harness/convert_records.py --whole)"
         )
     root = Path(*folder.parts[: len(folder.parts) - len(parts)])
     return root / meta.source

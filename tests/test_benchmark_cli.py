@@ -31,7 +31,7 @@ def plain_text(out: Path) -> str:
 
 
 def records(out: Path) -> dict[str, dict]:
-    from cotograsp_gym.benchmarks.run_folder import read_records
+    from cotograsp_gym.benchmarks.harness.run_folder import read_records
 
     rows = read_records(out)
     for row in rows:  # wall times differ between runs; everything else must not

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from cotograsp_gym.benchmarks.compliance_stages import LOST_AT, read_rows, stage_of_loss, summarise, write_summary
+from cotograsp_gym.benchmarks.rescoring.compliance_stages import LOST_AT, read_rows, stage_of_loss, summarise, write_summary
 
 
 def test_the_first_stage_whose_label_differs_is_where_the_label_is_lost():

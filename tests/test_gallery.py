@@ -1,4 +1,4 @@
-"""The grasp gallery (benchmarks/gallery.py): which grasp each cell shows, and a contact sheet
+"""The grasp gallery (benchmarks/reporting/gallery.py): which grasp each cell shows, and a contact sheet
 re-simulated from records (rendering in a subprocess with MUJOCO_GL=egl, skipped without EGL)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from cotograsp_gym.benchmarks import gallery
+from cotograsp_gym.benchmarks.reporting import gallery
 from cotograsp_gym.records import EpisodeRecord
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -61,7 +61,7 @@ def test_picks_one_grasp_per_topology():
 SCRIPT = """
 import json, sys
 from pathlib import Path
-from cotograsp_gym.benchmarks import gallery
+from cotograsp_gym.benchmarks.reporting import gallery
 records = json.loads(Path(sys.argv[1]).read_text())
 for path in gallery.write_gallery(sys.argv[2], records, planners=["template"], topologies=["m21"]):
     print(path)

@@ -166,7 +166,7 @@ def test_quick_objects_are_processed_and_cached(quick_cache, quick_objects):
 
 
 def test_cache_hit_is_identical(quick_cache, quick_objects):
-    """(Its speed is measured by benchmarks/bench_cache_speed.py, not asserted here.)"""
+    """(Its speed is measured by benchmarks/measurements/bench_cache_speed.py, not asserted here.)"""
     from cotograsp_gym.objects import sources as objects_module
 
     memo = dict(objects_module._OBJECT_MEMO)
@@ -216,7 +216,7 @@ def test_surface_pool_on_the_surface_with_outward_normals(quick_objects):
 
 
 def test_sdf_grid_accuracy(quick_objects):
-    """(Its query speed is measured by benchmarks/bench_cache_speed.py, not asserted here.)"""
+    """(Its query speed is measured by benchmarks/measurements/bench_cache_speed.py, not asserted here.)"""
     obj = next(o for o in quick_objects if o.id == "default/mug_01")
     vertices, faces = obj.mesh
     points, normals = obj.surface_pool

@@ -27,7 +27,7 @@ import pytest
 
 from cotograsp_gym import planners
 from cotograsp_gym._toml import load_toml
-from cotograsp_gym.benchmarks.run_folder import ResumeMismatchError
+from cotograsp_gym.benchmarks.harness.run_folder import ResumeMismatchError
 
 REPO = Path(__file__).resolve().parent.parent
 RUN = REPO / "benchmarks" / "run.py"
@@ -90,7 +90,7 @@ def harness():
 
 
 def records(out: Path) -> list[dict]:
-    from cotograsp_gym.benchmarks import run_folder
+    from cotograsp_gym.benchmarks.harness import run_folder
 
     return run_folder.read_records(out)  # either layout (the harness writes episodes.jsonl.gz)
 
@@ -290,7 +290,7 @@ def record(planner: str, hand: str) -> dict:
 
 
 def test_merged_runs_keep_every_planner_source_and_refuse_two_of_one_name(tmp_path):
-    from cotograsp_gym.benchmarks.merge_runs import merge
+    from cotograsp_gym.benchmarks.rescoring.merge_runs import merge
 
     def run_folder(name: str, planner: str, source: dict) -> Path:
         folder = tmp_path / name

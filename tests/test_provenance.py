@@ -161,7 +161,7 @@ def test_a_link_to_a_missing_anchor_or_page_is_caught(tmp_path):
 @pytest.mark.parametrize("line", [
     "the reference protocol holds the planned joints",
     "committed in results/reference/full_default/ (episodes, manifest)",
-    "python benchmarks/rescore.py RUN --protocols reference --squeeze-rules none",
+    "python benchmarks/rescoring/rescore.py RUN --protocols reference --squeeze-rules none",
     "the reference's pose samplers use Gram-Schmidt",
     "see https://github.com/JYChen18/BODex/issues/26",
     "an anchor of docs/sources.md, the assets of gymnasium-robotics",

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from cotograsp_gym import record_files
-from cotograsp_gym.benchmarks import convert_records, report, run_folder
+from cotograsp_gym.benchmarks.harness import convert_records, run_folder
+from cotograsp_gym.benchmarks import report
 from cotograsp_gym.record_files import COMPACT, PLAIN, RESCORED_FROM, RecordFileError
 from cotograsp_gym.records import EpisodeRecord
 

@@ -54,7 +54,7 @@ def test_tracked_tree_stays_under_its_budget():
         f"the tracked tree is {total:,} bytes, over its budget of {TREE_BUDGET_BYTES:,} "
         f"(tests/test_repository_budget.py says why); largest files: "
         + ", ".join(f"{name} ({size:,})" for name, size in largest)
-        + ". Store records compactly (benchmarks/convert_records.py) or keep the run out of git"
+        + ". Store records compactly (benchmarks/harness/convert_records.py) or keep the run out of git"
     )
 
 
@@ -65,7 +65,7 @@ def test_no_tracked_file_is_over_the_limit():
         f"tracked files over {FILE_LIMIT_BYTES:,} bytes: "
         + ", ".join(f"{name} ({size:,})" for name, size in sorted(over.items()))
         + "; a run's records belong in episodes.jsonl.gz (benchmarks/run.py writes it; "
-        "benchmarks/convert_records.py converts an older folder)"
+        "benchmarks/harness/convert_records.py converts an older folder)"
     )
 
 
@@ -74,5 +74,5 @@ def test_committed_runs_store_their_records_compactly():
                    if name.startswith("results/") and Path(name).name == "episodes.jsonl")
     assert not plain, (
         f"plain-layout record files committed: {plain}; convert them "
-        "(python benchmarks/convert_records.py FOLDER) before committing"
+        "(python benchmarks/harness/convert_records.py FOLDER) before committing"
     )

@@ -1,4 +1,4 @@
-"""The reproduction report (benchmarks/reproduction.py, compare_paper.py, claims.py,
+"""The reproduction report (benchmarks/reproduction/report.py, compare_paper.py, claims.py,
 bootstrap_stats.py, paper_numbers.py) on small synthetic runs of valid episode records:
 determinism, verdicts that follow the data, bad input."""
 
@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cotograsp_gym.benchmarks import bootstrap_stats, claims, paper_numbers, reproduction
+from cotograsp_gym.benchmarks.reproduction import bootstrap_stats, claims, paper_numbers, report as reproduction
 from cotograsp_gym import metrics
 from cotograsp_gym.records import FIELD_NAMES, EpisodeRecord
 
@@ -418,7 +418,7 @@ def test_the_comparison_sets_the_paper_pipeline_beside_cotograsp(tmp_path):
 
 
 def compare_paper_frame(records):
-    from cotograsp_gym.benchmarks import compare_paper
+    from cotograsp_gym.benchmarks.reproduction import compare_paper
 
     return compare_paper.comparison_frame({"paper": metrics.as_frame(records)}, resamples=RESAMPLES)
 

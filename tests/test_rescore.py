@@ -1,4 +1,4 @@
-"""benchmarks/rescore.py: recorded grasps re-scored under other protocols and squeeze rules."""
+"""benchmarks/rescoring/rescore.py: recorded grasps re-scored under other protocols and squeeze rules."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from cotograsp_gym.benchmarks import rescore, run_folder
+from cotograsp_gym.benchmarks.rescoring import rescore
+from cotograsp_gym.benchmarks.harness import run_folder
 from cotograsp_gym.record_files import COMPACT, RESCORED_FROM
 from cotograsp_gym.records import EpisodeRecord
 
@@ -46,7 +47,7 @@ def test_rescoring_writes_one_run_per_pair_and_resumes(records_file, tmp_path):
     assert len(supplied) == 2 and {r["squeeze_source"] for r in supplied} == {"planner"}
     table = (out / "comparison.csv").read_text()
     assert "paper,uniform,p,allegro" in table and "paper,barycentre,p,allegro" in table
-    assert (out / "command.txt").read_text().startswith("python benchmarks/rescore.py --records")
+    assert (out / "command.txt").read_text().startswith("python benchmarks/rescoring/rescore.py --records")
     # a second run without --resume is refused; with it, nothing is scored twice
     with pytest.raises(SystemExit, match="--resume"):
         rescore.main(argv)

@@ -20,7 +20,7 @@ from cotograsp_gym.objects.meshes import InvalidMeshError, mass_properties, read
 from cotograsp_gym.objects.repair import MAX_WARPED_HOLE_EDGES, repair_mesh
 
 SPHERE_R_M = 0.03
-_BENCH_FILE = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_objects.py"
+_BENCH_FILE = Path(__file__).resolve().parent.parent / "benchmarks" / "measurements" / "bench_objects.py"
 _spec = importlib.util.spec_from_file_location("cotograsp_bench_objects", _BENCH_FILE)
 _BENCH = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_BENCH)

@@ -39,7 +39,7 @@ def same(a, b) -> bool:
 
 def lines(path: Path) -> list[dict]:
     """The records of a run folder (either layout)."""
-    from cotograsp_gym.benchmarks import run_folder
+    from cotograsp_gym.benchmarks.harness import run_folder
 
     return run_folder.read_records(path)
 

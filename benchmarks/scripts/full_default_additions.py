@@ -8,7 +8,7 @@ compared here: the shipped Shadow policy refines template proposals, not the CVA
 is no ablation of ``cotograsp``.)
 
 Each row is ``statistic(with) - statistic(without)`` with the claims' bootstrap interval and
-outcome (:func:`cotograsp_gym.benchmarks.claims.compare`: "supported" = the addition raises it), on the
+outcome (:func:`cotograsp_gym.benchmarks.reproduction.claims.compare`: "supported" = the addition raises it), on the
 report's filters: none for SR and H_TC (the paper's Table 2), compatible for SR Avg. Topo.
 and TC (Table 3), the compatible pairs decided as in the report.
 """
@@ -18,7 +18,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from cotograsp_gym.benchmarks import claims, reproduction
+from cotograsp_gym.benchmarks.reproduction import claims, report as reproduction
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 HERE = REPO_ROOT / "results" / "reference" / "full_default"  # the campaign's run folders

@@ -41,7 +41,7 @@ rescore_run() {  # source-folder protocol out [planners [squeeze-rule]]
   local out=$ROOT/$3 resume=()
   [[ -d $out ]] && resume=(--resume)
   echo "$(date -u +%FT%T) re-score $1 under $2 -> $out"
-  python benchmarks/rescore.py --records "$ROOT/$1" --protocols "$2" --squeeze-rules "${5:-own}" \
+  python benchmarks/rescoring/rescore.py --records "$ROOT/$1" --protocols "$2" --squeeze-rules "${5:-own}" \
     --planners "${4:-all}" --workers 2 --out "$out" "${resume[@]}"
 }
 
@@ -49,7 +49,7 @@ strongest() {  # the three planners with the highest paper-protocol SR (mean of 
   python - "$ROOT" <<'EOF'
 import sys
 from pathlib import Path
-from cotograsp_gym.benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.harness.run_folder import read_records
 from cotograsp_gym import metrics
 records = [r for p in sorted(Path(sys.argv[1]).glob("paper_*")) for r in read_records(p)]
 sr = metrics.summarise(records).groupby("planner")["SR"].mean()
@@ -62,7 +62,7 @@ among() {  # planners (comma list) folder: those of the planners that have recor
   python - "$1" "$2" <<'EOF'
 import sys
 from pathlib import Path
-from cotograsp_gym.benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.harness.run_folder import read_records
 present = {r["planner"] for r in read_records(Path(sys.argv[2]))}
 print(",".join(p for p in sys.argv[1].split(",") if p in present))
 EOF
@@ -72,7 +72,7 @@ squeezing() {  # folder: the planners whose grasps there carry a planner-supplie
   python - "$1" <<'EOF'
 import sys
 from pathlib import Path
-from cotograsp_gym.benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.harness.run_folder import read_records
 print(",".join(sorted({r["planner"] for r in read_records(Path(sys.argv[1])) if r.get("squeeze_source") == "planner"})))
 EOF
 }
@@ -88,7 +88,7 @@ reference_runs() {  # the reference-protocol folders of the report: per paper ru
       rest=$(python - "$ROOT/reference_$src/reference__own" "$only" <<'EOF'
 import sys
 from pathlib import Path
-from cotograsp_gym.benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.harness.run_folder import read_records
 dropped = {r["planner"] for r in read_records(Path(sys.argv[2]))}
 print(",".join(sorted({r["planner"] for r in read_records(Path(sys.argv[1]))} - dropped)))
 EOF

@@ -28,7 +28,7 @@ run() {  # folder planners hand
     python - "$out" <<'PY' || exit 1
 import sys
 from pathlib import Path
-from cotograsp_gym.benchmarks.run_folder import read_records
+from cotograsp_gym.benchmarks.harness.run_folder import read_records
 bad = [r for r in read_records(Path(sys.argv[1])) if r.get("status") != "ok"]
 if bad:
     sys.exit(f"{len(bad)} episodes did not run cleanly in {sys.argv[1]}")

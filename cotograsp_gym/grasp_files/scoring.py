@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 # Grasps per unit of work. The batch size barely moves the rate of score_grasps on 50
-# jittered Shadow grasps of primitives/can (benchmarks/bench_score.py,
+# jittered Shadow grasps of primitives/can (benchmarks/measurements/bench_score.py,
 # results/reference/score_speed/): 1.04 / 1.10 / 1.34 grasps/s in batches of 1 / 10 / 50 on a
 # loaded 2-core machine, 21.6 / 22.1 / 18.8 on the idle one. So the chunk is chosen by what
 # it shares out: 50 gives 2 workers 20 units per 1,000 grasps of one object, and a unit of

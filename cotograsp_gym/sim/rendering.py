@@ -2,7 +2,7 @@
 see-through and the achieved contact zones coloured as in the hand figures
 (:func:`cotograsp_gym.hands.figures.zone_colour`).
 
-Used by ``CoToGraspEnv.render()`` and the grasp gallery (``benchmarks/gallery.py``).
+Used by ``CoToGraspEnv.render()`` and the grasp gallery (``benchmarks/reporting/gallery.py``).
 MuJoCo picks its OpenGL back-end when it is imported: on a headless machine set
 ``MUJOCO_GL=egl`` before starting Python.
 

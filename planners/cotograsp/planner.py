@@ -28,7 +28,7 @@ rounds of:
    (its learning handprint against the observed point cloud, 5 mm; no simulator) carries
    the requested label, then the highest Tversky score, then the lowest energy. The
    requested label is mostly lost in the optimiser, not in the predicted map
-   (``benchmarks/compliance_stages.py``).
+   (``benchmarks/rescoring/compliance_stages.py``).
 8. **Q_s*** (paper supp. J; ``supply_squeeze``, on by default since commit 707b693): each grasp
    carries the squeezed configuration (the template's digits moved toward the centroid of
    the observed points, :mod:`cotograsp_gym.planners.cotograsp.squeezed`) as its planner-supplied squeeze
@@ -84,13 +84,13 @@ Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed
 # contact estimate. On 16 default objects x all topologies (paper protocol, stage-5
 # checkpoints, results/reference/cotograsp_verify/) 3 against 1 raised the planned-grasp TC
 # 21.1 -> 31.8 % (Shadow) / 24.4 -> 44.4 % (Allegro) and TC per attempt 5.4 -> 6.0 / 7.2 ->
-# 16.6 %; planning costs 1.8x (Shadow) / 2.5x (Allegro) (benchmarks/bench_stages.py, back to
+# 16.6 %; planning costs 1.8x (Shadow) / 2.5x (Allegro) (benchmarks/measurements/bench_stages.py, back to
 # back, 1 thread, 2026-12-16); 1 = the paper
 VERIFY_CANDIDATES = 3
 # The paper's Q_s* (supp. J: the executed grasp converges on the squeezed configuration) as
 # the planner-supplied squeeze, on by default since commit 707b693. Measured on the same 16
 # default objects x all topologies (verify 3, paper protocol, the recorded grasps re-scored
-# with benchmarks/rescore.py --squeeze-rules own,barycentre, 2026-12-16): Shadow TC per
+# with benchmarks/rescoring/rescore.py --squeeze-rules own,barycentre, 2026-12-16): Shadow TC per
 # attempt 5.95 [3.9, 8.3] -> 11.3 [8.3, 14.3] %, TC (paper's) 13.0 -> 30.0 %, H_TC 0.63 ->
 # 0.72, SR 52.4 -> 35.4 %; Allegro TC per attempt 16.6 -> 16.6 %, SR 47.2 -> 55.3 %, H_TC
 # 0.831 -> 0.834. Before verification (acceptance grasps) it had cut Shadow's SR at an
@@ -223,7 +223,7 @@ class CoToGraspPlanner(ContactMapPlanner):
         every chosen candidate (and, with ``verify_candidates`` > 1, the verification).
         ``last_candidates`` then holds, per request and returned grasp, the candidate's
         predicted zones and whether it passed the enabled checks (False: a fallback), for
-        the compliance diagnostic (``benchmarks/compliance_stages.py``). Geometry comes from
+        the compliance diagnostic (``benchmarks/rescoring/compliance_stages.py``). Geometry comes from
         the first request's observation (all requests observe the same object surface)."""
         requests = list(requests)
         if not requests:

@@ -15,7 +15,7 @@ import trimesh
 from cotograsp_gym.errors import AssetNotFoundError
 
 REPO = Path(__file__).resolve().parents[2]
-RESCORE = REPO / "benchmarks" / "rescore.py"
+RESCORE = REPO / "benchmarks" / "rescoring" / "rescore.py"
 # one episode: the cheapest run that writes a record
 ONE = ["--planners", "template", "--hands", "shadow", "--objects", "primitives/box_3cm",
        "--topologies", "m3", "--attempts", "1", "--no-report"]

@@ -22,8 +22,9 @@ ONE = ["--planners", "template", "--hands", "shadow", "--objects", "primitives/b
 
 @pytest.fixture(scope="module")
 def harness():
-    """benchmarks/run.py and benchmarks/run_folder.py as modules (the benchmarks package)."""
-    from cotograsp_gym.benchmarks import run, run_folder
+    """benchmarks/run.py and benchmarks/harness/run_folder.py as modules (the benchmarks package)."""
+    from cotograsp_gym.benchmarks import run
+    from cotograsp_gym.benchmarks.harness import run_folder
 
     return run, run_folder
 
@@ -81,7 +82,7 @@ def test_item3_json_lines_that_are_not_records_are_skipped_and_counted(harness, 
 
 def hold_lock(folder: Path) -> subprocess.Popen:
     """Another process holding ``folder``'s lock (as a running run would)."""
-    code = ("import time; from benchmarks import run_folder; "
+    code = ("import time; from cotograsp_gym.benchmarks.harness import run_folder; "
             f"lock = run_folder.RunFolderLock({str(folder)!r}).acquire(); print('held', flush=True); "
             "time.sleep(600)")
     holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)

@@ -1,10 +1,10 @@
 """Convert run folders to the compact record layout, re-scorings to the difference form.
 
-    python benchmarks/convert_records.py FOLDER [FOLDER ...] [--source RUN] [--whole] [--dry-run]
+    python benchmarks/harness/convert_records.py FOLDER [FOLDER ...] [--source RUN] [--whole] [--dry-run]
 
 A folder holding a plain ``episodes.jsonl`` gets an ``episodes.jsonl.gz`` of the same records
 (one gzip member per unit: planner, hand, object; ``cotograsp_gym.record_files``). A
-re-scoring folder (``benchmarks/rescore.py`` output: the folder under one whose
+re-scoring folder (``benchmarks/rescoring/rescore.py`` output: the folder under one whose
 ``command.txt`` is a ``rescore.py`` command, or any folder given ``--source``) stores each
 record as its ``episode_key`` and the fields that differ from the source record with that
 key, with a ``rescored_from.json`` naming the source and the digest of its records.
@@ -28,10 +28,10 @@ from pathlib import Path
 from typing import Any
 
 from cotograsp_gym import record_files
-from cotograsp_gym.benchmarks import run_folder
+from cotograsp_gym.benchmarks.harness import run_folder
 from cotograsp_gym.errors import CoToGraspError
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 _TEMPORARY = "episodes.converting.jsonl.gz"  # ends in .gz: the readers read it as compact
 
 

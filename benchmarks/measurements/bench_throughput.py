@@ -14,7 +14,7 @@ with the machine description):
 3. **Harness end to end** (optional, ``--harness``): ``benchmarks/run.py --quick-full`` with the
    given planners and ``--workers 2``: grasps/s over the whole run.
 
-    python benchmarks/bench_throughput.py [--grasps 40] [--planners all] [--hands shadow,allegro]
+    python benchmarks/measurements/bench_throughput.py [--grasps 40] [--planners all] [--hands shadow,allegro]
         [--attempts 5] [--single 3] [--harness] [--out results/reference/throughput]
 
 Run it on an otherwise idle machine; it prints what else was running (load average).
@@ -35,9 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cotograsp_gym.benchmarks import run_folder
+from cotograsp_gym.benchmarks.harness import run_folder
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 REFERENCE = REPO / "tests" / "data" / "reference_grasps.json"
 UNIT_OBJECT = "default/mug_01"  # ours: a non-convex default object (convexity 0.28)
 
@@ -191,7 +191,7 @@ def main(argv=None) -> int:
     names = list(planners.available()) if args.planners == "all" else args.planners.split(",")
     hands = args.hands.split(",")
     header = [f"# Throughput ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})", "", f"Machine: {machine()}", "",
-              f"Command: python benchmarks/bench_throughput.py {' '.join(argv if argv is not None else sys.argv[1:])}", ""]
+              f"Command: python benchmarks/measurements/bench_throughput.py {' '.join(argv if argv is not None else sys.argv[1:])}", ""]
     print("\n".join(header))
     sections = []
     if not args.skip_scoring:

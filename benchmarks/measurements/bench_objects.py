@@ -1,7 +1,7 @@
 """Object pipeline timings: build a set from scratch, load it from the cache, query SDFs.
 
-    python benchmarks/bench_objects.py [--set default] [--workers 1] [--cache-dir DIR]
-    python benchmarks/bench_objects.py --scans 40 [--faces 16000] [--workers 2]
+    python benchmarks/measurements/bench_objects.py [--set default] [--workers 1] [--cache-dir DIR]
+    python benchmarks/measurements/bench_objects.py --scans 40 [--faces 16000] [--workers 2]
 
 Without ``--cache-dir`` the build goes into a fresh temporary cache (so "from scratch" is
 true) that is deleted afterwards. Prints the per-object build time, the totals from
@@ -16,7 +16,7 @@ with 0.2 mm of normal noise, written as binary STL (per-face vertices, as YCB's
 ``google_16k/nontextured.stl``); every third one carries a 2-face zero-area sliver part
 and every fourth a 4-8 edge warped hole, the failure types of real scans (docs/sources.md#scans).
 
-    python benchmarks/bench_objects.py --real-scans [--old-code DIR] [--workers 2]
+    python benchmarks/measurements/bench_objects.py --real-scans [--old-code DIR] [--workers 2]
 
 ``--real-scans`` times the real YCB scans of ``tests/data/meshes/ycb`` (four with fins, the
 control) plus an unrepairable fixture (a box with a one-triangle fin), each variant in
@@ -77,7 +77,7 @@ def write_real_scan_folder(folder: Path) -> Path:
     """The repository's real YCB test scans plus an unrepairable fixture, in ``folder``."""
     import trimesh
 
-    source = Path(__file__).resolve().parent.parent / "tests" / "data" / "meshes" / "ycb"
+    source = Path(__file__).resolve().parents[2] / "tests" / "data" / "meshes" / "ycb"
     folder.mkdir(parents=True, exist_ok=True)
     for path in sorted(source.glob("*.stl")):
         (folder / path.name).write_bytes(path.read_bytes())

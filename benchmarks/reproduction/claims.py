@@ -1,7 +1,7 @@
 """The paper's claims (a)-(e) tested on a run's records, each with a statistic, a 95 %
 interval and a verdict computed from the data.
 
-Each claim is a list of *comparisons*: a statistic (:mod:`cotograsp_gym.benchmarks.bootstrap_stats`) of
+Each claim is a list of *comparisons*: a statistic (:mod:`cotograsp_gym.benchmarks.reproduction.bootstrap_stats`) of
 planner A minus that of planner B (or, for claim (d), of one planner at two stages), with
 the sign the paper claims. A difference gets a percentile bootstrap interval: the records
 of each planner are redrawn within every stratum (requested topology x convexity class),
@@ -25,7 +25,7 @@ Every comparison is also checked on the paper's own numbers where the paper prin
 
 Claims are tested per (protocol, hand) on the filter of the paper's table they come from
 (``compatible``: object-topology pairs with no success in any of our planners for the paper's
-methods left out, paper Supp. Mat. H, :func:`cotograsp_gym.benchmarks.paper_numbers.judging_planners`;
+methods left out, paper Supp. Mat. H, :func:`cotograsp_gym.benchmarks.reproduction.paper_numbers.judging_planners`;
 ``none``: all records).
 
 The planner that stands for the paper's CoToGrasp is ``cotograsp`` by default: the paper's
@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from cotograsp_gym.benchmarks import bootstrap_stats, paper_numbers
+from cotograsp_gym.benchmarks.reproduction import bootstrap_stats, paper_numbers
 from cotograsp_gym import intervals
 
 COTOGRASP = "cotograsp"
@@ -64,7 +64,7 @@ class Comparison:
     """One tested difference ``statistic(a) - statistic(b)`` (claimed > 0).
 
     Attributes:
-        statistic: a name of :data:`cotograsp_gym.benchmarks.bootstrap_stats.STATISTICS`.
+        statistic: a name of :data:`cotograsp_gym.benchmarks.reproduction.bootstrap_stats.STATISTICS`.
         a, b: planner names (``a_stage`` / ``b_stage`` name the statistics where they differ).
         value_a, value_b: the statistics at the records (NaN if undefined).
         difference, low, high: a - b and its 95 % interval.

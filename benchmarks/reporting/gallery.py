@@ -1,7 +1,7 @@
 """The grasp gallery: for each planner x hand (x protocol) of a run, one rendered grasp per
 topology, re-simulated from its record, on a contact sheet.
 
-    python -m cotograsp_gym.benchmarks.gallery RUN_DIR [--planners a,b] [--hands h] [--topologies m2,m21] [--protocols paper]
+    python -m cotograsp_gym.benchmarks.reporting.gallery RUN_DIR [--planners a,b] [--hands h] [--topologies m2,m21] [--protocols paper]
 
 **Which grasp.** Per requested topology (conditioned planners) or per post-physics label
 (unconditioned planners, whose records request none), among the records that hold a grasp:
@@ -286,7 +286,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--protocols", help="comma list (default: every protocol of the records)")
     args = parser.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
-    from cotograsp_gym.benchmarks.run_folder import ResultsFileError, read_records_strict
+    from cotograsp_gym.benchmarks.harness.run_folder import ResultsFileError, read_records_strict
 
     try:
         records = read_records_strict(args.run_dir)  # either record layout

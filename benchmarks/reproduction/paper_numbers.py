@@ -1,14 +1,14 @@
-"""The paper's numbers as data: ``benchmarks/paper_numbers.json``, read and checked.
+"""The paper's numbers as data: ``benchmarks/reproduction/paper_numbers.json``, read and checked.
 
-    python -m cotograsp_gym.benchmarks.paper_numbers            # the paper's tables as Markdown
+    python -m cotograsp_gym.benchmarks.reproduction.paper_numbers            # the paper's tables as Markdown
 
 Each number is typed once, in the JSON file, with its table (LaTeX label, name, caption),
 the paper's column, our metric name (a column of :func:`cotograsp_gym.metrics.summarise`,
 ``SR_<topology>`` for a per-topology SR, ``convexity.<key>`` for
 :func:`cotograsp_gym.metrics.convexity_analysis`), the method and our planner for it (None
 where the project has no such planner), the hand, the paper's object set and the
-compatibility filter the paper applied. The comparison (:mod:`cotograsp_gym.benchmarks.compare_paper`),
-the claims (:mod:`cotograsp_gym.benchmarks.claims`) and the README render from here; nothing else types a
+compatibility filter the paper applied. The comparison (:mod:`cotograsp_gym.benchmarks.reproduction.compare_paper`),
+the claims (:mod:`cotograsp_gym.benchmarks.reproduction.claims`) and the README render from here; nothing else types a
 paper number.
 
 The file is found through the installed package (``importlib.resources``) and read as JSON:
@@ -198,7 +198,7 @@ def parse(data: Any) -> tuple[PaperNumber, ...]:
 
 @lru_cache(maxsize=1)
 def _raw() -> dict[str, Any]:
-    text = resources.files("cotograsp_gym.benchmarks").joinpath(FILE).read_text(encoding="utf-8")
+    text = resources.files("cotograsp_gym.benchmarks.reproduction").joinpath(FILE).read_text(encoding="utf-8")
     return json.loads(text)
 
 

@@ -1,8 +1,8 @@
 """Per-stage time split of a contact-map planner (goag, cotograsp or an ablation) in ms per
 grasp, no simulation.
 
-    python benchmarks/bench_stages.py --planner cotograsp --hand shadow --objects primitives --topologies m1,m7,m16 --grasps 2
-    python benchmarks/bench_stages.py --planner goag --hand shadow --objects primitives --grasps 3
+    python benchmarks/measurements/bench_stages.py --planner cotograsp --hand shadow --objects primitives --topologies m1,m7,m16 --grasps 2
+    python benchmarks/measurements/bench_stages.py --planner goag --hand shadow --objects primitives --grasps 3
 
 Plans ``--grasps`` grasps (one per call, as the benchmark harness does) for each object x
 requested topology (an unconditioned planner: each object, ``--topologies`` ignored), after

@@ -1,6 +1,6 @@
 """Speed of ``score`` beside the harness's own scoring, on N grasps of one object (not a test).
 
-    python benchmarks/bench_score.py [--grasps 1000] [--workers 2] [--hand shadow]
+    python benchmarks/measurements/bench_score.py [--grasps 1000] [--workers 2] [--hand shadow]
         [--object primitives/can] [--protocol paper] [--out results/reference/score_speed]
 
 The grasps are the frozen ``paper`` grasps of ``tests/data/engine_golden.json`` for the hand
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-GOLDEN = Path(__file__).resolve().parent.parent / "tests" / "data" / "engine_golden.json"
+GOLDEN = Path(__file__).resolve().parents[2] / "tests" / "data" / "engine_golden.json"
 JITTER_M, JITTER_RAD, JOINT_JITTER_RAD = 0.003, np.deg2rad(3.0), 0.05  # as bench_throughput.py
 
 
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
 
-    from cotograsp_gym.benchmarks import run_folder
+    from cotograsp_gym.benchmarks.harness import run_folder
     from cotograsp_gym.benchmarks.score import main as score_main
 
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv

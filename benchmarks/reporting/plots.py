@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from cotograsp_gym.benchmarks.report_tables import _groups
+from cotograsp_gym.benchmarks.reporting.tables import _groups
 from cotograsp_gym import metrics
 from cotograsp_gym.taxonomy import topology_ids
 

@@ -20,7 +20,7 @@ network / pose did not predict it), ``optimiser`` (predicted but not reached), `
 the mean extra / missing zones before physics (the Tversky index weighs an extra zone 2,
 a missing one 0.5).
 
-    python benchmarks/compliance_stages.py --hand shadow --objects default --attempts 1 \\
+    python benchmarks/rescoring/compliance_stages.py --hand shadow --objects default --attempts 1 \\
         --planner cotograsp --options '{"supply_squeeze": "template-chain"}' --out DIR
 
 Writes ``DIR/stages.jsonl`` (one line per grasp, appended per unit, so an interrupted run
@@ -143,7 +143,7 @@ def summarise(rows: list[dict], library_order: dict[str, list[str]]) -> tuple[st
     table.sort(key=order)
     pct = lambda v: f"{100 * v:.1f}"
     lines = [
-        "# Where the requested topology is lost (benchmarks/compliance_stages.py)",
+        "# Where the requested topology is lost (benchmarks/rescoring/compliance_stages.py)",
         "",
         (
             "Shares in % of the grasps of each row. checks = passed the enabled checks (else a fallback); "

@@ -1,8 +1,8 @@
 """Speed and energy curve of the ``dfc`` planner.
 
-    python benchmarks/bench_dfc.py [--hand shadow] [--object default/can_01] [--batches 1,16,64]
+    python benchmarks/measurements/bench_dfc.py [--hand shadow] [--object default/can_01] [--batches 1,16,64]
         [--threads 1,2] [--repeats 1] [--seed 0] [--plot planners/dfc/energy_curve.png]
-    python benchmarks/bench_dfc.py --summarize RUN_DIR   # SR and topology histogram of a run
+    python benchmarks/measurements/bench_dfc.py --summarize RUN_DIR   # SR and topology histogram of a run
 
 For each torch thread count and batch size B, one full optimisation of B grasps for one
 observation (the planner's default settings otherwise) is timed: wall-clock and process CPU
@@ -155,7 +155,7 @@ def summarize(run_dir: Path) -> None:
 
     from cotograsp_gym.taxonomy import get_topology
 
-    from cotograsp_gym.benchmarks.run_folder import read_records
+    from cotograsp_gym.benchmarks.harness.run_folder import read_records
 
     records = read_records(run_dir)  # either record layout
     groups = defaultdict(list)

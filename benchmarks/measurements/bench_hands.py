@@ -4,7 +4,7 @@ Prints, for both hands: the time to pose the 2048-point handprint for 1024 joint
 the torch chain (float32, CPU; forward only and forward + backward), MuJoCo's own kinematics
 for the same batch as a baseline, and the rate of random self-collision-free joint vectors.
 
-    python benchmarks/bench_hands.py [--threads 2] [--repeats 5]
+    python benchmarks/measurements/bench_hands.py [--threads 2] [--repeats 5]
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Runs ``benchmarks/run.py`` twice on a fixed small suite (template + random plann
 4 primitives, 3 topologies, 10 attempts: 240 grasps), prints the wall time of each, the speed-up, and
 checks that both runs wrote the same episode records (same seeds, any worker count).
 
-    python benchmarks/bench_harness.py
+    python benchmarks/measurements/bench_harness.py
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from cotograsp_gym.benchmarks import run_folder
+from cotograsp_gym.benchmarks.harness import run_folder
 
-RUN = Path(__file__).resolve().parent / "run.py"
+RUN = Path(__file__).resolve().parents[1] / "run.py"
 SUITE = ["--planners", "random,template", "--hands", "shadow", "--objects",
          "primitives/can,primitives/box_3cm,primitives/ball_7cm,primitives/flat_box",
          "--topologies", "m3,m12,m21", "--attempts", "10", "--no-report"]

@@ -1,6 +1,6 @@
 """Object cache and SDF speed against the budgets the tests used to assert on wall time.
 
-    python benchmarks/bench_cache_speed.py [--set default-quick] [--cache-dir DIR] [--check]
+    python benchmarks/measurements/bench_cache_speed.py [--set default-quick] [--cache-dir DIR] [--check]
 
 Wall-clock limits fail on a loaded machine, so they live here and not in the test suite. Builds the set into the cache (a fresh temporary one unless
 ``--cache-dir`` is given), then measures in this process:

@@ -1,6 +1,6 @@
 """Merge finished run folders of one protocol into one folder (episodes concatenated).
 
-    python benchmarks/merge_runs.py OUT RUN_A RUN_B [...]
+    python benchmarks/rescoring/merge_runs.py OUT RUN_A RUN_B [...]
 
 The runs must share the protocol; an episode key (``episode_key``: planner, hand, object,
 topology, attempt) may appear in one run only. ``OUT/manifest.json`` is the first run's manifest with the
@@ -18,7 +18,7 @@ import json
 from pathlib import Path
 
 from cotograsp_gym import record_files
-from cotograsp_gym.benchmarks import run_folder
+from cotograsp_gym.benchmarks.harness import run_folder
 
 
 def merge(out: Path, runs: list[Path]) -> int:

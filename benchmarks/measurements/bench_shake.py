@@ -10,7 +10,7 @@ Grasps: the reference grasps of ``tests/data/reference_grasps.json`` (a can powe
 small-box pinch per hand, both holding under ``paper``), each jittered by a few mm and a few
 degrees so that every call simulates contact-rich physics.
 
-    python benchmarks/bench_shake.py [--grasps 40]
+    python benchmarks/measurements/bench_shake.py [--grasps 40]
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import cotograsp_gym  # noqa: F401  (registers the env)
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
 
-REFERENCE = Path(__file__).resolve().parent.parent / "tests" / "data" / "reference_grasps.json"
+REFERENCE = Path(__file__).resolve().parents[2] / "tests" / "data" / "reference_grasps.json"
 
 
 def jittered_grasps(hand_id: str, n: int, rng: np.random.Generator) -> list[tuple[str, Grasp]]:

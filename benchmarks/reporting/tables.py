@@ -10,7 +10,7 @@ from typing import Any
 
 import pandas as pd
 
-from cotograsp_gym.benchmarks.report_format import dec, integer, pct, pct_interval
+from cotograsp_gym.benchmarks.reporting.formatting import dec, integer, pct, pct_interval
 from cotograsp_gym import metrics
 
 FILTERS = ("none", "compatible")

@@ -1,13 +1,13 @@
 """Our numbers next to the paper's (Tables 2-4, Supp. Mat. I and the numbers of the text),
 from the records of one or more runs, per protocol.
 
-For every number of :mod:`cotograsp_gym.benchmarks.paper_numbers` and every protocol of the records, the
+For every number of :mod:`cotograsp_gym.benchmarks.reproduction.paper_numbers` and every protocol of the records, the
 same metric of our planner for that method, on the paper's hand and with the paper's
 compatibility filter (the pairs are those on which one of our planners for the paper's
-methods succeeded: :func:`cotograsp_gym.benchmarks.paper_numbers.judging_planners`), with a 95 % interval
+methods succeeded: :func:`cotograsp_gym.benchmarks.reproduction.paper_numbers.judging_planners`), with a 95 % interval
 where we have one: Wilson for a proportion (SR, per-topology SR, SR of a convexity class),
 the topology-stratified bootstrap of :func:`cotograsp_gym.metrics.compliance_intervals` for
-TC / TC_paper, and the stratified bootstrap of :mod:`cotograsp_gym.benchmarks.bootstrap_stats` for the
+TC / TC_paper, and the stratified bootstrap of :mod:`cotograsp_gym.benchmarks.reproduction.bootstrap_stats` for the
 entropies, TC_pre, SR Avg. Topo. and SR retained. Our object sets are not the paper's (each table says which the paper used).
 """
 
@@ -19,11 +19,11 @@ from typing import Any
 
 import pandas as pd
 
-from cotograsp_gym.benchmarks import bootstrap_stats, paper_numbers
-from cotograsp_gym.benchmarks.report_format import markdown_table
+from cotograsp_gym.benchmarks.reproduction import bootstrap_stats, paper_numbers
+from cotograsp_gym.benchmarks.reporting.formatting import markdown_table
 from cotograsp_gym import intervals, metrics
 
-# Metrics whose interval is the bootstrap of cotograsp_gym.benchmarks.bootstrap_stats (our name -> its name).
+# Metrics whose interval is the bootstrap of cotograsp_gym.benchmarks.reproduction.bootstrap_stats (our name -> its name).
 BOOTSTRAPPED = {
     "H_TC": "H_TC",
     "H_TC_pre": "H_TC_pre",

@@ -8,14 +8,14 @@ Reads every ``RUN_DIR/episodes.jsonl`` (or ``episodes.jsonl.gz``, the compact la
 of different protocols may be given together: each record carries its protocol, and records
 are told apart by (protocol, episode key)) and writes into ``OUT_DIR``:
 
-- ``compare_paper.md`` / ``compare_paper.csv``: :mod:`cotograsp_gym.benchmarks.compare_paper`, and its short
+- ``compare_paper.md`` / ``compare_paper.csv``: :mod:`cotograsp_gym.benchmarks.reproduction.compare_paper`, and its short
   form ``headline.md`` (SR, SR Avg. Topo., H_TC, TC per paper method, paper / ours);
-- ``claims.md`` / ``claims.json``: :mod:`cotograsp_gym.benchmarks.claims`, per protocol and hand, and, where
+- ``claims.md`` / ``claims.json``: :mod:`cotograsp_gym.benchmarks.reproduction.claims`, per protocol and hand, and, where
   a run has ``cotograsp-no-verify`` (the paper's pipeline), ``claims_paper_pipeline.md`` /
   ``.json``: claims (a), (b), (d), (e) with it in ``cotograsp``'s place;
 - ``type_freq_<hand>.png`` (attempted vs effective topologies, one panel per planner),
   ``sr_convexity_<hand>.png`` (SR by convexity class), ``tc_per_topology_<hand>.png``;
-- with ``--gallery``: :mod:`cotograsp_gym.benchmarks.gallery`'s contact sheets and ``gallery.json``.
+- with ``--gallery``: :mod:`cotograsp_gym.benchmarks.reporting.gallery`'s contact sheets and ``gallery.json``.
 
 Records are read strictly: a line that is not a JSON object, or a record whose fields have
 the wrong type, stops the report with an error naming the file and the line (the summary of
@@ -36,7 +36,7 @@ from typing import Any
 
 import pandas as pd
 
-from cotograsp_gym.benchmarks.run_folder import ResultsFileError, read_records_strict
+from cotograsp_gym.benchmarks.harness.run_folder import ResultsFileError, read_records_strict
 from cotograsp_gym import intervals, metrics
 
 EPISODES = "episodes.jsonl"  # the plain layout's name; read_records_strict also finds episodes.jsonl.gz
@@ -90,7 +90,7 @@ def read_runs(run_dirs: Sequence[str | Path]) -> tuple[dict[str, pd.DataFrame], 
 
 
 def _safe(text: str) -> str:
-    from cotograsp_gym.benchmarks.report_format import _safe_name
+    from cotograsp_gym.benchmarks.reporting.formatting import _safe_name
 
     return _safe_name(text)
 
@@ -110,8 +110,8 @@ def write_reproduction(
     Raises:
         ResultsFileError: a results file that cannot be read (file and line named).
     """
-    from cotograsp_gym.benchmarks import claims as claims_module
-    from cotograsp_gym.benchmarks import compare_paper
+    from cotograsp_gym.benchmarks.reproduction import claims as claims_module
+    from cotograsp_gym.benchmarks.reproduction import compare_paper
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -155,7 +155,7 @@ def write_reproduction(
         written.append(path)
 
     if plots and frames:
-        from cotograsp_gym.benchmarks.report_plots import (
+        from cotograsp_gym.benchmarks.reporting.plots import (
             plot_sr_by_convexity,
             plot_tc_per_topology,
             plot_type_freq_panels,
@@ -181,7 +181,7 @@ def write_reproduction(
     written.append(path)
 
     if gallery:
-        from cotograsp_gym.benchmarks.gallery import write_gallery
+        from cotograsp_gym.benchmarks.reporting.gallery import write_gallery
 
         written += write_gallery(out_dir, records, protocols=gallery_protocols)
     return sorted(written)

@@ -8,7 +8,7 @@
    protocol's shake test: with the planner's own Dexonomy squeeze / pregrasp targets and with
    the targets removed (the env's squeeze rule instead). SR and TC per attempt.
 
-    python benchmarks/bench_dexonomy_style.py [--hands shadow,allegro]
+    python benchmarks/measurements/bench_dexonomy_style.py [--hands shadow,allegro]
         [--objects default/cube_01,default/mug_01] [--attempts 1] [--workers 2] [--ablation]
 
 Prints the load average before and after: the machine may be shared.

@@ -1,6 +1,6 @@
 """Re-score recorded grasps under other protocols and squeeze rules (no re-planning).
 
-    python benchmarks/rescore.py --records results/reference/acceptance \\
+    python benchmarks/rescoring/rescore.py --records results/reference/acceptance \\
         --protocols paper,reference,bench --squeeze-rules uniform,contact-chain,contact-normal,none \\
         [--planners all] [--attempts 0,1] [--workers 2] --out results/reference/protocols
 
@@ -42,10 +42,10 @@ import numpy as np
 import pandas as pd
 
 from cotograsp_gym import record_files
-from cotograsp_gym.benchmarks import run_folder
+from cotograsp_gym.benchmarks.harness import run_folder
 from cotograsp_gym.records import score_fields
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 _ENVS: dict[tuple, Any] = {}
 
@@ -339,7 +339,7 @@ def summarise_folders(root: Path, planners: Sequence[str] | None = None) -> Path
     lines = ["# Protocols x squeeze rules x planners x hands", "",
              f"Rebuilt from {', '.join(sorted(p.parent.name for p in root.glob('*/comparison.csv')))} "
              "(each folder's `command.txt` made it) with "
-             f"`python benchmarks/rescore.py --summarise {root}`. Columns as in each folder's comparison.md.", ""]
+             f"`python benchmarks/rescoring/rescore.py --summarise {root}`. Columns as in each folder's comparison.md.", ""]
     lines += _markdown_sections(table)
     path = root / "summary.md"
     path.write_text("\n".join(lines))
@@ -364,7 +364,7 @@ def main(argv: Iterable[str] | None = None) -> int:
     pairs = [pair_name(p, r) for p in args.protocols for r in args.squeeze_rules]
     sinks = {pair: _open_pair(out / pair, args.records, on_file) for pair in pairs}
     units = plan_units(records, args, on_file)
-    command = " ".join(["python", "benchmarks/rescore.py", *argv])
+    command = " ".join(["python", "benchmarks/rescoring/rescore.py", *argv])
     (out / "command.txt").write_text(command + "\n")
     print(f"{len(records)} grasps x {len(pairs)} pairs; {sum(len(u[2]) for u in units)} scorings to do in {len(units)} units")
     start = time.perf_counter()

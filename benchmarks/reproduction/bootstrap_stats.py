@@ -1,6 +1,6 @@
 """The report's statistics as functions of resampled per-stratum sums, for bootstrap
-intervals of differences between planners (:mod:`cotograsp_gym.benchmarks.claims`,
-:mod:`cotograsp_gym.benchmarks.compare_paper`).
+intervals of differences between planners (:mod:`cotograsp_gym.benchmarks.reproduction.claims`,
+:mod:`cotograsp_gym.benchmarks.reproduction.compare_paper`).
 
 A :class:`Sample` holds one (planner, hand) group of records as per-record columns (attempt,
 success, effective, pre-physics match, post- and pre-physics label weights), split into
