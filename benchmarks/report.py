@@ -230,25 +230,39 @@ def write_report(
     records, bad = load_episodes(run_dir / EPISODES)
     frame = metrics.as_frame(records)
     tables = build_tables(frame, compat_scope=compat_scope)
-    written: list[Path] = []
-    written.append(_write_csv(tables["metrics"], run_dir / "metrics.csv", raw=True))
-    for key in (
-        "table_unaware",
-        "table_aware",
-        "per_topology_sr",
-        "per_topology",
-        "tc_stages",
-        "convexity",
-        "failures",
-    ):
-        written.append(_write_csv(tables[key], run_dir / f"{key}.csv"))
+    written = _write_table_csvs(tables, run_dir)
+    lines = _run_lines(run_dir, frame, bad, compat_scope)
+    lines += _section_lines(tables, empty=frame.empty)
+    if plots and len(frame):
+        plot_lines, plot_paths = _plot_lines(frame, run_dir, compat_scope)
+        lines += plot_lines
+        written += plot_paths
+    summary = run_dir / "summary.md"
+    summary.write_text("\n".join(lines), encoding="utf-8")
+    written.append(summary)
+    return sorted(written)
 
+
+_CSV_TABLES = ("table_unaware", "table_aware", "per_topology_sr", "per_topology", "tc_stages",
+               "convexity", "failures")  # every table but metrics.csv (written raw)
+
+
+def _write_table_csvs(tables: dict[str, pd.DataFrame], run_dir: Path) -> list[Path]:
+    """``metrics.csv`` (raw numbers) and one formatted CSV per table of :data:`_CSV_TABLES`."""
+    written = [_write_csv(tables["metrics"], run_dir / "metrics.csv", raw=True)]
+    for key in _CSV_TABLES:
+        written.append(_write_csv(tables[key], run_dir / f"{key}.csv"))
+    return written
+
+
+def _run_lines(run_dir: Path, frame: pd.DataFrame, bad: int, compat_scope: str) -> list[str]:
+    """The summary's title and its "Run" section: the manifest, skipped objects, counts."""
     manifest = load_manifest(run_dir)
     lines = [f"# Benchmark report: {run_dir.name}", "", "## Run", ""]
     lines += _manifest_lines(manifest)
     lines += _skipped_object_lines(manifest)
     protocols = sorted({str(p) for p in frame["protocol"] if not metrics._is_missing(p)})
-    lines += [
+    return lines + [
         f"- episodes: {len(frame)} ({int((~frame['ok']).sum())} with an error status)",
         f"- unreadable lines skipped: {bad}",
         f"- planners: {', '.join(sorted(set(frame['planner']))) or 'none'}",
@@ -264,8 +278,11 @@ def write_report(
         ),
         "",
     ]
-    if frame.empty:
-        lines += ["No episodes.", ""]
+
+
+def _section_lines(tables: dict[str, pd.DataFrame], *, empty: bool) -> list[str]:
+    """The summary's table sections (:data:`SECTIONS`), each once per filter."""
+    lines = ["No episodes.", ""] if empty else []
     for key, title, note in SECTIONS:
         lines += [f"## {title}", ""]
         if note:
@@ -276,27 +293,25 @@ def write_report(
             if key == "per_topology_sr":  # only the topologies this variant has
                 part = part[[c for c in part.columns if (part[c] != "").any()]]
             lines += [f"### Filter: {name}", "", markdown_table(part)]
-    if plots and len(frame):
-        variants = _filtered(frame, compat_scope)
-        lines += ["## Plots", ""]
-        for planner, hand, group in _groups(frame):
-            path = run_dir / f"type_freq_{_safe_name(planner)}_{_safe_name(hand)}.png"
-            written.append(
-                plot_type_freq(group, f"{planner} / {hand}: topologies of successful grasps", path)
-            )
-            lines.append(f"![{planner} {hand}]({path.name})")
-        for hand in sorted(set(frame["hand"])):
-            path = plot_per_topology_sr(
-                variants, hand, run_dir / f"per_topology_sr_{_safe_name(hand)}.png"
-            )
-            if path is not None:
-                written.append(path)
-                lines.append(f"![per-topology SR {hand}]({path.name})")
-        lines.append("")
-    summary = run_dir / "summary.md"
-    summary.write_text("\n".join(lines), encoding="utf-8")
-    written.append(summary)
-    return sorted(written)
+    return lines
+
+
+def _plot_lines(frame: pd.DataFrame, run_dir: Path, compat_scope: str) -> tuple[list[str], list[Path]]:
+    """The "Plots" section and the PNGs it shows: topology frequencies per planner and hand,
+    per-topology SR per hand (of the filtered variants)."""
+    variants = _filtered(frame, compat_scope)
+    lines, written = ["## Plots", ""], []
+    for planner, hand, group in _groups(frame):
+        path = run_dir / f"type_freq_{_safe_name(planner)}_{_safe_name(hand)}.png"
+        written.append(plot_type_freq(group, f"{planner} / {hand}: topologies of successful grasps", path))
+        lines.append(f"![{planner} {hand}]({path.name})")
+    for hand in sorted(set(frame["hand"])):
+        path = plot_per_topology_sr(variants, hand, run_dir / f"per_topology_sr_{_safe_name(hand)}.png")
+        if path is not None:
+            written.append(path)
+            lines.append(f"![per-topology SR {hand}]({path.name})")
+    lines.append("")
+    return lines, written
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -395,8 +395,32 @@ def _execute_ray(
 
 
 def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
+    """The run's arguments, checked and resolved (planner names, hand ids, object ids,
+    topology ids, the run folder); a bad value exits with a message naming it and the valid
+    choices."""
+    parser = _parser()
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    preset = QUICK if args.quick else QUICK_FULL if args.quick_full else None
+    if args.seed < 0:
+        parser.error(f"--seed must be >= 0, got {args.seed}")
+    if args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out {args.out} is a file; give a run folder (new, or existing with --resume)")
+    _resolve_planners_and_hands(parser, args)
+    _resolve_objects(parser, args, preset)
+    _resolve_topologies(parser, args, preset)
+    if args.out is None:
+        if args.resume:
+            parser.error("--resume needs --out RUN_DIR")
+        suffix = "-quick" if args.quick else "-quick-full" if args.quick_full else ""
+        run_id = datetime.now().strftime("%Y%m%d-%H%M%S") + suffix
+        args.out = DEFAULT_RESULTS / run_id
+    return args
+
+
+def _parser() -> argparse.ArgumentParser:
     from cotograsp_gym import planners
-    from cotograsp_gym.hands import available_hands, load_hand
 
     parser = argparse.ArgumentParser(description="Run the cotograsp-gym benchmark.")
     parser.add_argument(
@@ -418,15 +442,15 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--resume", action="store_true", help="continue the run folder given by --out")
     parser.add_argument("--out", type=Path, default=None, help="run folder (default results/<run-id>)")
     parser.add_argument("--no-report", action="store_true")
-    args = parser.parse_args(list(argv) if argv is not None else None)
-    preset = QUICK if args.quick else QUICK_FULL if args.quick_full else None
+    return parser
 
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
-    if args.workers < 1:
-        parser.error(f"--workers must be >= 1, got {args.workers}")
-    if args.out is not None and args.out.exists() and not args.out.is_dir():
-        parser.error(f"--out {args.out} is a file; give a run folder (new, or existing with --resume)")
+
+def _resolve_planners_and_hands(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``args.planner_names`` and ``args.hand_ids``, each known, unique, and at least one
+    planner supporting one hand."""
+    from cotograsp_gym import planners
+    from cotograsp_gym.hands import available_hands, load_hand
+
     args.planner_names = _planner_names(args.planners)
     if not args.planner_names:
         parser.error(f"--planners {args.planners!r} names no planner; valid: all, {', '.join(planners.available())}, "
@@ -443,6 +467,11 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
     if not any(planners.planner_class(p).supports(h) for p in args.planner_names for h in args.hand_ids):
         parser.error(f"no planner of --planners {','.join(args.planner_names)} supports --hands "
                      f"{','.join(args.hand_ids)} as installed (e.g. no trained checkpoint), so nothing would be planned")
+
+
+def _resolve_objects(parser: argparse.ArgumentParser, args: argparse.Namespace, preset: dict | None) -> None:
+    """``args.attempts``, ``args.object_ids`` (unique, at least one usable) and
+    ``args.skipped_objects``, from the flags or the preset."""
     if args.objects is None:
         args.objects = preset["objects"] if preset else _default_objects()
     if args.attempts is None:
@@ -456,31 +485,30 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         for item in args.skipped_objects:
             print(f"object {item['id']} skipped ({item['file']}): {item['reason']}", file=sys.stderr)
         parser.error(f"--objects {args.objects!r} gives no usable object{skipped}")
+
+
+def _resolve_topologies(parser: argparse.ArgumentParser, args: argparse.Namespace, preset: dict | None) -> None:
+    """``args.topology_ids``: None for all, else known, unique ids of which every hand's
+    library has at least one."""
+    from cotograsp_gym.hands import load_hand
+    from cotograsp_gym.taxonomy import get_topology, topology_ids
+
     if args.topologies is None:
         args.topologies = preset["topologies"] if preset else "all"
     if args.topologies == "all":
         args.topology_ids = None
-    else:
-        from cotograsp_gym.taxonomy import get_topology, topology_ids
-
-        args.topology_ids = [get_topology(t.strip()).id for t in args.topologies.split(",") if t.strip()]
-        if not args.topology_ids:
-            parser.error(f"--topologies {args.topologies!r} names no topology; valid: all, {', '.join(topology_ids())}")
-        args.topology_ids = run_folder.unique(args.topology_ids, "--topologies")
-        for hand_id in args.hand_ids:
-            library = load_hand(hand_id).topology_ids
-            if not set(args.topology_ids) & set(library):
-                parser.error(
-                    f"--topologies {','.join(args.topology_ids)}: hand {hand_id}'s library has none of "
-                    f"them, so nothing would be planned for it; its library: {', '.join(library)}"
-                )
-    if args.out is None:
-        if args.resume:
-            parser.error("--resume needs --out RUN_DIR")
-        suffix = "-quick" if args.quick else "-quick-full" if args.quick_full else ""
-        run_id = datetime.now().strftime("%Y%m%d-%H%M%S") + suffix
-        args.out = DEFAULT_RESULTS / run_id
-    return args
+        return
+    args.topology_ids = [get_topology(t.strip()).id for t in args.topologies.split(",") if t.strip()]
+    if not args.topology_ids:
+        parser.error(f"--topologies {args.topologies!r} names no topology; valid: all, {', '.join(topology_ids())}")
+    args.topology_ids = run_folder.unique(args.topology_ids, "--topologies")
+    for hand_id in args.hand_ids:
+        library = load_hand(hand_id).topology_ids
+        if not set(args.topology_ids) & set(library):
+            parser.error(
+                f"--topologies {','.join(args.topology_ids)}: hand {hand_id}'s library has none of "
+                f"them, so nothing would be planned for it; its library: {', '.join(library)}"
+            )
 
 
 def _planner_names(spec: str) -> list[str]:

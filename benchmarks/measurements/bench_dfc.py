@@ -62,31 +62,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def main(argv=None) -> int:
-    args = parse_args(argv)
-    if args.summarize is not None:
-        summarize(args.summarize)
-        return 0
+def _time_batches(planner, obs, args) -> tuple[list[dict], object]:
+    """Best-of-``args.repeats`` wall and CPU seconds of ``planner.optimize`` per thread count
+    and batch size (after a warm-up per thread count); the rows and the last batch."""
     import torch
 
-    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-    from cotograsp_gym.planners.dfc.planner import DFCPlanner
-
-    env = CoToGraspEnv(hand=args.hand, objects=[args.object])
-    obs, _ = env.reset(seed=args.seed)
-    planner = DFCPlanner(args.hand, n_iter=args.n_iter)
-    a = planner.annealing
-    print(
-        f"dfc on {args.hand} / {args.object}: {a.n_iter} iterations, {planner.n_contacts} contacts, "
-        f"{planner.candidates.zone.size} candidates, device {planner.device}, "
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average "
-        f"{os.getloadavg()[0]:.2f}"
-    )
-    rows = []
-    batch = None
-    print(
-        f"{'threads':>7} {'batch':>6} {'wall s':>8} {'cpu s':>8} {'wall s/grasp':>13} {'cpu s/grasp':>12} {'best E':>8}"
-    )
+    rows, batch = [], None
+    print(f"{'threads':>7} {'batch':>6} {'wall s':>8} {'cpu s':>8} {'wall s/grasp':>13} {'cpu s/grasp':>12} {'best E':>8}")
     for threads in [int(t) for t in args.threads.split(",") if t.strip()]:
         torch.set_num_threads(threads)
         planner.optimize(obs, batch_size=2, seed=args.seed)  # warm-up: caches, pair list, allocator
@@ -100,49 +82,53 @@ def main(argv=None) -> int:
                     best = (wall, cpu)
             wall, cpu = best
             energy = float(batch.terms.total[batch.order[0]])
-            rows.append(
-                {
-                    "threads": threads,
-                    "batch": size,
-                    "wall_s": wall,
-                    "cpu_s": cpu,
-                    "wall_s_per_grasp": wall / size,
-                    "cpu_s_per_grasp": cpu / size,
-                    "best_energy": energy,
-                }
-            )
-            print(
-                f"{threads:>7} {size:>6} {wall:>8.2f} {cpu:>8.2f} {wall / size:>13.3f} {cpu / size:>12.3f} {energy:>8.3f}"
-            )
+            rows.append({"threads": threads, "batch": size, "wall_s": wall, "cpu_s": cpu,
+                         "wall_s_per_grasp": wall / size, "cpu_s_per_grasp": cpu / size, "best_energy": energy})
+            print(f"{threads:>7} {size:>6} {wall:>8.2f} {cpu:>8.2f} {wall / size:>13.3f} {cpu / size:>12.3f} {energy:>8.3f}")
+    return rows, batch
 
-    history = batch.result.history
-    print(f"\nenergy curve, batch {rows[-1]['batch']} (min / median of E; medians of the terms):")
+
+def _print_energy_curve(history: list[dict], batch_size: int, every: int) -> None:
+    """Every ``every``-th iteration of the annealing history (and the last)."""
+    print(f"\nenergy curve, batch {batch_size} (min / median of E; medians of the terms):")
     print(
         f"{'iter':>5} {'T':>8} {'step':>8} {'accept':>6} {'E min':>8} {'E med':>8} {'fc':>7} {'dis m':>7} {'pen m':>7} {'spen m':>7} {'joints':>7}"
     )
     for row in history:
-        if row["iteration"] % args.every == 0 or row is history[-1]:
+        if row["iteration"] % every == 0 or row is history[-1]:
             print(
                 f"{row['iteration']:>5} {row['temperature']:>8.4f} {row['step_size']:>8.5f} "
                 f"{row['accept_rate']:>6.2f} {row['total_min']:>8.3f} {row['total_median']:>8.3f} "
                 f"{row['fc_median']:>7.3f} {row['dis_median']:>7.4f} {row['pen_median']:>7.4f} "
                 f"{row['spen_median']:>7.4f} {row['joints_median']:>7.4f}"
             )
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if args.summarize is not None:
+        summarize(args.summarize)
+        return 0
+    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
+    from cotograsp_gym.planners.dfc.planner import DFCPlanner
+
+    env = CoToGraspEnv(hand=args.hand, objects=[args.object])
+    obs, _ = env.reset(seed=args.seed)
+    planner = DFCPlanner(args.hand, n_iter=args.n_iter)
+    a = planner.annealing
+    print(
+        f"dfc on {args.hand} / {args.object}: {a.n_iter} iterations, {planner.n_contacts} contacts, "
+        f"{planner.candidates.zone.size} candidates, device {planner.device}, "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average "
+        f"{os.getloadavg()[0]:.2f}"
+    )
+    rows, batch = _time_batches(planner, obs, args)
+    history = batch.result.history
+    _print_energy_curve(history, rows[-1]["batch"], args.every)
     if args.plot is not None:
         w = planner.weights
-        weights = {
-            "fc": 1.0,
-            "dis": w.w_dis,
-            "pen": w.w_pen,
-            "spen": w.w_spen,
-            "joints": w.w_joints,
-        }
-        plot_curve(
-            history,
-            args.plot,
-            f"dfc, {args.hand} / {args.object}, batch {rows[-1]['batch']}",
-            weights,
-        )
+        weights = {"fc": 1.0, "dis": w.w_dis, "pen": w.w_pen, "spen": w.w_spen, "joints": w.w_joints}
+        plot_curve(history, args.plot, f"dfc, {args.hand} / {args.object}, batch {rows[-1]['batch']}", weights)
         print(f"\nwrote {args.plot}")
     if args.json is not None:
         args.json.write_text(json.dumps({"timings": rows, "history": history}, indent=1) + "\n")

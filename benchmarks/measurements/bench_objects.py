@@ -274,6 +274,90 @@ def write_scan_folder(folder: Path, n: int, faces: int) -> Path:
     return folder
 
 
+def _print_objects(records, objects) -> None:
+    """One line per object: build time, pieces, convexity, SDF grid and error, collision
+    fidelity, repairs (or why it was skipped)."""
+    print(
+        f"{'object':32s} {'build s':>8s} {'pieces':>6s} {'c':>5s} {'sdf h mm':>8s} "
+        f"{'err max mm':>10s} {'err p99 mm':>10s} {'bulge mean/max mm':>17s} "
+        f"{'gap mean/max mm':>15s}  repairs"
+    )
+    for record in records:
+        if record.error:
+            print(f"{record.id:32s} SKIPPED: {record.error}")
+            continue
+        meta = objects[record.id].meta
+        state = " (cached)" if record.cached else ""
+        print(
+            f"{record.id:32s} {record.seconds:8.2f} {meta['n_pieces']:6d} "
+            f"{meta['convexity']:5.2f} {1e3 * meta['sdf_spacing_m']:8.2f} "
+            f"{1e3 * meta['sdf_error_max_m']:10.3f} {1e3 * meta['sdf_error_p99_m']:10.3f} "
+            f"{1e3 * meta['collision_bulge_mean_m']:8.2f}/{1e3 * meta['collision_bulge_max_m']:<8.2f} "
+            f"{1e3 * meta['collision_gap_mean_m']:7.2f}/{1e3 * meta['collision_gap_max_m']:<7.2f}"
+            f"{state}  {'; '.join(meta['repair_notes'])}"
+        )
+
+
+def _print_build(records, objects, scratch_s: float, workers: int) -> None:
+    """Collision fidelity and stage times of the objects built (not cached), the skipped
+    count, and the from-scratch total."""
+    built = [r for r in records if not r.cached and not r.error]
+    if built:
+        bulge = [objects[r.id].meta["collision_bulge_mean_m"] for r in built]
+        gap = [objects[r.id].meta["collision_gap_max_m"] for r in built]
+        print(
+            f"collision fidelity: mean bulge median {1e3 * np.median(bulge):.2f} mm; "
+            f"max gap median {1e3 * np.median(gap):.2f} mm, worst {1e3 * max(gap):.2f} mm"
+        )
+        for stage in ("read_repair", "decomposition", "sdf_grid", "collision_fidelity"):
+            spent = [objects[r.id].meta["stage_time_s"].get(stage, 0.0) for r in built]
+            print(f"  stage {stage:18s} median {np.median(spent):6.2f} s, max {max(spent):6.2f} s")
+    print(f"skipped: {sum(bool(r.error) for r in records)} of {len(records)}")
+    print(
+        f"\nfrom scratch: {scratch_s:.1f} s for {len(records)} objects "
+        f"({len(built)} built, workers={workers}; "
+        f"median {np.median([r.seconds for r in built] or [0]):.2f} s, "
+        f"max {max([r.seconds for r in built] or [0]):.2f} s per object)"
+    )
+
+
+def _print_cache_load(object_set: str, cache: str) -> None:
+    """The set opened from the cache in a fresh process (:data:`_LOAD_SNIPPET`)."""
+    out = subprocess.run([sys.executable, "-c", _LOAD_SNIPPET, object_set, cache],
+                         capture_output=True, text=True, check=True)
+    cached = json.loads(out.stdout.strip().splitlines()[-1])
+    print(
+        f"from cache (fresh process): {cached['load_s']:.2f} s to load {cached['n']} objects, "
+        f"{cached['all_s']:.2f} s with every pool and SDF grid"
+    )
+
+
+def _print_object_geometry(objects) -> None:
+    """The set's convexity range and its worst SDF error."""
+    convexity = [o.convexity for o in objects.values()]
+    errors = [o.meta["sdf_error_max_m"] for o in objects.values()]
+    print(f"convexity: {min(convexity):.3f} .. {max(convexity):.3f} "
+          f"({sum(c < 0.4 for c in convexity)} objects below 0.4)")
+    print(
+        f"SDF error within 1 cm outside the surface: max {1e3 * max(errors):.3f} mm "
+        f"(worst object), median of per-object maxima {1e3 * np.median(errors):.3f} mm"
+    )
+
+
+def _print_sdf_speed(objects) -> None:
+    """Seconds per SDF query of 50k points in each object's box (mean of 5, after a warm-up)."""
+    rng = np.random.default_rng(0)
+    timings = []
+    for obj in objects.values():
+        points = rng.uniform(-1.2, 1.2, (50_000, 3)) * obj.half_extent_m
+        obj.signed_distance_m(points)
+        started = time.perf_counter()
+        for _ in range(5):
+            obj.signed_distance_m(points)
+        timings.append((time.perf_counter() - started) / 5)
+    print(f"SDF query, 50k points: median {1e3 * np.median(timings):.2f} ms, max {1e3 * max(timings):.2f} ms")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--set", default="default")
@@ -309,79 +393,11 @@ def main() -> int:
         records = build_object_set(args.set, cache_dir=cache, workers=args.workers)
         scratch_s = time.perf_counter() - started
         objects = {o.id: o for o in load_object_set(args.set, cache_dir=cache)}
-        print(
-            f"{'object':32s} {'build s':>8s} {'pieces':>6s} {'c':>5s} {'sdf h mm':>8s} "
-            f"{'err max mm':>10s} {'err p99 mm':>10s} {'bulge mean/max mm':>17s} "
-            f"{'gap mean/max mm':>15s}  repairs"
-        )
-        for record in records:
-            if record.error:
-                print(f"{record.id:32s} SKIPPED: {record.error}")
-                continue
-            meta = objects[record.id].meta
-            state = " (cached)" if record.cached else ""
-            print(
-                f"{record.id:32s} {record.seconds:8.2f} {meta['n_pieces']:6d} "
-                f"{meta['convexity']:5.2f} {1e3 * meta['sdf_spacing_m']:8.2f} "
-                f"{1e3 * meta['sdf_error_max_m']:10.3f} {1e3 * meta['sdf_error_p99_m']:10.3f} "
-                f"{1e3 * meta['collision_bulge_mean_m']:8.2f}/{1e3 * meta['collision_bulge_max_m']:<8.2f} "
-                f"{1e3 * meta['collision_gap_mean_m']:7.2f}/{1e3 * meta['collision_gap_max_m']:<7.2f}"
-                f"{state}  {'; '.join(meta['repair_notes'])}"
-            )
-        built = [r for r in records if not r.cached and not r.error]
-        if built:
-            bulge = [objects[r.id].meta["collision_bulge_mean_m"] for r in built]
-            gap = [objects[r.id].meta["collision_gap_max_m"] for r in built]
-            print(
-                f"collision fidelity: mean bulge median {1e3 * np.median(bulge):.2f} mm; "
-                f"max gap median {1e3 * np.median(gap):.2f} mm, worst {1e3 * max(gap):.2f} mm"
-            )
-            for stage in ("read_repair", "decomposition", "sdf_grid", "collision_fidelity"):
-                spent = [objects[r.id].meta["stage_time_s"].get(stage, 0.0) for r in built]
-                print(
-                    f"  stage {stage:18s} median {np.median(spent):6.2f} s, max {max(spent):6.2f} s"
-                )
-        print(f"skipped: {sum(bool(r.error) for r in records)} of {len(records)}")
-        print(
-            f"\nfrom scratch: {scratch_s:.1f} s for {len(records)} objects "
-            f"({len(built)} built, workers={args.workers}; "
-            f"median {np.median([r.seconds for r in built] or [0]):.2f} s, "
-            f"max {max([r.seconds for r in built] or [0]):.2f} s per object)"
-        )
-        out = subprocess.run(
-            [sys.executable, "-c", _LOAD_SNIPPET, args.set, cache],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        cached = json.loads(out.stdout.strip().splitlines()[-1])
-        print(
-            f"from cache (fresh process): {cached['load_s']:.2f} s to load {cached['n']} objects, "
-            f"{cached['all_s']:.2f} s with every pool and SDF grid"
-        )
-        convexity = [o.convexity for o in objects.values()]
-        errors = [o.meta["sdf_error_max_m"] for o in objects.values()]
-        print(
-            f"convexity: {min(convexity):.3f} .. {max(convexity):.3f} "
-            f"({sum(c < 0.4 for c in convexity)} objects below 0.4)"
-        )
-        print(
-            f"SDF error within 1 cm outside the surface: max {1e3 * max(errors):.3f} mm "
-            f"(worst object), median of per-object maxima {1e3 * np.median(errors):.3f} mm"
-        )
-        rng = np.random.default_rng(0)
-        timings = []
-        for obj in objects.values():
-            points = rng.uniform(-1.2, 1.2, (50_000, 3)) * obj.half_extent_m
-            obj.signed_distance_m(points)
-            started = time.perf_counter()
-            for _ in range(5):
-                obj.signed_distance_m(points)
-            timings.append((time.perf_counter() - started) / 5)
-        print(
-            f"SDF query, 50k points: median {1e3 * np.median(timings):.2f} ms, "
-            f"max {1e3 * max(timings):.2f} ms"
-        )
+        _print_objects(records, objects)
+        _print_build(records, objects, scratch_s, args.workers)
+        _print_cache_load(args.set, cache)
+        _print_object_geometry(objects)
+        _print_sdf_speed(objects)
     finally:
         if temporary is not None:
             temporary.cleanup()

@@ -286,22 +286,34 @@ def evaluate_claims(
     ``method`` as the paper's CoToGrasp (any other than ``cotograsp``: (c) is left out, see
     the module docstring)."""
     tester = _Tester(frame, resamples, method)
-    planners = tester.planners
-    claims: list[Claim] = []
+    where = (protocol, hand)
+    claims = [_claim_a(tester, method, where), _claim_b(tester, method, where)]
+    if method == COTOGRASP:  # the ablations remove a check from cotograsp: (c) is cotograsp's only
+        claims.append(_claim_c(tester, method, where))
+    claims += [_claim_d(tester, method, where), _claim_e(tester, method, where)]
+    for claim in claims:
+        _verdict(claim, tester.planners)
+    return claims
 
-    # (a) paper Table 2 (no filter): unconditioned planners collapse to power grasps.
+
+def _claim_a(tester: _Tester, method: str, where: tuple[str, str]) -> Claim:
+    """(a) paper Table 2 (no filter): unconditioned planners collapse to power grasps."""
+    planners = tester.planners
     a = Claim("a", "Unconditioned planners (dfc, goag) collapse to power grasps: lower H_TC "
-              f"and a higher Power share than {method}", protocol, hand, "none", method)
+              f"and a higher Power share than {method}", *where, "none", method)
     present = _present(UNCONDITIONED, planners)
     a.absent = [p for p in UNCONDITIONED if p not in planners]
     for planner in present or list(UNCONDITIONED):
         a.comparisons.append(tester.compare("none", "H_TC", method, planner, paper_table="table2"))
         a.comparisons.append(tester.compare("none", "power_share", planner, method))
-    claims.append(a)
+    return a
 
-    # (b) paper Tables 2 and 3: cotograsp has the highest H_TC, and a TC above Dexonomy's.
+
+def _claim_b(tester: _Tester, method: str, where: tuple[str, str]) -> Claim:
+    """(b) paper Tables 2 and 3: cotograsp has the highest H_TC, and a TC above Dexonomy's."""
+    planners = tester.planners
     b = Claim("b", f"{method} has the highest H_TC and a TC (the paper's, TC_paper) above "
-              "dexonomy-style", protocol, hand, "compatible", method)
+              "dexonomy-style", *where, "compatible", method)
     rivals = [m["planner"] for m in paper_numbers.methods().values() if m["planner"] and m["planner"] not in (COTOGRASP, method)]
     present = _present(rivals, planners)
     b.absent = list(dict.fromkeys(p for p in rivals if p not in planners))
@@ -310,28 +322,30 @@ def evaluate_claims(
         b.comparisons.append(tester.compare("compatible", "H_TC", method, planner, paper_table=table))
     b.comparisons.append(tester.compare("compatible", "TC_paper", method, DEXONOMY, paper_table="table3"))
     b.comparisons.append(tester.compare("compatible", "TC", method, DEXONOMY, counted=False))
-    claims.append(b)
+    return b
 
-    # (c) paper Table 3: the label-consistency check is the most valuable filter. The
-    # ablations remove a check from cotograsp, so (c) is tested for cotograsp only.
-    if method == COTOGRASP:
-        c = Claim("c", "The label-consistency check is the most valuable filter: cotograsp-no-check "
-                  "drops SR and TC the most (vs cotograsp-no-label-check, cotograsp-no-fc)",
-                  protocol, hand, "compatible")
-        no_check, *other_ablations = ABLATIONS
-        for statistic in ("SR_avg_topo", "TC_paper"):
-            c.comparisons.append(tester.compare("compatible", statistic, method, no_check, paper_table="table3"))
-            for ablation in other_ablations:
-                c.comparisons.append(tester.compare("compatible", statistic, ablation, no_check, paper_table="table3"))
-            c.comparisons.append(
-                tester.compare("compatible", statistic, "cotograsp-no-fc", "cotograsp-no-label-check",
-                               counted=False, paper_table="table3")
-            )
-        claims.append(c)
 
-    # (d) paper Supp. Mat. I table: post-physics TC below pre-physics TC while H_TC rises.
+def _claim_c(tester: _Tester, method: str, where: tuple[str, str]) -> Claim:
+    """(c) paper Table 3: the label-consistency check is the most valuable filter."""
+    c = Claim("c", "The label-consistency check is the most valuable filter: cotograsp-no-check "
+              "drops SR and TC the most (vs cotograsp-no-label-check, cotograsp-no-fc)",
+              *where, "compatible")
+    no_check, *other_ablations = ABLATIONS
+    for statistic in ("SR_avg_topo", "TC_paper"):
+        c.comparisons.append(tester.compare("compatible", statistic, method, no_check, paper_table="table3"))
+        for ablation in other_ablations:
+            c.comparisons.append(tester.compare("compatible", statistic, ablation, no_check, paper_table="table3"))
+        c.comparisons.append(
+            tester.compare("compatible", statistic, "cotograsp-no-fc", "cotograsp-no-label-check",
+                           counted=False, paper_table="table3")
+        )
+    return c
+
+
+def _claim_d(tester: _Tester, method: str, where: tuple[str, str]) -> Claim:
+    """(d) paper Supp. Mat. I table: post-physics TC below pre-physics TC while H_TC rises."""
     d = Claim("d", f"{method}'s post-physics TC is below its pre-physics TC while H_TC rises",
-              protocol, hand, "compatible", method)
+              *where, "compatible", method)
     d.comparisons.append(tester.compare("compatible", "TC_pre", method, method, b_statistic="TC"))
     d.comparisons.append(tester.compare("compatible", "H_TC", method, method, b_statistic="H_TC_pre"))
     paper_pre, paper_post = _paper_value(COTOGRASP, "TC_pre", "supp_tc"), _paper_value(COTOGRASP, "TC_paper", "supp_tc")
@@ -342,15 +356,18 @@ def evaluate_claims(
     if h_post is not None and h_pre is not None:
         d.comparisons[1].paper_a, d.comparisons[1].paper_b = h_post, h_pre
         d.comparisons[1].paper_direction = "yes" if h_post > h_pre else "no"
-    for planner in planners:  # the other conditioned planners, for the record
+    for planner in tester.planners:  # the other conditioned planners, for the record
         conditioned = np.isfinite(tester.draws("compatible", planner, "TC")[0])
         if planner != method and conditioned:
             d.comparisons.append(tester.compare("compatible", "TC_pre", planner, planner, b_statistic="TC", counted=False))
-    claims.append(d)
+    return d
 
-    # (e) paper Supp. Mat. I object-level table: SR retained on non-convex objects.
+
+def _claim_e(tester: _Tester, method: str, where: tuple[str, str]) -> Claim:
+    """(e) paper Supp. Mat. I object-level table: SR retained on non-convex objects."""
+    planners = tester.planners
     e = Claim("e", f"{method} keeps its SR better than the baselines on non-convex objects: "
-              "SR retained = SR(c < 0.4) / SR(c > 0.9) above theirs", protocol, hand, "none", method)
+              "SR retained = SR(c < 0.4) / SR(c > 0.9) above theirs", *where, "none", method)
     present = _present(CONVEXITY_BASELINES, planners)
     e.absent = [p for p in CONVEXITY_BASELINES if p not in planners]
     for planner in present or [DEXONOMY]:
@@ -359,11 +376,7 @@ def evaluate_claims(
             tester.compare("none", "sr_retained", method, planner, paper_table="supp_convexity", paper_table_b=table)
         )
     e.comparisons.append(tester.compare("none", "sr_low", method, DEXONOMY, counted=False, paper_table="supp_convexity"))
-    claims.append(e)
-
-    for claim in claims:
-        _verdict(claim, planners)
-    return claims
+    return e
 
 
 # --------------------------------------------------------------------------- output

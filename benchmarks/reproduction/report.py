@@ -110,72 +110,16 @@ def write_reproduction(
     Raises:
         ResultsFileError: a results file that cannot be read (file and line named).
     """
-    from cotograsp_gym.benchmarks.reproduction import claims as claims_module
-    from cotograsp_gym.benchmarks.reproduction import compare_paper
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     frames, records, manifests = read_runs(run_dirs)
-    written: list[Path] = []
-
-    table = compare_paper.comparison_frame(frames, resamples=resamples)
-    path = out_dir / "compare_paper.csv"
-    compare_paper.comparison_csv(table).to_csv(path, index=False, lineterminator="\n")
-    written.append(path)
-    lines = [compare_paper.comparison_markdown(table, manifests)]
-    path = out_dir / "headline.md"
-    path.write_text(compare_paper.headline_markdown(table, frames), encoding="utf-8")
-    written.append(path)
-
-    # The claims with cotograsp as the paper's CoToGrasp, and again with the paper's own
-    # pipeline in its place where a run has it (what our verification changes).
-    variants = [(claims_module.COTOGRASP, "claims", {})]
-    if any(claims_module.PAPER_PIPELINE in set(frame["planner"]) for frame in frames.values()):
-        variants.append((claims_module.PAPER_PIPELINE, "claims_paper_pipeline", {
-            "title": f"The paper's claims, tested with {claims_module.PAPER_PIPELINE} as CoToGrasp",
-            "preface": (f"Here `{claims_module.PAPER_PIPELINE}` (the paper's pipeline, without our "
-                        "verification of the optimised grasp) stands for the paper's CoToGrasp, and "
-                        "`cotograsp` is not among the rivals. Claim (c) is left out: its ablations "
-                        "remove a check from `cotograsp`, verification kept (`claims.md` has it)."),
-        }))
-    for method, stem, text in variants:
-        found = []
-        for protocol, frame in frames.items():
-            for hand in sorted(set(frame["hand"])):
-                part = frame[frame["hand"] == hand].copy()
-                if method != claims_module.COTOGRASP and method not in set(part["planner"]):
-                    continue  # only where the run has the paper's pipeline
-                part.attrs["cotograsp_normalised"] = True
-                found += claims_module.evaluate_claims(part, protocol, hand, method=method, resamples=resamples)
-        path = out_dir / f"{stem}.md"
-        path.write_text(claims_module.claims_markdown(found, **text), encoding="utf-8")
-        written.append(path)
-        path = out_dir / f"{stem}.json"
-        path.write_text(json.dumps(claims_module.claims_json(found), indent=1, sort_keys=True) + "\n", encoding="utf-8")
-        written.append(path)
-
+    lines, written = _write_comparison(out_dir, frames, manifests, resamples)
+    for method, stem, text in _claim_variants(frames):
+        written += _write_claims(out_dir, frames, method, stem, text, resamples)
     if plots and frames:
-        from cotograsp_gym.benchmarks.reporting.plots import (
-            plot_sr_by_convexity,
-            plot_tc_per_topology,
-            plot_type_freq_panels,
-        )
-
-        lines += ["## Plots", ""]
-        several = len(frames) > 1
-        for protocol, frame in frames.items():
-            for hand in sorted(set(frame["hand"])):
-                tag = f"{_safe(hand)}_{_safe(protocol)}" if several else _safe(hand)
-                for name, plot in (
-                    ("type_freq", plot_type_freq_panels),
-                    ("sr_convexity", plot_sr_by_convexity),
-                    ("tc_per_topology", plot_tc_per_topology),
-                ):
-                    made = plot(frame, hand, out_dir / f"{name}_{tag}.png")
-                    if made is not None:
-                        written.append(made)
-                        lines.append(f"![{name} {hand} {protocol}]({made.name})")
-        lines.append("")
+        plot_lines, plot_paths = _plots(out_dir, frames)
+        lines += plot_lines
+        written += plot_paths
     path = out_dir / "compare_paper.md"
     path.write_text("\n".join(lines), encoding="utf-8")
     written.append(path)
@@ -185,6 +129,85 @@ def write_reproduction(
 
         written += write_gallery(out_dir, records, protocols=gallery_protocols)
     return sorted(written)
+
+
+def _write_comparison(out_dir: Path, frames: dict[str, pd.DataFrame], manifests, resamples: int
+                      ) -> tuple[list[str], list[Path]]:
+    """``compare_paper.csv`` and ``headline.md``; returns the Markdown lines of
+    ``compare_paper.md`` (its plots come after them) and the written paths."""
+    from cotograsp_gym.benchmarks.reproduction import compare_paper
+
+    table = compare_paper.comparison_frame(frames, resamples=resamples)
+    path = out_dir / "compare_paper.csv"
+    compare_paper.comparison_csv(table).to_csv(path, index=False, lineterminator="\n")
+    headline = out_dir / "headline.md"
+    headline.write_text(compare_paper.headline_markdown(table, frames), encoding="utf-8")
+    return [compare_paper.comparison_markdown(table, manifests)], [path, headline]
+
+
+def _claim_variants(frames: dict[str, pd.DataFrame]) -> list[tuple[str, str, dict[str, str]]]:
+    """(method, file stem, title and preface) of each claims report: with cotograsp as the
+    paper's CoToGrasp, and again with the paper's own pipeline in its place where a run has
+    it (what our verification changes)."""
+    from cotograsp_gym.benchmarks.reproduction import claims as claims_module
+
+    variants = [(claims_module.COTOGRASP, "claims", {})]
+    if any(claims_module.PAPER_PIPELINE in set(frame["planner"]) for frame in frames.values()):
+        variants.append((claims_module.PAPER_PIPELINE, "claims_paper_pipeline", {
+            "title": f"The paper's claims, tested with {claims_module.PAPER_PIPELINE} as CoToGrasp",
+            "preface": (f"Here `{claims_module.PAPER_PIPELINE}` (the paper's pipeline, without our "
+                        "verification of the optimised grasp) stands for the paper's CoToGrasp, and "
+                        "`cotograsp` is not among the rivals. Claim (c) is left out: its ablations "
+                        "remove a check from `cotograsp`, verification kept (`claims.md` has it)."),
+        }))
+    return variants
+
+
+def _write_claims(out_dir: Path, frames: dict[str, pd.DataFrame], method: str, stem: str,
+                  text: dict[str, str], resamples: int) -> list[Path]:
+    """``<stem>.md`` and ``<stem>.json``: the claims with ``method`` as CoToGrasp, per
+    protocol and hand (only where the run has ``method``)."""
+    from cotograsp_gym.benchmarks.reproduction import claims as claims_module
+
+    found = []
+    for protocol, frame in frames.items():
+        for hand in sorted(set(frame["hand"])):
+            part = frame[frame["hand"] == hand].copy()
+            if method != claims_module.COTOGRASP and method not in set(part["planner"]):
+                continue  # only where the run has the paper's pipeline
+            part.attrs["cotograsp_normalised"] = True
+            found += claims_module.evaluate_claims(part, protocol, hand, method=method, resamples=resamples)
+    markdown, data = out_dir / f"{stem}.md", out_dir / f"{stem}.json"
+    markdown.write_text(claims_module.claims_markdown(found, **text), encoding="utf-8")
+    data.write_text(json.dumps(claims_module.claims_json(found), indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    return [markdown, data]
+
+
+def _plots(out_dir: Path, frames: dict[str, pd.DataFrame]) -> tuple[list[str], list[Path]]:
+    """The "Plots" section of ``compare_paper.md`` and its PNGs: per protocol and hand, the
+    topology frequencies, SR by convexity and TC per topology."""
+    from cotograsp_gym.benchmarks.reporting.plots import (
+        plot_sr_by_convexity,
+        plot_tc_per_topology,
+        plot_type_freq_panels,
+    )
+
+    lines, written = ["## Plots", ""], []
+    several = len(frames) > 1
+    for protocol, frame in frames.items():
+        for hand in sorted(set(frame["hand"])):
+            tag = f"{_safe(hand)}_{_safe(protocol)}" if several else _safe(hand)
+            for name, plot in (
+                ("type_freq", plot_type_freq_panels),
+                ("sr_convexity", plot_sr_by_convexity),
+                ("tc_per_topology", plot_tc_per_topology),
+            ):
+                made = plot(frame, hand, out_dir / f"{name}_{tag}.png")
+                if made is not None:
+                    written.append(made)
+                    lines.append(f"![{name} {hand} {protocol}]({made.name})")
+    lines.append("")
+    return lines, written
 
 
 def main(argv: Sequence[str] | None = None) -> int:
