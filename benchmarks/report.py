@@ -65,7 +65,7 @@ from cotograsp_gym.benchmarks.reporting.formatting import (  # noqa: F401  (re-e
     pct,
     pct_interval,
 )
-from cotograsp_gym.benchmarks.reporting.plots import plot_per_topology_sr, plot_type_freq
+from cotograsp_gym.benchmarks.reporting.plots import FigureSection, plot_per_topology_sr, plot_type_freq
 from cotograsp_gym.benchmarks.reporting.tables import FILTERS, _filtered, _groups, build_tables
 from cotograsp_gym import metrics
 
@@ -300,18 +300,15 @@ def _plot_lines(frame: pd.DataFrame, run_dir: Path, compat_scope: str) -> tuple[
     """The "Plots" section and the PNGs it shows: topology frequencies per planner and hand,
     per-topology SR per hand (of the filtered variants)."""
     variants = _filtered(frame, compat_scope)
-    lines, written = ["## Plots", ""], []
+    section = FigureSection()
     for planner, hand, group in _groups(frame):
         path = run_dir / f"type_freq_{_safe_name(planner)}_{_safe_name(hand)}.png"
-        written.append(plot_type_freq(group, f"{planner} / {hand}: topologies of successful grasps", path))
-        lines.append(f"![{planner} {hand}]({path.name})")
+        section.add(plot_type_freq(group, f"{planner} / {hand}: topologies of successful grasps", path),
+                    f"{planner} {hand}")
     for hand in sorted(set(frame["hand"])):
-        path = plot_per_topology_sr(variants, hand, run_dir / f"per_topology_sr_{_safe_name(hand)}.png")
-        if path is not None:
-            written.append(path)
-            lines.append(f"![per-topology SR {hand}]({path.name})")
-    lines.append("")
-    return lines, written
+        section.add(plot_per_topology_sr(variants, hand, run_dir / f"per_topology_sr_{_safe_name(hand)}.png"),
+                    f"per-topology SR {hand}")
+    return section.done()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -19,6 +19,23 @@ from cotograsp_gym.taxonomy import topology_ids
 # --------------------------------------------------------------------------- plots
 
 
+class FigureSection:
+    """A report's plots section: the PNG paths written and the Markdown lines showing them."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = ["## Plots", ""]
+        self.written: list[Path] = []
+
+    def add(self, path: Path | None, alt: str) -> None:
+        """Show the PNG at ``path`` (a plot made nothing where it is None)."""
+        if path is not None:
+            self.written.append(path)
+            self.lines.append(f"![{alt}]({path.name})")
+
+    def done(self) -> tuple[list[str], list[Path]]:
+        return [*self.lines, ""], self.written
+
+
 def _plot_setup():
     import matplotlib
 

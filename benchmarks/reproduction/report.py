@@ -187,12 +187,13 @@ def _plots(out_dir: Path, frames: dict[str, pd.DataFrame]) -> tuple[list[str], l
     """The "Plots" section of ``compare_paper.md`` and its PNGs: per protocol and hand, the
     topology frequencies, SR by convexity and TC per topology."""
     from cotograsp_gym.benchmarks.reporting.plots import (
+        FigureSection,
         plot_sr_by_convexity,
         plot_tc_per_topology,
         plot_type_freq_panels,
     )
 
-    lines, written = ["## Plots", ""], []
+    section = FigureSection()
     several = len(frames) > 1
     for protocol, frame in frames.items():
         for hand in sorted(set(frame["hand"])):
@@ -202,12 +203,8 @@ def _plots(out_dir: Path, frames: dict[str, pd.DataFrame]) -> tuple[list[str], l
                 ("sr_convexity", plot_sr_by_convexity),
                 ("tc_per_topology", plot_tc_per_topology),
             ):
-                made = plot(frame, hand, out_dir / f"{name}_{tag}.png")
-                if made is not None:
-                    written.append(made)
-                    lines.append(f"![{name} {hand} {protocol}]({made.name})")
-    lines.append("")
-    return lines, written
+                section.add(plot(frame, hand, out_dir / f"{name}_{tag}.png"), f"{name} {hand} {protocol}")
+    return section.done()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
