@@ -59,11 +59,13 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
+from cotograsp_gym.stratum_counts import CONVEXITY_HIGH, CONVEXITY_LOW  # noqa: F401  (paper Supp. Mat. I)
 from cotograsp_gym.rates import (  # noqa: F401  (re-exported: metrics is where they are imported from)
     TOP_K,
     avg_object_sr,
     avg_topology_sr,
     compliance_intervals,
+    counts_of,
     coverage,
     effective_distribution,
     h_sr,
@@ -72,6 +74,7 @@ from cotograsp_gym.rates import (  # noqa: F401  (re-exported: metrics is where 
     h_tc_paper,
     label_shares,
     normalized_entropy,
+    power_share,
     requested_distribution,
     sr_per_group,
     sr_per_object,
@@ -100,8 +103,6 @@ from cotograsp_gym.record_frame import (  # noqa: F401  (re-exported: metrics is
     topology_sort_key,
 )
 
-CONVEXITY_LOW = 0.4  # paper Supp. Mat. I: non-convex objects, c = V_obj / V_hull < 0.4
-CONVEXITY_HIGH = 0.9  # paper Supp. Mat. I: convex objects, c > 0.9
 STD_DDOF = 1  # torch.std's default (unbiased), as the reference and DRO-Grasp compute diversity
 
 CompatibilityScope = Literal["all", "planner"]

@@ -16,6 +16,8 @@ import numpy as np
 import pandas as pd
 
 from cotograsp_gym import intervals
+from cotograsp_gym import stratum_counts as counting
+from cotograsp_gym.stratum_counts import StratumCounts
 from cotograsp_gym.record_frame import (
     APART,
     Records,
@@ -36,11 +38,31 @@ TOP_K = 5  # paper Sec. 4.3: "Top-5 average" of the per-topology SR
 # --------------------------------------------------------------------------- success rate
 
 
+def counts_of(records: Records) -> StratumCounts:
+    """The per-stratum counts every rate, compliance and entropy of the effective topologies
+    here is computed from (:mod:`cotograsp_gym.stratum_counts`: one definition, shared with
+    the reproduction report's bootstrap)."""
+    return StratumCounts.from_frame(as_frame(records))
+
+
+def _at_records(function, records: Records, *args) -> float:
+    """A :mod:`~cotograsp_gym.stratum_counts` statistic at the records themselves."""
+    counts = counts_of(records)
+    return float(function(counts, counts.sums(), *args)[0])
+
+
+def _per_topology_series(function, records: Records, name: str, *args) -> pd.Series:
+    """A per-topology rate of :mod:`~cotograsp_gym.stratum_counts` as a Series indexed by
+    requested topology (m1..m21 order; empty for unconditioned records)."""
+    counts = counts_of(records)
+    values = function(counts, counts.sums(), *args)[0] if counts.topologies else []
+    return pd.Series(values, index=pd.Index(counts.topologies, dtype=object), dtype=float, name=name)
+
+
 def success_rate(records: Records) -> float:
     """Overall SR: successes / attempts over every record given (status errors are failed
     attempts). NaN for no records."""
-    frame = as_frame(records)
-    return _rate(frame["success"].sum(), len(frame))
+    return _at_records(counting.success_rate, records)
 
 
 def sr_per_topology(records: Records) -> pd.Series:
@@ -48,12 +70,7 @@ def sr_per_topology(records: Records) -> pd.Series:
 
     Returns a Series indexed by topology id (m1..m21 order); empty for unconditioned records.
     """
-    frame = _conditioned_rows(as_frame(records))
-    if frame.empty:
-        return pd.Series(dtype=float, name="SR")
-    grouped = frame.groupby("requested_topology")["success"].agg(["sum", "count"])
-    rates = grouped["sum"] / grouped["count"]
-    return rates.reindex(_sorted_topologies(rates.index)).astype(float).rename("SR")
+    return _per_topology_series(counting.sr_per_topology, records, "SR")
 
 
 def sr_per_group(
@@ -82,7 +99,7 @@ def sr_per_group(
 
 def avg_topology_sr(records: Records) -> float:
     """ "Avg. Topo." (paper Table 3): mean over requested topologies of their SR."""
-    return _mean(sr_per_topology(records))
+    return _at_records(counting.STATISTICS["SR_avg_topo"], records)
 
 
 def sr_per_object(records: Records) -> pd.Series:
@@ -136,20 +153,9 @@ def tc_per_topology(records: Records, *, stage: Stage = "post") -> pd.Series:
     requesting m, errors included. A topology whose records all lack ``topology_match_pre``
     is NaN at the pre stage.
     """
-    frame = _conditioned_rows(as_frame(records))
-    if frame.empty:
-        return pd.Series(dtype=float, name="TC")
-    if stage == "post":
-        column = frame["effective"].astype(float)
-    elif stage == "pre":
-        column = frame["match_pre"]
-    else:
+    if stage not in ("post", "pre"):
         raise ValueError(f"stage must be 'post' or 'pre', got {stage!r}")
-    grouped = frame.assign(_hit=column).groupby("requested_topology")["_hit"]
-    known = grouped.count()  # non-NaN values
-    rates = grouped.sum(min_count=1).fillna(0.0) / grouped.size()
-    rates[known == 0] = math.nan
-    return rates.reindex(_sorted_topologies(rates.index)).astype(float).rename("TC")
+    return _per_topology_series(counting.tc_per_topology, records, "TC", stage)
 
 
 def topology_compliance(records: Records, *, stage: Stage = "post") -> float:
@@ -157,26 +163,23 @@ def topology_compliance(records: Records, *, stage: Stage = "post") -> float:
 
     See :func:`tc_per_topology` for the two stages. NaN for unconditioned records.
     """
-    return _mean(tc_per_topology(records, stage=stage))
+    if stage not in ("post", "pre"):
+        raise ValueError(f"stage must be 'post' or 'pre', got {stage!r}")
+    return _at_records(counting.STATISTICS["TC" if stage == "post" else "TC_pre"], records)
 
 
 def tc_paper_per_topology(records: Records) -> pd.Series:
     """The paper's reported TC per topology, as its reference code computes it (reference
     section 8.1): matched / successful, where matched = successes whose post-physics label is
     the requested topology. A topology with no success is 0 (not NaN), as there."""
-    frame = _conditioned_rows(as_frame(records))
-    if frame.empty:
-        return pd.Series(dtype=float, name="TC_paper")
-    grouped = frame.groupby("requested_topology")[["success", "effective"]].sum()
-    rates = (grouped["effective"] / grouped["success"].where(grouped["success"] > 0)).fillna(0.0)
-    return rates.reindex(_sorted_topologies(rates.index)).astype(float).rename("TC_paper")
+    return _per_topology_series(counting.tc_paper_per_topology, records, "TC_paper")
 
 
 def tc_paper(records: Records) -> float:
     """The paper's reported TC (17.18 % for CoToGrasp on Shadow): mean over requested
     topologies of matched / successful (0 for a topology without success). It ignores failed
     attempts, so a planner that succeeds rarely but in type scores high."""
-    return _mean(tc_paper_per_topology(records))
+    return _at_records(counting.STATISTICS["TC_paper"], records)
 
 
 def tc_core_per_topology(records: Records, *, stage: Stage = "post") -> pd.Series:
@@ -236,11 +239,9 @@ def normalized_entropy(
     )
     if np.any(values < 0):
         raise ValueError("counts must be non-negative")
-    total = values.sum()
-    if not (total > 0) or _is_missing(n_classes) or n_classes < 2:
+    if _is_missing(n_classes):
         return math.nan
-    p = values[values > 0] / total
-    return float(max(0.0, -(p * np.log(p)).sum() / math.log(n_classes)))
+    return float(counting.normalised_entropy(values[None], float(n_classes))[0])
 
 
 def requested_distribution(records: Records) -> pd.Series:
@@ -263,26 +264,10 @@ def effective_distribution(records: Records, *, stage: Stage = "post") -> pd.Ser
     :func:`label_shares`); entries are sorted m1..m21, then unknown, none. Works the same for
     conditioned and unconditioned planners.
     """
-    frame = as_frame(records)
-    weights: dict[str, float] = {}
-    if stage == "post":
-        for label, ties in zip(
-            frame.loc[frame["success"], "topology_label"],
-            frame.loc[frame["success"], "topology_ties"],
-        ):
-            tied = [label] if label in APART else list(dict.fromkeys([label, *ties]))
-            for t in tied:
-                weights[t] = weights.get(t, 0.0) + 1.0 / len(tied)
-    elif stage == "pre":
-        for label in frame.loc[frame["ok"], "topology_label_pre"]:
-            if _is_missing(label):
-                continue
-            weights[str(label)] = weights.get(str(label), 0.0) + 1.0
-    else:
-        raise ValueError(f"stage must be 'post' or 'pre', got {stage!r}")
-    return pd.Series(
-        {k: weights[k] for k in _sorted_topologies(weights)}, dtype=float, name="weight"
-    )
+    counts = counts_of(records)
+    weights = counting.label_weights(counts.sums(), stage)[0]
+    present = {label: float(w) for label, w in zip(counting.LABELS, weights) if w > 0}
+    return pd.Series({k: present[k] for k in _sorted_topologies(present)}, dtype=float, name="weight")
 
 
 def label_shares(records: Records, *, stage: Stage = "post") -> dict[str, float]:
@@ -309,10 +294,16 @@ def h_tc(records: Records, *, stage: Stage = "post", n_templates: int | None = N
     For an unconditioned planner this is the entropy of its natural topology distribution
     among stable grasps (paper Table 2). NaN when no grasp has a template label.
     """
-    frame = as_frame(records)
-    dist = effective_distribution(frame, stage=stage)
-    dist = dist[[label not in APART for label in dist.index]]
-    return normalized_entropy(dist, _library_size(frame, n_templates))
+    if stage not in ("post", "pre"):
+        raise ValueError(f"stage must be 'post' or 'pre', got {stage!r}")
+    return _at_records(counting.h_tc, records, stage, n_templates)
+
+
+def power_share(records: Records) -> float:
+    """Share of the Power group among the template labels of the successful grasps (ties
+    1/n; ``unknown`` and ``none`` left out, as in :func:`h_tc`); paper Table 2's collapse of
+    unconditioned planners to power grasps. NaN when no grasp has a template label."""
+    return _at_records(counting.power_share, records)
 
 
 def h_sr_paper(records: Records, *, n_templates: int | None = None) -> float:

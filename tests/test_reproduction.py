@@ -151,6 +151,10 @@ def test_malformed_paper_numbers_name_the_entry():
 # --------------------------------------------------------------------------- statistics
 
 
+def test_every_bootstrap_statistic_names_its_metric():
+    assert set(bootstrap_stats.METRICS) == set(bootstrap_stats.STATISTICS)
+
+
 @pytest.mark.parametrize("name", sorted(bootstrap_stats.STATISTICS))
 def test_bootstrap_statistics_equal_the_metrics(name):
     frame = metrics.as_frame(run_records(seed=3))
@@ -158,7 +162,7 @@ def test_bootstrap_statistics_equal_the_metrics(name):
         group = frame[frame["planner"] == planner].copy()
         group.attrs["cotograsp_normalised"] = True
         value, draws = bootstrap_stats.Sample.from_frame(planner, group).draws(name, 50)
-        expected = bootstrap_stats.metric_value(name, group)
+        expected = bootstrap_stats.METRICS[name](group)
         assert (math.isnan(value) and math.isnan(expected)) or math.isclose(value, expected, abs_tol=1e-12), (planner, name)
         assert draws.shape == (50,)
 
