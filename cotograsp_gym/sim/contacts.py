@@ -219,6 +219,51 @@ def _body_columns(handprint: Handprint) -> list[NDArray[np.float64]]:
 _BODY_COLUMNS: dict[int, tuple[Handprint, list]] = {}
 
 
+@dataclass(frozen=True)
+class HandContacts:
+    """MuJoCo's hand-object contacts at one state, each on the hand body it touches with.
+
+    Attributes:
+        bodies: (C,) model body ids of the touching hand bodies.
+        points_body_m: (C, 3) contact points in those bodies' frames.
+    """
+
+    bodies: NDArray[np.int64]
+    points_body_m: NDArray[np.float64]
+
+
+def hand_object_contacts(scene: GraspScene, data: mujoco.MjData) -> HandContacts:
+    """The hand-object contacts of ``data`` (after mj_forward or a step) that touch or
+    penetrate (distance <= 0), in the touching hand body's frame."""
+    hand_geoms, object_geoms = set(scene.hand_geoms.tolist()), set(scene.object_geoms.tolist())
+    bodies, points = [], []
+    for c in range(data.ncon):
+        contact = data.contact[c]
+        pair = {int(contact.geom1), int(contact.geom2)}
+        hand_side = pair & hand_geoms
+        if not hand_side or not pair & object_geoms or contact.dist > 0.0:
+            continue
+        body = int(scene.model.geom_bodyid[hand_side.pop()])
+        bodies.append(body)
+        points.append(data.xmat[body].reshape(3, 3).T @ (contact.pos - data.xpos[body]))
+    return HandContacts(np.array(bodies, dtype=np.int64), np.array(points, dtype=np.float64).reshape(-1, 3))
+
+
+def contact_zones(contacts: HandContacts, scene: GraspScene, handprint: Handprint) -> frozenset[int]:
+    """Zones of hand-object contacts: each takes the zone of the nearest dense handprint
+    point on its body (none if the body has no point, or the point is in no zone)."""
+    body_of_point = scene.hand_bodies[handprint.body_index]
+    zones = set()
+    for body, local in zip(contacts.bodies, contacts.points_body_m):
+        on_body = np.flatnonzero(body_of_point == body)
+        if len(on_body) == 0:
+            continue
+        nearest = on_body[np.argmin(np.sum((handprint.points_body_m[on_body] - local) ** 2, axis=1))]
+        if handprint.zone[nearest] > 0:
+            zones.add(int(handprint.zone[nearest]))
+    return frozenset(zones)
+
+
 def mujoco_contact_zones(
     scene: GraspScene, data: mujoco.MjData, handprint: Handprint
 ) -> frozenset[int]:
@@ -227,24 +272,7 @@ def mujoco_contact_zones(
     Each contact point is expressed in the touching hand body's frame and takes the zone of
     the nearest dense handprint point on that body (0 if the body has none).
     """
-    hand_geoms, object_geoms = set(scene.hand_geoms.tolist()), set(scene.object_geoms.tolist())
-    body_of_point = scene.hand_bodies[handprint.body_index]
-    zones = set()
-    for c in range(data.ncon):
-        contact = data.contact[c]
-        pair = {int(contact.geom1), int(contact.geom2)}
-        hand_side = pair & hand_geoms
-        if not hand_side or not pair & object_geoms or contact.dist > 0.0:
-            continue
-        body = int(scene.model.geom_bodyid[hand_side.pop()])
-        on_body = np.flatnonzero(body_of_point == body)
-        if len(on_body) == 0:
-            continue
-        local = data.xmat[body].reshape(3, 3).T @ (contact.pos - data.xpos[body])
-        nearest = on_body[np.argmin(np.sum((handprint.points_body_m[on_body] - local) ** 2, axis=1))]
-        if handprint.zone[nearest] > 0:
-            zones.add(int(handprint.zone[nearest]))
-    return frozenset(zones)
+    return contact_zones(hand_object_contacts(scene, data), scene, handprint)
 
 
 def hand_object_penetration_m(scene: GraspScene, data: mujoco.MjData) -> float:
