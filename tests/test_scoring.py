@@ -143,12 +143,12 @@ def test_contact_force_check_uses_the_held_controls():
     from cotograsp_gym.sim.contacts import max_hand_object_force_n
 
     forces = [
-        max_hand_object_force_n(shake.scene, shake.contact_data(f, result.mocap_pose, shake._ctrl(squeeze)))
+        max_hand_object_force_n(shake.scene, shake.reader.contact_data(f, result.mocap_pose, shake._ctrl(squeeze)))
         for f in result.final_states
     ]
     assert result.max_contact_force_n == pytest.approx(max(forces), rel=1e-12)
     zero = [
-        max_hand_object_force_n(shake.scene, shake.contact_data(f, result.mocap_pose))
+        max_hand_object_force_n(shake.scene, shake.reader.contact_data(f, result.mocap_pose))
         for f in result.final_states
     ]
     assert max(zero) < max(forces)
@@ -179,7 +179,7 @@ def test_vectorised_zones_equal_the_per_state_reading(hand_id, mode):
             mocaps.append(np.concatenate(shake._mocap_pose))
     xpos, xmat = [], []
     for state, mocap in zip(states, mocaps):
-        p, m = scorer.shake.body_poses(state[None], mocap)
+        p, m = scorer.shake.reader.body_poses(state[None], mocap)
         xpos.append(p[0])
         xmat.append(m[0])
     batch = geometric_zones_batch(scorer.scene, np.stack(xpos), np.stack(xmat), obj, handprint, config)

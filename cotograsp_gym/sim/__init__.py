@@ -2,8 +2,9 @@
 
 This subpackage owns the grasp scene (:mod:`.scene`: hand, object, weld and physics options),
 the squeeze rules (:mod:`.squeeze`) and planner-supplied squeeze targets
-(:mod:`.planned_contacts`), the shake-test protocols (:mod:`.protocols`) and the shake test
-itself (:mod:`.shake`), contact reading (:mod:`.contacts`) and the scoring engine that runs
+(:mod:`.planned_contacts`), the shake-test protocols (:mod:`.protocols`), the shake test
+itself (:mod:`.shake`), the protocols' success rules (:mod:`.verdict`), the readings of saved
+states (:mod:`.readings`), contact reading (:mod:`.contacts`) and the scoring engine that runs
 them in stages (:mod:`.scoring`). It uses hands and objects; the pure core (taxonomy,
 topology, metrics) does not use it. Public names are re-exported lazily, so importing the
 subpackage loads none of its modules.
@@ -30,12 +31,19 @@ _MODULES = {
         "get_protocol",
     ),
     "cotograsp_gym.sim.shake": (
-        "DIRECTIONS", "DIRECTION_NAMES", "MAX_OBJECT_SPEED_M_S", "EARLY_STOP_CHUNK_S",
-        "ShakeResult", "rotation_to_quat", "ShakeTest",
+        "DIRECTIONS", "DIRECTION_NAMES", "EARLY_STOP_CHUNK_S", "rotation_to_quat", "ShakeTest",
     ),
+    "cotograsp_gym.sim.verdict": (
+        "MAX_OBJECT_SPEED_M_S", "FORCE_READERS", "ShakeResult", "Shaken", "too_deep",
+        "unstable_close", "quat_angle_rad", "displacement_origin", "object_motion",
+        "failed_during_hold", "failure_reason", "judge", "judged_displacement_m",
+        "worst_rotation_rad",
+    ),
+    "cotograsp_gym.sim.readings": ("STATE_SPEC", "ObjectSlices", "StateReader"),
     "cotograsp_gym.sim.contacts": (
         "CONTACT_DISTANCE_M", "ALIGNED_GAMMA", "ContactConfig", "handprint_in_object_frame",
-        "geometric_zones", "geometric_zones_batch", "mujoco_contact_zones",
+        "geometric_zones", "geometric_zones_batch", "HandContacts", "hand_object_contacts",
+        "contact_zones", "mujoco_contact_zones",
         "hand_object_penetration_m", "max_hand_object_force_n", "max_hand_link_net_force_n",
         "held_zones",
     ),

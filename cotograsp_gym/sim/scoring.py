@@ -5,7 +5,9 @@ MuJoCo touched (the env, the refinement env and every evaluation call this):
 
 1. **Physics** (:meth:`ShakeTest.run_batch`): penetration check at each planned grasp, then
    the close + squeeze of the K grasps that passed as one ``mujoco.rollout`` call, then their
-   6 K shake trajectories as one more.
+   6 K shake trajectories as one more; the protocol's verdict (:mod:`.verdict`); and the
+   readings zones need, taken off the kept states once (:mod:`.readings`: body poses at the
+   planned grasp and at the end of each direction, MuJoCo's contacts after the squeeze).
 2. **Zones**: the dense handprint posed at the planned grasp (pre-physics) and at the end of
    each direction (post-physics, majority-combined by :func:`held_zones`), for every grasp of
    the batch in one array pass (:func:`geometric_zones_batch`); MuJoCo's own contact zones
@@ -31,16 +33,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands.handprint import Handprint, load_handprint
 from cotograsp_gym.hands.spec import HandSpec
 from cotograsp_gym.sim.contacts import (
     ContactConfig,
+    contact_zones,
     geometric_zones_batch,
     held_zones,
-    mujoco_contact_zones,
 )
 from cotograsp_gym.sim.shake import ShakeProtocol, ShakeResult, ShakeTest, get_protocol
 from cotograsp_gym.sim.squeeze import SqueezeRule
@@ -155,36 +156,16 @@ class GraspScorer:
             return scores
         results = self.shake.run_batch(grasps)
         start = time.perf_counter()
-        # One zone query for every state of the batch: K planned states + 6 per shaken grasp.
-        xpos, xmat = self._poses(results)
+        # One zone query for every state of the batch: K planned states + 6 per shaken grasp,
+        # at the body poses the shake test read off them.
+        xpos = np.concatenate([result.body_xpos_m for result in results])
+        xmat = np.concatenate([result.body_xmat for result in results])
         zone_sets = geometric_zones_batch(self.scene, xpos, xmat, self.obj, self.handprint, self.contact)
         scores, cursor = [], 0
         for result in results:
-            pre = zone_sets[cursor]
-            cursor += 1
-            per_direction: tuple[frozenset[int], ...] = ()
-            if result.final_states is not None:
-                per_direction = tuple(zone_sets[cursor : cursor + len(result.final_states)])
-                cursor += len(result.final_states)
-            mujoco_zones: frozenset[int] = frozenset()
-            if result.settled_state is not None:
-                data = self.shake.contact_data(result.settled_state, result.mocap_pose)
-                mujoco_zones = mujoco_contact_zones(self.scene, data, self.handprint)
-            if self.protocol.sequential_directions:  # the reference reads the contacts at the end
-                held = per_direction[-1] if per_direction else frozenset()
-            else:
-                held = held_zones(list(per_direction))
-            scores.append(
-                GraspScore(
-                    physics=result,
-                    zones_pre=pre,
-                    zones_per_direction=per_direction,
-                    zones_held=held,
-                    zones_mujoco=mujoco_zones,
-                    label=classify(held, self.hand.library, self.topology),
-                    label_pre=classify(pre, self.hand.library, self.topology),
-                )
-            )
+            n_states = len(result.body_xpos_m)
+            scores.append(self._score(result, zone_sets[cursor], tuple(zone_sets[cursor + 1 : cursor + n_states])))
+            cursor += n_states
         zones_s = time.perf_counter() - start
         totals = dict.fromkeys(STAGES, 0.0)
         for result in results:
@@ -194,15 +175,24 @@ class GraspScorer:
         self.last_timings_s = {stage: seconds / len(grasps) for stage, seconds in totals.items()}
         return scores
 
-    def _poses(self, results: list[ShakeResult]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Body poses (S, nbody, 3), (S, nbody, 3, 3) of every state zones are read at, in
-        the order: per grasp, its planned state then its six final states (if shaken)."""
-        xpos_parts, xmat_parts = [], []
-        for result in results:
-            states = result.planned_state[None]
-            if result.final_states is not None:
-                states = np.concatenate([states, result.final_states])
-            xpos, xmat = self.shake.body_poses(states, result.mocap_pose)
-            xpos_parts.append(xpos)
-            xmat_parts.append(xmat)
-        return np.concatenate(xpos_parts), np.concatenate(xmat_parts)
+    def _score(
+        self, result: ShakeResult, pre: frozenset[int], per_direction: tuple[frozenset[int], ...]
+    ) -> GraspScore:
+        """One grasp's score from its shake result and the zones at its planned state and at
+        the end of each direction (empty if never shaken)."""
+        mujoco_zones: frozenset[int] = frozenset()
+        if result.settled_contacts is not None:
+            mujoco_zones = contact_zones(result.settled_contacts, self.scene, self.handprint)
+        if self.protocol.sequential_directions:  # the reference reads the contacts at the end
+            held = per_direction[-1] if per_direction else frozenset()
+        else:
+            held = held_zones(list(per_direction))
+        return GraspScore(
+            physics=result,
+            zones_pre=pre,
+            zones_per_direction=per_direction,
+            zones_held=held,
+            zones_mujoco=mujoco_zones,
+            label=classify(held, self.hand.library, self.topology),
+            label_pre=classify(pre, self.hand.library, self.topology),
+        )

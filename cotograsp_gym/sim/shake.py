@@ -18,11 +18,11 @@ One grasp is scored in three phases, all on one compiled :class:`GraspScene`:
    ``sequential_directions`` is set (the authors' Isaac protocol, docs/sources.md#isaac-protocol), as one
    trajectory with the six phases one after another and no reset.
 
-A grasp succeeds if the object moved at most ``max_displacement_m`` (and rotated at most
-``max_rotation_rad`` where set) and no contact force exceeds ``max_contact_force_n`` (where
-set): per direction for parallel directions; start to end (and at the last step) for
-sequential ones. A non-finite state or a simulator reset is a failure with reason
-``"unstable_simulation"``, never an exception.
+The success rules (penetration pre-filter, displacement, rotation, contact force, unstable
+simulation) are the protocol's verdict (:mod:`cotograsp_gym.sim.verdict`); after judging, the
+test reads what zone reading needs off the states it kept (body poses at the planned grasp and
+at the end of each direction, MuJoCo's contacts after the squeeze) through one
+:class:`~cotograsp_gym.sim.readings.StateReader`, so the scoring engine needs nothing more of it.
 
 Protocols are named presets (:mod:`cotograsp_gym.sim.protocols`), versioned with the env.
 """
@@ -30,6 +30,7 @@ Protocols are named presets (:mod:`cotograsp_gym.sim.protocols`), versioned with
 from __future__ import annotations
 
 from collections.abc import Sequence
+import time
 from dataclasses import dataclass, field, replace
 
 import mujoco
@@ -39,11 +40,8 @@ from numpy.typing import NDArray
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands.spec import HandSpec
-from cotograsp_gym.sim.contacts import (
-    hand_object_penetration_m,
-    max_hand_link_net_force_n,
-    max_hand_object_force_n,
-)
+from cotograsp_gym.sim import verdict
+from cotograsp_gym.sim.contacts import hand_object_penetration_m
 from cotograsp_gym.sim.planned_contacts import PlannedContactReader
 from cotograsp_gym.sim.protocols import (  # noqa: F401  (re-exported: the shake test's protocols)
     CONTACT_FORCE_RULES,
@@ -53,61 +51,20 @@ from cotograsp_gym.sim.protocols import (  # noqa: F401  (re-exported: the shake
     get_protocol,
 )
 from cotograsp_gym.sim.scene import GraspScene, build_grasp_scene
+from cotograsp_gym.sim.readings import STATE_SPEC, StateReader
 from cotograsp_gym.sim.squeeze import SqueezeRule
+from cotograsp_gym.sim.verdict import (  # noqa: F401  (re-exported: the shake test's results)
+    MAX_OBJECT_SPEED_M_S,
+    ShakeResult,
+    Shaken,
+)
 
 DIRECTIONS = np.array(
     [[1, 0, 0], [0, 1, 0], [0, 0, 1], [-1, 0, 0], [0, -1, 0], [0, 0, -1]], dtype=np.float64
 )  # reference protocol order: +x, +y, +z, -x, -y, -z (docs/sources.md#isaac-protocol)
 DIRECTION_NAMES = ("+x", "+y", "+z", "-x", "-y", "-z")
-# ours: 10x the fastest free flight of any preset (bench: 1 N on 0.1 kg for 2 s = 20 m/s), so
-# a dropped object is a "displacement" failure and only a blow-up exceeds it.
-MAX_OBJECT_SPEED_M_S = 200.0
 # ours: shake chunk of the early-stopping scorer (ShakeTest(early_stop=True)); 50 steps at 4 ms
 EARLY_STOP_CHUNK_S = 0.2
-
-
-@dataclass
-class ShakeResult:
-    """Outcome of one shake test.
-
-    Attributes:
-        success: held in all six directions with no failure rule triggered.
-        failure_reason: None, "penetration", "displacement", "rotation", "contact_force" or
-            "unstable_simulation".
-        penetration_m: deepest hand-object penetration at the planned grasp.
-        displacement_m: (6,) object displacement per direction (judged value).
-        rotation_rad: (6,) object rotation per direction.
-        max_contact_force_n: largest hand-object contact force at the end of any direction.
-        settled_state: full-physics state after the squeeze (None if not simulated).
-        final_states: (6, nstate) full-physics state at the end of each direction.
-        timings_s: seconds spent per stage ("check", "close", "shake", "post"); for a batch,
-            the batch's time divided by its size.
-        planned_state: full-physics state at the planned grasp (joints clipped to limits).
-        mocap_pose: (7,) the palm target (position, quaternion) of the grasp.
-        squeeze_source: where the squeeze targets came from: "planner" (the grasp's own)
-            or the name of the squeeze rule that made them.
-        pregrasp_source: "planner" or "rule", likewise for the pregrasp targets.
-    """
-
-    success: bool
-    failure_reason: str | None
-    penetration_m: float
-    displacement_m: NDArray[np.float64] = field(default_factory=lambda: np.full(6, np.nan))
-    rotation_rad: NDArray[np.float64] = field(default_factory=lambda: np.full(6, np.nan))
-    max_contact_force_n: float = float("nan")
-    settled_state: NDArray[np.float64] | None = None
-    final_states: NDArray[np.float64] | None = None
-    timings_s: dict[str, float] = field(default_factory=dict)
-    planned_state: NDArray[np.float64] | None = None
-    mocap_pose: NDArray[np.float64] | None = None
-    squeeze_source: str = ""
-    pregrasp_source: str = ""
-
-
-def _quat_angle_rad(q0: NDArray[np.float64], q1: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation angle between unit quaternions (..., 4)."""
-    dot = np.abs(np.sum(q0 * q1, axis=-1))
-    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
 
 
 _ROLLOUT_POOLS: dict[int, rollout.Rollout] = {}
@@ -128,6 +85,37 @@ def rotation_to_quat(rotation: NDArray[np.float64]) -> NDArray[np.float64]:
     return quat
 
 
+@dataclass
+class _Batch:
+    """What the stages of :meth:`ShakeTest.run_batch` pass on (K grasps, A closed, G shaken).
+
+    Attributes:
+        grasps: the K grasps.
+        penetration: (K,) penetration at each planned grasp, metres.
+        planned_states: (K, nstate) states at the planned grasps.
+        mocaps: (K, 7) palm targets (position, quaternion).
+        targets: per grasp its (pregrasp, planned, squeeze) joint targets, each (n_joints,).
+        results: per grasp its result once judged (None before).
+        active: the A grasps that passed the penetration check (indices into ``grasps``).
+        initial_states: (A, nstate) states the close starts from.
+        settled: (A, nstate) states after the squeeze.
+        shaken: the G settled grasps as (row in ``active``, index into ``grasps``).
+        timings_s: the batch's seconds per stage.
+    """
+
+    grasps: list[Grasp]
+    penetration: NDArray[np.float64]
+    planned_states: NDArray[np.float64]
+    mocaps: NDArray[np.float64]
+    targets: list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
+    results: list
+    active: list[int] = field(default_factory=list)
+    initial_states: NDArray[np.float64] | None = None
+    settled: NDArray[np.float64] | None = None
+    shaken: list[tuple[int, int]] = field(default_factory=list)
+    timings_s: dict[str, float] = field(default_factory=lambda: dict.fromkeys(("check", "close", "shake", "post"), 0.0))
+
+
 class ShakeTest:
     """Runs the shake test of one protocol on one (hand, object) scene.
 
@@ -144,7 +132,7 @@ class ShakeTest:
             displacement and zones are those at the stop (see ``_shake_early_stop``).
     """
 
-    STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    STATE_SPEC = STATE_SPEC
     _MOCAP = int(mujoco.mjtState.mjSTATE_MOCAP_POS) | int(mujoco.mjtState.mjSTATE_MOCAP_QUAT)
     # control rows: [ctrl (nu), (xfrc_applied (6 nbody),) mocap_pos (3), mocap_quat (4)]
     CONTROL_SPEC_CLOSE = int(mujoco.mjtState.mjSTATE_CTRL) | _MOCAP
@@ -174,13 +162,10 @@ class ShakeTest:
         self.thread_data = [mujoco.MjData(model) for _ in range(max(1, self.n_threads))]
         self.nstate = mujoco.mj_stateSize(model, self.STATE_SPEC)
         self._mocap_pose = (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
-        self._object_pos = slice(1 + self.scene.object_qpos, 4 + self.scene.object_qpos)
-        self._object_quat = slice(4 + self.scene.object_qpos, 8 + self.scene.object_qpos)
         self._n_close_control = mujoco.mj_stateSize(model, self.CONTROL_SPEC_CLOSE)
         self._n_shake_control = mujoco.mj_stateSize(model, self.CONTROL_SPEC_SHAKE)
-        self._object_vel = slice(
-            1 + model.nq + self.scene.object_dof, 4 + model.nq + self.scene.object_dof
-        )
+        # every reading of the states this test keeps (the verdict's forces, zone poses)
+        self.reader = StateReader(self.scene)
 
     def _ctrl(self, joint_targets: NDArray[np.float64]) -> NDArray[np.float64]:
         """(..., n_joints) joint targets -> (..., nu) actuator controls."""
@@ -314,111 +299,133 @@ class ShakeTest:
         Returns:
             K results, in order. ``timings_s`` of each result holds, for each stage the
             grasp went through, the batch's seconds in that stage divided by the number of
-            grasps that went through it.
+            grasps that went through it; each result carries the readings zones need
+            (``body_xpos_m``, ``body_xmat``, ``settled_contacts``).
         """
-        import time
-
         grasps = list(grasps)
         if not grasps:
             return []
-        protocol, s, data = self.protocol, self.scene, self.data
-        n = len(grasps)
-        timings = dict.fromkeys(("check", "close", "shake", "post"), 0.0)
-        start = time.perf_counter()
-        penetration, planned_states, grasp_mocaps, targets = self._planned_check(grasps)
-        results: list[ShakeResult | None] = [None] * n
-        for k in range(n):
-            limit_m = protocol.max_initial_penetration_m
-            if limit_m is not None and penetration[k] > limit_m:
-                results[k] = ShakeResult(False, "penetration", float(penetration[k]))
-        timings["check"] = time.perf_counter() - start
+        batch = self._check_stage(grasps)
+        self._close_stage(batch)
+        shaken = self._shake_stage(batch)
+        self._post_stage(batch, shaken)
+        return self._finish(batch)
 
-        # -------------------------------------------------------------- close + squeeze
+    def _check_stage(self, grasps: list[Grasp]) -> _Batch:
+        """Planned-grasp check of every grasp; the penetration pre-filter's failures."""
         start = time.perf_counter()
-        active = [k for k in range(n) if results[k] is None]
+        penetration, planned_states, mocaps, targets = self._planned_check(grasps)
+        batch = _Batch(grasps, penetration, planned_states, mocaps, targets, [None] * len(grasps))
+        for k in range(len(grasps)):
+            if verdict.too_deep(self.protocol, penetration[k]):
+                batch.results[k] = ShakeResult(False, "penetration", float(penetration[k]))
+        batch.active = [k for k in range(len(grasps)) if batch.results[k] is None]
+        batch.timings_s["check"] = time.perf_counter() - start
+        return batch
+
+    def _close_stage(self, batch: _Batch) -> None:
+        """Close + squeeze of the grasps that passed the check, as one rollout: sets their
+        initial and settled states and fails those the close left unstable."""
+        start = time.perf_counter()
+        protocol, data, active = self.protocol, self.data, batch.active
         n_close, n_squeeze = protocol.steps(protocol.close_s), protocol.steps(protocol.squeeze_s)
         ramp_close = np.arange(1, n_close + 1)[:, None] / n_close
         ramp_squeeze = np.arange(1, n_squeeze + 1)[:, None] / n_squeeze
-        initial_states = np.empty((len(active), self.nstate))
+        batch.initial_states = np.empty((len(active), self.nstate))
         close_controls = np.empty((len(active), n_close + n_squeeze, self._n_close_control))
-        mocaps = grasp_mocaps[active]
         for row, k in enumerate(active):
-            pregrasp, planned, squeeze = targets[k]
-            self.set_grasp_state(data, grasps[k], pregrasp)
-            mujoco.mj_getState(self.model, data, initial_states[row], self.STATE_SPEC)
+            pregrasp, planned, squeeze = batch.targets[k]
+            self.set_grasp_state(data, batch.grasps[k], pregrasp)
+            mujoco.mj_getState(self.model, data, batch.initial_states[row], self.STATE_SPEC)
             joint_targets = np.concatenate(
                 [pregrasp + ramp_close * (planned - pregrasp), planned + ramp_squeeze * (squeeze - planned)]
             )
             # rollout resets every state element it is not given, and FULLPHYSICS has no
             # mocap pose: the palm target rides along in every control row.
             close_controls[row, :, : self.model.nu] = self._ctrl(joint_targets)
-            close_controls[row, :, self.model.nu :] = mocaps[row]
-        settled_all = np.empty((0, self.nstate))
+            close_controls[row, :, self.model.nu :] = batch.mocaps[k]
+        batch.settled = np.empty((0, self.nstate))
+        close_reset = np.zeros(0, dtype=bool)
         if active:
-            close_states = self._rollout(initial_states, close_controls, self.CONTROL_SPEC_CLOSE)
-            settled_all = close_states[:, -1].copy()
-            close_reset = self._reset_happened(close_states, initial_states[:, 0])
+            close_states = self._rollout(batch.initial_states, close_controls, self.CONTROL_SPEC_CLOSE)
+            batch.settled = close_states[:, -1].copy()
+            close_reset = self._reset_happened(close_states, batch.initial_states[:, 0])
             del close_states
-        timings["close"] = time.perf_counter() - start
-        shaken = []
         for row, k in enumerate(active):
-            if not np.all(np.isfinite(settled_all[row])) or close_reset[row]:
-                results[k] = ShakeResult(False, "unstable_simulation", float(penetration[k]))
+            if verdict.unstable_close(batch.settled[row], close_reset[row]):
+                batch.results[k] = ShakeResult(False, "unstable_simulation", float(batch.penetration[k]))
             else:
-                shaken.append((row, k))
+                batch.shaken.append((row, k))
+        batch.timings_s["close"] = time.perf_counter() - start
 
-        # -------------------------------------------------------------- shake
+    def _shake_stage(self, batch: _Batch) -> list[Shaken]:
+        """The six directions of every settled grasp (parallel, early-stopping or
+        sequential, as the protocol and ``early_stop`` say)."""
         start = time.perf_counter()
+        protocol, n_dir, shaken = self.protocol, len(DIRECTIONS), batch.shaken
         n_hold = protocol.steps(protocol.hold_s)
-        n_dir = len(DIRECTIONS)
         xfrc = np.zeros((n_dir, self.model.nbody, 6))
-        xfrc[:, s.object_body, :3] = protocol.force_n * DIRECTIONS
+        xfrc[:, self.scene.object_body, :3] = protocol.force_n * DIRECTIONS
         xfrc = xfrc.reshape(n_dir, -1)
         shake_initial = np.empty((len(shaken) * n_dir, self.nstate))
         shake_controls = np.empty((len(shaken) * n_dir, 1, self._n_shake_control))
         nu, nx = self.model.nu, xfrc.shape[1]
         for i, (row, k) in enumerate(shaken):
             rows = slice(i * n_dir, (i + 1) * n_dir)
-            shake_initial[rows] = settled_all[row]
-            shake_controls[rows, 0, :nu] = self._ctrl(targets[k][2])
+            shake_initial[rows] = batch.settled[row]
+            shake_controls[rows, 0, :nu] = self._ctrl(batch.targets[k][2])
             shake_controls[rows, 0, nu : nu + nx] = xfrc
-            shake_controls[rows, 0, nu + nx :] = mocaps[row]
+            shake_controls[rows, 0, nu + nx :] = batch.mocaps[k]
+        trajectories: list[NDArray[np.float64]] = []
+        shake_reset = np.zeros(0, dtype=bool)
         if shaken and protocol.sequential_directions:
             trajectories, shake_reset = self._shake_sequential(
-                np.stack([settled_all[row] for row, _ in shaken]),
-                shake_controls[::n_dir, 0], xfrc, n_hold,
+                np.stack([batch.settled[row] for row, _ in shaken]), shake_controls[::n_dir, 0], xfrc, n_hold,
             )
         elif shaken and self.early_stop and protocol.judge_over_trajectory:
-            trajectories, shake_reset = self._shake_early_stop(
-                shake_initial, shake_controls, n_hold,
-                np.stack([initial_states[row] if protocol.displacement_from_initial else settled_all[row] for row, _ in shaken]),
-            )
+            origins = [verdict.displacement_origin(protocol, batch.initial_states[row], batch.settled[row])
+                       for row, _ in shaken]
+            trajectories, shake_reset = self._shake_early_stop(shake_initial, shake_controls, n_hold, np.stack(origins))
         elif shaken:
             states = self._rollout(shake_initial, shake_controls, self.CONTROL_SPEC_SHAKE, n_hold)
             shake_reset = self._reset_happened(states, shake_initial[:, 0])
             trajectories = [states[i * n_dir : (i + 1) * n_dir] for i in range(len(shaken))]
-        timings["shake"] = time.perf_counter() - start
+        batch.timings_s["shake"] = time.perf_counter() - start
+        return [
+            Shaken(trajectories[i], shake_reset[i * n_dir : (i + 1) * n_dir], batch.initial_states[row],
+                   batch.settled[row], batch.mocaps[k], self._ctrl(batch.targets[k][2]), float(batch.penetration[k]))
+            for i, (row, k) in enumerate(shaken)
+        ]
 
+    def _post_stage(self, batch: _Batch, shaken: list[Shaken]) -> None:
+        """The protocol's verdict of every shaken grasp, then the readings zones need."""
         start = time.perf_counter()
-        for i, (row, k) in enumerate(shaken):
-            rows = slice(i * n_dir, (i + 1) * n_dir)
-            results[k] = self._judge(
-                trajectories[i], shake_reset[rows], initial_states[row], settled_all[row], mocaps[row],
-                self._ctrl(targets[k][2]), float(penetration[k]),
-            )
-        timings["post"] = time.perf_counter() - start
+        for (_, k), one in zip(batch.shaken, shaken):
+            batch.results[k] = verdict.judge(self.protocol, one, self.reader)
+        for k, result in enumerate(batch.results):
+            states = batch.planned_states[k][None]
+            if result.final_states is not None:
+                states = np.concatenate([states, result.final_states])
+            result.body_xpos_m, result.body_xmat = self.reader.body_poses(states, batch.mocaps[k])
+            if result.settled_state is not None:
+                result.settled_contacts = self.reader.hand_contacts(result.settled_state, batch.mocaps[k])
+        batch.timings_s["post"] = time.perf_counter() - start
+
+    def _finish(self, batch: _Batch) -> list[ShakeResult]:
+        """Each result with its planned state, palm target, target sources and timings."""
         # Each stage's batch time is shared by the grasps that went through it.
-        counts = {"check": n, "close": len(active), "shake": len(shaken), "post": len(shaken)}
-        shaken_set = {k for _, k in shaken}
-        active_set = set(active)
-        for k, result in enumerate(results):
-            result.planned_state = planned_states[k]
-            result.mocap_pose = grasp_mocaps[k]
-            result.squeeze_source = "planner" if grasps[k].squeeze_joints_rad is not None else self.squeeze.rule
-            result.pregrasp_source = "planner" if grasps[k].pregrasp_joints_rad is not None else "rule"
+        counts = {"check": len(batch.grasps), "close": len(batch.active), "shake": len(batch.shaken),
+                  "post": len(batch.shaken)}
+        shaken_set = {k for _, k in batch.shaken}
+        active_set = set(batch.active)
+        for k, (grasp, result) in enumerate(zip(batch.grasps, batch.results)):
+            result.planned_state = batch.planned_states[k]
+            result.mocap_pose = batch.mocaps[k]
+            result.squeeze_source = "planner" if grasp.squeeze_joints_rad is not None else self.squeeze.rule
+            result.pregrasp_source = "planner" if grasp.pregrasp_joints_rad is not None else "rule"
             stages = ["check"] + (["close"] if k in active_set else []) + (["shake", "post"] if k in shaken_set else [])
-            result.timings_s = {stage: timings[stage] / counts[stage] for stage in stages}
-        return results
+            result.timings_s = {stage: batch.timings_s[stage] / counts[stage] for stage in stages}
+        return batch.results
 
     def _shake_sequential(
         self,
@@ -492,118 +499,8 @@ class ShakeTest:
             for j, g in enumerate(alive):
                 own = states[j * n_dir : (j + 1) * n_dir]
                 pieces[g].append(own)
-                reference = reference_states[g]
-                moved = np.linalg.norm(own[:, :, self._object_pos] - reference[self._object_pos], axis=-1)
-                failed = not np.all(np.isfinite(own)) or moved.max() > protocol.max_displacement_m
-                if protocol.max_rotation_rad is not None and not failed:
-                    failed = _quat_angle_rad(own[:, :, self._object_quat], reference[self._object_quat]).max() > protocol.max_rotation_rad
+                failed = verdict.failed_during_hold(protocol, own, reference_states[g], self.reader.object)
                 if not failed:
                     keep.append(g)
             alive = np.array(keep, dtype=np.int64)
         return [np.concatenate(p, axis=1) for p in pieces], reset
-
-    def _judge(
-        self,
-        states: NDArray[np.float64],
-        reset: NDArray[np.bool_],
-        initial_state: NDArray[np.float64],
-        settled: NDArray[np.float64],
-        mocap: NDArray[np.float64],
-        held_ctrl: NDArray[np.float64],
-        penetration: float,
-    ) -> ShakeResult:
-        """The verdict of one grasp from its six shake trajectories (6, n_hold, nstate)
-        (for sequential directions: its six consecutive phases).
-
-        Contact forces at the end of each direction are read with the controls held during
-        the shake (``held_ctrl``, the squeeze targets): actuator forces, and so the contact
-        forces that balance them, depend on the controls, which a state does not hold.
-        """
-        protocol, s, data = self.protocol, self.scene, self.data
-        finite = np.all(np.isfinite(states))
-        speed = np.linalg.norm(states[:, :, self._object_vel], axis=-1) if finite else None
-        if not finite or reset.any() or speed.max() > MAX_OBJECT_SPEED_M_S:
-            return ShakeResult(False, "unstable_simulation", penetration, settled_state=settled)
-        reference = initial_state if protocol.displacement_from_initial else settled
-        origin_pos, origin_quat = reference[self._object_pos], reference[self._object_quat]
-        positions, quats = states[:, :, self._object_pos], states[:, :, self._object_quat]
-        moved = np.linalg.norm(positions - origin_pos, axis=-1)  # (6, n_hold)
-        turned = _quat_angle_rad(quats, origin_quat)
-        if protocol.judge_over_trajectory:
-            displacement, rotation = moved.max(axis=1), turned.max(axis=1)
-        else:
-            displacement, rotation = moved[:, -1], turned[:, -1]
-        final_states = states[:, -1].copy()
-        # sequential phases are judged start to end (the last phase's end), as the reference
-        judged = slice(-1, None) if protocol.sequential_directions else slice(None)
-        force_of = max_hand_link_net_force_n if protocol.contact_force_rule == "link_net" else max_hand_object_force_n
-        largest_force = 0.0
-        if protocol.max_contact_force_n is not None:
-            for final in final_states[judged]:
-                data = self.contact_data(final, mocap, held_ctrl)
-                largest_force = max(largest_force, force_of(s, data))
-        reason = None
-        if np.any(displacement[judged] > protocol.max_displacement_m):
-            reason = "displacement"
-        elif protocol.max_rotation_rad is not None and np.any(rotation[judged] > protocol.max_rotation_rad):
-            reason = "rotation"
-        elif protocol.max_contact_force_n is not None and largest_force > protocol.max_contact_force_n:
-            reason = "contact_force"
-        return ShakeResult(
-            success=reason is None,
-            failure_reason=reason,
-            penetration_m=penetration,
-            displacement_m=displacement,
-            rotation_rad=rotation,
-            max_contact_force_n=largest_force if protocol.max_contact_force_n is not None else float("nan"),
-            settled_state=settled,
-            final_states=final_states,
-        )
-
-    def body_poses(
-        self, states: NDArray[np.float64], mocap_pose: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """World poses of every body at full-physics states of one grasp.
-
-        Args:
-            states: (S, nstate) states.
-            mocap_pose: (7,) the grasp's palm target (position, quaternion).
-
-        Returns:
-            xpos (S, nbody, 3) and xmat (S, nbody, 3, 3).
-        """
-        data = self.data
-        xpos = np.empty((len(states), self.model.nbody, 3))
-        xmat = np.empty((len(states), self.model.nbody, 3, 3))
-        for i, state in enumerate(states):
-            mujoco.mj_setState(self.model, data, state, self.STATE_SPEC)
-            data.mocap_pos[0], data.mocap_quat[0] = mocap_pose[:3], mocap_pose[3:]
-            mujoco.mj_kinematics(self.model, data)
-            xpos[i] = data.xpos
-            xmat[i] = data.xmat.reshape(-1, 3, 3)
-        return xpos, xmat
-
-    def contact_data(
-        self,
-        state: NDArray[np.float64],
-        mocap_pose: NDArray[np.float64],
-        ctrl: NDArray[np.float64] | None = None,
-    ) -> mujoco.MjData:
-        """This test's scratch MjData at ``state`` after ``mj_forward`` (contacts current).
-
-        Args:
-            state: (nstate,) full-physics state.
-            mocap_pose: (7,) palm target (position, quaternion).
-            ctrl: (nu,) actuator controls (default zeros); they set the actuator forces and
-                so the contact forces, not the contacts themselves.
-
-        The returned data is overwritten by the next call into this test. The solver's
-        warm start is zeroed first, so forces do not depend on earlier calls.
-        """
-        data = self.data
-        mujoco.mj_setState(self.model, data, state, self.STATE_SPEC)
-        data.mocap_pos[0], data.mocap_quat[0] = mocap_pose[:3], mocap_pose[3:]
-        data.ctrl[:] = 0.0 if ctrl is None else ctrl
-        data.qacc_warmstart[:] = 0.0
-        mujoco.mj_forward(self.model, data)
-        return data
