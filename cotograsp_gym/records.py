@@ -5,7 +5,8 @@
 
 One schema for every writer and reader of records: the benchmark harness
 (``benchmarks/run.py``) writes :class:`EpisodeRecord` dicts, :func:`score_fields` turns the
-env's score ``info`` into the record's score fields (the harness and the RL evaluations,
+env's score ``info`` into the record's score fields by the field list of
+:class:`cotograsp_gym.outcome.GraspOutcome` (the harness and the RL evaluations,
 ``planners/rl/cases.py``, both use it), and :mod:`cotograsp_gym.metrics` fills a key that an
 older record lacks with :func:`reader_defaults`. Adding a field is one line here: its
 type, the value a fresh record starts with (``default``) and, through :func:`read_as`, the
@@ -23,6 +24,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from cotograsp_gym.outcome import RECORDED
 from cotograsp_gym.topology import NONE
 
 # version 1: the harness's first fields; 2: adds squeeze_rule, squeeze_source,
@@ -130,36 +132,37 @@ def finite_or_none(value: Any) -> float | None:
     return float(value) if value is not None and math.isfinite(value) else None
 
 
+def _recorded_value(rule: str, value: Any, requested: str | None) -> Any:
+    """An info value as the record holds it, by its :class:`~cotograsp_gym.outcome.Recorded`
+    rule (``requested``: the record's requested topology, None for unconditioned planners)."""
+    if rule == "flag":
+        return bool(value)
+    if rule == "finite":
+        return finite_or_none(value)
+    if rule == "if_requested":
+        return bool(requested is not None and value)
+    if rule == "score_if_requested":
+        return float(value) if requested is not None else None
+    if rule == "matches_request":
+        return bool(requested is not None and value == requested)
+    return list(value) if isinstance(value, (list, tuple)) else value  # "value" and "entry"
+
+
 def score_fields(info: Mapping[str, Any], requested_topology: str | None) -> dict[str, Any]:
-    """The score fields of a record from the env's score ``info`` (``score_grasps``).
+    """The score fields of a record from the env's score ``info`` (``score_grasps``), in
+    schema order: each field that :class:`~cotograsp_gym.outcome.GraspOutcome` marks as
+    recorded, by its rule.
 
     Without a requested topology the match fields are False and ``tversky`` None;
-    ``clipped_joints`` is there only when a joint vector of the grasp went beyond a limit.
+    ``clipped_joints`` is there only when a joint vector of the grasp went beyond a limit
+    (an info without the clipped-joint keys has none).
     """
-    requested = requested_topology
-    clipped = {
-        field: list(info.get(key, []))
-        for field, key in (("joint_angles_rad", "joints_clipped"), ("squeeze_joints_rad", "squeeze_joints_clipped"),
-                           ("pregrasp_joints_rad", "pregrasp_joints_clipped"))
-        if info.get(key)
-    }
-    fields = {
-        "is_success": bool(info["is_success"]),
-        "failure_reason": info["failure_reason"],
-        "topology_label": info["topology_label"],
-        "topology_ties": list(info["topology_ties"]),
-        "topology_label_pre": info["topology_label_pre"],
-        "topology_match": bool(requested is not None and info["topology_match"]),
-        "topology_match_pre": bool(requested is not None and info["topology_label_pre"] == requested),
-        "tversky": float(info["tversky"]) if requested is not None else None,
-        "achieved_zones": info["achieved_zones"],
-        "achieved_zones_pre": info["achieved_zones_pre"],
-        "displacement_m": finite_or_none(info["displacement_m"]),
-        "rotation_rad": finite_or_none(info["rotation_rad"]),
-        "penetration_m": finite_or_none(info["penetration_m"]),
-        "squeeze_source": info["squeeze_source"],
-        "pregrasp_source": info["pregrasp_source"],
-    }
-    if clipped:  # records of grasps within the limits stay as they were
-        fields["clipped_joints"] = clipped
-    return fields
+    fields: dict[str, Any] = {}
+    for info_key, recorded in RECORDED:
+        if recorded.rule == "entry":
+            value = info.get(info_key)
+            if value:  # records of grasps within the limits stay as they were
+                fields.setdefault(recorded.key, {})[recorded.entry] = _recorded_value("entry", value, None)
+        else:
+            fields[recorded.key] = _recorded_value(recorded.rule, info[info_key], requested_topology)
+    return {name: fields[name] for name in FIELD_NAMES if name in fields}

@@ -21,11 +21,12 @@ from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.spec import HandSpec, load_hand
 from cotograsp_gym.objects.sets import resolve_objects
 from cotograsp_gym.objects.spec import SURFACE_POOL_POINTS, ObjectSpec
+from cotograsp_gym.outcome import GraspOutcome
 from cotograsp_gym.sim.contacts import ContactConfig
-from cotograsp_gym.sim.protocols import DEXGRASPBENCH_MAX_PENETRATION_M
 from cotograsp_gym.sim.scoring import GraspScore, GraspScorer
 from cotograsp_gym.sim.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
 from cotograsp_gym.sim.squeeze import SqueezeRule, check_squeeze_rule
+from cotograsp_gym.sim.verdict import judged_displacement_m, worst_rotation_rad
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
 
 # ours: joints of step_grasp beyond the limits by more than this are flagged in info
@@ -44,9 +45,6 @@ PLANNER_TARGET_REFUSE_RAD = 0.5
 PLANNER_TARGETS = ("squeeze_joints_rad", "pregrasp_joints_rad")
 OBSERVED_POINTS = 2048  # object surface points per observation (docs/sources.md#ref-object-input: 2048 served)
 POINT_BOUND_M = 1.0  # observation bound on object-frame coordinates (objects are <= 25 cm)
-# the penetration reward's scale where a protocol has no pre-filter (reference): the
-# DexGraspBench pre-filter of the other protocols, 1 cm
-PENETRATION_SCALE_M = DEXGRASPBENCH_MAX_PENETRATION_M
 
 
 @dataclass(frozen=True)
@@ -474,7 +472,12 @@ class CoToGraspEnv(gym.Env, EzPickle):
         """The info dict of one scored grasp for a requested ``topology`` (``score`` None: no
         grasp was simulated); ``clipped``: per grasp field (``joint_angles_rad`` and the
         planner targets), the names of its joints beyond the limits."""
-        obj = self._object
+        return self._outcome(result, score, topology, clipped).info()
+
+    def _outcome(
+        self, result: ShakeResult, score: GraspScore | None, topology: str, clipped: Mapping[str, list[str]]
+    ) -> GraspOutcome:
+        """The :class:`~cotograsp_gym.outcome.GraspOutcome` of :meth:`_info`'s arguments."""
         template = self.hand.library[topology]
         config = self.topology_config
         empty: frozenset[int] = frozenset()
@@ -485,61 +488,45 @@ class CoToGraspEnv(gym.Env, EzPickle):
         pre = score.label_pre if score is not None else post
         success = bool(result.success)
         score_post = tversky(post_zones, template, config.alpha, config.beta)
-        score_pre = tversky(pre_zones, template, config.alpha, config.beta)
         match = success and post.label == topology
         w = self.reward_weights
-        limit_m = self.protocol.max_initial_penetration_m
-        penetration_share = min(result.penetration_m / (PENETRATION_SCALE_M if limit_m is None else limit_m), 1.0)
         terms = {
             "reward_success": w.success * float(success),
             "reward_topology": w.topology * (score_post if success else 0.0),
             "reward_match": w.match * float(match),
-            "reward_penetration": -w.penetration * penetration_share,
+            "reward_penetration": -w.penetration * min(result.penetration_m / self.protocol.penetration_scale_m, 1.0),
         }
-        finite = np.isfinite(result.displacement_m)
-        info: dict[str, Any] = {
-            "is_success": success,
-            "failure_reason": result.failure_reason,
-            "object": obj.id,
-            "requested_topology": topology,
-            "attempt": self._attempt,
-            "topology_label": post.label,
-            "topology_label_pre": pre.label,
-            "topology_match": bool(match),
-            "topology_ties": list(post.ties),
-            "tversky": float(score_post),
-            "tversky_pre": float(score_pre),
-            "achieved_zones": sorted(post_zones),
-            "achieved_zones_pre": sorted(pre_zones),
-            "achieved_zones_mujoco": sorted(score.zones_mujoco) if score is not None else [],
-            "achieved_zones_per_direction": {
-                name: sorted(per_direction[i]) if per_direction else []
-                for i, name in enumerate(DIRECTION_NAMES)
+        return GraspOutcome(
+            is_success=success,
+            failure_reason=result.failure_reason,
+            object=self._object.id,
+            requested_topology=topology,
+            attempt=self._attempt,
+            topology_label=post.label,
+            topology_label_pre=pre.label,
+            topology_match=bool(match),
+            topology_ties=tuple(post.ties),
+            tversky=float(score_post),
+            tversky_pre=float(tversky(pre_zones, template, config.alpha, config.beta)),
+            achieved_zones=tuple(sorted(post_zones)),
+            achieved_zones_pre=tuple(sorted(pre_zones)),
+            achieved_zones_mujoco=tuple(sorted(score.zones_mujoco)) if score is not None else (),
+            achieved_zones_per_direction={
+                name: tuple(sorted(per_direction[i])) if per_direction else () for i, name in enumerate(DIRECTION_NAMES)
             },
-            "displacement_m": self._judged_displacement_m(result.displacement_m),
-            "rotation_rad": float(np.nanmax(result.rotation_rad)) if finite.any() else float("nan"),
-            "displacement_per_direction_m": [float(v) for v in result.displacement_m],
-            "penetration_m": float(result.penetration_m),
-            "max_contact_force_n": float(result.max_contact_force_n),
-            "joints_clipped": list(clipped.get("joint_angles_rad", [])),
-            "squeeze_joints_clipped": list(clipped.get("squeeze_joints_rad", [])),
-            "pregrasp_joints_clipped": list(clipped.get("pregrasp_joints_rad", [])),
-            "squeeze_source": result.squeeze_source or self.squeeze_rule.rule,
-            "pregrasp_source": result.pregrasp_source or "rule",
+            displacement_m=judged_displacement_m(self.protocol, result.displacement_m),
+            rotation_rad=worst_rotation_rad(result.rotation_rad),
+            displacement_per_direction_m=tuple(float(v) for v in result.displacement_m),
+            penetration_m=float(result.penetration_m),
+            max_contact_force_n=float(result.max_contact_force_n),
+            joints_clipped=tuple(clipped.get("joint_angles_rad", [])),
+            squeeze_joints_clipped=tuple(clipped.get("squeeze_joints_rad", [])),
+            pregrasp_joints_clipped=tuple(clipped.get("pregrasp_joints_rad", [])),
+            squeeze_source=result.squeeze_source or self.squeeze_rule.rule,
+            pregrasp_source=result.pregrasp_source or "rule",
             **terms,
-        }
-        info["reward"] = float(sum(terms.values()))
-        return info
-
-    def _judged_displacement_m(self, displacement_m: np.ndarray) -> float:
-        """The displacement the verdict reads: the worst direction, or for sequential
-        directions the start-to-end one (the last phase's)."""
-        finite = np.isfinite(displacement_m)
-        if not finite.any():
-            return float("nan")
-        if self.protocol.sequential_directions:
-            return float(displacement_m[-1])
-        return float(np.max(displacement_m[finite]))
+            reward=float(sum(terms.values())),
+        )
 
     def _check_grasp(self, grasp: Grasp) -> None:
         if not isinstance(grasp, Grasp):

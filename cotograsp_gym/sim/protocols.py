@@ -21,8 +21,9 @@ from cotograsp_gym.sim.squeeze import SqueezeRule
 
 CONTACT_FORCE_RULES = ("per_contact", "link_net")
 # DexGraspBench's pre-filter: a grasp whose initial penetration exceeds 1 cm fails
-# (docs/sources.md#dexgraspbench-shake); the paper and bench protocols use it, and the env
-# scales its penetration reward by it where a protocol has none
+# (docs/sources.md#dexgraspbench-shake); the paper and bench protocols use it, and
+# ShakeProtocol.penetration_scale_m scales the env's penetration reward by it where a
+# protocol has none
 DEXGRASPBENCH_MAX_PENETRATION_M = 0.01
 
 
@@ -90,6 +91,14 @@ class ShakeProtocol:
         if duration_s == 0:
             return 0
         return max(1, int(round(duration_s / self.physics.timestep_s)))
+
+    @property
+    def penetration_scale_m(self) -> float:
+        """The planned-grasp penetration the env's penetration reward counts in full: the
+        pre-filter's limit, or where a protocol has none (reference) the DexGraspBench
+        pre-filter of the other protocols, 1 cm."""
+        limit_m = self.max_initial_penetration_m
+        return DEXGRASPBENCH_MAX_PENETRATION_M if limit_m is None else limit_m
 
     def object_mass_for(self, obj) -> float:
         """The object's mass under this protocol, kg."""
