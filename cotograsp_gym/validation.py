@@ -7,7 +7,7 @@ flag; a complex action is an error, not its real part.
 from __future__ import annotations
 
 import numbers
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -134,7 +134,8 @@ def topology_id(
 ) -> str:
     """``value`` as the id of a template in ``hand``'s library (and in ``allowed``, the
     env's topologies, when given): the one topology check of the env's constructor,
-    ``reset`` and ``score_grasps``, so that they cannot drift apart.
+    ``reset`` and ``score_grasps`` (the lists through :func:`topology_ids`), so that they
+    cannot drift apart.
 
     Args:
         name: the argument as the message names it (``options['topology']``).
@@ -168,3 +169,31 @@ def topology_id(
     if allowed is not None and found not in allowed:
         raise TopologyNotInLibraryError(value, allowed, "this env's topologies")
     return found
+
+
+def topology_ids(
+    name: str, values: Any, hand: Any, allowed: tuple[str, ...] | None = None, *, count: int | None = None
+) -> tuple[str, ...]:
+    """``values`` as a non-empty tuple of template ids, each checked by :func:`topology_id`.
+
+    Args:
+        name: the argument as the messages name it (``topologies``; entries ``topologies[i]``).
+        values: a list (or array) of template ids; without ``count`` also one id (a string).
+        hand: the :class:`~cotograsp_gym.hands.spec.HandSpec`.
+        allowed: the ids the caller accepts (None: the hand's whole library).
+        count: the number of ids required (one per grasp), None: any number but none.
+
+    Raises:
+        InvalidArgumentError: not a list (of ``count`` ids), or empty; and as
+            :func:`topology_id` for each entry.
+    """
+    if count is None and isinstance(values, str):
+        values = [values]
+    is_list = not isinstance(values, (str, bytes)) and isinstance(values, (Sequence, np.ndarray))
+    if count is not None and (not is_list or len(values) != count):
+        raise InvalidArgumentError(f"{name} must be a list of {count} topology ids (one per grasp), got {values!r}")
+    if not is_list:
+        raise InvalidArgumentError(f"{name} must be a template id, a list of them or None, got {values!r}")
+    if count is None and len(values) == 0:
+        raise InvalidArgumentError(f"{name} is empty")
+    return tuple(topology_id(f"{name}[{i}]", value, hand, allowed) for i, value in enumerate(values))

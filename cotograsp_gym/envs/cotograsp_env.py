@@ -246,16 +246,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
     def _resolve_topologies(self, topologies: Sequence[str] | None) -> tuple[str, ...]:
         if topologies is None:
             return self.hand.topology_ids
-        if isinstance(topologies, str):
-            topologies = [topologies]
-        if not isinstance(topologies, (Sequence, np.ndarray)):
-            raise validation.InvalidArgumentError(
-                f"topologies must be a template id, a list of them or None, got {topologies!r}"
-            )
-        resolved = [validation.topology_id(f"topologies[{i}]", t, self.hand) for i, t in enumerate(topologies)]
-        if not resolved:
-            raise ValueError("topologies is empty")
-        return tuple(resolved)
+        return validation.topology_ids("topologies", topologies, self.hand)
 
     @staticmethod
     def _unique_objects(objects: tuple[ObjectSpec, ...]) -> tuple[ObjectSpec, ...]:
@@ -406,14 +397,8 @@ class CoToGraspEnv(gym.Env, EzPickle):
         if topologies is None:
             requested = [self._topology] * len(grasps)
         else:
-            if isinstance(topologies, (str, bytes)) or not isinstance(topologies, (Sequence, np.ndarray)) or len(topologies) != len(grasps):
-                raise validation.InvalidArgumentError(
-                    f"topologies must be a list of {len(grasps)} topology ids (one per grasp), "
-                    f"got {topologies!r}"
-                )
-            requested = [
-                validation.topology_id(f"topologies[{i}]", t, self.hand, self.topology_ids) for i, t in enumerate(topologies)
-            ]
+            requested = list(validation.topology_ids("topologies", topologies, self.hand, self.topology_ids,
+                                                     count=len(grasps)))
         return self._infos(grasps, requested)
 
     def score(self, grasp: Grasp | None, invalid_reason: str | None = None) -> dict[str, Any]:

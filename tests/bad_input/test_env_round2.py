@@ -145,3 +145,10 @@ def test_item13_clipped_targets_go_into_the_record_and_clean_records_are_unchang
     squeeze[1] = hand.joint_upper_rad[1] + 0.2
     record = score_fields(shadow.score_grasps([far_grasp(hand, squeeze_joints_rad=squeeze)])[0], "m4")
     assert record["clipped_joints"] == {"squeeze_joints_rad": [hand.joint_names[1]]}
+
+
+def test_topology_lists_are_checked_in_one_place():
+    """The constructor and score_grasps check their topology lists with one function, so an
+    empty list is the same error type as every other bad list."""
+    with pytest.raises(InvalidArgumentError, match="topologies is empty"):
+        CoToGraspEnv(topologies=[])
