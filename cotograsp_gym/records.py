@@ -8,8 +8,9 @@ One schema for every writer and reader of records: the benchmark harness
 env's score ``info`` into the record's score fields by the field list of
 :class:`cotograsp_gym.outcome.GraspOutcome` (the harness and the RL evaluations,
 ``planners/rl/cases.py``, both use it), and :mod:`cotograsp_gym.metrics` fills a key that an
-older record lacks with :func:`reader_defaults`. Adding a field is one line here: its
-type, the value a fresh record starts with (``default``) and, through :func:`read_as`, the
+older record lacks with :func:`reader_defaults`. Adding a field is one line here (and, for
+a score field, its :class:`~cotograsp_gym.outcome.GraspOutcome` field with the rule that
+fills it): its type, the value a fresh record starts with (``default``) and, through :func:`read_as`, the
 value a reader assumes when an older file lacks it.
 
 The JSON form (:meth:`EpisodeRecord.to_json_dict`) has exactly the field names below; the

@@ -127,7 +127,8 @@ class CoToGraspEnv(gym.Env, EzPickle):
     ``squeeze_joints_clipped`` / ``pregrasp_joints_clipped`` (the same for planner-supplied
     targets; a target beyond a limit by more than ``PLANNER_TARGET_REFUSE_RAD`` is refused:
     the grasp fails with ``failure_reason`` "targets_beyond_limits", not simulated) and the
-    ``reward_*`` terms. Per-stage wall times of the last grasp are in
+    ``reward_*`` terms: the fields of :class:`~cotograsp_gym.outcome.GraspOutcome`, in its
+    order. Per-stage wall times of the last grasp are in
     ``env.unwrapped.last_timings_s`` (not in info, which is deterministic).
 
     ## Arguments
