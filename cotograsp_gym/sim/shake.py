@@ -29,8 +29,8 @@ Protocols are named presets (:mod:`cotograsp_gym.sim.protocols`), versioned with
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import mujoco
@@ -50,8 +50,8 @@ from cotograsp_gym.sim.protocols import (  # noqa: F401  (re-exported: the shake
     UnknownProtocolError,
     get_protocol,
 )
-from cotograsp_gym.sim.scene import GraspScene, build_grasp_scene
 from cotograsp_gym.sim.readings import STATE_SPEC, StateReader
+from cotograsp_gym.sim.scene import GraspScene, build_grasp_scene
 from cotograsp_gym.sim.squeeze import SqueezeRule
 from cotograsp_gym.sim.verdict import (  # noqa: F401  (re-exported: the shake test's results)
     MAX_OBJECT_SPEED_M_S,
