@@ -111,10 +111,10 @@ CompatibilityScope = Literal["all", "planner"]
 # --------------------------------------------------------------------------- diversity
 
 
-def _angle_between(reference: np.ndarray, rotations: np.ndarray) -> np.ndarray:
-    """Geodesic angles (rad) between ``reference`` (3x3) and each of ``rotations`` (n x 3 x 3),
+def _angle_between(base: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+    """Geodesic angles (rad) between ``base`` (3x3) and each of ``rotations`` (n x 3 x 3),
     by atan2(|sin|, cos) of the relative rotation (accurate at small angles, unlike arccos)."""
-    relative = np.einsum("ji,njk->nik", reference, rotations)  # R_ref^T R_i
+    relative = np.einsum("ji,njk->nik", base, rotations)  # R_base^T R_i
     cos = (np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0
     skew = (
         np.stack(

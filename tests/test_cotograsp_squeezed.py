@@ -13,7 +13,7 @@ from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.planners.cotograsp.squeezed import SQUEEZE_STEP_M, BarycentreSqueeze
 
-REFERENCE = {g["name"]: g for g in json.loads((Path(__file__).parent / "data" / "reference_grasps.json").read_text())["grasps"]}
+HANDMADE = {g["name"]: g for g in json.loads((Path(__file__).parent / "data" / "handmade_grasps.json").read_text())["grasps"]}
 
 
 def _zone_points(squeezer: BarycentreSqueeze, q: np.ndarray, zones) -> np.ndarray:
@@ -28,7 +28,7 @@ def _zone_points(squeezer: BarycentreSqueeze, q: np.ndarray, zones) -> np.ndarra
 
 @pytest.mark.parametrize("name", ["shadow_box_3cm_pinch", "allegro_box_3cm_pinch"])
 def test_involved_links_move_toward_the_centre_and_nothing_else_moves(name):
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     hand = load_hand(entry["hand"])
     grasp = Grasp(entry["rotation"], entry["translation_m"], entry["joint_angles_rad"])
     squeezer = BarycentreSqueeze(hand)
@@ -59,7 +59,7 @@ def test_involved_links_move_toward_the_centre_and_nothing_else_moves(name):
 
 def test_a_palm_only_template_or_zero_step_squeezes_nothing():
     hand = load_hand("shadow")
-    entry = REFERENCE["shadow_can_power"]
+    entry = HANDMADE["shadow_can_power"]
     grasp = Grasp(entry["rotation"], entry["translation_m"], entry["joint_angles_rad"])
     palm_zones = [z for z in range(1, 23) if z not in BarycentreSqueeze(hand).zone_points]
     assert palm_zones  # zones that lie on the palm only
@@ -93,7 +93,7 @@ def test_the_planner_supplies_q_s_star_by_default_and_not_when_told_not_to():
 def test_template_chain_squeeze_closes_the_template_digits_and_opens_the_rest(name):
     from cotograsp_gym.planners.cotograsp.squeezed import TemplateChainSqueeze
 
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     hand = load_hand(entry["hand"])
     grasp = Grasp(entry["rotation"], entry["translation_m"], entry["joint_angles_rad"])
     squeezer = TemplateChainSqueeze(hand)

@@ -15,11 +15,11 @@ from cotograsp_gym.benchmarks.reporting import gallery
 from cotograsp_gym.records import EpisodeRecord
 
 ROOT = Path(__file__).resolve().parent.parent
-REFERENCE = Path(__file__).resolve().parent / "data" / "reference_grasps.json"
+HANDMADE = Path(__file__).resolve().parent / "data" / "handmade_grasps.json"
 
 
 def _reference(name: str) -> dict:
-    return next(g for g in json.loads(REFERENCE.read_text())["grasps"] if g["name"] == name)
+    return next(g for g in json.loads(HANDMADE.read_text())["grasps"] if g["name"] == name)
 
 
 def _record(name: str, requested: str | None, attempt: int, *, success: bool, label: str, tversky: float,

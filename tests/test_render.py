@@ -23,8 +23,8 @@ print(image.shape, image.dtype, float(image.std()), *image[0, 0])
 
 
 def test_rgb_array_render_shows_the_scene(tmp_path):
-    reference = os.path.join(os.path.dirname(__file__), "data", "reference_grasps.json")
-    code = f"sys_path = {reference!r}\n" + SCRIPT
+    grasps_file = os.path.join(os.path.dirname(__file__), "data", "handmade_grasps.json")
+    code = f"sys_path = {grasps_file!r}\n" + SCRIPT
     env = dict(os.environ, MUJOCO_GL="egl")
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=tmp_path

@@ -13,14 +13,14 @@ from cotograsp_gym.benchmarks.harness import run_folder
 from cotograsp_gym.record_files import COMPACT, RESCORED_FROM
 from cotograsp_gym.records import EpisodeRecord
 
-REFERENCE = json.loads((Path(__file__).parent / "data" / "reference_grasps.json").read_text())["grasps"]
+HANDMADE = json.loads((Path(__file__).parent / "data" / "handmade_grasps.json").read_text())["grasps"]
 
 
 @pytest.fixture()
 def records_file(tmp_path) -> Path:
     """Two recorded Allegro grasps (conditioned) and one unconditioned copy."""
     lines = []
-    for i, entry in enumerate(g for g in REFERENCE if g["hand"] == "allegro"):
+    for i, entry in enumerate(g for g in HANDMADE if g["hand"] == "allegro"):
         grasp = {k: entry[k] for k in ("rotation", "translation_m", "joint_angles_rad")}
         for planner, topology in (("p", "m3"), ("u", None)):
             record = EpisodeRecord(
@@ -66,7 +66,7 @@ def test_protocol_only_drops_the_planners_squeeze(tmp_path):
     """`protocol-only` scores a grasp that carries squeeze targets as if it carried none (the
     protocol's rule makes them), while `own` keeps the planner's."""
     squeezed = []
-    for i, entry in enumerate(g for g in REFERENCE if g["hand"] == "allegro"):
+    for i, entry in enumerate(g for g in HANDMADE if g["hand"] == "allegro"):
         grasp = {k: entry[k] for k in ("rotation", "translation_m", "joint_angles_rad")}
         grasp["squeeze_joints_rad"] = [q + 0.3 for q in entry["joint_angles_rad"]]
         squeezed.append(EpisodeRecord(

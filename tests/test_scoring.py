@@ -1,7 +1,7 @@
 """The batched scoring engine: a batch scores exactly as one grasp at a time, and as before.
 
 ``tests/data/engine_golden.json`` froze what the pre-engine scorer (one grasp per call) gave
-for 24 jittered reference grasps per hand and protocol (a third with a large jitter, so
+for 24 jittered hand-made grasps per hand and protocol (a third with a large jitter, so
 penetration, displacement and rotation failures are all there).
 """
 

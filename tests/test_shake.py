@@ -1,9 +1,9 @@
-"""Shake test acceptance: reference grasps hold and are labelled right; clear failures fail.
+"""Shake test acceptance: hand-made grasps hold and are labelled right; clear failures fail.
 
-The four reference grasps (Shadow / Allegro x power wrap of primitives/can / pinch of
+The four hand-made grasps (Shadow / Allegro x power wrap of primitives/can / pinch of
 primitives/box_3cm) are hand-written palm poses whose joints were found by closing onto the
-object in simulation: ``tests/data/make_reference_grasps.py`` builds
-``tests/data/reference_grasps.json``. These tests re-run the shake test on them; the
+object in simulation: ``tests/data/make_handmade_grasps.py`` builds
+``tests/data/handmade_grasps.json``. These tests re-run the shake test on them; the
 "measured" block of the JSON is only a record.
 """
 
@@ -35,9 +35,9 @@ from cotograsp_gym.sim.shake import (
 from cotograsp_gym.taxonomy import get_topology
 from cotograsp_gym.topology import classify
 
-DATA = Path(__file__).parent / "data" / "reference_grasps.json"
-REFERENCE = {g["name"]: g for g in json.loads(DATA.read_text())["grasps"]}
-NAMES = tuple(REFERENCE)
+DATA = Path(__file__).parent / "data" / "handmade_grasps.json"
+HANDMADE = {g["name"]: g for g in json.loads(DATA.read_text())["grasps"]}
+NAMES = tuple(HANDMADE)
 HANDS = ("shadow", "allegro")
 
 
@@ -47,12 +47,12 @@ def shake_test(hand_id: str, object_id: str, protocol: str = "paper") -> ShakeTe
 
 
 def reference_grasp(name: str) -> Grasp:
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     return Grasp(entry["rotation"], entry["translation_m"], entry["joint_angles_rad"])
 
 
 def reference_test(name: str) -> ShakeTest:
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     return shake_test(entry["hand"], entry["object"], entry["protocol"])
 
 
@@ -74,13 +74,13 @@ def held_zone_set(test: ShakeTest, result: ShakeResult) -> frozenset[int]:
 
 
 def test_reference_data_covers_both_hands_and_kinds():
-    kinds = {(g["hand"], g["object"], g["kind"]) for g in REFERENCE.values()}
+    kinds = {(g["hand"], g["object"], g["kind"]) for g in HANDMADE.values()}
     assert kinds == {
         (hand, obj, kind)
         for hand in HANDS
         for obj, kind in (("primitives/can", "power"), ("primitives/box_3cm", "pinch"))
     }
-    assert all(g["protocol"] == "paper" for g in REFERENCE.values())
+    assert all(g["protocol"] == "paper" for g in HANDMADE.values())
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -106,7 +106,7 @@ def test_reference_grasp_topology(name):
     topology = classify(zones, test.hand.library)
     assert topology.matched, f"{name}: held zones {sorted(zones)} -> {topology.label}"
     template = get_topology(topology.label)
-    if REFERENCE[name]["kind"] == "power":
+    if HANDMADE[name]["kind"] == "power":
         assert template.palm, f"{name}: {topology.label} ({sorted(zones)}) is not a palm template"
     else:
         assert template.group == "Precision", (
@@ -181,7 +181,7 @@ def test_shake_is_deterministic():
     name = "shadow_box_3cm_pinch"
     first = reference_result(name)
     again = reference_test(name).run(reference_grasp(name))
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     fresh = ShakeTest(load_hand(entry["hand"]), get_object(entry["object"]), "paper").run(
         reference_grasp(name)
     )
@@ -196,7 +196,7 @@ def test_shake_is_deterministic():
 def test_blow_up_is_reported_as_unstable_simulation(name, tmp_path, monkeypatch):
     """An absurd perturbation (1e9 N) is a failure with a reason, never an exception."""
     monkeypatch.chdir(tmp_path)  # MuJoCo writes its bad-QACC warnings to ./MUJOCO_LOG.TXT
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     protocol = dataclasses.replace(PROTOCOLS["paper"], name="absurd_force", force_n=1e9)
     test = ShakeTest(load_hand(entry["hand"]), get_object(entry["object"]), protocol)
     result = test.run(reference_grasp(name))
@@ -220,7 +220,7 @@ def free_flight_force_n(protocol, displacement_m: float) -> float:
 
 
 def with_rules(name: str, base: str = "paper", **changes) -> ShakeTest:
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     protocol = dataclasses.replace(PROTOCOLS[base], name=f"{base}-edited", **changes)
     return ShakeTest(load_hand(entry["hand"]), get_object(entry["object"]), protocol)
 
@@ -369,7 +369,7 @@ def test_contact_chain_on_a_real_grasp_squeezes_only_the_touching_fingers():
     from cotograsp_gym.sim.squeeze import SqueezeRule
 
     name = "shadow_box_3cm_pinch"
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     test = ShakeTest(load_hand("shadow"), get_object(entry["object"]), "paper", SqueezeRule(rule="contact-chain"))
     grasp = reference_grasp(name)
     pregrasp, planned, squeeze = test.joint_targets(grasp)
@@ -389,7 +389,7 @@ def test_contact_chain_on_a_real_grasp_squeezes_only_the_touching_fingers():
 
 def test_reference_protocol_settles_at_the_plan_then_shakes_six_phases_in_one_trajectory():
     name = "allegro_can_power"
-    entry = REFERENCE[name]
+    entry = HANDMADE[name]
     hand, obj = load_hand("allegro"), get_object(entry["object"])
     test = ShakeTest(hand, obj, "reference")
     protocol = test.protocol

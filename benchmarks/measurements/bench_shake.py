@@ -6,7 +6,7 @@ six-direction shake, zone reading, classification) and prints grasps/s with the 
 directions rolled out on 1 thread and on 2 threads, plus where the time goes; then the
 squeeze ablation: the success rate of the same grasps with and without the squeeze rule.
 
-Grasps: the reference grasps of ``tests/data/reference_grasps.json`` (a can power grasp and a
+Grasps: the hand-made grasps of ``tests/data/handmade_grasps.json`` (a can power grasp and a
 small-box pinch per hand, both holding under ``paper``), each jittered by a few mm and a few
 degrees so that every call simulates contact-rich physics.
 
@@ -27,12 +27,12 @@ import cotograsp_gym  # noqa: F401  (registers the env)
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
 
-REFERENCE = Path(__file__).resolve().parents[2] / "tests" / "data" / "reference_grasps.json"
+HANDMADE = Path(__file__).resolve().parents[2] / "tests" / "data" / "handmade_grasps.json"
 
 
 def jittered_grasps(hand_id: str, n: int, rng: np.random.Generator) -> list[tuple[str, Grasp]]:
-    """(object id, grasp) pairs: reference grasps with 3 mm / 3 deg / 0.05 rad noise."""
-    records = [r for r in json.loads(REFERENCE.read_text())["grasps"] if r["hand"] == hand_id]
+    """(object id, grasp) pairs: hand-made grasps with 3 mm / 3 deg / 0.05 rad noise."""
+    records = [r for r in json.loads(HANDMADE.read_text())["grasps"] if r["hand"] == hand_id]
     out = []
     for i in range(n):
         record = records[i % len(records)]
@@ -81,7 +81,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grasps", type=int, default=40)
     args = parser.parse_args()
-    print(f"{args.grasps} jittered reference grasps per row; times are per grasp")
+    print(f"{args.grasps} jittered hand-made grasps per row; times are per grasp")
     print(f"{'hand':8s} {'protocol':8s} {'threads':>7s} {'grasps/s':>9s} {'held':>5s}  stage split (ms)")
     for hand_id in ("shadow", "allegro"):
         grasps = jittered_grasps(hand_id, args.grasps, np.random.default_rng(0))

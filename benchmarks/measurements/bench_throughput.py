@@ -3,8 +3,8 @@
 Three parts, each printed as a table (``--out DIR`` also writes them to ``DIR/throughput.md``
 with the machine description):
 
-1. **Scoring** (``GraspScorer``): the jittered reference grasps of
-   ``tests/data/reference_grasps.json`` (3 mm / 3 deg / 0.05 rad, as ``bench_shake.py``), per
+1. **Scoring** (``GraspScorer``): the jittered hand-made grasps of
+   ``tests/data/handmade_grasps.json`` (3 mm / 3 deg / 0.05 rad, as ``bench_shake.py``), per
    hand x protocol x rollout threads: grasps/s scored as one batch per object vs one grasp per
    call, the ratio, ``bench`` with the early-stopping shake, and the batched per-stage split
    (ms per grasp).
@@ -38,15 +38,15 @@ import numpy as np
 from cotograsp_gym.benchmarks.harness import run_folder
 
 REPO = Path(__file__).resolve().parents[2]
-REFERENCE = REPO / "tests" / "data" / "reference_grasps.json"
+HANDMADE = REPO / "tests" / "data" / "handmade_grasps.json"
 UNIT_OBJECT = "default/mug_01"  # ours: a non-convex default object (convexity 0.28)
 
 
 def jittered_grasps(hand_id: str, n: int, rng: np.random.Generator):
-    """(object id, grasp) pairs: reference grasps with 3 mm / 3 deg / 0.05 rad noise."""
+    """(object id, grasp) pairs: hand-made grasps with 3 mm / 3 deg / 0.05 rad noise."""
     from cotograsp_gym.grasp import Grasp
 
-    records = [r for r in json.loads(REFERENCE.read_text())["grasps"] if r["hand"] == hand_id]
+    records = [r for r in json.loads(HANDMADE.read_text())["grasps"] if r["hand"] == hand_id]
     out = []
     for i in range(n):
         record = records[i % len(records)]

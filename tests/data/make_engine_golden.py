@@ -1,4 +1,4 @@
-"""Records env infos of jittered reference grasps: tests/data/engine_golden.json.
+"""Records env infos of jittered hand-made grasps: tests/data/engine_golden.json.
 
 Run once with the pre-engine scorer (main at c7e0cc2) to freeze what a grasp scored before the
 batched engine; tests/test_scoring.py checks the engine against it. Usage:
@@ -17,11 +17,11 @@ import numpy as np
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
 
-REFERENCE = Path(__file__).resolve().parent / "reference_grasps.json"
+HANDMADE = Path(__file__).resolve().parent / "handmade_grasps.json"
 
 
 def jitter(hand_id, n, rng):
-    records = [r for r in json.loads(REFERENCE.read_text())["grasps"] if r["hand"] == hand_id]
+    records = [r for r in json.loads(HANDMADE.read_text())["grasps"] if r["hand"] == hand_id]
     out = []
     for i in range(n):
         record = records[i % len(records)]

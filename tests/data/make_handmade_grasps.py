@@ -1,8 +1,8 @@
-"""Build ``tests/data/reference_grasps.json``: four hand-written reference grasps.
+"""Build ``tests/data/handmade_grasps.json``: four hand-written grasps.
 
 Run from the repository root::
 
-    .venv/bin/python tests/data/make_reference_grasps.py
+    .venv/bin/python tests/data/make_handmade_grasps.py
 
 Deterministic (no random numbers; MuJoCo is deterministic on one build), JSON only.
 
@@ -53,7 +53,7 @@ from cotograsp_gym.sim.shake import ShakeTest
 from cotograsp_gym.taxonomy import get_topology
 from cotograsp_gym.topology import classify
 
-OUT = Path(__file__).with_name("reference_grasps.json")
+OUT = Path(__file__).with_name("handmade_grasps.json")
 CLOSE_S = 1.0  # closing simulation length (targets ramp over the first 70 %)
 CLOSE_PROTOCOL = "paper"  # physics and material of the closing simulation
 MAX_PLANNED_PENETRATION_M = 0.01  # the shake test rejects deeper planned grasps
@@ -337,10 +337,10 @@ def _compact(text: str) -> str:
 def main() -> int:
     grasps = [build(spec) for spec in SPECS]
     payload = {
-        "generated_by": "tests/data/make_reference_grasps.py",
+        "generated_by": "tests/data/make_handmade_grasps.py",
         "mujoco_version": mujoco.__version__,
         "note": (
-            "Hand-written reference grasps, joints found by closing until contact in "
+            "Hand-written grasps, joints found by closing until contact in "
             "simulation. 'measured' is what ShakeTest gave when this file was written "
             "(paper asserted by tests/test_shake.py; bench for information only)."
         ),
