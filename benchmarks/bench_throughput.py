@@ -87,9 +87,9 @@ def scoring_rows(n_grasps: int) -> list[str]:
                 start = time.perf_counter()
                 held = 0
                 for o, batch in by_object.items():
-                    scores = scorers[o].score(batch)
-                    held += sum(s.success for s in scores)
-                    for stage, seconds in scorers[o].last_timings_s.items():
+                    scored = scorers[o].score(batch)
+                    held += sum(s.success for s in scored.scores)
+                    for stage, seconds in scored.timings_s.items():
                         stages[stage] += seconds * len(batch)
                 batched = n_grasps / (time.perf_counter() - start)
                 start = time.perf_counter()

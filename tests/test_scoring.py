@@ -121,9 +121,9 @@ def test_a_grasps_score_does_not_depend_on_its_batch():
     scorer = GraspScorer(load_hand("shadow"), get_object("primitives/can"), "bench", n_threads=2)
     target = _grasp(cases[0])
     others = [_grasp(c) for c in cases[1:6]]
-    alone = scorer.score([target])[0]
-    first = scorer.score([target, *others])[0]
-    last = scorer.score([*others, target])[-1]
+    alone = scorer.score([target]).scores[0]
+    first = scorer.score([target, *others]).scores[0]
+    last = scorer.score([*others, target]).scores[-1]
     for score in (first, last):
         assert np.array_equal(score.physics.final_states, alone.physics.final_states)
         assert score.zones_held == alone.zones_held and score.zones_pre == alone.zones_pre
@@ -137,7 +137,7 @@ def test_contact_force_check_uses_the_held_controls():
     controls: a stiffer squeeze presses harder on the same state."""
     case = next(c for c in _golden("allegro", "paper") if c["info"]["is_success"] and c["object"] == "primitives/can")
     scorer = GraspScorer(load_hand("allegro"), get_object("primitives/can"), "paper")
-    result = scorer.score([_grasp(case)])[0].physics
+    result = scorer.score([_grasp(case)]).scores[0].physics
     shake = scorer.shake
     _, _, squeeze = shake.joint_targets(_grasp(case))
     from cotograsp_gym.sim.contacts import max_hand_object_force_n
@@ -201,12 +201,12 @@ def test_early_stop_keeps_every_bench_verdict():
     hand = load_hand("allegro")
     for object_id in sorted({c["object"] for c in cases}):
         group = [c for c in cases if c["object"] == object_id]
-        scores = GraspScorer(hand, get_object(object_id), "bench", early_stop=True).score([_grasp(c) for c in group])
+        scores = GraspScorer(hand, get_object(object_id), "bench", early_stop=True).score([_grasp(c) for c in group]).scores
         assert [s.success for s in scores] == [c["info"]["is_success"] for c in group]
         assert [s.physics.failure_reason is None for s in scores] == [c["info"]["is_success"] for c in group]
     case = next(c for c in _golden("allegro", "paper") if c["info"]["failure_reason"] == "displacement")
     paper = GraspScorer(hand, get_object(case["object"]), "paper", SqueezeRule(rule="uniform"), early_stop=True)
-    result = paper.score([_grasp(case)])[0].physics
+    result = paper.score([_grasp(case)]).scores[0].physics
     assert result.final_states is not None
     assert list(result.displacement_m) == pytest.approx(case["info"]["displacement_per_direction_m"], abs=1e-12)
 
@@ -217,11 +217,12 @@ def test_a_batch_larger_than_the_memory_cap_is_scored_in_chunks(monkeypatch):
 
     cases = [c for c in _golden("allegro", "paper") if c["object"] == "primitives/can"]
     scorer = GraspScorer(load_hand("allegro"), get_object("primitives/can"), "paper")
-    whole = scorer.score([_grasp(c) for c in cases])
+    whole = scorer.score([_grasp(c) for c in cases]).scores
     monkeypatch.setattr(scoring, "MAX_BATCH_GRASPS", 5)
-    split = scorer.score([_grasp(c) for c in cases])
+    batch = scorer.score([_grasp(c) for c in cases])
+    split = batch.scores
     assert len(split) == len(whole) == len(cases)
     for a, b in zip(whole, split):
         assert a.success == b.success and a.zones_held == b.zones_held and a.zones_pre == b.zones_pre
         assert np.array_equal(a.physics.displacement_m, b.physics.displacement_m, equal_nan=True)
-    assert set(scorer.last_timings_s) == set(scoring.STAGES)
+    assert set(batch.timings_s) == set(scoring.STAGES)

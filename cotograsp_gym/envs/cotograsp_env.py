@@ -445,11 +445,11 @@ class CoToGraspEnv(gym.Env, EzPickle):
         # planner targets far beyond a limit are refused (not simulated); the rest are scored
         refused = [self._targets_far_beyond(g) for g in grasps]
         simulated = [g for g, far in zip(grasps, refused) if not far]
-        scorer = self.scorer(self._object)
-        scores = iter(scorer.score(simulated) if simulated else ())
+        batch = self.scorer(self._object).score(simulated) if simulated else None
+        scores = iter(batch.scores if batch is not None else ())
         # Wall times are kept out of ``info`` so that info is a deterministic function of
-        # (seed, action); the benchmark reads them here.
-        self.last_timings_s = dict(scorer.last_timings_s) if simulated else {}
+        # (seed, action); step() returns nothing else, so they stay here for its callers.
+        self.last_timings_s = dict(batch.timings_s) if batch is not None else {}
         infos, last = [], None
         for grasp, topology, far in zip(grasps, topologies, refused):
             clipped = {name: self._joints_clipped(grasp, name) for name in ("joint_angles_rad", *PLANNER_TARGETS)}

@@ -39,7 +39,7 @@ _MODULES = {
         "hand_object_penetration_m", "max_hand_object_force_n", "max_hand_link_net_force_n",
         "held_zones",
     ),
-    "cotograsp_gym.sim.scoring": ("STAGES", "MAX_BATCH_GRASPS", "GraspScore", "GraspScorer"),
+    "cotograsp_gym.sim.scoring": ("STAGES", "MAX_BATCH_GRASPS", "GraspScore", "ScoredBatch", "GraspScorer"),
 }
 
 __all__ = sorted(name for names in _MODULES.values() for name in names)

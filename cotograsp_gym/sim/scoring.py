@@ -81,6 +81,21 @@ class GraspScore:
         return bool(self.physics.success)
 
 
+@dataclass(frozen=True)
+class ScoredBatch:
+    """One :meth:`GraspScorer.score` call's answer.
+
+    Attributes:
+        scores: K scores, in the order of the grasps.
+        timings_s: the batch's seconds per stage (:data:`STAGES`: physics "check", "close",
+            "shake", "post"; "zones" = zones + classification) divided by K, so the stages
+            add up to the batch's seconds per grasp.
+    """
+
+    scores: list[GraspScore]
+    timings_s: dict[str, float]
+
+
 class GraspScorer:
     """Scores batches of grasps of one object on one hand under one protocol.
 
@@ -118,7 +133,6 @@ class GraspScorer:
             hand, obj, self.protocol, squeeze, n_threads=n_threads, early_stop=early_stop
         )
         self.handprint = handprint if handprint is not None else load_handprint(hand, kind="dense")
-        self.last_timings_s: dict[str, float] = {}
 
     @property
     def model(self):
@@ -129,30 +143,27 @@ class GraspScorer:
     def scene(self):
         return self.shake.scene
 
-    def score(self, grasps: Sequence[Grasp]) -> list[GraspScore]:
+    def score(self, grasps: Sequence[Grasp]) -> ScoredBatch:
         """Score K grasps of this object.
 
         Args:
             grasps: K grasps (palm pose in the object frame, joints in the hand's order).
 
         Returns:
-            K scores, in order. ``last_timings_s`` holds the batch's seconds per stage
-            (physics "check", "close", "shake", "post"; "zones" = zones + classification),
-            divided by K (so the stages add up to the batch's seconds per grasp).
+            The K scores, in order, with the batch's seconds per stage per grasp.
         """
         grasps = list(grasps)
         if not grasps:
-            self.last_timings_s = dict.fromkeys(STAGES, 0.0)
-            return []
+            return ScoredBatch([], dict.fromkeys(STAGES, 0.0))
         if len(grasps) > MAX_BATCH_GRASPS:  # bounded memory; scores do not depend on the batch
             scores, totals = [], dict.fromkeys(STAGES, 0.0)
             for begin in range(0, len(grasps), MAX_BATCH_GRASPS):
                 part = grasps[begin : begin + MAX_BATCH_GRASPS]
-                scores += self.score(part)
-                for stage, seconds in self.last_timings_s.items():
+                batch = self.score(part)
+                scores += batch.scores
+                for stage, seconds in batch.timings_s.items():
                     totals[stage] += seconds * len(part)
-            self.last_timings_s = {stage: seconds / len(grasps) for stage, seconds in totals.items()}
-            return scores
+            return ScoredBatch(scores, {stage: seconds / len(grasps) for stage, seconds in totals.items()})
         results = self.shake.run_batch(grasps)
         start = time.perf_counter()
         # One zone query for every state of the batch: K planned states + 6 per shaken grasp.
@@ -191,8 +202,7 @@ class GraspScorer:
             for stage, seconds in result.timings_s.items():
                 totals[stage] += seconds
         totals["zones"] = zones_s
-        self.last_timings_s = {stage: seconds / len(grasps) for stage, seconds in totals.items()}
-        return scores
+        return ScoredBatch(scores, {stage: seconds / len(grasps) for stage, seconds in totals.items()})
 
     def _poses(self, results: list[ShakeResult]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Body poses (S, nbody, 3), (S, nbody, 3, 3) of every state zones are read at, in
