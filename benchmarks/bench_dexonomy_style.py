@@ -48,7 +48,7 @@ def _plan_unit(args: tuple[str, str, int]) -> tuple[float, int]:
     _ = planner.templates
     _, requests = _requests(hand_id, object_id, attempts)
     start = time.perf_counter()
-    grasps = planner.plan_unit(requests)
+    grasps = planner.plan_unit(requests).grasps
     return time.perf_counter() - start, sum(len(g) for g in grasps)
 
 
@@ -86,12 +86,13 @@ def ablation(hands, objects, attempts: int) -> None:
         residuals = []
         for object_id in objects:
             env, requests = _requests(hand_id, object_id, attempts)
-            grasps = planner.plan_unit(requests)
+            unit = planner.plan_unit(requests)
+            grasps = unit.grasps
             flat = [g for gs in grasps for g in gs]
             topologies = [planner.requested_topology(r.obs) for r, gs in zip(requests, grasps) for _ in gs]
             env.reset(seed=0, options={"object": object_id, "topology": topologies[0]})
             own = env.score_grasps(flat, topologies)
-            flags = [f for fs in planner.last_unit_flags for f in fs]
+            flags = [f for fs in unit.grasp_info for f in fs]
             for f, info in zip(flags, own):
                 row = by_flag[f["fallback"]]
                 row[0] += 1

@@ -37,6 +37,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
     from cotograsp_gym.objects import available_object_sets, get_object, load_object_set
+    from cotograsp_gym.planners.base import as_plan_result
 
     if args.objects in available_object_sets():
         ids = [o.id for o in load_object_set(args.objects)]
@@ -61,11 +62,11 @@ def main(argv=None) -> int:
             planner.plan(obs, n=1, seed=10_000)  # warm-up (caches)
             for seed in range(args.grasps):
                 start = time.perf_counter()
-                planner.plan(obs, n=1, seed=seed)
-                row = dict(planner.last_timing_ms)
+                result = as_plan_result(planner.plan(obs, n=1, seed=seed))
+                row = dict(result.timing_ms)
                 row["wall"] = 1000.0 * (time.perf_counter() - start)
-                row["rounds"] = planner.last_stats.get("rounds", 0)
-                row["passed_checks"] = float(planner.last_stats.get("accepted", 0) > 0)
+                row["rounds"] = result.stats.get("rounds", 0)
+                row["passed_checks"] = float(result.stats.get("accepted", 0) > 0)
                 rows.append(row)
         env.close()
     summary = {k: round(float(np.mean([r[k] for r in rows])), 3) for k in rows[0]}

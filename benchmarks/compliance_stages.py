@@ -2,7 +2,7 @@
 
 For every (object, topology, attempt) the planner (``cotograsp`` or one of its variants,
 with planner options as JSON) plans through ``plan_unit`` as in the harness, and the env
-scores the grasps; its ``last_candidates`` says, per grasp, which zones the chosen label
+scores the grasps; the unit's ``grasp_info`` says, per grasp, which zones the chosen label
 map predicted and whether that candidate passed the checks. Each grasp then has four
 labels along the pipeline:
 
@@ -68,10 +68,10 @@ def run_unit(planner, env, hand, object_id: str, attempts: int, run_seed: int, l
             requests.append(PlanRequest(obs, seed, 1))
             keys.append((key, topology, attempt))
     started = time.perf_counter()
-    answers = planner.plan_unit(requests)
+    unit = planner.plan_unit(requests)
     planner_s = (time.perf_counter() - started) / max(1, len(requests))
-    candidates = planner.last_candidates
-    grasps = [a[0] for a in answers]
+    candidates = unit.grasp_info
+    grasps = [a[0] for a in unit.grasps]
     infos = env.unwrapped.score_grasps(grasps, [k[1] for k in keys])
     rows = []
     for (key, topology, attempt), info, cand, grasp in zip(keys, infos, candidates, grasps):
@@ -219,8 +219,10 @@ def main(argv=None) -> int:
     label = args.variant or (args.planner + ("" if not options else " " + json.dumps(options, sort_keys=True)))
     hand = load_hand(args.hand)
     planner = planners.make(args.planner, hand=args.hand, **options)
-    if not hasattr(planner, "last_candidates"):
-        raise SystemExit(f"planner {args.planner!r} does not report its candidates (last_candidates); use cotograsp or an ablation")
+    from cotograsp_gym.planners.cotograsp.planner import CoToGraspPlanner
+
+    if not isinstance(planner, CoToGraspPlanner):
+        raise SystemExit(f"planner {args.planner!r} does not report its candidates (grasp_info); use cotograsp or an ablation")
     object_ids, _ = _object_ids(args.objects)
     path = out / "stages.jsonl"
     if path.exists() and not args.resume:

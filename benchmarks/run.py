@@ -215,7 +215,7 @@ def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]
         unit: (the unit's episodes in plan order, keys already on file).
     """
     from cotograsp_gym.records import finite_or_none
-    from cotograsp_gym.planners.base import PlanRequest
+    from cotograsp_gym.planners.base import PlanRequest, as_unit_plan
 
     episodes, done = unit
     protocol = _WORKER_CACHE.get("protocol", "paper")
@@ -235,7 +235,7 @@ def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]
         stage = "planner_error"
         planner = _planner(episodes[0])
         start = time.perf_counter()
-        answers = planner.plan_unit(requests)
+        answers = as_unit_plan(planner.plan_unit(requests)).grasps  # built-in: UnitPlan; installed: lists
         planner_s = (time.perf_counter() - start) / len(episodes)
         if len(answers) != len(requests):
             raise RuntimeError(f"planner {episodes[0].planner} answered {len(answers)} of {len(requests)} requests")

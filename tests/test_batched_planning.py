@@ -7,7 +7,7 @@ import pytest
 
 from cotograsp_gym import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-from cotograsp_gym.planners.base import Planner, PlanRequest, deal, unit_seed
+from cotograsp_gym.planners.base import Planner, PlanRequest, PlanResult, UnitPlan, as_plan_result, as_unit_plan, deal, unit_seed
 from cotograsp_gym.planners.dexonomy_style.planner import DexonomyConfig
 
 OBJECT = "primitives/box_5cm"
@@ -50,6 +50,25 @@ def test_default_plan_unit_loops_over_plan():
         assert answer[0].allclose(expected)
 
 
+def test_plain_answers_and_result_types_read_the_same():
+    """An installed planner's plain lists and a built-in's result types normalise alike; a
+    result carries its own call's notes."""
+    planner = OnlyPlan("allegro")
+    requests = _requests("allegro", ["m3", "m21"])
+    plain = planner.plan_unit(requests)
+    unit = as_unit_plan(plain)
+    assert isinstance(unit, UnitPlan) and list(unit.grasps) == plain and unit.stats == {} and unit.grasp_info == ()
+    assert as_unit_plan(unit) is unit
+    grasps = planner.plan(requests[0].obs, n=2, seed=3)
+    result = as_plan_result(grasps)
+    assert isinstance(result, PlanResult) and list(result.grasps) == grasps and result.timing_ms == {}
+    assert as_plan_result(result) is result
+    one = UnitPlan(((grasps[0],),), (({"note": 1},),), {"rounds": 2}, {"total": 1.0}).single()
+    assert one == PlanResult((grasps[0],), ({"note": 1},), {"rounds": 2}, {"total": 1.0})
+    with pytest.raises(ValueError, match="one request"):
+        UnitPlan(((), ())).single()
+
+
 def test_unit_seed_depends_on_every_request_and_their_order():
     requests = _requests("allegro", ["m3", "m21", "m4"])
     seed = unit_seed(requests)
@@ -87,9 +106,9 @@ def test_batched_plan_unit_answers_every_request_deterministically(name):
     planner = planners.make(name, hand=hand, **BATCHED[name])
     # two attempts per template where planning is cheap; the networks' planners get one
     requests = _requests(hand, ["m3", "m21", "m4"], attempts=2 if name in ("random", "dfc") else 1)
-    first = planner.plan_unit(requests)
+    first = as_unit_plan(planner.plan_unit(requests)).grasps
     assert [len(a) for a in first] == [1] * len(requests)
-    again = planners.make(name, hand=hand, **BATCHED[name]).plan_unit(requests)
+    again = as_unit_plan(planners.make(name, hand=hand, **BATCHED[name]).plan_unit(requests)).grasps
     assert all(np.array_equal(a, b) for a, b in zip(_as_arrays(first), _as_arrays(again)))
     arrays = _as_arrays(first)
     assert len({a.tobytes() for a in arrays}) == len(arrays), "two requests got the same grasp"
@@ -97,7 +116,7 @@ def test_batched_plan_unit_answers_every_request_deterministically(name):
     for grasp in (g for a in first for g in a):
         assert np.all(grasp.joint_angles_rad >= lower - 1e-9) and np.all(grasp.joint_angles_rad <= upper + 1e-9)
     reseeded = [PlanRequest(r.obs, r.seed + 1000) for r in requests]
-    other = _as_arrays(planner.plan_unit(reseeded))
+    other = _as_arrays(as_unit_plan(planner.plan_unit(reseeded)).grasps)
     assert not any(np.array_equal(a, b) for a, b in zip(arrays, other))
 
 

@@ -63,10 +63,10 @@ def test_cotograsp_reports_each_grasps_candidate():
     for topology in ("m3", "m21"):
         obs, _ = env.reset(seed=0, options={"topology": topology})
         requests.append(PlanRequest(obs, 0, 1))
-    answers = planner.plan_unit(requests)
-    assert [len(a) for a in answers] == [1, 1]
-    assert [len(c) for c in planner.last_candidates] == [1, 1]
-    for entry in (c[0] for c in planner.last_candidates):
+    unit = planner.plan_unit(requests)
+    assert [len(a) for a in unit.grasps] == [1, 1]
+    assert [len(c) for c in unit.grasp_info] == [1, 1]
+    for entry in (c[0] for c in unit.grasp_info):
         assert isinstance(entry["passed_checks"], bool)
         assert all(1 <= z <= planner.hand.n_zones for z in entry["predicted_zones"])
 
@@ -118,6 +118,6 @@ def test_verification_keeps_n_grasps_per_request_and_prefers_the_requested_label
         return zones
 
     monkeypatch.setattr(planner.optimiser, "contact_zones", spy)
-    answers = planner.plan_unit([PlanRequest(obs, 0, 1)])
-    assert len(answers[0]) == 1 and len(planner.last_candidates[0]) == 1
-    np.testing.assert_allclose(answers[0][0].joint_angles_rad, seen["joints"][1])
+    unit = planner.plan_unit([PlanRequest(obs, 0, 1)])
+    assert len(unit.grasps[0]) == 1 and len(unit.grasp_info[0]) == 1
+    np.testing.assert_allclose(unit.grasps[0][0].joint_angles_rad, seen["joints"][1])

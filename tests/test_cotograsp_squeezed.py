@@ -79,8 +79,8 @@ def test_the_planner_supplies_q_s_star_by_default_and_not_when_told_not_to():
     obs, _ = env.reset(seed=0, options={"topology": "m3"})
     plain = planners.make("cotograsp", hand="allegro", max_rounds=1, supply_squeeze=False)
     supplied = planners.make("cotograsp", hand="allegro", max_rounds=1)
-    a = plain.plan_unit([PlanRequest(obs, 3, 1)])[0][0]
-    b = supplied.plan_unit([PlanRequest(obs, 3, 1)])[0][0]
+    a = plain.plan_unit([PlanRequest(obs, 3, 1)]).grasps[0][0]
+    b = supplied.plan_unit([PlanRequest(obs, 3, 1)]).grasps[0][0]
     assert a.squeeze_joints_rad is None and b.squeeze_joints_rad is not None
     assert Grasp(b.rotation, b.translation_m, b.joint_angles_rad).allclose(a)  # same grasp, plus Q_s*
     centre = np.asarray(obs["points"], dtype=float).mean(axis=0)

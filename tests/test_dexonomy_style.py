@@ -12,8 +12,6 @@ from cotograsp_gym.errors import UnknownTopologyError
 from cotograsp_gym.hands import load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.planners.base import PlanRequest
-from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
-from cotograsp_gym.planners.common.hand_geometry import PointCloudSDF
 from cotograsp_gym.planners.dexonomy_style.planner import DexonomyConfig
 from cotograsp_gym.planners.dexonomy_style.qp import project_simplex, solve_contact_forces
 from cotograsp_gym.planners.dexonomy_style.structure import hand_structure
@@ -74,13 +72,12 @@ def test_init_on_a_box_puts_the_annotated_points_on_the_surface(box, topology):
     env, obs = box
     planner = planners.make("dexonomy-style", hand="shadow")
     points, normals = np.asarray(obs["points"], float), np.asarray(obs["normals"], float)
-    sdf = PointCloudSDF(points, normals)
-    planner._spacing_m = float(np.median(sdf._tree.query(points, k=2)[0][:, 1]))
+    surface = planner._observed_surface(obs)
     row = planner.templates.ids.index(topology)
     topo = torch.tensor([row])
     R0, t0, _ = planner._initial_poses(topo, points, normals, np.random.default_rng(0))
     rows = topo.repeat_interleave(len(R0))
-    R, t, loss, _, _, _ = planner._init(rows, R0, t0, GridPointCloudSDF(sdf), sdf)
+    R, t, loss, _, _, _ = planner._init(rows, R0, t0, surface)
     mask = planner.templates.mask[row]
     contacts = planner.templates.points_palm[row][mask].double()
 
@@ -132,9 +129,9 @@ def test_plan_unit_answers_every_request_reproducibly():
         requests.append(PlanRequest(o, k, 2))
     first = planner.plan_unit(requests)
     again = planner.plan_unit(requests)
-    assert [len(g) for g in first] == [2, 2, 2]
-    assert [len(f) for f in planner.last_unit_flags] == [2, 2, 2]
-    for a_list, b_list in zip(first, again):
+    assert [len(g) for g in first.grasps] == [2, 2, 2]
+    assert [len(f) for f in first.grasp_info] == [2, 2, 2]
+    for a_list, b_list in zip(first.grasps, again.grasps):
         for a, b in zip(a_list, b_list):
             assert a.allclose(b, atol=0.0)
             assert a.squeeze_joints_rad.shape == a.pregrasp_joints_rad.shape == (22,)

@@ -227,12 +227,13 @@ def test_contact_map_planners_plan_deterministically_with_every_stage_timed(name
     normals = np.random.default_rng(0).normal(size=(1024, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     obs = {"points": normals * 0.035, "normals": normals, "topology_index": 3, "extent": np.full(3, 0.035)}
-    grasps = planner.plan(obs, n=1, seed=0)
+    result = planner.plan(obs, n=1, seed=0)
+    grasps = result.grasps
     assert len(grasps) == 1 and grasps[0].joint_angles_rad.shape == (planner.hand.n_joints,)
-    again = planner.plan(obs, n=1, seed=0)
+    again = planner.plan(obs, n=1, seed=0).grasps
     assert np.allclose(again[0].joint_angles_rad, grasps[0].joint_angles_rad)
-    assert set(planner.last_timing_ms) == {*STAGES, "total"}
-    assert planner.last_stats["rounds"] >= 1 and planner.last_stats["tried"] >= 1
+    assert set(result.timing_ms) == {*STAGES, "total"}
+    assert result.stats["rounds"] >= 1 and result.stats["tried"] >= 1
 
 
 def test_palm_frame_surface_flips_the_normals_inward(sampler):

@@ -8,6 +8,7 @@ import pytest
 from cotograsp_gym import planners
 from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 from cotograsp_gym.grasp import Grasp
+from cotograsp_gym.planners.base import as_plan_result
 
 
 def test_registry_lists_and_rejects_names():
@@ -37,19 +38,19 @@ def test_planner_contract(name, hand_id, observations):
     hand, obs = observations[hand_id]
     planner = planners.make(name, hand=hand_id)
     assert isinstance(planner.conditioned, bool)
-    grasps = planner.plan(obs, n=2, seed=7)
+    grasps = as_plan_result(planner.plan(obs, n=2, seed=7)).grasps
     assert len(grasps) == 2 and all(isinstance(g, Grasp) for g in grasps)
     for grasp in grasps:  # float32 round-off of a limit (dfc clips in torch float32) is allowed
         q = grasp.joint_angles_rad
         assert q.shape == (hand.n_joints,)
         assert np.all(q >= hand.joint_lower_rad - 1e-6) and np.all(q <= hand.joint_upper_rad + 1e-6)
     assert not grasps[0].allclose(grasps[1], atol=1e-9)  # two grasps, not one twice
-    again = planner.plan(obs, n=2, seed=7)
+    again = as_plan_result(planner.plan(obs, n=2, seed=7)).grasps
     for a, b in zip(grasps, again):  # R, t and q all equal, bit for bit
         np.testing.assert_array_equal(a.rotation, b.rotation)
         np.testing.assert_array_equal(a.translation_m, b.translation_m)
         np.testing.assert_array_equal(a.joint_angles_rad, b.joint_angles_rad)
-    other = planner.plan(obs, n=1, seed=8)[0]
+    other = as_plan_result(planner.plan(obs, n=1, seed=8)).grasps[0]
     assert not np.allclose(other.rotation, grasps[0].rotation) or not np.allclose(other.translation_m, grasps[0].translation_m)
 
 

@@ -160,12 +160,12 @@ def test_train_smoke_and_planner(tmp_path):
     planner = planners.make("cotograsp-rl", hand="shadow", policy=out / "policy.pt")
     e = gym.make("CoToGrasp-v1", **SMALL)
     obs, _ = e.reset(seed=0)
-    first = planner.plan(obs, n=2, seed=1)
-    again = planner.plan(obs, n=2, seed=1)
+    first = planner.plan(obs, n=2, seed=1).grasps
+    again = planner.plan(obs, n=2, seed=1).grasps
     assert len(first) == 2
     np.testing.assert_array_equal(first[0].joint_angles_rad, again[0].joint_angles_rad)
     assert metadata["env_kwargs"]["press"] is True and metadata["action_dim"] == N_ACTION_PRESS
-    plain = planners.make("cotograsp-rl", hand="shadow", policy="plain").plan(obs, n=1, seed=1)
+    plain = planners.make("cotograsp-rl", hand="shadow", policy="plain").plan(obs, n=1, seed=1).grasps
     assert plain[0].joint_angles_rad.shape == (22,)
     assert e.unwrapped.step_grasp(first[0])[4]["object"] == "primitives/box_5cm"
 

@@ -256,7 +256,7 @@ def test_batched_residual_training_and_reload(tmp_path):
 
     env = CoToGraspEnv(hand="shadow", **SMALL)
     obs, _ = env.reset(seed=0)
-    assert len(planner.plan(obs, n=2, seed=1)) == 2
+    assert len(planner.plan(obs, n=2, seed=1).grasps) == 2
     with pytest.raises(SystemExit):
         train.main(["--residual", "--no-press", "--out", str(tmp_path / "bad")])
 

@@ -251,7 +251,7 @@ def planned_cases(
         case_seed = seed + i
         start = time.perf_counter()
         obs, _ = env.reset(seed=case_seed, options={"object": object_id, "topology": topology_id})
-        grasps = planner.plan(obs, n=1, seed=case_seed)
+        grasps = planner.plan(obs, n=1, seed=case_seed).grasps
         if not grasps:
             raise RuntimeError(f"cotograsp returned no grasp for {object_id} / {topology_id}")
         cases.append(build_case(spec, model, grasps[0], obs["points"], obs["normals"], topology_id,

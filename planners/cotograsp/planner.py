@@ -39,15 +39,18 @@ removes one thing and keeps the rest, verification included) and ``cotograsp-no-
 (the paper's pipeline). With both checks off (``cotograsp-no-check``) the first candidate is accepted. If nothing
 passes within ``max_rounds``, the candidates closest to passing (smallest symmetric
 difference, then most zones) are optimised anyway, so the planner always answers; they are
-counted in ``last_stats['fallback']``. Steps 1-6 are the shared candidate pipeline
+counted in the result's ``stats['fallback']``. Steps 1-6 are the shared candidate pipeline
 (:mod:`cotograsp_gym.planners.pipeline.candidates`) with template-conditioned sampling and network;
-``last_timing_ms`` holds the per-stage time split of the last call in ms per returned grasp.
+``plan`` / ``plan_unit`` return a :class:`~cotograsp_gym.planners.base.PlanResult` /
+:class:`~cotograsp_gym.planners.base.UnitPlan` whose ``timing_ms`` is the call's per-stage time
+split in ms per returned grasp.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -55,7 +58,7 @@ import torch
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
-from cotograsp_gym.planners.base import PlanRequest, unit_seed
+from cotograsp_gym.planners.base import PlanRequest, PlanResult, UnitPlan, unit_seed
 from cotograsp_gym.planners.cotograsp.model import (
     checkpoint_path,
     conditioned_features,
@@ -70,6 +73,7 @@ from cotograsp_gym.planners.pipeline.candidates import (
     ContactMapPlanner,
     label_mismatch,
     predicted_zones,
+    timing_ms_per_grasp,
     unit_normals,
 )
 from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
@@ -173,7 +177,6 @@ class CoToGraspPlanner(ContactMapPlanner):
         self.background_threshold = None if background_threshold is None else float(background_threshold)
         self.z_samples = int(z_samples)
         self.squeezer = make_squeezer(self.hand, supply_squeeze)
-        self.last_candidates: list[list[dict]] = []
         if isinstance(verify_candidates, bool) or not isinstance(verify_candidates, (int, np.integer)) or verify_candidates < 1:
             raise ValueError(f"verify_candidates must be an integer >= 1, got {verify_candidates!r}")
         self.verify_candidates = int(verify_candidates)
@@ -187,11 +190,12 @@ class CoToGraspPlanner(ContactMapPlanner):
         zones = self.template_of(topology_index)
         return [self.squeezer.supply(g, zones, centre) for g in grasps]
 
-    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
+    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> PlanResult:
         if self.verify_candidates > 1:  # the verification lives in the unit path
             seed = int(np.random.default_rng(seed).integers(2**63)) if seed is None else seed
-            return self.plan_unit([PlanRequest(obs, seed, n)])[0]
-        return self._supplied(super().plan(obs, n, seed), int(obs["topology_index"]), obs)
+            return self.plan_unit([PlanRequest(obs, seed, n)]).single()
+        result = super().plan(obs, n, seed)
+        return replace(result, grasps=tuple(self._supplied(list(result.grasps), int(obs["topology_index"]), obs)))
 
     # ------------------------------------------------------------------ pipeline parts
 
@@ -216,18 +220,19 @@ class CoToGraspPlanner(ContactMapPlanner):
 
     # ------------------------------------------------------------------ a whole unit
 
-    def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
+    def plan_unit(self, requests: Sequence[PlanRequest]) -> UnitPlan:
         """All requests of a unit (one object, any templates) at once: one pose-sampling /
         network / check loop over the unit's templates (each template's attempts pooled)
         that resamples only the templates still lacking candidates, then one optimisation of
         every chosen candidate (and, with ``verify_candidates`` > 1, the verification).
-        ``last_candidates`` then holds, per request and returned grasp, the candidate's
-        predicted zones and whether it passed the enabled checks (False: a fallback), for
-        the compliance diagnostic (``benchmarks/compliance_stages.py``). Geometry comes from
-        the first request's observation (all requests observe the same object surface)."""
+        The result's ``grasp_info`` holds, per request and returned grasp, the candidate's
+        ``predicted_zones`` and whether it ``passed_checks`` (False: a fallback), for the
+        compliance diagnostic (``benchmarks/compliance_stages.py``); ``stats`` the unit's
+        counts, ``timing_ms`` its stage times. Geometry comes from the first request's
+        observation (all requests observe the same object surface)."""
         requests = list(requests)
         if not requests:
-            return []
+            return UnitPlan(())
         rng = np.random.default_rng(unit_seed(requests))
         generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
         obs = requests[0].obs
@@ -257,16 +262,15 @@ class CoToGraspPlanner(ContactMapPlanner):
         keep = self._verified(obs, requests, topology_of, rows, result) if k > 1 else list(range(len(rows)))
         timing["verification"] += time.perf_counter() - t4
         out: list[list[Grasp]] = [[] for _ in requests]
-        self.last_candidates = [[] for _ in requests]
+        candidates: list[list[dict]] = [[] for _ in requests]
         offsets = np.cumsum([0] + [len(c) for c in chosen])
         for i in keep:
             r, candidate = rows[i]
             out[r].append(result.grasps[i])
-            self.last_candidates[r].append({"predicted_zones": sorted(predicted_zones(candidate[2])),
-                                            "passed_checks": bool(chosen_passed[r][i - offsets[r]])})
+            candidates[r].append({"predicted_zones": sorted(predicted_zones(candidate[2])),
+                                  "passed_checks": bool(chosen_passed[r][i - offsets[r]])})
         out = [self._supplied(grasps, t, obs) for grasps, t in zip(out, topology_of)]
-        self.record_timing(timing, len(keep))
-        self.last_stats = {
+        unit_stats = {
             "rounds": float(np.mean([st["rounds"] for st in stats])),
             "tried": int(sum(st["tried"] for st in stats)),
             "accepted": int(sum(st["accepted"] for st in stats)),
@@ -274,7 +278,8 @@ class CoToGraspPlanner(ContactMapPlanner):
             "requests": len(requests),
             "per_topology": {self.hand.topology_ids[t]: st for (t, _), st in zip(wanted, stats)},
         }
-        return out
+        return UnitPlan(tuple(tuple(g) for g in out), tuple(tuple(c) for c in candidates), unit_stats,
+                        timing_ms_per_grasp(timing, len(keep)))
 
     def _verified(self, obs, requests, topology_of, rows, result) -> list[int]:
         """Indices (into ``rows``) of the grasps kept: per request its ``n`` best of the

@@ -20,8 +20,8 @@ observed surface points and normals), all requests of a unit batched in torch:
    within ``CONTACT_TOLERANCE_M`` (2 mm, Dexonomy), penetration within tolerance, QP residual
    (mu = 0.6, Dexonomy's refine filter) below ``REFINE_RESIDUAL``. Each request takes its best
    refined candidates, those that pass first; when none pass it still gets the best-ranked one
-   (a fallback), recorded in :attr:`DexonomyStylePlanner.last_unit_flags` (the Grasp record has no
-   info field).
+   (a fallback), flagged in the result's ``grasp_info`` (:class:`~cotograsp_gym.planners.base.UnitPlan`;
+   the Grasp record has no info field).
 3. **Squeeze** (Dexonomy ``get_squeeze_qpos``): QP contact forces on the contacts in touch,
    tau = sum_i J_i^T f_i (J_i the palm-frame Jacobian of contact i's point), dq = tau / kp with
    the hand's actuator kp (:attr:`HandSpec.actuator_kp`), only on joints of chains of contacting
@@ -35,7 +35,7 @@ is reproducible.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -45,7 +45,7 @@ import torch
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands.kinematics import HandKinematics
-from cotograsp_gym.planners.base import Planner, PlanRequest, unit_seed
+from cotograsp_gym.planners.base import Planner, PlanRequest, PlanResult, UnitPlan, unit_seed
 from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
 from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
 from cotograsp_gym.planners.dexonomy_style.qp import solve_contact_forces
@@ -81,6 +81,24 @@ CONTACT_TOLERANCE_M = 0.002  # Dexonomy: contacts within 2 mm on every required 
 REFINE_MAX_PENETRATION_M = 0.003  # ours: the point-cloud SDF is good to ~1-3 mm (grid_sdf docstring)
 REFINE_MU = 0.6  # Dexonomy's refine-filter friction
 REFINE_RESIDUAL = 0.05  # ours: QP wrench error per unit normal force (Dexonomy 0.001 on its scale)
+# ours: the refine's normal term at a tenth of the init's (the refine moves joints only, so the
+# contact points go onto the surface first and the normals follow). Measured on the quick
+# objects, both hands, refine factors 0 / 0.1 / 1 (results/reference/dexonomy_weights/)
+W_NORMAL_REFINE = 0.1 * W_NORMAL
+# ---- ranking tiers (ours): lexicographic keys "tier + term". A tier is larger than any value
+# its lower terms can reach, so a candidate of a worse tier never ranks before one of a better
+# tier; the bounds are derived and measured in results/reference/dexonomy_weights/ and tested
+# in tests/test_dexonomy_style.py.
+# init: failing a filter. The init key of a passing candidate is at most ~19 (its filters bound
+# the loss terms: W_DIST 1 cm^2 + W_NORMAL 0.6^2 + W_PEN x 64 spheres x (5 mm)^2, plus a QP
+# residual <= sqrt(2 (1 + mu^2)))
+INIT_FAILED_RANK = 1.0e3
+# init: not QP-checked; above the init tier plus any QP residual, so every QP-checked candidate
+# of a topology ranks before every unchecked one
+NOT_QP_CHECKED_RANK = 1.0e4
+# refine: failing the refine filters; above the init tier plus any refine energy measured on a
+# passing candidate (max 2.2e2 there, results/reference/dexonomy_weights/)
+REFINE_FAILED_RANK = 1.0e6
 # ---- squeeze (Dexonomy: f = 10 x the QP wrenches, per-contact pressure <= 1)
 SQUEEZE_FORCE_N = 10.0  # Dexonomy's factor 10 on a solution whose largest contact force is 1
 PREGRASP_OPEN_RAD = SQUEEZE_RULE_PREGRASP_OPEN_RAD  # the env's squeeze-rule pregrasp opening
@@ -100,6 +118,7 @@ class DexonomyConfig:
     init_residual: float = INIT_RESIDUAL
     init_spheres: int = INIT_SPHERES
     qp_candidates: int = QP_CANDIDATES
+    refine_normal_weight: float = W_NORMAL_REFINE
 
 
 @dataclass
@@ -125,6 +144,23 @@ class _Templates:
     centre: torch.Tensor  # (T, 3) virtual object centre
     radius: torch.Tensor  # (T,)
     chain: torch.Tensor = field(default=None)  # (T, C, J) bool: joint j moves contact c's body
+
+
+@dataclass(frozen=True)
+class _ObservedSurface:
+    """One observation's surface as the stages query it.
+
+    Attributes:
+        points, normals: (M, 3) observed points and outward normals (object frame, float64).
+        sdf: exact nearest-point queries on them; grid: its gridded SDF (cheap, smooth).
+        spacing_m: median distance from an observed point to its nearest neighbour.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    sdf: PointCloudSDF
+    grid: GridPointCloudSDF
+    spacing_m: float
 
 
 def _axis_angle_matrix(omega: torch.Tensor) -> torch.Tensor:
@@ -159,8 +195,6 @@ class DexonomyStylePlanner(Planner):
         self.kp = torch.as_tensor(self.hand.actuator_kp, dtype=self.dtype)
         self.lower = torch.as_tensor(self.hand.joint_lower_rad, dtype=self.dtype)
         self.upper = torch.as_tensor(self.hand.joint_upper_rad, dtype=self.dtype)
-        self.last_unit_flags: list[list[dict[str, Any]]] = []
-        self._spacing_m = 0.0  # set per observation by plan_unit
 
     # ------------------------------------------------------------------ templates
 
@@ -227,11 +261,12 @@ class DexonomyStylePlanner(Planner):
         points, normals = sdf.points[index], sdf.normals[index]
         return points, normals, ((x - points) * normals).sum(-1)
 
-    def _contact_distance(self, h: torch.Tensor, o: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+    @staticmethod
+    def _contact_distance(h: torch.Tensor, o: torch.Tensor, d: torch.Tensor, spacing_m: float) -> torch.Tensor:
         """(..., 3) hand points, nearest observed points, (...,) plane distances -> (...,)
         distance to the surface: the plane distance, unless the point is farther from its
-        nearest observed point than the observation's point spacing allows."""
-        return torch.maximum(d.abs(), (h - o).norm(dim=-1) - self._spacing_m)
+        nearest observed point than the observation's point spacing ``spacing_m`` allows."""
+        return torch.maximum(d.abs(), (h - o).norm(dim=-1) - spacing_m)
 
     def _group_ok(self, distance: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         """(B, C) unsigned contact distances -> (B,) every required group has one in tolerance."""
@@ -280,9 +315,10 @@ class DexonomyStylePlanner(Planner):
             torch.as_tensor(surface_ids),
         )
 
-    def _init(self, topo_rows: torch.Tensor, R0: torch.Tensor, t0: torch.Tensor, grid, sdf):
+    def _init(self, topo_rows: torch.Tensor, R0: torch.Tensor, t0: torch.Tensor, surface: _ObservedSurface):
         """Adam on the palm pose with the joints at the template; returns poses and metrics."""
         tpl, cfg = self.templates, self.config
+        grid, sdf = surface.grid, surface.sdf
         omega = torch.zeros(len(R0), 3, dtype=self.dtype, requires_grad=True)
         delta = torch.zeros(len(R0), 3, dtype=self.dtype, requires_grad=True)
         optimiser = torch.optim.Adam([{"params": [omega], "lr": INIT_LR_ROT_RAD}, {"params": [delta], "lr": INIT_LR_TRANS_M}])
@@ -311,7 +347,7 @@ class DexonomyStylePlanner(Planner):
             t = t0 + delta
             loss, h, hn, depth = loss_of(R, t, sdf)
             o, on, d = self._nearest(sdf, h)
-            distance = self._contact_distance(h, o, d)
+            distance = self._contact_distance(h, o, d, surface.spacing_m)
             normal_error = (on + hn).norm(dim=-1)
             m = tpl.mask[topo_rows]
             ok = (
@@ -323,9 +359,10 @@ class DexonomyStylePlanner(Planner):
 
     # ------------------------------------------------------------------ stage 2: refine
 
-    def _refine(self, topo_rows, R, t, grid, sdf):
+    def _refine(self, topo_rows, R, t, surface: _ObservedSurface):
         """Joints with the palm fixed; returns q (B, J) and per-candidate verdicts."""
         tpl, cfg = self.templates, self.config
+        grid, sdf = surface.grid, surface.sdf
         q = tpl.joints[topo_rows].clone().requires_grad_(True)
         q_template = tpl.joints[topo_rows]
         body, pb, nb = tpl.body[topo_rows], tpl.points_body[topo_rows], tpl.normals_body[topo_rows]
@@ -341,7 +378,7 @@ class DexonomyStylePlanner(Planner):
             o, on, d = self._nearest(contact_sdf, h)
             s = self.spheres.posed(q)
             depth = torch.relu(self.spheres.radii + clearance - grid(s @ Rt + t[:, None]))
-            e = (mask * (W_DIST * d**2 + 0.1 * W_NORMAL * ((on + hn) ** 2).sum(-1))).sum(1)
+            e = (mask * (W_DIST * d**2 + cfg.refine_normal_weight * ((on + hn) ** 2).sum(-1))).sum(1)
             e = e + W_PEN * (depth**2).sum(1) + W_SELF * self.spheres.self_penetration(s)
             e = e + W_LIMITS * joint_limit_energy(q, self.lower, self.upper) + W_TEMPLATE * ((q - q_template) ** 2).sum(1)
             return e, h, o, on, d
@@ -356,7 +393,7 @@ class DexonomyStylePlanner(Planner):
         with torch.no_grad():
             e, h, o, on, d = terms(q, sdf)
             penetration = torch.relu(self.spheres.radii - grid(self.spheres.posed(q) @ Rt + t[:, None])).amax(1)
-            distance = self._contact_distance(h, o, d)
+            distance = self._contact_distance(h, o, d, surface.spacing_m)
             groups_ok = self._group_ok(distance, topo_rows)
             touching = (distance <= CONTACT_TOLERANCE_M) & tpl.mask[topo_rows]
             _, residual = solve_contact_forces(o, -on, touching, REFINE_MU)
@@ -419,100 +456,154 @@ class DexonomyStylePlanner(Planner):
 
     # ------------------------------------------------------------------ planning
 
-    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
-        return self.plan_unit([PlanRequest(obs, 0 if seed is None else int(seed), int(n))])[0]
+    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> PlanResult:
+        return self.plan_unit([PlanRequest(obs, 0 if seed is None else int(seed), int(n))]).single()
 
-    def plan_unit(self, requests: Sequence[PlanRequest]) -> list[list[Grasp]]:
-        """All requests of one unit (one object) in one batched init / refine / squeeze."""
+    def plan_unit(self, requests: Sequence[PlanRequest]) -> UnitPlan:
+        """All requests of one unit (one object) in one batched init / refine / squeeze.
+
+        Returns:
+            The grasps per request and, per returned grasp, its ``grasp_info``: ``fallback``
+            (it failed the refine filters), ``init_ok``, ``groups_ok``, ``penetration_m`` and
+            ``qp_residual``.
+        """
         if not requests:
-            return []
-        cfg, tpl = self.config, self.templates
-        seed = unit_seed(requests)
-        rng = np.random.default_rng(seed)
-        obs = requests[0].obs
-        obs_points = np.asarray(obs["points"], dtype=np.float64)
-        obs_normals = np.asarray(obs["normals"], dtype=np.float64)
-        sdf = PointCloudSDF(obs_points, obs_normals, dtype=self.dtype)
-        grid = GridPointCloudSDF(sdf)
+            return UnitPlan(())
+        rng = np.random.default_rng(unit_seed(requests))
+        surface = self._observed_surface(requests[0].obs)
+        request_rows, wanted = self._requested_rows(requests)
+        rows, R, t, init_ok = self._init_candidates(wanted, surface, rng)  # stage 1
+        q, verdict = self._refine(rows, R, t, surface)  # stage 2
+        pregrasp, squeeze, _ = self.squeeze_targets(rows, R, q, verdict["distance"], verdict["o"], -verdict["on"])  # stage 3
+        pools = self._ranked_pools(rows, wanted, verdict, init_ok)
+        def grasp(i: int) -> Grasp:
+            return self._grasp(R[i], t[i], q[i], pregrasp[i], squeeze[i])
+
+        return self._hand_out(requests, request_rows, pools, grasp, verdict, init_ok)
+
+    def _observed_surface(self, obs: Mapping[str, Any]) -> _ObservedSurface:
+        """The observation's points and normals with their SDFs and point spacing."""
+        points = np.asarray(obs["points"], dtype=np.float64)
+        normals = np.asarray(obs["normals"], dtype=np.float64)
+        sdf = PointCloudSDF(points, normals, dtype=self.dtype)
         # the observation's point spacing: median distance to the nearest other observed point
-        self._spacing_m = float(np.median(sdf._tree.query(obs_points, k=2)[0][:, 1]))
+        spacing_m = float(np.median(sdf._tree.query(points, k=2)[0][:, 1]))
+        return _ObservedSurface(points, normals, sdf, GridPointCloudSDF(sdf), spacing_m)
+
+    def _requested_rows(self, requests: Sequence[PlanRequest]) -> tuple[list[int], dict[int, int]]:
+        """Per request its template row, and per row (in first-request order) the grasps wanted."""
         wanted: dict[int, int] = {}
-        request_topo = []
+        request_rows = []
         for r in requests:
-            row = tpl.ids.index(self.requested_topology(r.obs))
-            request_topo.append(row)
+            row = self.templates.ids.index(self.requested_topology(r.obs))
+            request_rows.append(row)
             wanted[row] = wanted.get(row, 0) + int(r.n)
+        return request_rows, wanted
+
+    def _init_candidates(self, wanted: Mapping[int, int], surface: _ObservedSurface, rng: np.random.Generator):
+        """Stage 1 for every requested row: init poses, their filters and the QP on the best,
+        then ``oversample`` per wanted grasp picked for the refine.
+
+        Returns:
+            rows (B,) template row, R (B, 3, 3), t (B, 3) palm poses, init_ok (B,) bool.
+        """
+        cfg = self.config
         topo = torch.as_tensor(sorted(wanted))
-        # stage 1
-        R0, t0, surface = self._initial_poses(topo, obs_points, obs_normals, rng)
+        R0, t0, surface_ids = self._initial_poses(topo, surface.points, surface.normals, rng)
         per_topo = cfg.n_init_points * cfg.n_inplane
         rows_init = topo.repeat_interleave(per_topo)
-        R, t, loss, init_ok, o, on = self._init(rows_init, R0, t0, grid, sdf)
-        # filter cascade (Dexonomy): distance / normal / collision first, then the QP on the
-        # best-loss survivors only
-        rank_key = loss + 1e3 * (~init_ok).to(self.dtype)
-        qp_rows = []
-        for k, row in enumerate(topo.tolist()):
-            block = torch.arange(k * per_topo, (k + 1) * per_topo)
-            qp_rows.append(block[torch.argsort(rank_key[block], stable=True)][: wanted[row] * cfg.qp_candidates])
-        qp_rows = torch.cat(qp_rows)
+        R, t, loss, init_ok, o, on = self._init(rows_init, R0, t0, surface)
+        blocks = [(row, torch.arange(k * per_topo, (k + 1) * per_topo)) for k, row in enumerate(topo.tolist())]
+        rank_key, init_ok = self._qp_ranked(blocks, wanted, rows_init, loss, init_ok, o, on)
+        chosen = []
+        for row, block in blocks:
+            chosen.extend(_diverse_first(block[torch.argsort(rank_key[block], stable=True)].tolist(), surface_ids,
+                                         wanted[row] * cfg.oversample))
+        chosen = torch.as_tensor(chosen)
+        return rows_init[chosen], R[chosen], t[chosen], init_ok[chosen]
+
+    def _qp_ranked(self, blocks, wanted: Mapping[int, int], rows_init: torch.Tensor, loss: torch.Tensor,
+                   init_ok: torch.Tensor, o: torch.Tensor, on: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The filter cascade (Dexonomy): distance / normal / collision first (``init_ok``),
+        then the QP on each block's ``wanted x qp_candidates`` best-loss survivors only.
+
+        Args:
+            blocks: per requested row, (row, (P,) indices of its init candidates).
+            rows_init, loss, init_ok: (B,) per init candidate; o, on (B, C, 3) its nearest
+                observed points and their outward normals.
+
+        Returns:
+            (B,) rank keys (lower first; tiers :data:`INIT_FAILED_RANK`,
+            :data:`NOT_QP_CHECKED_RANK`) and (B,) init_ok after the QP (False where unchecked).
+        """
+        rank_key = loss + INIT_FAILED_RANK * (~init_ok).to(self.dtype)
+        qp_rows = torch.cat([
+            block[torch.argsort(rank_key[block], stable=True)][: wanted[row] * self.config.qp_candidates]
+            for row, block in blocks
+        ])
         _, residual = solve_contact_forces(o[qp_rows], -on[qp_rows], self.templates.mask[rows_init[qp_rows]], INIT_MU)
         init_ok = init_ok.clone()
-        init_ok[qp_rows] &= residual <= cfg.init_residual
-        rank_key[qp_rows] = loss[qp_rows] + residual + 1e3 * (~init_ok[qp_rows]).to(self.dtype)
+        init_ok[qp_rows] &= residual <= self.config.init_residual
+        rank_key[qp_rows] = loss[qp_rows] + residual + INIT_FAILED_RANK * (~init_ok[qp_rows]).to(self.dtype)
         not_qp = torch.ones(len(rank_key), dtype=torch.bool)
         not_qp[qp_rows] = False
         init_ok[not_qp] = False
-        rank_key[not_qp] += 1e4  # never chosen before a candidate the QP checked
-        chosen = []
-        for k, row in enumerate(topo.tolist()):
-            block = torch.arange(k * per_topo, (k + 1) * per_topo)
-            order = block[torch.argsort(rank_key[block], stable=True)]
-            seen, first, rest = set(), [], []
-            for i in order.tolist():  # one candidate per surface point first (diversity)
-                (rest if int(surface[i]) in seen else first).append(i)
-                seen.add(int(surface[i]))
-            picked = (first + rest)[: wanted[row] * cfg.oversample]
-            chosen.extend(picked)
-        chosen = torch.as_tensor(chosen)
-        rows = rows_init[chosen]
-        R, t = R[chosen], t[chosen]
-        init_ok = init_ok[chosen]
-        # stage 2
-        q, verdict = self._refine(rows, R, t, grid, sdf)
-        # stage 3
-        pregrasp, squeeze, _ = self.squeeze_targets(rows, R, q, verdict["distance"], verdict["o"], -verdict["on"])
-        # hand out: per topology, passing candidates first, then by refine energy
-        score = verdict["energy"] + 1e6 * (~verdict["ok"]).to(self.dtype) + 1e3 * (~init_ok).to(self.dtype)
+        rank_key[not_qp] += NOT_QP_CHECKED_RANK  # never chosen before a candidate the QP checked
+        return rank_key, init_ok
+
+    def refine_score(self, verdict: Mapping[str, torch.Tensor], init_ok: torch.Tensor) -> torch.Tensor:
+        """(B,) hand-out keys of refined candidates, lower first: refine-passing before failing
+        (:data:`REFINE_FAILED_RANK`), then init-passing before failing (:data:`INIT_FAILED_RANK`),
+        then the refine energy."""
+        return (verdict["energy"] + REFINE_FAILED_RANK * (~verdict["ok"]).to(self.dtype)
+                + INIT_FAILED_RANK * (~init_ok).to(self.dtype))
+
+    def _ranked_pools(self, rows: torch.Tensor, wanted: Mapping[int, int], verdict, init_ok) -> dict[int, list[int]]:
+        """Per requested row, its refined candidates (indices into ``rows``) in hand-out order."""
+        score = self.refine_score(verdict, init_ok)
         pools: dict[int, list[int]] = {}
         for row in wanted:
             idx = torch.nonzero(rows == row).flatten()
             pools[row] = idx[torch.argsort(score[idx], stable=True)].tolist()
+        return pools
+
+    def _grasp(self, R: torch.Tensor, t: torch.Tensor, q: torch.Tensor, pregrasp: torch.Tensor,
+               squeeze: torch.Tensor) -> Grasp:
+        """One candidate as a Grasp with its pregrasp / squeeze targets, joints within limits."""
         lower, upper = self.hand.joint_lower_rad, self.hand.joint_upper_rad
 
         def clip(v: torch.Tensor) -> np.ndarray:  # float32 round-off can pass a limit
             return np.clip(v.double().numpy(), lower, upper)
 
+        return Grasp(R.double().numpy(), t.double().numpy(), clip(q)).with_targets(clip(pregrasp), clip(squeeze))
+
+    @staticmethod
+    def _hand_out(requests: Sequence[PlanRequest], request_rows: Sequence[int], pools: dict[int, list[int]],
+                  grasp: Callable[[int], Grasp], verdict, init_ok: torch.Tensor) -> UnitPlan:
+        """Each request takes the next ``n`` candidates of its row's pool (``pools`` is used up);
+        ``grasp(i)`` makes candidate i's Grasp."""
         out, flags = [], []
-        for r, row in zip(requests, request_topo):
-            grasps, info = [], []
-            for _ in range(int(r.n)):
-                i = pools[row].pop(0) if pools[row] else None
-                if i is None:
-                    break
-                grasps.append(
-                    Grasp(R[i].double().numpy(), t[i].double().numpy(), clip(q[i])).with_targets(clip(pregrasp[i]), clip(squeeze[i]))
-                )
-                info.append(
-                    {
-                        "fallback": not bool(verdict["ok"][i]),
-                        "init_ok": bool(init_ok[i]),
-                        "groups_ok": bool(verdict["groups_ok"][i]),
-                        "penetration_m": float(verdict["penetration"][i]),
-                        "qp_residual": float(verdict["residual"][i]),
-                    }
-                )
-            out.append(grasps)
-            flags.append(info)
-        self.last_unit_flags = flags
-        return out
+        for r, row in zip(requests, request_rows):
+            taken = [pools[row].pop(0) for _ in range(min(int(r.n), len(pools[row])))]
+            out.append(tuple(grasp(i) for i in taken))
+            flags.append(tuple(
+                {
+                    "fallback": not bool(verdict["ok"][i]),
+                    "init_ok": bool(init_ok[i]),
+                    "groups_ok": bool(verdict["groups_ok"][i]),
+                    "penetration_m": float(verdict["penetration"][i]),
+                    "qp_residual": float(verdict["residual"][i]),
+                }
+                for i in taken
+            ))
+        return UnitPlan(tuple(out), tuple(flags))
+
+
+def _diverse_first(order: Sequence[int], surface_ids: torch.Tensor, k: int) -> list[int]:
+    """The first ``k`` of ``order`` (candidate indices, best first) taking one candidate per
+    surface point first (diversity), the rest after in order."""
+    seen, first, rest = set(), [], []
+    for i in order:
+        (rest if int(surface_ids[i]) in seen else first).append(i)
+        seen.add(int(surface_ids[i]))
+    return (first + rest)[:k]

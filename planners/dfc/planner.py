@@ -144,7 +144,6 @@ class DFCPlanner(Planner):
         self.kinematics = HandKinematics(self.hand, dtype=dtype, device=self.device)
         self.spheres = HandSpheres(self.kinematics)
         self._cache: OrderedDict[tuple, list[Grasp]] = OrderedDict()
-        self.last_batch: DFCBatch | None = None
         if int(unit_oversample) < 1:
             raise ValueError(f"unit_oversample must be >= 1, got {unit_oversample!r}")
         self.unit_oversample = int(unit_oversample)
@@ -214,7 +213,6 @@ class DFCPlanner(Planner):
                 self._cache.move_to_end(key)
                 return list(self._cache[key])
         batch = self.optimize(obs, max(self.batch_size, int(n)), seed)
-        self.last_batch = batch
         grasps = batch.grasps(int(n))
         if key is not None:
             self._cache[key] = grasps
@@ -242,7 +240,6 @@ class DFCPlanner(Planner):
         for start in range(0, rows, UNIT_CHUNK_ROWS):  # bounded memory: chunks of rows
             size = min(UNIT_CHUNK_ROWS, rows - start)
             batch = self.optimize(requests[0].obs, size, int(np.random.SeedSequence([seed, start]).generate_state(1)[0]))
-            self.last_batch = batch
             total = batch.terms.total.detach().cpu().double().numpy()
             for rank, grasp in zip(batch.order, batch.grasps()):
                 energy = float(total[rank]) if np.isfinite(total[rank]) else float("inf")

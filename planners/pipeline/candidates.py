@@ -17,8 +17,9 @@ candidates it wants), at most ``max_rounds`` rounds of:
 5. **Optimisation** of every chosen candidate's joints (pose fixed) toward the W points of
    its predicted contacts (the template's zones where it has one).
 
-``last_timing_ms`` holds the per-stage time split of the last call (:data:`STAGES` +
-``total``) in ms per returned grasp, ``last_stats`` its counts.
+``plan`` returns a :class:`~cotograsp_gym.planners.base.PlanResult`: the grasps, the call's
+counts (``stats``) and its per-stage time split (``timing_ms``: :data:`STAGES` + ``total``, ms
+per returned grasp).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import HandSpec
-from cotograsp_gym.planners.base import Planner
+from cotograsp_gym.planners.base import Planner, PlanResult
 from cotograsp_gym.planners.pipeline.force_closure import check_label_force_closure
 from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
 from cotograsp_gym.planners.pipeline.pose_sampling import Poses, PoseSampler
@@ -115,8 +116,6 @@ class ContactMapPlanner(Planner):
         self.candidates, self.max_rounds, self.network_chunk = int(candidates), int(max_rounds), int(network_chunk)
         self.sampler = PoseSampler(self.hand)
         self.optimiser = JointOptimiser(self.hand, optimiser)
-        self.last_timing_ms: dict[str, float] = {}
-        self.last_stats: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ the planner's parts
 
@@ -266,13 +265,9 @@ class ContactMapPlanner(Planner):
             np.stack([c[0] for c, _ in rows]), np.stack([c[1] for c, _ in rows]), points, unit_normals(obs["normals"]), targets,
         )
 
-    def record_timing(self, timing: Mapping[str, float], n_grasps: int) -> None:
-        """``last_timing_ms``: the stages' seconds as ms per returned grasp, plus their total."""
-        per = max(1, n_grasps)
-        self.last_timing_ms = {k: 1000.0 * v / per for k, v in timing.items()}
-        self.last_timing_ms["total"] = sum(self.last_timing_ms.values())
-
-    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
+    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> PlanResult:
+        """Steps 1-5 for one request -> its grasps, counts (rounds, tried, accepted, fallback,
+        final_energy) and stage times."""
         rng = np.random.default_rng(seed)
         generator = torch.Generator().manual_seed(int(rng.integers(2**31)))
         template = self.template_of(int(obs["topology_index"])) if self.conditioned else None
@@ -283,7 +278,13 @@ class ContactMapPlanner(Planner):
         grasps: list[Grasp] = [] if result is None else result.grasps
         if result is not None:
             stats["final_energy"] = {k: float(v.mean()) for k, v in result.final.items()}
-        self.last_stats = stats
         timing["optimisation"] += time.perf_counter() - t3
-        self.record_timing(timing, len(grasps))
-        return grasps
+        return PlanResult(tuple(grasps), stats=stats, timing_ms=timing_ms_per_grasp(timing, len(grasps)))
+
+
+def timing_ms_per_grasp(timing_s: Mapping[str, float], n_grasps: int) -> dict[str, float]:
+    """The stages' seconds of one call as ms per returned grasp, plus their ``total``."""
+    per = max(1, n_grasps)
+    out = {k: 1000.0 * v / per for k, v in timing_s.items()}
+    out["total"] = sum(out.values())
+    return out

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from cotograsp_gym.grasp import Grasp
-from cotograsp_gym.planners.base import Planner
+from cotograsp_gym.planners.base import Planner, PlanResult
 from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
 from cotograsp_gym.planners.rl.proposals import PROPOSAL_SOURCES, Proposal
 from cotograsp_gym.planners.rl.refine_env import (
@@ -170,12 +170,11 @@ class RLPlanner(Planner):
             name = self.metadata.get("env_kwargs", {}).get("proposals", "template")
             proposals = PROPOSAL_SOURCES[name](self.hand)
         self.proposals = proposals
-        self.last_stats: dict[str, Any] = {}
 
-    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> list[Grasp]:
+    def plan(self, obs: Mapping[str, Any], n: int = 1, seed: int | None = None) -> PlanResult:
+        """``n`` refined proposals; ``stats["final_energy"]`` their mean final energy terms."""
         rng = np.random.default_rng(seed)
         topology = self.requested_topology(obs)
         proposals = [self.proposals.propose(obs, topology, rng) for _ in range(n)]
         grasps, stats = refine(self.optimiser, obs, proposals, self.policy)
-        self.last_stats = {"final_energy": {k: float(v.mean()) for k, v in stats["final_energy"].items()}}
-        return grasps
+        return PlanResult(tuple(grasps), stats={"final_energy": {k: float(v.mean()) for k, v in stats["final_energy"].items()}})
