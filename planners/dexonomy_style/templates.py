@@ -86,10 +86,23 @@ def fit_templates(hand: HandSpec, steps: int = FIT_STEPS) -> dict[str, dict]:
     """
     torch.manual_seed(0)
     kinematics = HandKinematics(hand, dtype=torch.float64)
-    spheres = HandSpheres(kinematics)
     structure = hand_structure(hand)
     topologies = list(hand.topology_ids)
-    starts = {"abducted": hand.pose("opt_start"), "adducted": hand.pose("canonical")}
+    per_topology, contacts = _representative_contacts(hand, topologies, len(kinematics.body_names))
+    feix = [_feix(t) for t in topologies]
+    q, centre, radius, total, transforms = _fit_joints_and_spheres(hand, kinematics, contacts, feix, steps)
+    out = {}
+    for i, t in enumerate(topologies):
+        out[t] = _template_entry(t, feix[i], structure, per_topology[i], transforms[i : i + 1], q[i], centre[i],
+                                 float(radius[i]), float(total[i]))
+    return out
+
+
+def _representative_contacts(hand: HandSpec, topologies: Sequence[str], n_bodies: int):
+    """Per topology its (handprint, contact candidates), and one representative contact per
+    (zone, body) pair (the handprint point nearest the pair's centroid), padded over T
+    topologies and C contacts: body (T, C) int, points (T, C, 3) and normals (T, C, 3) in the
+    body frame, mask (T, C) 1.0 on real contacts, contact_body (T, n_bodies) bool."""
     rows_all, per_topology = [], []
     for t in topologies:
         handprint, candidates = _contact_candidates(hand, hand.library[t])
@@ -105,7 +118,7 @@ def fit_templates(hand: HandSpec, steps: int = FIT_STEPS) -> dict[str, dict]:
     points = np.zeros((T, n_contacts, 3))
     normals = np.zeros((T, n_contacts, 3))
     mask = np.zeros((T, n_contacts))
-    contact_body = np.zeros((T, len(kinematics.body_names)), dtype=bool)
+    contact_body = np.zeros((T, n_bodies), dtype=bool)
     for i, (rows, (handprint, _)) in enumerate(zip(rows_all, per_topology)):
         k = len(rows)
         body[i, :k] = handprint.body_index[rows]
@@ -113,18 +126,38 @@ def fit_templates(hand: HandSpec, steps: int = FIT_STEPS) -> dict[str, dict]:
         normals[i, :k] = handprint.normals_body[rows]
         mask[i, :k] = 1.0
         contact_body[i, handprint.body_index[rows]] = True
-    as_t = lambda a, dtype=torch.float64: torch.as_tensor(a, dtype=dtype)
-    body_t, points_t, normals_t, mask_t = as_t(body, torch.long), as_t(points), as_t(normals), as_t(mask)
-    sphere_clear = torch.where(as_t(contact_body)[:, spheres.body_index] > 0, 0.0, CLEARANCE_M)  # (T, S)
-    feix = [_feix(t) for t in topologies]
-    q_start = as_t(np.stack([starts["abducted" if f.thumb == "abducted" else "adducted"] for f in feix]))
-    r_lo = as_t([RADIUS_RANGE_M[f.feix_class][0] for f in feix])
-    r_hi = as_t([RADIUS_RANGE_M[f.feix_class][1] for f in feix])
-    centre0 = as_t(hand.palm_contact_point_m + START_OFFSET_M * hand.palm_normal).expand(T, 3).clone()
+    return per_topology, (body, points, normals, mask, contact_body)
+
+
+def _as_t(a, dtype=torch.float64) -> torch.Tensor:
+    return torch.as_tensor(a, dtype=dtype)
+
+
+def _fit_joints_and_spheres(hand: HandSpec, kinematics: HandKinematics, contacts, feix, steps: int):
+    """Adam on every template's joints and virtual sphere (centre, radius in its Feix class's
+    range) at once, joints clipped to their limits after every step.
+
+    Args:
+        contacts: the padded arrays of :func:`_representative_contacts`.
+        feix: per topology, its Feix type (start pose by thumb, radius range by class).
+
+    Returns:
+        q (T, J), centre (T, 3), radius (T,), total energy (T,), body transforms at q.
+    """
+    spheres = HandSpheres(kinematics)
+    body, points, normals, mask, contact_body = contacts
+    T = len(feix)
+    starts = {"abducted": hand.pose("opt_start"), "adducted": hand.pose("canonical")}
+    body_t, points_t, normals_t, mask_t = _as_t(body, torch.long), _as_t(points), _as_t(normals), _as_t(mask)
+    sphere_clear = torch.where(_as_t(contact_body)[:, spheres.body_index] > 0, 0.0, CLEARANCE_M)  # (T, S)
+    q_start = _as_t(np.stack([starts["abducted" if f.thumb == "abducted" else "adducted"] for f in feix]))
+    r_lo = _as_t([RADIUS_RANGE_M[f.feix_class][0] for f in feix])
+    r_hi = _as_t([RADIUS_RANGE_M[f.feix_class][1] for f in feix])
+    centre0 = _as_t(hand.palm_contact_point_m + START_OFFSET_M * hand.palm_normal).expand(T, 3).clone()
     q = q_start.clone().requires_grad_(True)
     centre = centre0.requires_grad_(True)
     radius_raw = torch.zeros(T, dtype=torch.float64, requires_grad=True)
-    lower, upper = as_t(hand.joint_lower_rad), as_t(hand.joint_upper_rad)
+    lower, upper = _as_t(hand.joint_lower_rad), _as_t(hand.joint_upper_rad)
     optimiser = torch.optim.Adam(
         [{"params": [q], "lr": LR_JOINTS_RAD}, {"params": [centre], "lr": LR_CENTRE_M}, {"params": [radius_raw], "lr": LR_RADIUS_RAW}]
     )
@@ -145,58 +178,65 @@ def fit_templates(hand: HandSpec, steps: int = FIT_STEPS) -> dict[str, dict]:
         e_lim = joint_limit_energy(q, lower, upper)
         e_start = ((q - q_start) ** 2).sum(1)
         total = W_DIST * e_dist + W_NORMAL * e_normal + W_PEN * e_pen + W_SELF * e_self + W_LIMITS * e_lim + W_START * e_start
-        return total, radius, p, n
+        return total, radius
 
     for _ in range(steps):
         optimiser.zero_grad()
-        total, *_ = energy()
+        total, _ = energy()
         total.sum().backward()
         optimiser.step()
         with torch.no_grad():
             q.copy_(torch.minimum(torch.maximum(q, lower), upper))
     with torch.no_grad():
-        total, radius, _, _ = energy()
+        total, radius = energy()
         transforms = kinematics.body_transforms(q)
-    out = {}
-    for i, t in enumerate(topologies):
-        handprint, candidates = per_topology[i]
-        c, r = centre[i].detach().numpy(), float(radius[i])
-        contacts, groups = [], {}
-        for zone, b, rows in candidates:
-            rows_t = torch.as_tensor(np.full(len(rows), b))
-            p, n = pose_body_points(
-                transforms[i : i + 1], rows_t, as_t(handprint.points_body_m[rows]), as_t(handprint.normals_body[rows])
-            )
-            p, n = p[0].numpy(), n[0].numpy()
-            towards = (c - p) / np.linalg.norm(c - p, axis=1, keepdims=True)
-            gap = np.linalg.norm(c - p, axis=1) - r
-            score = W_DIST * gap**2 + W_NORMAL * ((n - towards) ** 2).sum(1)
-            best = int(np.argmin(score))
-            name = structure.body_names[b]
-            contacts.append(
-                {
-                    "body": name,
-                    "zone": zone,
-                    "point_body_m": [round(float(v), 6) for v in handprint.points_body_m[rows[best]]],
-                    "normal_body": [float(v) for v in handprint.normals_body[rows[best]]],
-                    "gap_m": round(float(gap[best]), 6),
-                    "normal_error": round(float(np.linalg.norm(n[best] - towards[best])), 4),
-                }
-            )
-            groups.setdefault(group_name(structure, b, zone), set()).add(name)
-        f = feix[i]
-        out[t] = {
-            "feix": list(get_topology(t).feix),
-            "feix_class": f.feix_class,
-            "thumb": f.thumb,
-            "joints_rad": [round(float(v), 6) for v in q[i].detach().numpy()],
-            "contacts": contacts,
-            "required_groups": [sorted(g) for _, g in sorted(groups.items())],
-            "object_centre_m": [round(float(v), 6) for v in c],
-            "object_radius_m": round(r, 6),
-            "fit_energy": round(float(total[i]), 6),
-        }
-    return out
+    return q.detach(), centre.detach(), radius, total, transforms
+
+
+def _template_entry(topology_id: str, feix, structure, topology_contacts, transforms: torch.Tensor, q: torch.Tensor,
+                    centre: torch.Tensor, radius_m: float, fit_energy: float) -> dict:
+    """One topology's JSON entry: per (zone, body) the handprint point that best touches the
+    fitted sphere, the required groups, the fitted joints and sphere.
+
+    Args:
+        topology_contacts: the topology's (handprint, contact candidates).
+        transforms: (1, n_bodies, 4, 4) body transforms at the fitted joints ``q`` (J,).
+        centre: (3,) fitted sphere centre.
+    """
+    handprint, candidates = topology_contacts
+    c, r = centre.numpy(), radius_m
+    contacts, groups = [], {}
+    for zone, b, rows in candidates:
+        rows_t = torch.as_tensor(np.full(len(rows), b))
+        p, n = pose_body_points(transforms, rows_t, _as_t(handprint.points_body_m[rows]), _as_t(handprint.normals_body[rows]))
+        p, n = p[0].numpy(), n[0].numpy()
+        towards = (c - p) / np.linalg.norm(c - p, axis=1, keepdims=True)
+        gap = np.linalg.norm(c - p, axis=1) - r
+        score = W_DIST * gap**2 + W_NORMAL * ((n - towards) ** 2).sum(1)
+        best = int(np.argmin(score))
+        name = structure.body_names[b]
+        contacts.append(
+            {
+                "body": name,
+                "zone": zone,
+                "point_body_m": [round(float(v), 6) for v in handprint.points_body_m[rows[best]]],
+                "normal_body": [float(v) for v in handprint.normals_body[rows[best]]],
+                "gap_m": round(float(gap[best]), 6),
+                "normal_error": round(float(np.linalg.norm(n[best] - towards[best])), 4),
+            }
+        )
+        groups.setdefault(group_name(structure, b, zone), set()).add(name)
+    return {
+        "feix": list(get_topology(topology_id).feix),
+        "feix_class": feix.feix_class,
+        "thumb": feix.thumb,
+        "joints_rad": [round(float(v), 6) for v in q.numpy()],
+        "contacts": contacts,
+        "required_groups": [sorted(g) for _, g in sorted(groups.items())],
+        "object_centre_m": [round(float(v), 6) for v in c],
+        "object_radius_m": round(r, 6),
+        "fit_energy": round(fit_energy, 6),
+    }
 
 
 def write_templates(hand: HandSpec, templates: dict[str, dict], folder: Path | None = None) -> Path:
