@@ -145,7 +145,8 @@ def validation_loss(model, inputs, labels, seed: int, batch: int = 2) -> float:
     return total / max(1, len(inputs))
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
+    """The command line: the shared training arguments plus cotograsp's template options."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     add_training_arguments(parser, configs=1400, held_out=100, epochs=1, batch=2)
     parser.set_defaults(free_bits=COTOGRASP_FREE_BITS_NATS)
@@ -156,36 +157,37 @@ def main(argv=None) -> int:
     parser.add_argument("--max-minutes", type=float, default=0.0, help="stop training after this long (0 = no limit)")
     parser.add_argument("--init", type=Path, default=None, help="warm start from this checkpoint (same hand and config; its W is reused)")
     parser.add_argument("--device", default="cpu", help="torch device (cuda for the paper config)")
-    args = parser.parse_args(argv)
-    n_templates = len(load_hand(args.hand).topology_ids)
-    config = cotograsp_config(args.hand, args.size)
-    init_workspace, initial, init_metadata = None, None, None
-    if args.init is not None:  # continue an earlier run on its W (labels are projected onto it)
-        initial, init_metadata = load_checkpoint(args.init)
-        if initial.config != config:
-            raise SystemExit(f"--init {args.init}: its config differs from --size {args.size} of {args.hand}")
-        init_workspace = initial.workspace.numpy()
-    data = load_training_data(args, config, prepare, f" x {n_templates} templates", workspace=init_workspace)
-    dataset, workspace, inputs, labels, n_train = data.dataset, data.workspace, data.inputs, data.labels, data.n_train
-    if init_metadata is not None and init_metadata.get("workspace_hash") != workspace_hash(workspace):
-        raise SystemExit(f"--init {args.init}: W hash changed")
-    device = torch.device(args.device)
-    model = build_model(args.hand, torch.as_tensor(workspace), args.size)
-    if initial is not None:
-        model.load_state_dict(initial.state_dict())
-    model.to(device).train()
-    optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
-    generator = torch.Generator().manual_seed(args.seed if args.shuffle_seed is None else args.shuffle_seed)
-    n_fit = n_train - args.val  # the --val handprints just before the held-out ones steer the schedule
+    return parser
+
+
+def _warm_start(args: argparse.Namespace, config):
+    """The ``--init`` checkpoint's (model, metadata), or (None, None) without one."""
+    if args.init is None:
+        return None, None
+    initial, init_metadata = load_checkpoint(args.init)
+    if initial.config != config:
+        raise SystemExit(f"--init {args.init}: its config differs from --size {args.size} of {args.hand}")
+    return initial, init_metadata
+
+
+def _split_handprints(args: argparse.Namespace, inputs: torch.Tensor, labels: torch.Tensor, n_train: int, device):
+    """The handprints on ``device`` split in order into fit, validation (the ``--val`` just
+    before the held-out ones, which steer the schedule) and held-out test rows ->
+    n_fit, (x, y) of each part; x (H, N_P, 6), y (H, T, N_W)."""
+    n_fit = n_train - args.val
     if n_fit < args.batch:
         raise SystemExit(f"--val {args.val} leaves {n_fit} training handprints")
     inputs, labels = inputs.to(device), labels.to(device)
-    train_x, train_y = inputs[:n_fit], labels[:n_fit]
-    val_x, val_y = inputs[n_fit:n_train], labels[n_fit:n_train]
-    test_x, test_y = inputs[n_train:], labels[n_train:]
-    k = args.templates or n_templates
-    weights = template_sampling_weights(args.hand, args.template_balance)
-    groups = template_groups(args.hand)
+    fit = (inputs[:n_fit], labels[:n_fit])
+    val = (inputs[n_fit:n_train], labels[n_fit:n_train])
+    test = (inputs[n_train:], labels[n_train:])
+    return n_fit, fit, val, test
+
+
+def _template_batch_loss(model, args: argparse.Namespace, fit, n_templates: int, k: int, weights, generator, device):
+    """The training step's loss of handprints ``index`` at ``step``: each handprint with all
+    templates, or with ``k`` drawn from ``generator`` (uniformly, or by ``weights``)."""
+    train_x, train_y = fit
 
     def batch_loss(index, step):
         if k < n_templates:
@@ -200,6 +202,46 @@ def main(argv=None) -> int:
         beta = beta_at(step, model.config.beta, args.beta_warmup_steps)
         return template_batch_loss(model, train_x[index], y, topo, beta=beta, free_bits_nats=args.free_bits)
 
+    return batch_loss
+
+
+def _calibration(model, test, hand_id: str, eval_seed: int, groups) -> dict | None:
+    """The decoding threshold of the label maps, chosen on the held-out handprints
+    (calibration.py), with the held-out metrics at it; None without held-out handprints."""
+    test_x, test_y = test
+    if not len(test_x):
+        return None
+    calibration = calibrate(model, test_x, hand_id, seed=eval_seed)
+    calibration["command"] = "(chosen at the end of training)"
+    tau = calibration["background_threshold"]
+    calibration["held_out_at_threshold"] = evaluate(model, test_x, test_y, torch.Generator().manual_seed(eval_seed), groups=groups, background_threshold=tau)
+    print(f"calibrated background_threshold = {tau}", flush=True)
+    return calibration
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    n_templates = len(load_hand(args.hand).topology_ids)
+    config = cotograsp_config(args.hand, args.size)
+    # continue an earlier run on its W (labels are projected onto it)
+    initial, init_metadata = _warm_start(args, config)
+    init_workspace = None if initial is None else initial.workspace.numpy()
+    data = load_training_data(args, config, prepare, f" x {n_templates} templates", workspace=init_workspace)
+    if init_metadata is not None and init_metadata.get("workspace_hash") != workspace_hash(data.workspace):
+        raise SystemExit(f"--init {args.init}: W hash changed")
+    device = torch.device(args.device)
+    model = build_model(args.hand, torch.as_tensor(data.workspace), args.size)
+    if initial is not None:
+        model.load_state_dict(initial.state_dict())
+    model.to(device).train()
+    optimiser = torch.optim.Adam(model.parameters(), lr=args.lr)
+    generator = torch.Generator().manual_seed(args.seed if args.shuffle_seed is None else args.shuffle_seed)
+    n_fit, fit, val, test = _split_handprints(args, data.inputs, data.labels, data.n_train, device)
+    (val_x, val_y), (test_x, test_y) = val, test
+    k = args.templates or n_templates
+    weights = template_sampling_weights(args.hand, args.template_balance)
+    groups = template_groups(args.hand)
+    batch_loss = _template_batch_loss(model, args, fit, n_templates, k, weights, generator, device)
     eval_seed = args.seed + 1
     schedule = PlateauSchedule(optimiser, model) if len(val_x) else None
     initial_metrics = None
@@ -216,20 +258,14 @@ def main(argv=None) -> int:
         schedule=schedule, eval_every=args.eval_every, partial_evaluate=dict,  # mid-epoch records: validation loss only
     )
     train_seconds = time.time() - train_started
-    # the decoding threshold of the label maps, chosen on the held-out handprints (calibration.py)
-    calibration = calibrate(model, test_x, args.hand, seed=eval_seed) if len(test_x) else None
-    if calibration is not None:
-        calibration["command"] = "(chosen at the end of training)"
-        tau = calibration["background_threshold"]
-        calibration["held_out_at_threshold"] = evaluate(model, test_x, test_y, torch.Generator().manual_seed(eval_seed), groups=groups, background_threshold=tau)
-        print(f"calibrated background_threshold = {tau}", flush=True)
+    calibration = _calibration(model, test, args.hand, eval_seed, groups)
     out = args.out or CHECKPOINT_DIR / args.hand
     extra = {
         "n_templates": n_templates,
         "n_val": args.val,
         "n_fit": n_fit,
         "template_sampling_weights": [round(float(w), 5) for w in weights],
-        "label_contact_fraction": float((labels > 0).float().mean()),
+        "label_contact_fraction": float((data.labels.to(device) > 0).float().mean()),
         "workspace_source": "built on the training handprints" if args.init is None else f"inherited from --init {args.init}",
         "init": None if init_metadata is None else {
             **{key: init_metadata[key] for key in ("command", "train_seconds", "metrics", "history", "init", "data_hash", "calibration") if key in init_metadata},
@@ -238,10 +274,9 @@ def main(argv=None) -> int:
         "calibration": calibration,
     }
     model.cpu()  # the checkpoint (and its W hash) is written from CPU tensors
-    write_checkpoint(model, out, "cotograsp", args, argv, dataset, n_train, data.data_seconds, train_seconds, history, extra)
+    write_checkpoint(model, out, "cotograsp", args, argv, data.dataset, data.n_train, data.data_seconds, train_seconds, history, extra)
     print(f"wrote {out.with_suffix('.pt')} ({time.time() - data.started:.0f} s total)")
     return 0
-
 
 if __name__ == "__main__":
     raise SystemExit(main())

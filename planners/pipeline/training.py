@@ -287,37 +287,22 @@ def train_epochs(model: torch.nn.Module, optimiser: torch.optim.Optimizer, n_tra
 
     def record(epoch: float, partial: bool = False) -> None:
         nonlocal losses
-        rec = {"epoch": epoch, "step": step, **(progress(step) if progress else {}),
-               "seconds": round(time.time() - started, 1), "stopped_early": stopped_early}
-        window = losses if loss_window is None else losses[-loss_window:]
-        for key in ("loss", "ce", "kl"):
-            rec[f"train_{key}"] = float(np.mean([p[key] for p in window])) if window else float("nan")
-        if validate is not None:
-            rec["val_loss"] = float(validate())
-            if schedule is not None:
-                rec["lr"] = schedule.lr
-                rec["val_best"] = schedule.update(rec["val_loss"], step)
-        rec.update((partial_evaluate or evaluate)() if partial else evaluate())
-        history.append(rec)
+        metrics = (partial_evaluate or evaluate) if partial else evaluate
+        history.append(_history_record(epoch, step, started, stopped_early, losses, progress, loss_window, validate,
+                                       schedule, metrics))
         losses = []
-        print(json.dumps(rec), flush=True)
 
     for epoch in range(epochs):
         order = torch.randperm(n_train, generator=generator)
         for start in range(0, n_train - batch + 1, batch):
-            loss, parts = batch_loss(order[start : start + batch], step)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            losses.append(parts)
+            losses.append(_optimiser_step(optimiser, batch_loss, order[start : start + batch], step))
             step += 1
             if step % PROGRESS_EVERY_STEPS == 0:
+                parts = losses[-1]
                 print(f"epoch {epoch} step {step} loss {parts['loss']:.4f} ce {parts['ce']:.4f} kl {parts['kl']:.3f} ({time.time() - started:.0f} s)", flush=True)
-            if max_minutes and time.time() - started > 60 * max_minutes:
-                stopped_early, stop_reason = True, "max_minutes"
-            elif max_steps and step >= max_steps:
-                stopped_early, stop_reason = True, "max_steps"
-            if stopped_early:
+            limit = _limit_reached(step, started, max_minutes, max_steps)
+            if limit is not None:
+                stopped_early, stop_reason = True, limit
                 break
             if eval_every and step % eval_every == 0 and start + 2 * batch <= n_train:
                 record(round(epoch + (start + batch) / n_train, 3), partial=True)  # fractional epoch
@@ -331,6 +316,53 @@ def train_epochs(model: torch.nn.Module, optimiser: torch.optim.Optimizer, n_tra
             stop_reason = stop_reason or "early_stopping"
             stopped_early = True
             break
+    _close_history(history, schedule, step, stop_reason, evaluate)
+    return history
+
+
+def _optimiser_step(optimiser: torch.optim.Optimizer, batch_loss: Callable, index: torch.Tensor, step: int) -> dict[str, float]:
+    """One Adam step on the loss of handprints ``index`` (batch,) -> the loss's parts."""
+    loss, parts = batch_loss(index, step)
+    optimiser.zero_grad()
+    loss.backward()
+    optimiser.step()
+    return parts
+
+
+def _limit_reached(step: int, started: float, max_minutes: float, max_steps: int) -> str | None:
+    """"max_minutes" or "max_steps" when that limit (0 = none) is reached, else None."""
+    if max_minutes and time.time() - started > 60 * max_minutes:
+        return "max_minutes"
+    if max_steps and step >= max_steps:
+        return "max_steps"
+    return None
+
+
+def _history_record(epoch: float, step: int, started: float, stopped_early: bool, losses: list[dict[str, float]],
+                    progress, loss_window: int | None, validate, schedule: PlateauSchedule | None,
+                    metrics: Callable[[], dict[str, float]]) -> dict[str, Any]:
+    """One record of :func:`train_epochs` (printed as a JSON line): the mean train losses of the
+    last ``loss_window`` steps since the previous record, the validation loss fed to
+    ``schedule``, then ``metrics()``."""
+    rec = {"epoch": epoch, "step": step, **(progress(step) if progress else {}),
+           "seconds": round(time.time() - started, 1), "stopped_early": stopped_early}
+    window = losses if loss_window is None else losses[-loss_window:]
+    for key in ("loss", "ce", "kl"):
+        rec[f"train_{key}"] = float(np.mean([p[key] for p in window])) if window else float("nan")
+    if validate is not None:
+        rec["val_loss"] = float(validate())
+        if schedule is not None:
+            rec["lr"] = schedule.lr
+            rec["val_best"] = schedule.update(rec["val_loss"], step)
+    rec.update(metrics())
+    print(json.dumps(rec), flush=True)
+    return rec
+
+
+def _close_history(history: list[dict[str, Any]], schedule: PlateauSchedule | None, step: int, stop_reason: str | None,
+                   evaluate: Callable[[], dict[str, float]]) -> None:
+    """Mark the last record with the stop reason; with a schedule, restore the best validated
+    weights and, if they are not the last step's, add their evaluation as a final record."""
     if schedule is not None and history and schedule.restore_best():
         history[-1]["stop_reason"] = stop_reason
         history[-1]["restored_best_step"] = schedule.best_step
@@ -340,7 +372,6 @@ def train_epochs(model: torch.nn.Module, optimiser: torch.optim.Optimizer, n_tra
             print(json.dumps(history[-1]), flush=True)
     elif history:
         history[-1]["stop_reason"] = stop_reason
-    return history
 
 
 def write_checkpoint(model: torch.nn.Module, out: Path, planner: str, args: argparse.Namespace, argv: Sequence[str] | None,
