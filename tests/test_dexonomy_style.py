@@ -135,3 +135,52 @@ def test_plan_unit_answers_every_request_reproducibly():
         for a, b in zip(a_list, b_list):
             assert a.allclose(b, atol=0.0)
             assert a.squeeze_joints_rad.shape == a.pregrasp_joints_rad.shape == (22,)
+
+
+def test_the_qp_residual_never_exceeds_its_bound():
+    """The residual is a convex combination of G's columns, so at most their largest norm."""
+    from cotograsp_gym.planners.dexonomy_style.rank_weights import qp_residual_bound
+
+    generator = torch.Generator().manual_seed(0)
+    for mu in (0.2, 0.6):
+        points = torch.randn(64, 6, 3, generator=generator) * 0.05
+        normals = torch.randn(64, 6, 3, generator=generator)
+        normals = normals / normals.norm(dim=-1, keepdim=True)
+        normals[:8] = normals[:8, :1]  # all contacts pushing one way: the largest errors
+        mask = torch.rand(64, 6, generator=generator) > 0.3
+        mask[:, 0] = True
+        _, residual = solve_contact_forces(points, normals, mask, mu)
+        assert float(residual.max()) <= qp_residual_bound(mu) + 1e-6
+
+
+def test_the_rank_tiers_exceed_everything_their_lower_terms_can_reach():
+    """Lexicographic tiers: a passing init candidate's key is bounded by its filters, so it
+    ranks before any failing one; a QP-checked key is below every unchecked one."""
+    from cotograsp_gym.planners.dexonomy_style import planner as p
+    from cotograsp_gym.planners.dexonomy_style.rank_weights import passing_init_key_bound, qp_residual_bound
+
+    config = DexonomyConfig()
+    assert passing_init_key_bound(config) < p.INIT_FAILED_RANK
+    assert p.INIT_FAILED_RANK + qp_residual_bound(p.INIT_MU) < p.NOT_QP_CHECKED_RANK
+
+
+def test_the_hand_out_order_keeps_the_tiers_on_a_unit():
+    """On a real unit: passing init keys below their bound, every QP-checked key of a topology
+    below every unchecked one, refine energies far below the refine tier, no tier inversion."""
+    from cotograsp_gym.planners.dexonomy_style import planner as p
+    from cotograsp_gym.planners.dexonomy_style.rank_weights import measure_unit, passing_init_key_bound
+
+    config = DexonomyConfig(n_init_points=6, n_inplane=4, init_steps=8, refine_steps=8)
+    planner = planners.make("dexonomy-style", hand="allegro", config=config)
+    env = CoToGraspEnv(hand="allegro", objects="primitives/box_5cm")
+    requests = []
+    for k, topology in enumerate(["m1", "m3", "m4", "m21"]):
+        obs, _ = env.reset(seed=k, options={"topology": topology})
+        requests.append(PlanRequest(obs, k, 2))
+    measured = measure_unit(planner, requests)
+    if measured["init_max_key_passed"] is not None:
+        assert measured["init_max_key_passed"] <= passing_init_key_bound(config)
+    assert measured["init_min_key_failed_checked"] >= p.INIT_FAILED_RANK
+    assert measured["init_min_gap_unchecked_minus_checked"] > 0
+    assert measured["refine_max_energy"] + p.INIT_FAILED_RANK < p.REFINE_FAILED_RANK
+    assert measured["handout_tier_inversions"] == 0

@@ -82,22 +82,24 @@ REFINE_MAX_PENETRATION_M = 0.003  # ours: the point-cloud SDF is good to ~1-3 mm
 REFINE_MU = 0.6  # Dexonomy's refine-filter friction
 REFINE_RESIDUAL = 0.05  # ours: QP wrench error per unit normal force (Dexonomy 0.001 on its scale)
 # ours: the refine's normal term at a tenth of the init's (the refine moves joints only, so the
-# contact points go onto the surface first and the normals follow). Measured on the quick
-# objects, both hands, refine factors 0 / 0.1 / 1 (results/reference/dexonomy_weights/)
+# contact points go onto the surface first and the normals follow). Measured against 0 and 1
+# (2 objects x all topologies, both hands, results/reference/dexonomy_weights/): SR / TC
+# within sampling noise of each other, so the measurement does not single out 0.1
 W_NORMAL_REFINE = 0.1 * W_NORMAL
 # ---- ranking tiers (ours): lexicographic keys "tier + term". A tier is larger than any value
 # its lower terms can reach, so a candidate of a worse tier never ranks before one of a better
 # tier; the bounds are derived and measured in results/reference/dexonomy_weights/ and tested
 # in tests/test_dexonomy_style.py.
-# init: failing a filter. The init key of a passing candidate is at most ~19 (its filters bound
+# init: failing a filter. The init key of a passing candidate is at most 18.8 (its filters bound
 # the loss terms: W_DIST 1 cm^2 + W_NORMAL 0.6^2 + W_PEN x 64 spheres x (5 mm)^2, plus a QP
-# residual <= sqrt(2 (1 + mu^2)))
+# residual <= sqrt(2 (1 + mu^2)); measured at most 0.39)
 INIT_FAILED_RANK = 1.0e3
 # init: not QP-checked; above the init tier plus any QP residual, so every QP-checked candidate
-# of a topology ranks before every unchecked one
+# of a topology ranks before every unchecked one (measured margin >= 9999)
 NOT_QP_CHECKED_RANK = 1.0e4
-# refine: failing the refine filters; above the init tier plus any refine energy measured on a
-# passing candidate (max 2.2e2 there, results/reference/dexonomy_weights/)
+# refine: failing the refine filters; above the init tier plus any refine energy (the largest
+# measured, over every refined candidate: 111, results/reference/dexonomy_weights/), so the
+# hand-out order is (refine passed, init passed, energy)
 REFINE_FAILED_RANK = 1.0e6
 # ---- squeeze (Dexonomy: f = 10 x the QP wrenches, per-contact pressure <= 1)
 SQUEEZE_FORCE_N = 10.0  # Dexonomy's factor 10 on a solution whose largest contact force is 1
@@ -144,6 +146,29 @@ class _Templates:
     centre: torch.Tensor  # (T, 3) virtual object centre
     radius: torch.Tensor  # (T,)
     chain: torch.Tensor = field(default=None)  # (T, C, J) bool: joint j moves contact c's body
+
+
+@dataclass(frozen=True)
+class InitRanking:
+    """Stage 1's ranked candidates of one unit (B = rows x P init candidates).
+
+    Attributes:
+        blocks: per requested template row, (row, (P,) indices of its candidates).
+        rows: (B,) template row; R (B, 3, 3), t (B, 3): palm poses after the Adam steps.
+        surface_ids: (B,) the observed point each candidate started from.
+        rank_key: (B,) lower first (tiers :data:`INIT_FAILED_RANK`, :data:`NOT_QP_CHECKED_RANK`).
+        init_ok: (B,) passed every init filter, the QP included.
+        checked: (B,) the QP checked it.
+    """
+
+    blocks: list[tuple[int, torch.Tensor]]
+    rows: torch.Tensor
+    R: torch.Tensor
+    t: torch.Tensor
+    surface_ids: torch.Tensor
+    rank_key: torch.Tensor
+    init_ok: torch.Tensor
+    checked: torch.Tensor
 
 
 @dataclass(frozen=True)
@@ -501,12 +526,27 @@ class DexonomyStylePlanner(Planner):
         return request_rows, wanted
 
     def _init_candidates(self, wanted: Mapping[int, int], surface: _ObservedSurface, rng: np.random.Generator):
-        """Stage 1 for every requested row: init poses, their filters and the QP on the best,
-        then ``oversample`` per wanted grasp picked for the refine.
+        """Stage 1 for every requested row: the ranked init candidates (:meth:`ranked_init`),
+        then ``oversample`` per wanted grasp picked for the refine, one per surface point first.
 
         Returns:
             rows (B,) template row, R (B, 3, 3), t (B, 3) palm poses, init_ok (B,) bool.
         """
+        return self._picked(self.ranked_init(wanted, surface, rng), wanted)
+
+    def _picked(self, ranked: InitRanking, wanted: Mapping[int, int]):
+        """The refine's candidates of a ranking: per row, its ``wanted x oversample`` best,
+        one per surface point first -> rows (B,), R (B, 3, 3), t (B, 3), init_ok (B,)."""
+        chosen = []
+        for row, block in ranked.blocks:
+            order = block[torch.argsort(ranked.rank_key[block], stable=True)].tolist()
+            chosen.extend(_diverse_first(order, ranked.surface_ids, wanted[row] * self.config.oversample))
+        chosen = torch.as_tensor(chosen)
+        return ranked.rows[chosen], ranked.R[chosen], ranked.t[chosen], ranked.init_ok[chosen]
+
+    def ranked_init(self, wanted: Mapping[int, int], surface: _ObservedSurface, rng: np.random.Generator) -> InitRanking:
+        """Init poses of every requested row (sorted), their Adam steps, filters and the QP
+        cascade (:meth:`_qp_ranked`)."""
         cfg = self.config
         topo = torch.as_tensor(sorted(wanted))
         R0, t0, surface_ids = self._initial_poses(topo, surface.points, surface.normals, rng)
@@ -514,16 +554,11 @@ class DexonomyStylePlanner(Planner):
         rows_init = topo.repeat_interleave(per_topo)
         R, t, loss, init_ok, o, on = self._init(rows_init, R0, t0, surface)
         blocks = [(row, torch.arange(k * per_topo, (k + 1) * per_topo)) for k, row in enumerate(topo.tolist())]
-        rank_key, init_ok = self._qp_ranked(blocks, wanted, rows_init, loss, init_ok, o, on)
-        chosen = []
-        for row, block in blocks:
-            chosen.extend(_diverse_first(block[torch.argsort(rank_key[block], stable=True)].tolist(), surface_ids,
-                                         wanted[row] * cfg.oversample))
-        chosen = torch.as_tensor(chosen)
-        return rows_init[chosen], R[chosen], t[chosen], init_ok[chosen]
+        rank_key, init_ok, checked = self._qp_ranked(blocks, wanted, rows_init, loss, init_ok, o, on)
+        return InitRanking(blocks, rows_init, R, t, surface_ids, rank_key, init_ok, checked)
 
     def _qp_ranked(self, blocks, wanted: Mapping[int, int], rows_init: torch.Tensor, loss: torch.Tensor,
-                   init_ok: torch.Tensor, o: torch.Tensor, on: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                   init_ok: torch.Tensor, o: torch.Tensor, on: torch.Tensor):
         """The filter cascade (Dexonomy): distance / normal / collision first (``init_ok``),
         then the QP on each block's ``wanted x qp_candidates`` best-loss survivors only.
 
@@ -534,7 +569,8 @@ class DexonomyStylePlanner(Planner):
 
         Returns:
             (B,) rank keys (lower first; tiers :data:`INIT_FAILED_RANK`,
-            :data:`NOT_QP_CHECKED_RANK`) and (B,) init_ok after the QP (False where unchecked).
+            :data:`NOT_QP_CHECKED_RANK`), (B,) init_ok after the QP (False where unchecked),
+            (B,) whether the QP checked the candidate.
         """
         rank_key = loss + INIT_FAILED_RANK * (~init_ok).to(self.dtype)
         qp_rows = torch.cat([
@@ -549,7 +585,7 @@ class DexonomyStylePlanner(Planner):
         not_qp[qp_rows] = False
         init_ok[not_qp] = False
         rank_key[not_qp] += NOT_QP_CHECKED_RANK  # never chosen before a candidate the QP checked
-        return rank_key, init_ok
+        return rank_key, init_ok, ~not_qp
 
     def refine_score(self, verdict: Mapping[str, torch.Tensor], init_ok: torch.Tensor) -> torch.Tensor:
         """(B,) hand-out keys of refined candidates, lower first: refine-passing before failing
