@@ -18,8 +18,8 @@ Per call (``plan(obs, n, seed)``), at most ``max_rounds`` rounds of:
 If no candidate passes within ``max_rounds``, the candidates with the most predicted zones
 are optimised anyway (the planner always answers). The loop is the shared candidate
 pipeline (:mod:`cotograsp_gym.planners.pipeline.candidates`) with the label check off and the force-closure
-check on; ``last_timing_ms`` holds the per-stage time split of the last call in ms per
-returned grasp.
+check on; ``plan`` returns a :class:`~cotograsp_gym.planners.base.PlanResult` whose
+``timing_ms`` is the call's per-stage time split in ms per returned grasp.
 """
 
 from __future__ import annotations
