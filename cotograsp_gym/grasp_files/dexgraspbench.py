@@ -18,7 +18,7 @@ with ``obj_pose``. Conventions, checks and residuals: ``docs/conventions.md``.
 
 from __future__ import annotations
 
-from numbers import Real
+from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -28,15 +28,21 @@ import numpy as np
 from cotograsp_gym.geometry import quat_to_matrix
 from cotograsp_gym.grasp_files.conventions import (
     GraspImportError,
+    ImportMap,
     apply_limits,
-    check_limit_policy,
     coupling_notes,
-    load_import_map,
     pose_matrix,
-    reject_unknown_options,
     unit_quaternion,
 )
-from cotograsp_gym.grasp_files.safe_pickle import load_npy
+from cotograsp_gym.grasp_files.importing import (
+    check_required_keys,
+    hand_import_map,
+    is_real_number,
+    load_object_array,
+    note_ignored_keys,
+    positive_scale,
+    row_note,
+)
 from cotograsp_gym.grasp_files.table import GraspTable, ObjectRef
 
 FORMAT = "dexgraspbench"
@@ -50,9 +56,10 @@ _SAME_POSE_TOLERANCE = 1e-6
 
 
 def _real(value: Any) -> bool:
+    """A number, or (as BODex's files may store one) a 0-d numeric array."""
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
         return True
-    return isinstance(value, (Real, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    return is_real_number(value)
 
 
 def _vector(value: Any, length: int, where: str, meaning: str) -> np.ndarray:
@@ -121,6 +128,134 @@ def _resolve_object(
     )
 
 
+def _checked_object_options(
+    object_root: str | PathLike | None, object_mesh: str | PathLike | None
+) -> tuple[Path | None, Path | None]:
+    """``object_root`` and ``object_mesh`` as paths, checked to exist (None stays None)."""
+    if object_root is not None:
+        object_root = Path(object_root)
+        if not object_root.is_dir():
+            raise FileNotFoundError(f"object_root {object_root} is not a folder")
+    if object_mesh is not None:
+        object_mesh = Path(object_mesh)
+        if not object_mesh.is_file():
+            raise FileNotFoundError(f"object_mesh {object_mesh} does not exist")
+    return object_root, object_mesh
+
+
+class _ObjectRefs:
+    """The distinct objects (mesh, scale, predecomposed) of the rows, in order of first use;
+    each ``obj_path`` is resolved once."""
+
+    def __init__(self, object_root: Path | None, object_mesh: Path | None, predecomposed: bool | None):
+        self.refs: list[ObjectRef] = []
+        self._root, self._mesh, self._predecomposed = object_root, object_mesh, predecomposed
+        self._resolved: dict[str, tuple[Path, bool | None]] = {}
+
+    def index_of(self, obj_path: str, scale: float, grasp_file: Path) -> int:
+        """The index in :attr:`refs` of the object of one grasp (added if new)."""
+        if self._mesh is not None:
+            mesh, predecomposed = self._mesh.resolve(), None
+        else:
+            if obj_path not in self._resolved:
+                self._resolved[obj_path] = _resolve_object(obj_path, grasp_file, self._root)
+            mesh, predecomposed = self._resolved[obj_path]
+        if self._predecomposed is not None:
+            predecomposed = self._predecomposed
+        ref = ObjectRef(mesh_path=str(mesh), scale=scale, predecomposed=predecomposed)
+        if ref not in self.refs:
+            self.refs.append(ref)
+        return self.refs.index(ref)
+
+
+@dataclass(frozen=True)
+class _Grasp:
+    """One grasp file, checked.
+
+    Attributes:
+        raw: the file's dict, as read.
+        obj_path: its ``obj_path``.
+        scale: its ``obj_scale``.
+        object_from_world: (4, 4) the inverse of the object's pose ``obj_pose``.
+        root: key of :data:`QPOS_KEYS` -> (4, 4) the hand root's pose in the world.
+        qpos: key of :data:`QPOS_KEYS` -> (7 + J,) the pose (unit quaternion) and the file's
+            joints (rad).
+    """
+
+    raw: dict[str, Any]
+    obj_path: str
+    scale: float
+    object_from_world: np.ndarray
+    root: dict[str, np.ndarray]
+    qpos: dict[str, np.ndarray]
+
+
+def _read_grasp(file: Path, allow_pickle: bool, mapping: ImportMap) -> _Grasp:
+    """Read and check one grasp file: its keys, object path, scale, object pose and the
+    three ``*_qpos`` vectors (errors as :func:`read_dexgraspbench` lists them)."""
+    array = load_object_array(
+        file, allow_pickle=allow_pickle, what="a DexGraspBench grasp",
+        layout="DexGraspBench stores one dict per file (np.save of a dict)",
+        fits=lambda a: a.shape == () and isinstance(a[()], dict),
+    )
+    grasp = array[()]
+    check_required_keys(grasp, REQUIRED_KEYS, f"{file}")
+    obj_path = grasp["obj_path"]
+    if not isinstance(obj_path, str):
+        raise GraspImportError(f"{file}: key 'obj_path': value {obj_path!r} is not a string")
+    scale = positive_scale(grasp["obj_scale"], f"{file}: key 'obj_scale'", is_number=_real)
+    obj_pose = _vector(grasp["obj_pose"], 7, f"{file}: key 'obj_pose'", "x y z qw qx qy qz")
+    obj_quat = unit_quaternion(obj_pose[3:], f"{file}: key 'obj_pose'")
+    n_file_joints = len(mapping.file_joint_names)
+    qpos_meaning = (
+        f"x y z qw qx qy qz, then the {n_file_joints} joints "
+        f"{mapping.file_joint_names[0]}..{mapping.file_joint_names[-1]}"
+    )
+    qpos = {}
+    for key in QPOS_KEYS:
+        qpos[key] = _vector(grasp[key], 7 + n_file_joints, f"{file}: key {key!r}", qpos_meaning)
+        qpos[key][3:7] = unit_quaternion(qpos[key][3:7], f"{file}: key {key!r} (root quaternion)")
+    world_from_object = pose_matrix(quat_to_matrix(obj_quat), obj_pose[:3])
+    root = {key: pose_matrix(quat_to_matrix(q[3:7]), q[:3]) for key, q in qpos.items()}
+    return _Grasp(grasp, obj_path, scale, np.linalg.inv(world_from_object), root, qpos)
+
+
+def _pose_offset(from_pose: np.ndarray, to_pose: np.ndarray) -> tuple[float, float]:
+    """(translation_m, rotation_rad) of (4, 4) ``to_pose`` seen from (4, 4) ``from_pose``."""
+    delta = np.linalg.inv(from_pose) @ to_pose
+    moved_m = float(np.linalg.norm(delta[:3, 3]))
+    turned_rad = float(np.arccos(np.clip((np.trace(delta[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
+    return moved_m, turned_rad
+
+
+def _joint_targets(
+    grasp: _Grasp, mapping: ImportMap, limits: str, note: dict[str, Any]
+) -> dict[str, np.ndarray]:
+    """Key of :data:`QPOS_KEYS` -> (J,) our joints after the limits policy.
+
+    Adds to ``note``: the coupling notes (of the grasp), ``beyond_limits_rad`` /
+    ``<pregrasp|squeeze>_beyond_limits_rad``, ``<pregrasp|squeeze>_pose_offset`` where that
+    root pose differs from the grasp's, and ``clipped``.
+    """
+    targets: dict[str, np.ndarray] = {}
+    clipped = False
+    for key in QPOS_KEYS:
+        ours = mapping.to_ours(grasp.qpos[key][7:])
+        label = key.removesuffix("_qpos")
+        if key == "grasp_qpos":
+            note.update(coupling_notes(ours, mapping.couplings))
+        limited, beyond = apply_limits(ours, mapping.hand, limits, f"{note['file']}: key {key!r}")
+        note["beyond_limits_rad" if key == "grasp_qpos" else f"{label}_beyond_limits_rad"] = beyond
+        clipped = clipped or bool(limits == "clip" and beyond)
+        targets[key] = limited
+        if key != "grasp_qpos":
+            moved_m, turned_rad = _pose_offset(grasp.root["grasp_qpos"], grasp.root[key])
+            if moved_m > _SAME_POSE_TOLERANCE or turned_rad > _SAME_POSE_TOLERANCE:
+                note[f"{label}_pose_offset"] = {"translation_m": moved_m, "rotation_rad": turned_rad}
+    note["clipped"] = clipped
+    return targets
+
+
 def read_dexgraspbench(
     path: str | PathLike, *, allow_pickle: bool = False, limits: str = "keep", **kw: Any
 ) -> GraspTable:
@@ -160,109 +295,33 @@ def read_dexgraspbench(
             limits.
         FileNotFoundError: if the path, or an object mesh, does not exist.
     """
-    hand_id = kw.pop("hand", "shadow")
     object_root = kw.pop("object_root", None)
     object_mesh = kw.pop("object_mesh", None)
-    predecomposed_override = kw.pop("predecomposed", None)
-    reject_unknown_options("read_dexgraspbench", kw, _OPTIONS)
-    check_limit_policy(limits)
-    mapping = load_import_map(hand_id, FORMAT)
-    hand = mapping.hand
-    n_file_joints = len(mapping.file_joint_names)
-    qpos_length = 7 + n_file_joints
-    qpos_meaning = (
-        f"x y z qw qx qy qz, then the {n_file_joints} joints "
-        f"{mapping.file_joint_names[0]}..{mapping.file_joint_names[-1]}"
-    )
+    predecomposed = kw.pop("predecomposed", None)
+    mapping = hand_import_map("read_dexgraspbench", FORMAT, kw, _OPTIONS, limits)
     path = Path(path)
-    if object_root is not None:
-        object_root = Path(object_root)
-        if not object_root.is_dir():
-            raise FileNotFoundError(f"object_root {object_root} is not a folder")
-    if object_mesh is not None:
-        object_mesh = Path(object_mesh)
-        if not object_mesh.is_file():
-            raise FileNotFoundError(f"object_mesh {object_mesh} does not exist")
-
-    objects: list[ObjectRef] = []
-    object_index, rotations, translations, notes = [], [], [], []
+    objects = _ObjectRefs(*_checked_object_options(object_root, object_mesh), predecomposed)
+    object_index, palms, notes = [], [], []
     joint_rows: dict[str, list[np.ndarray]] = {key: [] for key in QPOS_KEYS}
-    resolved: dict[str, tuple[Path, bool | None]] = {}
     for file in grasp_files(path):
-        array = load_npy(file, allow_pickle=allow_pickle, what="a DexGraspBench grasp")
-        if array.dtype != np.dtype(object) or array.shape != () or not isinstance(array[()], dict):
-            raise GraspImportError(
-                f"{file}: DexGraspBench stores one dict per file (np.save of a dict); this file "
-                f"holds an array of dtype {array.dtype} and shape {array.shape}"
-            )
-        grasp = array[()]
-        missing = [k for k in REQUIRED_KEYS if k not in grasp]
-        if missing:
-            raise GraspImportError(f"{file}: missing key(s) {missing}; it has {sorted(grasp)}")
-        obj_path = grasp["obj_path"]
-        if not isinstance(obj_path, str):
-            raise GraspImportError(f"{file}: key 'obj_path': value {obj_path!r} is not a string")
-        scale = grasp["obj_scale"]
-        if not _real(scale) or not np.isfinite(float(scale)) or float(scale) <= 0:
-            raise GraspImportError(f"{file}: key 'obj_scale': value {scale!r} is not a positive finite number")
-        obj_pose = _vector(grasp["obj_pose"], 7, f"{file}: key 'obj_pose'", "x y z qw qx qy qz")
-        obj_quat = unit_quaternion(obj_pose[3:], f"{file}: key 'obj_pose'")
-        qpos = {}
-        for key in QPOS_KEYS:
-            qpos[key] = _vector(grasp[key], qpos_length, f"{file}: key {key!r}", qpos_meaning)
-            qpos[key][3:7] = unit_quaternion(qpos[key][3:7], f"{file}: key {key!r} (root quaternion)")
-
-        world_from_object = pose_matrix(quat_to_matrix(obj_quat), obj_pose[:3])
-        object_from_world = np.linalg.inv(world_from_object)
-        root = {key: pose_matrix(quat_to_matrix(q[3:7]), q[:3]) for key, q in qpos.items()}
-        palm = object_from_world @ root["grasp_qpos"] @ mapping.root_to_palm
-        rotations.append(palm[:3, :3])
-        translations.append(palm[:3, 3])
-
-        where = f"{file}"
-        note: dict[str, Any] = {"format": FORMAT, "file": str(file), "index": 0}
-        clipped = False
-        for key in QPOS_KEYS:
-            ours = mapping.to_ours(qpos[key][7:])
-            label = key.removesuffix("_qpos")
-            if key == "grasp_qpos":
-                note.update(coupling_notes(ours, mapping.couplings))
-            limited, beyond = apply_limits(ours, hand, limits, f"{where}: key {key!r}")
-            note["beyond_limits_rad" if key == "grasp_qpos" else f"{label}_beyond_limits_rad"] = beyond
-            clipped = clipped or bool(limits == "clip" and beyond)
-            joint_rows[key].append(limited)
-            if key != "grasp_qpos":
-                delta = np.linalg.inv(root["grasp_qpos"]) @ root[key]
-                moved_m = float(np.linalg.norm(delta[:3, 3]))
-                turned_rad = float(np.arccos(np.clip((np.trace(delta[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)))
-                if moved_m > _SAME_POSE_TOLERANCE or turned_rad > _SAME_POSE_TOLERANCE:
-                    note[f"{label}_pose_offset"] = {"translation_m": moved_m, "rotation_rad": turned_rad}
-        note["clipped"] = clipped
-        ignored = sorted(set(grasp) - set(REQUIRED_KEYS))
-        if ignored:
-            note["ignored_keys"] = ignored
+        grasp = _read_grasp(file, allow_pickle, mapping)
+        palms.append(grasp.object_from_world @ grasp.root["grasp_qpos"] @ mapping.root_to_palm)
+        note = row_note(FORMAT, file, 0)
+        targets = _joint_targets(grasp, mapping, limits, note)
+        note_ignored_keys(note, grasp.raw, REQUIRED_KEYS)
         notes.append(note)
+        for key in QPOS_KEYS:
+            joint_rows[key].append(targets[key])
+        object_index.append(objects.index_of(grasp.obj_path, grasp.scale, file))
 
-        if object_mesh is not None:
-            mesh, predecomposed = object_mesh.resolve(), None
-        else:
-            if obj_path not in resolved:
-                resolved[obj_path] = _resolve_object(obj_path, file, object_root)
-            mesh, predecomposed = resolved[obj_path]
-        if predecomposed_override is not None:
-            predecomposed = predecomposed_override
-        ref = ObjectRef(mesh_path=str(mesh), scale=float(scale), predecomposed=predecomposed)
-        if ref not in objects:
-            objects.append(ref)
-        object_index.append(objects.index(ref))
-
+    palm = np.asarray(palms)
     return GraspTable(
-        hand=hand.id,
-        objects=tuple(objects),
+        hand=mapping.hand.id,
+        objects=tuple(objects.refs),
         object_index=np.asarray(object_index, dtype=np.int64),
         topologies=(None,) * len(notes),
-        rotation=np.asarray(rotations),
-        translation_m=np.asarray(translations),
+        rotation=palm[..., :3, :3],
+        translation_m=palm[..., :3, 3],
         joint_angles_rad=np.asarray(joint_rows["grasp_qpos"]),
         pregrasp_joints_rad=np.asarray(joint_rows["pregrasp_qpos"]),
         squeeze_joints_rad=np.asarray(joint_rows["squeeze_qpos"]),
