@@ -17,7 +17,6 @@ The mapping onto a hand (joint names, signs, the palm frame) is the hand's data:
 
 from __future__ import annotations
 
-from numbers import Real
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -26,14 +25,20 @@ import numpy as np
 
 from cotograsp_gym.grasp_files.conventions import (
     GraspImportError,
+    ImportMap,
     apply_limits,
-    check_limit_policy,
     coupling_notes,
     euler_sxyz_to_matrix,
-    load_import_map,
-    reject_unknown_options,
 )
-from cotograsp_gym.grasp_files.safe_pickle import load_npy
+from cotograsp_gym.grasp_files.importing import (
+    check_required_keys,
+    hand_import_map,
+    is_real_number,
+    load_object_array,
+    note_ignored_keys,
+    positive_scale,
+    row_note,
+)
 from cotograsp_gym.grasp_files.table import GraspTable, ObjectRef
 
 FORMAT = "dexgraspnet"
@@ -41,15 +46,109 @@ REQUIRED_KEYS = ("qpos", "scale")
 _OPTIONS = ("allow_pickle", "limits", "object_mesh", "predecomposed", "hand")
 
 
-def _real(value: Any) -> bool:
-    return isinstance(value, (Real, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-
-
 def default_object_mesh(path: Path) -> Path:
     """Where DexGraspNet keeps the object of ``data/dataset/<code>.npy``:
     ``data/meshdata/<code>/coacd/decomposed.obj`` (relative to the grasp file, never to the
     working directory)."""
     return path.parent.parent / "meshdata" / path.stem / "coacd" / "decomposed.obj"
+
+
+def _checked_qpos(grasp: Any, where: str, expected: set[str], hand_id: str) -> dict[str, Any]:
+    """The ``qpos`` dict of one grasp, checked: a dict with the keys :data:`REQUIRED_KEYS`
+    whose ``qpos`` names exactly ``expected``, each a finite number."""
+    if not isinstance(grasp, dict):
+        raise GraspImportError(f"{where}: is a {type(grasp).__name__}, not a dict with keys {list(REQUIRED_KEYS)}")
+    check_required_keys(grasp, REQUIRED_KEYS, where)
+    qpos = grasp["qpos"]
+    if not isinstance(qpos, dict):
+        raise GraspImportError(f"{where}: key 'qpos' is a {type(qpos).__name__}, not a dict of {len(expected)} named numbers")
+    unknown = sorted(set(qpos) - expected)
+    absent = sorted(expected - set(qpos))
+    if unknown or absent:
+        raise GraspImportError(
+            f"{where}: key 'qpos' has {len(qpos)} names, expected the {len(expected)} of the "
+            f"{hand_id} mapping; unknown names {unknown}, missing names {absent}"
+        )
+    for name, value in qpos.items():
+        if not is_real_number(value) or not np.isfinite(float(value)):
+            raise GraspImportError(f"{where}: key 'qpos'[{name!r}]: value {value!r} is not a finite number")
+    return qpos
+
+
+def _read_rows(
+    array: np.ndarray, path: Path, mapping: ImportMap
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The N grasps of the file, checked: (N, 3) root translations (m), (N, 3) root Euler
+    angles (rad), (N, J) joints in the file's order and signs (rad), (N,) scales."""
+    section = mapping.section
+    expected = set(section["translation_keys"]) | set(section["rotation_keys"]) | set(mapping.file_joint_names)
+    n = len(array)
+    translation = np.empty((n, 3))
+    euler = np.empty((n, 3))
+    file_joints = np.empty((n, len(mapping.file_joint_names)))
+    scales = np.empty(n)
+    for i, grasp in enumerate(array):
+        where = f"{path}: grasp {i}"
+        qpos = _checked_qpos(grasp, where, expected, mapping.hand.id)
+        scales[i] = positive_scale(grasp["scale"], f"{where}: key 'scale'")
+        translation[i] = [float(qpos[k]) for k in section["translation_keys"]]
+        euler[i] = [float(qpos[k]) for k in section["rotation_keys"]]
+        file_joints[i] = [float(qpos[k]) for k in mapping.file_joint_names]
+    return translation, euler, file_joints, scales
+
+
+def _object_mesh(
+    path: Path, object_mesh: str | PathLike | None, predecomposed: bool | None
+) -> tuple[Path, bool | None]:
+    """The resolved object mesh and its ``predecomposed`` flag: :func:`default_object_mesh`
+    (flag default True) unless ``object_mesh`` is given (flag default None)."""
+    if object_mesh is None:
+        mesh = default_object_mesh(path)
+        if not mesh.is_file():
+            raise FileNotFoundError(
+                f"{path}: its object mesh is not at {mesh} (DexGraspNet's layout "
+                "data/dataset/<code>.npy -> data/meshdata/<code>/coacd/decomposed.obj); pass "
+                "object_mesh=<mesh file>"
+            )
+        if predecomposed is None:
+            predecomposed = True
+    else:
+        mesh = Path(object_mesh)
+        if not mesh.is_file():
+            raise FileNotFoundError(f"{path}: object_mesh {mesh} does not exist")
+    return mesh.resolve(), predecomposed
+
+
+def _palm_poses(
+    mapping: ImportMap, euler_rad: np.ndarray, root_translation_m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3, 3) rotations and (N, 3) translations (m) of our palm body, from the file's (N, 3)
+    root Euler angles and (N, 3) root translations."""
+    if mapping.section["euler_axes"] != "sxyz":
+        raise GraspImportError(
+            f"{mapping.hand.folder}/imports.toml: euler_axes {mapping.section['euler_axes']!r}; "
+            "only 'sxyz' is implemented"
+        )
+    root_rotation = euler_sxyz_to_matrix(euler_rad)
+    offset = mapping.root_to_palm
+    return root_rotation @ offset[:3, :3], root_translation_m + root_rotation @ offset[:3, 3]
+
+
+def _limit_rows(
+    joints_rad: np.ndarray, array: np.ndarray, path: Path, mapping: ImportMap, limits: str
+) -> list[dict[str, Any]]:
+    """Apply the limits policy to the (N, J) joints (ours) in place; the N rows' notes."""
+    notes = []
+    for i in range(len(joints_rad)):
+        where = f"{path}: grasp {i}"
+        coupled = coupling_notes(joints_rad[i], mapping.couplings)
+        limited, beyond = apply_limits(joints_rad[i], mapping.hand, limits, where)
+        note = row_note(FORMAT, path, i)
+        note.update({"beyond_limits_rad": beyond, "clipped": bool(limits == "clip" and beyond), **coupled})
+        note_ignored_keys(note, array[i], REQUIRED_KEYS)
+        joints_rad[i] = limited
+        notes.append(note)
+    return notes
 
 
 def read_dexgraspnet(
@@ -91,106 +190,29 @@ def read_dexgraspnet(
             positive, or (limits="refuse") a joint beyond the limits.
         FileNotFoundError: if the file or the object mesh does not exist.
     """
-    hand_id = kw.pop("hand", "shadow")
     predecomposed = kw.pop("predecomposed", None)
-    reject_unknown_options("read_dexgraspnet", kw, _OPTIONS)
-    check_limit_policy(limits)
-    mapping = load_import_map(hand_id, FORMAT)
-    hand = mapping.hand
+    mapping = hand_import_map("read_dexgraspnet", FORMAT, kw, _OPTIONS, limits)
     path = Path(path)
-    array = load_npy(path, allow_pickle=allow_pickle, what="DexGraspNet grasps")
-    if array.dtype != np.dtype(object) or array.ndim != 1:
-        raise GraspImportError(
-            f"{path}: DexGraspNet stores a 1-D object array of grasp dicts; this file holds an "
-            f"array of dtype {array.dtype} and shape {array.shape}"
-        )
+    array = load_object_array(
+        path, allow_pickle=allow_pickle, what="DexGraspNet grasps",
+        layout="DexGraspNet stores a 1-D object array of grasp dicts", fits=lambda a: a.ndim == 1,
+    )
     if len(array) == 0:
         raise GraspImportError(f"{path}: holds no grasps (an empty array)")
-    pose_keys = tuple(mapping.section["translation_keys"]) + tuple(mapping.section["rotation_keys"])
-    expected = set(pose_keys) | set(mapping.file_joint_names)
-    n = len(array)
-    translation = np.empty((n, 3))
-    euler = np.empty((n, 3))
-    file_joints = np.empty((n, len(mapping.file_joint_names)))
-    scales = np.empty(n)
-    extra_keys: list[list[str]] = []
-    for i, grasp in enumerate(array):
-        where = f"{path}: grasp {i}"
-        if not isinstance(grasp, dict):
-            raise GraspImportError(f"{where}: is a {type(grasp).__name__}, not a dict with keys {list(REQUIRED_KEYS)}")
-        missing = [k for k in REQUIRED_KEYS if k not in grasp]
-        if missing:
-            raise GraspImportError(f"{where}: missing key(s) {missing}; it has {sorted(grasp)}")
-        qpos = grasp["qpos"]
-        if not isinstance(qpos, dict):
-            raise GraspImportError(f"{where}: key 'qpos' is a {type(qpos).__name__}, not a dict of {len(expected)} named numbers")
-        unknown = sorted(set(qpos) - expected)
-        absent = sorted(expected - set(qpos))
-        if unknown or absent:
-            raise GraspImportError(
-                f"{where}: key 'qpos' has {len(qpos)} names, expected the {len(expected)} of the "
-                f"{hand.id} mapping; unknown names {unknown}, missing names {absent}"
-            )
-        for name, value in qpos.items():
-            if not _real(value) or not np.isfinite(float(value)):
-                raise GraspImportError(f"{where}: key 'qpos'[{name!r}]: value {value!r} is not a finite number")
-        scale = grasp["scale"]
-        if not _real(scale) or not np.isfinite(float(scale)) or float(scale) <= 0:
-            raise GraspImportError(f"{where}: key 'scale': value {scale!r} is not a positive finite number")
-        translation[i] = [float(qpos[k]) for k in mapping.section["translation_keys"]]
-        euler[i] = [float(qpos[k]) for k in mapping.section["rotation_keys"]]
-        file_joints[i] = [float(qpos[k]) for k in mapping.file_joint_names]
-        scales[i] = float(scale)
-        extra_keys.append(sorted(set(grasp) - set(REQUIRED_KEYS)))
-
-    if object_mesh is None:
-        mesh = default_object_mesh(path)
-        if not mesh.is_file():
-            raise FileNotFoundError(
-                f"{path}: its object mesh is not at {mesh} (DexGraspNet's layout "
-                "data/dataset/<code>.npy -> data/meshdata/<code>/coacd/decomposed.obj); pass "
-                "object_mesh=<mesh file>"
-            )
-        if predecomposed is None:
-            predecomposed = True
-    else:
-        mesh = Path(object_mesh)
-        if not mesh.is_file():
-            raise FileNotFoundError(f"{path}: object_mesh {mesh} does not exist")
-    mesh = mesh.resolve()
-
-    if mapping.section["euler_axes"] != "sxyz":
-        raise GraspImportError(
-            f"{hand.folder}/imports.toml: euler_axes {mapping.section['euler_axes']!r}; "
-            "only 'sxyz' is implemented"
-        )
-    root_rotation = euler_sxyz_to_matrix(euler)
-    offset = mapping.root_to_palm
-    rotation = root_rotation @ offset[:3, :3]
-    translation = translation + root_rotation @ offset[:3, 3]
+    translation, euler, file_joints, scales = _read_rows(array, path, mapping)
+    mesh, predecomposed = _object_mesh(path, object_mesh, predecomposed)
+    rotation, translation = _palm_poses(mapping, euler, translation)
     joints = mapping.to_ours(file_joints)
 
     distinct = sorted(set(scales.tolist()))
     objects = tuple(ObjectRef(mesh_path=str(mesh), scale=s, predecomposed=predecomposed) for s in distinct)
     object_index = np.array([distinct.index(s) for s in scales.tolist()], dtype=np.int64)
-    notes = []
-    for i in range(n):
-        where = f"{path}: grasp {i}"
-        coupled = coupling_notes(joints[i], mapping.couplings)
-        limited, beyond = apply_limits(joints[i], hand, limits, where)
-        note: dict[str, Any] = {
-            "format": FORMAT, "file": str(path), "index": i,
-            "beyond_limits_rad": beyond, "clipped": bool(limits == "clip" and beyond), **coupled,
-        }
-        if extra_keys[i]:
-            note["ignored_keys"] = extra_keys[i]
-        joints[i] = limited
-        notes.append(note)
+    notes = _limit_rows(joints, array, path, mapping, limits)
     return GraspTable(
-        hand=hand.id,
+        hand=mapping.hand.id,
         objects=objects,
         object_index=object_index,
-        topologies=(None,) * n,
+        topologies=(None,) * len(array),
         rotation=rotation,
         translation_m=translation,
         joint_angles_rad=joints,
