@@ -34,15 +34,7 @@ from cotograsp_gym.grasp_files.conventions import (
     pose_matrix,
     unit_quaternion,
 )
-from cotograsp_gym.grasp_files.importing import (
-    check_required_keys,
-    hand_import_map,
-    is_real_number,
-    load_object_array,
-    note_ignored_keys,
-    positive_scale,
-    row_note,
-)
+from cotograsp_gym.grasp_files import importing
 from cotograsp_gym.grasp_files.table import GraspTable, ObjectRef
 
 FORMAT = "dexgraspbench"
@@ -59,7 +51,7 @@ def _real(value: Any) -> bool:
     """A number, or (as BODex's files may store one) a 0-d numeric array."""
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
         return True
-    return is_real_number(value)
+    return importing.is_real_number(value)
 
 
 def _vector(value: Any, length: int, where: str, meaning: str) -> np.ndarray:
@@ -193,17 +185,17 @@ class _Grasp:
 def _read_grasp(file: Path, allow_pickle: bool, mapping: ImportMap) -> _Grasp:
     """Read and check one grasp file: its keys, object path, scale, object pose and the
     three ``*_qpos`` vectors (errors as :func:`read_dexgraspbench` lists them)."""
-    array = load_object_array(
+    array = importing.load_object_array(
         file, allow_pickle=allow_pickle, what="a DexGraspBench grasp",
         layout="DexGraspBench stores one dict per file (np.save of a dict)",
         fits=lambda a: a.shape == () and isinstance(a[()], dict),
     )
     grasp = array[()]
-    check_required_keys(grasp, REQUIRED_KEYS, f"{file}")
+    importing.check_required_keys(grasp, REQUIRED_KEYS, f"{file}")
     obj_path = grasp["obj_path"]
     if not isinstance(obj_path, str):
         raise GraspImportError(f"{file}: key 'obj_path': value {obj_path!r} is not a string")
-    scale = positive_scale(grasp["obj_scale"], f"{file}: key 'obj_scale'", is_number=_real)
+    scale = importing.positive_scale(grasp["obj_scale"], f"{file}: key 'obj_scale'", is_number=_real)
     obj_pose = _vector(grasp["obj_pose"], 7, f"{file}: key 'obj_pose'", "x y z qw qx qy qz")
     obj_quat = unit_quaternion(obj_pose[3:], f"{file}: key 'obj_pose'")
     n_file_joints = len(mapping.file_joint_names)
@@ -298,7 +290,7 @@ def read_dexgraspbench(
     object_root = kw.pop("object_root", None)
     object_mesh = kw.pop("object_mesh", None)
     predecomposed = kw.pop("predecomposed", None)
-    mapping = hand_import_map("read_dexgraspbench", FORMAT, kw, _OPTIONS, limits)
+    mapping = importing.hand_import_map("read_dexgraspbench", FORMAT, kw, _OPTIONS, limits)
     path = Path(path)
     objects = _ObjectRefs(*_checked_object_options(object_root, object_mesh), predecomposed)
     object_index, palms, notes = [], [], []
@@ -306,9 +298,9 @@ def read_dexgraspbench(
     for file in grasp_files(path):
         grasp = _read_grasp(file, allow_pickle, mapping)
         palms.append(grasp.object_from_world @ grasp.root["grasp_qpos"] @ mapping.root_to_palm)
-        note = row_note(FORMAT, file, 0)
+        note = importing.row_note(FORMAT, file, 0)
         targets = _joint_targets(grasp, mapping, limits, note)
-        note_ignored_keys(note, grasp.raw, REQUIRED_KEYS)
+        importing.note_ignored_keys(note, grasp.raw, REQUIRED_KEYS)
         notes.append(note)
         for key in QPOS_KEYS:
             joint_rows[key].append(targets[key])

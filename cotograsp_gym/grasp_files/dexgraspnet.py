@@ -30,15 +30,7 @@ from cotograsp_gym.grasp_files.conventions import (
     coupling_notes,
     euler_sxyz_to_matrix,
 )
-from cotograsp_gym.grasp_files.importing import (
-    check_required_keys,
-    hand_import_map,
-    is_real_number,
-    load_object_array,
-    note_ignored_keys,
-    positive_scale,
-    row_note,
-)
+from cotograsp_gym.grasp_files import importing
 from cotograsp_gym.grasp_files.table import GraspTable, ObjectRef
 
 FORMAT = "dexgraspnet"
@@ -58,7 +50,7 @@ def _checked_qpos(grasp: Any, where: str, expected: set[str], hand_id: str) -> d
     whose ``qpos`` names exactly ``expected``, each a finite number."""
     if not isinstance(grasp, dict):
         raise GraspImportError(f"{where}: is a {type(grasp).__name__}, not a dict with keys {list(REQUIRED_KEYS)}")
-    check_required_keys(grasp, REQUIRED_KEYS, where)
+    importing.check_required_keys(grasp, REQUIRED_KEYS, where)
     qpos = grasp["qpos"]
     if not isinstance(qpos, dict):
         raise GraspImportError(f"{where}: key 'qpos' is a {type(qpos).__name__}, not a dict of {len(expected)} named numbers")
@@ -70,7 +62,7 @@ def _checked_qpos(grasp: Any, where: str, expected: set[str], hand_id: str) -> d
             f"{hand_id} mapping; unknown names {unknown}, missing names {absent}"
         )
     for name, value in qpos.items():
-        if not is_real_number(value) or not np.isfinite(float(value)):
+        if not importing.is_real_number(value) or not np.isfinite(float(value)):
             raise GraspImportError(f"{where}: key 'qpos'[{name!r}]: value {value!r} is not a finite number")
     return qpos
 
@@ -90,7 +82,7 @@ def _read_rows(
     for i, grasp in enumerate(array):
         where = f"{path}: grasp {i}"
         qpos = _checked_qpos(grasp, where, expected, mapping.hand.id)
-        scales[i] = positive_scale(grasp["scale"], f"{where}: key 'scale'")
+        scales[i] = importing.positive_scale(grasp["scale"], f"{where}: key 'scale'")
         translation[i] = [float(qpos[k]) for k in section["translation_keys"]]
         euler[i] = [float(qpos[k]) for k in section["rotation_keys"]]
         file_joints[i] = [float(qpos[k]) for k in mapping.file_joint_names]
@@ -143,9 +135,9 @@ def _limit_rows(
         where = f"{path}: grasp {i}"
         coupled = coupling_notes(joints_rad[i], mapping.couplings)
         limited, beyond = apply_limits(joints_rad[i], mapping.hand, limits, where)
-        note = row_note(FORMAT, path, i)
+        note = importing.row_note(FORMAT, path, i)
         note.update({"beyond_limits_rad": beyond, "clipped": bool(limits == "clip" and beyond), **coupled})
-        note_ignored_keys(note, array[i], REQUIRED_KEYS)
+        importing.note_ignored_keys(note, array[i], REQUIRED_KEYS)
         joints_rad[i] = limited
         notes.append(note)
     return notes
@@ -191,9 +183,9 @@ def read_dexgraspnet(
         FileNotFoundError: if the file or the object mesh does not exist.
     """
     predecomposed = kw.pop("predecomposed", None)
-    mapping = hand_import_map("read_dexgraspnet", FORMAT, kw, _OPTIONS, limits)
+    mapping = importing.hand_import_map("read_dexgraspnet", FORMAT, kw, _OPTIONS, limits)
     path = Path(path)
-    array = load_object_array(
+    array = importing.load_object_array(
         path, allow_pickle=allow_pickle, what="DexGraspNet grasps",
         layout="DexGraspNet stores a 1-D object array of grasp dicts", fits=lambda a: a.ndim == 1,
     )
