@@ -231,13 +231,20 @@ def repair_mesh(
         return _repair(vertices, faces, source, merge_digits)
 
 
-def _clean(mesh, merge_digits: int | None, report: RepairReport):
-    """Merge vertices, drop collapsed and duplicate triangles (never raises; may empty)."""
-    n_vertices, n_faces = len(mesh.vertices), len(mesh.faces)
+def _merge_vertices(mesh, merge_digits: int | None, report: RepairReport) -> None:
+    """Merge ``mesh``'s vertices equal to ``merge_digits`` decimals, in place (None: not at
+    all); the report says how many went."""
+    n_vertices = len(mesh.vertices)
     if merge_digits is not None:
         mesh.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=merge_digits)
     if len(mesh.vertices) < n_vertices:
         report.add(f"merged {n_vertices - len(mesh.vertices)} duplicate vertices")
+
+
+def _clean(mesh, merge_digits: int | None, report: RepairReport):
+    """Merge vertices, drop collapsed and duplicate triangles (never raises; may empty)."""
+    n_faces = len(mesh.faces)
+    _merge_vertices(mesh, merge_digits, report)
     # Only collapsed triangles (a repeated vertex) go here: removing thin but real
     # triangles of a body would open its surface (zero-area loose parts go as slivers).
     f = np.asarray(mesh.faces)
@@ -411,12 +418,44 @@ def _remove_fins(raw, merge_digits, source: str, error: InvalidMeshError):
 
     report = RepairReport()
     mesh = raw.copy()
-    n_vertices = len(mesh.vertices)
-    if merge_digits is not None:
-        mesh.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=merge_digits)
-    if len(mesh.vertices) < n_vertices:
-        report.add(f"merged {n_vertices - len(mesh.vertices)} duplicate vertices")
+    _merge_vertices(mesh, merge_digits, report)
     vertices, faces = np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    area_m2 = _face_areas_m2(mesh)
+    collapsed, duplicate, zero = _fin_candidates(faces, area_m2)
+
+    def refuse(why: str) -> InvalidMeshError:
+        return InvalidMeshError(source, f"{error.problem}; removing fins does not repair it: {why}")
+
+    removed = _closing_removal(faces, collapsed, duplicate, zero)
+    if removed is None:
+        raise refuse(
+            f"without its {int(collapsed.sum())} collapsed, {int(duplicate.sum())} duplicated "
+            f"and {int(zero.sum())} zero-area triangles it is still not closed"
+        )
+    kept = faces[~removed]
+    fins = removed & ~collapsed
+    measures = _fin_measures(vertices, faces, kept, fins, area_m2)
+    problem = _fin_bound_exceeded(measures, int(fins.sum()))
+    if problem:
+        raise refuse(problem)
+    repaired = trimesh.Trimesh(vertices, kept, process=False)
+    repaired.remove_unreferenced_vertices()
+    report.facts["fin_repair"] = {
+        "duplicate_triangles": int((removed & duplicate).sum()),
+        "zero_area_triangles": int((removed & zero).sum()),
+        "collapsed_triangles": int(collapsed.sum()),
+        **measures,
+    }
+    report.add(_fin_repair_note(report.facts["fin_repair"], error.problem.split(";")[0]))
+    return repaired, report
+
+
+def _fin_candidates(
+    faces: NDArray[np.int64], area_m2: NDArray[np.float64]
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_]]:
+    """(F,) masks of the triangles a fin repair may remove: collapsed (a repeated vertex),
+    duplicate (every copy of a triangle listed twice or more, not collapsed) and zero-area
+    (< :data:`ZERO_AREA_M2`, neither of those), from (F, 3) faces and their (F,) areas."""
     collapsed = (
         (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
     )
@@ -424,64 +463,81 @@ def _remove_fins(raw, merge_digits, source: str, error: InvalidMeshError):
         np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True
     )
     duplicate = (counts[inverse.ravel()] > 1) & ~collapsed
-    tri = vertices[faces]
-    area = _face_areas_m2(mesh)
-    zero = (area < ZERO_AREA_M2) & ~collapsed & ~duplicate
+    zero = (area_m2 < ZERO_AREA_M2) & ~collapsed & ~duplicate
+    return collapsed, duplicate, zero
 
-    def refuse(why: str) -> InvalidMeshError:
-        return InvalidMeshError(source, f"{error.problem}; removing fins does not repair it: {why}")
 
+def _closing_removal(
+    faces: NDArray[np.int64],
+    collapsed: NDArray[np.bool_],
+    duplicate: NDArray[np.bool_],
+    zero: NDArray[np.bool_],
+) -> NDArray[np.bool_] | None:
+    """The (F,) mask of triangles to remove: the collapsed and duplicate ones if that leaves
+    every edge used by exactly two triangles, else those and the zero-area ones if that does;
+    None if neither closes the mesh."""
     for removed in (collapsed | duplicate, collapsed | duplicate | zero):
         kept = faces[~removed]
         if len(kept) and np.all(_edge_use(kept)[1] == 2):
-            break
-    else:
-        raise refuse(
-            f"without its {int(collapsed.sum())} collapsed, {int(duplicate.sum())} duplicated "
-            f"and {int(zero.sum())} zero-area triangles it is still not closed"
-        )
-    fins = removed & ~collapsed
-    fin_area_m2 = float(area[fins].sum())
-    fin_size_m = float(np.ptp(tri[fins], axis=1).max()) if fins.any() else 0.0
+            return removed
+    return None
+
+
+def _fin_measures(
+    vertices: NDArray[np.float64],
+    faces: NDArray[np.int64],
+    kept: NDArray[np.int64],
+    fins: NDArray[np.bool_],
+    area_m2: NDArray[np.float64],
+) -> dict[str, float]:
+    """What removing the fins changes, from (V, 3) vertices, (F, 3) faces, the (K, 3) faces
+    kept, the (F,) fin mask and (F,) areas: the fins' area together, the longest side of the
+    largest one's bounding box, the enclosed volume before and after, its relative change."""
+    before_m3 = _signed_volume_m3(vertices, faces)
+    after_m3 = _signed_volume_m3(vertices, kept)
+    return {
+        "removed_area_m2": float(area_m2[fins].sum()),
+        "largest_removed_triangle_m": float(np.ptp(vertices[faces][fins], axis=1).max()) if fins.any() else 0.0,
+        "volume_before_m3": before_m3,
+        "volume_after_m3": after_m3,
+        "volume_change_relative": abs(after_m3 - before_m3) / max(abs(after_m3), 1e-30),
+    }
+
+
+def _fin_bound_exceeded(measures: dict[str, float], n_fins: int) -> str | None:
+    """Why the fin removal of ``measures`` (:func:`_fin_measures`) is refused: the first of
+    :data:`MAX_FIN_AREA_M2`, :data:`MAX_FIN_SIZE_M`, :data:`MAX_FIN_VOLUME_CHANGE` it exceeds;
+    None if within all three."""
+    fin_area_m2, fin_size_m = measures["removed_area_m2"], measures["largest_removed_triangle_m"]
+    change = measures["volume_change_relative"]
     if fin_area_m2 > MAX_FIN_AREA_M2:
-        raise refuse(
-            f"the {int(fins.sum())} duplicated / zero-area triangles hold {fin_area_m2:.3g} m^2 "
+        return (
+            f"the {n_fins} duplicated / zero-area triangles hold {fin_area_m2:.3g} m^2 "
             f"(at most {MAX_FIN_AREA_M2:g} m^2 is removed)"
         )
     if fin_size_m > MAX_FIN_SIZE_M:
-        raise refuse(
+        return (
             f"a duplicated / zero-area triangle spans {fin_size_m * 1000:.3g} mm "
             f"(at most {MAX_FIN_SIZE_M * 1000:g} mm is removed)"
         )
-    before_m3 = _signed_volume_m3(vertices, faces)
-    after_m3 = _signed_volume_m3(vertices, kept)
-    change = abs(after_m3 - before_m3) / max(abs(after_m3), 1e-30)
     if change > MAX_FIN_VOLUME_CHANGE:
-        raise refuse(
+        return (
             f"the enclosed volume changes by {100 * change:.3g} % "
             f"(at most {100 * MAX_FIN_VOLUME_CHANGE:g} %)"
         )
-    repaired = trimesh.Trimesh(vertices, kept, process=False)
-    repaired.remove_unreferenced_vertices()
-    n_duplicate, n_zero = int((removed & duplicate).sum()), int((removed & zero).sum())
-    report.add(
-        f"removed fins: {n_duplicate} back-to-back duplicate and {n_zero} zero-area "
-        f"triangle(s) ({fin_area_m2:.3g} m^2 together, each within {fin_size_m * 1000:.3g} mm) "
-        f"and {int(collapsed.sum())} collapsed triangle(s) (the mesh had "
-        f"{error.problem.split(';')[0]}); the rest is closed, volume change {change:.2g} "
-        "(relative)"
+    return None
+
+
+def _fin_repair_note(facts: dict, defect: str) -> str:
+    """The report's line for a fin repair of ``facts`` (``facts["fin_repair"]``) on a mesh
+    that had ``defect``."""
+    return (
+        f"removed fins: {facts['duplicate_triangles']} back-to-back duplicate and "
+        f"{facts['zero_area_triangles']} zero-area triangle(s) ({facts['removed_area_m2']:.3g} m^2 "
+        f"together, each within {facts['largest_removed_triangle_m'] * 1000:.3g} mm) and "
+        f"{facts['collapsed_triangles']} collapsed triangle(s) (the mesh had {defect}); the rest "
+        f"is closed, volume change {facts['volume_change_relative']:.2g} (relative)"
     )
-    report.facts["fin_repair"] = {
-        "duplicate_triangles": n_duplicate,
-        "zero_area_triangles": n_zero,
-        "collapsed_triangles": int(collapsed.sum()),
-        "removed_area_m2": fin_area_m2,
-        "largest_removed_triangle_m": fin_size_m,
-        "volume_before_m3": before_m3,
-        "volume_after_m3": after_m3,
-        "volume_change_relative": change,
-    }
-    return repaired, report
 
 
 def _non_manifold_error(source: str, edges: int) -> InvalidMeshError:
