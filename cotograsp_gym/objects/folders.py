@@ -8,7 +8,7 @@ level as YCB-style ``NAME/textured.obj`` layouts) lives here; the registry that 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from cotograsp_gym.errors import AssetNotFoundError
@@ -55,33 +55,65 @@ def scan_folder(folder: str | os.PathLike[str]) -> FolderScan:
     Raises:
         AssetNotFoundError: the folder does not exist (or is not a folder).
     """
-    from cotograsp_gym.objects.meshes import MESH_SUFFIXES
-
     folder = Path(folder)
     if not folder.is_dir():
         what = "is a file, not a folder" if folder.exists() else "does not exist"
         raise AssetNotFoundError(f"object folder {str(folder)!r} {what}")
-    skipped: list[tuple[str, str, str]] = []
-    ignored: list[tuple[str, str]] = []
-    candidates: list[tuple[str, Path]] = []  # (preferred name, path)
+    listing = _FolderListing(folder)
+    found = _unique_names(listing.candidates(), listing)
+    return FolderScan(dict(sorted(found.items())), tuple(listing.skipped), tuple(listing.ignored))
 
-    def relative(path: Path) -> str:
-        return path.relative_to(folder).as_posix()
 
-    def hidden(path: Path) -> bool:
-        return any(part.startswith(".") for part in path.relative_to(folder).parts)
+@dataclass
+class _FolderListing:
+    """The files of one mesh folder as :func:`scan_folder` meets them, with the skipped and
+    ignored ones (and their reasons) collected in that order."""
 
-    def sort_out(paths: list[Path]) -> list[Path]:
+    folder: Path
+    skipped: list[tuple[str, str, str]] = field(default_factory=list)
+    ignored: list[tuple[str, str]] = field(default_factory=list)
+
+    def relative(self, path: Path) -> str:
+        """``path`` inside the folder, with ``/``."""
+        return path.relative_to(self.folder).as_posix()
+
+    def hidden(self, path: Path) -> bool:
+        """Whether ``path`` or a folder above it (inside the folder) is hidden."""
+        return any(part.startswith(".") for part in path.relative_to(self.folder).parts)
+
+    def candidates(self) -> list[tuple[str, Path]]:
+        """(preferred name, mesh file) of every readable mesh, before collisions are settled:
+        a file's stem; a sub-folder's name for its one mesh, ``<sub-folder>-<stem>`` for each
+        of several."""
+        candidates: list[tuple[str, Path]] = []
+        for path in sorted(self.folder.iterdir()):
+            if path.name.startswith("."):
+                continue
+            if path.is_dir():
+                inside = self.meshes_of(
+                    sorted(p for p in (*path.glob("*"), *path.glob("*/*")) if not self.hidden(p))
+                )
+                if len(inside) == 1:
+                    candidates.append((path.name, inside[0]))
+                else:
+                    candidates.extend((f"{path.name}-{mesh.stem}", mesh) for mesh in inside)
+            else:
+                candidates.extend((p.stem, p) for p in self.meshes_of([path]))
+        return candidates
+
+    def meshes_of(self, paths: list[Path]) -> list[Path]:
         """The readable meshes of ``paths``; the rest go to skipped / ignored."""
+        from cotograsp_gym.objects.meshes import MESH_SUFFIXES
+
         meshes = []
         for path in paths:
             suffix = path.suffix.lower()
             if path.is_symlink() and not path.exists():
                 target = os.readlink(path)
-                skipped.append(
+                self.skipped.append(
                     (
                         path.stem,
-                        relative(path),
+                        self.relative(path),
                         f"dangling symbolic link (to {target!r}, which does not exist)",
                     )
                 )
@@ -90,10 +122,10 @@ def scan_folder(folder: str | os.PathLike[str]) -> FolderScan:
             elif suffix in MESH_SUFFIXES:
                 meshes.append(path)
             elif suffix in OTHER_MESH_SUFFIXES:
-                skipped.append(
+                self.skipped.append(
                     (
                         path.stem,
-                        relative(path),
+                        self.relative(path),
                         (
                             f"mesh format {suffix!r} is not read; formats read: "
                             f"{', '.join(MESH_SUFFIXES)} (convert it, e.g. with trimesh)"
@@ -101,23 +133,14 @@ def scan_folder(folder: str | os.PathLike[str]) -> FolderScan:
                     )
                 )
             else:
-                ignored.append((relative(path), f"not a mesh file ({suffix or 'no extension'})"))
+                self.ignored.append((self.relative(path), f"not a mesh file ({suffix or 'no extension'})"))
         return meshes
 
-    for path in sorted(folder.iterdir()):
-        if path.name.startswith("."):
-            continue
-        if path.is_dir():
-            inside = sort_out(
-                sorted(p for p in (*path.glob("*"), *path.glob("*/*")) if not hidden(p))
-            )
-            if len(inside) == 1:
-                candidates.append((path.name, inside[0]))
-            else:
-                candidates.extend((f"{path.name}-{mesh.stem}", mesh) for mesh in inside)
-        else:
-            candidates.extend((p.stem, p) for p in sort_out([path]))
 
+def _unique_names(candidates: list[tuple[str, Path]], listing: _FolderListing) -> dict[str, Path]:
+    """Name -> mesh file: each candidate's preferred name where no other candidate wants it,
+    else its path inside the folder with ``/`` as ``-``; a file whose name still collides is
+    skipped (into ``listing.skipped``) with the file that holds the name."""
     preferred: dict[str, list[Path]] = {}
     for name, path in candidates:
         preferred.setdefault(name, []).append(path)
@@ -129,19 +152,19 @@ def scan_folder(folder: str | os.PathLike[str]) -> FolderScan:
         if len(paths) == 1 and found.get(name) == paths[0]:
             continue
         for path in paths:  # colliding: each is named by its path inside the folder
-            unique = relative(path).replace("/", "-")
+            unique = listing.relative(path).replace("/", "-")
             if unique in found or unique in preferred:
                 other = found.get(unique) or preferred[unique][0]
-                skipped.append(
+                listing.skipped.append(
                     (
                         unique,
-                        relative(path),
-                        f"its name {unique!r} is already taken by {relative(other)!r}; rename the file",
+                        listing.relative(path),
+                        f"its name {unique!r} is already taken by {listing.relative(other)!r}; rename the file",
                     )
                 )
             else:
                 found[unique] = path
-    return FolderScan(dict(sorted(found.items())), tuple(skipped), tuple(ignored))
+    return found
 
 
 def folder_meshes(folder: str | os.PathLike[str]) -> dict[str, Path]:
