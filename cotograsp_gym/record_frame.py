@@ -104,6 +104,17 @@ def as_frame(records: Records) -> pd.DataFrame:
     """
     if isinstance(records, pd.DataFrame) and records.attrs.get("cotograsp_normalised"):
         return records
+    frame = _unique_sorted_frame(_rows_with_defaults(records))
+    _normalise_labels(frame)
+    _add_outcome_columns(frame)
+    frame.attrs["cotograsp_normalised"] = True
+    return frame
+
+
+def _rows_with_defaults(records: Records) -> list[dict[str, Any]]:
+    """The records as dicts (copies), each key they lack or hold as missing set to its reader
+    default, and an ``episode_key`` (a string) made up from the other keys and the position
+    where missing."""
     rows = (
         [dict(r) for r in records.to_dict("records")]
         if isinstance(records, pd.DataFrame)
@@ -127,12 +138,25 @@ def as_frame(records: Records) -> pd.DataFrame:
             )
             row["episode_key"] = "|".join(str(p) for p in parts)
         row["episode_key"] = str(row["episode_key"])
+    return rows
+
+
+def _unique_sorted_frame(rows: list[dict[str, Any]]) -> pd.DataFrame:
+    """The rows as a frame (schema columns first, then any others in order of appearance),
+    the last row of each ``episode_key`` kept, sorted by that key."""
     frame = pd.DataFrame(
         rows, columns=list(dict.fromkeys([*_COLUMNS, *(k for r in rows for k in r)]))
     )
     if len(frame):
         frame = frame.drop_duplicates("episode_key", keep="last")
         frame = frame.sort_values("episode_key", kind="mergesort").reset_index(drop=True)
+    return frame
+
+
+def _normalise_labels(frame: pd.DataFrame) -> None:
+    """In place: names as strings, the requested topology as a string or None, its ``group``
+    and ``conditioned`` filled in, ``n_templates`` from the hand's library where missing, the
+    achieved label ("none" where missing) and its ties as lists of strings."""
     for key in ("planner", "hand", "object", "status"):
         frame[key] = frame[key].astype(str) if len(frame) else frame[key].astype(object)
     frame["requested_topology"] = [
@@ -155,6 +179,11 @@ def as_frame(records: Records) -> pd.DataFrame:
         [] if _is_missing(x) or not isinstance(x, (list, tuple)) else [str(t) for t in x]
         for x in frame["topology_ties"]
     ]
+
+
+def _add_outcome_columns(frame: pd.DataFrame) -> None:
+    """In place: the columns :func:`as_frame` adds (``ok``, ``success``, ``effective``,
+    ``match_pre``, ``core``, ``core_pre``, ``convexity``) and ``planner_time_s`` as float."""
     frame["ok"] = np.asarray([s == "ok" for s in frame["status"]], dtype=bool)
     frame["success"] = frame["ok"] & np.asarray(
         [_truthy(x) for x in frame["is_success"]], dtype=bool
@@ -175,8 +204,6 @@ def as_frame(records: Records) -> pd.DataFrame:
     ]
     frame["convexity"] = pd.to_numeric(frame["object_convexity"], errors="coerce").astype(float)
     frame["planner_time_s"] = pd.to_numeric(frame["planner_time_s"], errors="coerce").astype(float)
-    frame.attrs["cotograsp_normalised"] = True
-    return frame
 
 
 @functools.lru_cache(maxsize=None)
