@@ -56,6 +56,10 @@ class BuildRecord:
     warning: str = ""
 
 
+# A build job: (object id, cache root, folder of a folder set or None, units, decomposition).
+_Job = tuple[str, str, str | None, str, str]
+
+
 def build_object_set(
     set_name: str | os.PathLike[str],
     cache_dir: str | os.PathLike[str] | None = None,
@@ -85,10 +89,6 @@ def build_object_set(
         ValueError: ``workers`` is not a positive integer, or unknown ``units``.
         UnknownObjectError / AssetNotFoundError: unknown set, missing folder.
     """
-    import time
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
-
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a positive integer, not {workers!r}")
     from cotograsp_gym.objects.meshes import check_units
@@ -101,23 +101,49 @@ def build_object_set(
     if set_name in _SETS:
         return [BuildRecord(o.id, 0.0, True) for o in _analytic_set(set_name)]
     if set_name == "pybullet":
-        started = time.perf_counter()
-        opened = _pybullet_set(Path(root), True)
-        seconds = time.perf_counter() - started
-        return [
-            BuildRecord(o.id, seconds / max(1, len(opened.objects)), False) for o in opened.objects
-        ] + [BuildRecord(s.id, 0.0, False, s.reason) for s in opened.skipped]
-    unloaded: list[BuildRecord] = []
-    if folder is not None:
-        scan = scan_folder(folder)
-        ids = [f"{set_name}/{n}" for n in scan.meshes]
-        unloaded = [BuildRecord(f"{set_name}/{n}", 0.0, False, r) for n, _f, r in scan.skipped]
-    else:
-        ids = list(_subset_ids(set_name))
+        return _pybullet_records(root)
+    ids, unloaded = _set_ids(set_name, folder)
+    jobs = [(object_id, root, folder, units, decomposition) for object_id in ids]
+    records, jobs = _records_without_building(jobs)
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = _progress_bar(len(jobs), f"building {set_name}", show)
+    try:
+        _build_jobs(jobs, workers, records, bar)
+    finally:
+        bar.close()
+    return [records[object_id] for object_id in ids] + unloaded
+
+
+def _pybullet_records(root: str) -> list[BuildRecord]:
+    """Build the pybullet set (one call for the whole set): its objects, each given an equal
+    share of the time, then its skipped files."""
+    import time
+
+    started = time.perf_counter()
+    opened = _pybullet_set(Path(root), True)
+    seconds = time.perf_counter() - started
+    return [
+        BuildRecord(o.id, seconds / max(1, len(opened.objects)), False) for o in opened.objects
+    ] + [BuildRecord(s.id, 0.0, False, s.reason) for s in opened.skipped]
+
+
+def _set_ids(set_name: str, folder: str | None) -> tuple[list[str], list[BuildRecord]]:
+    """The object ids of a folder or generated set, and (folder sets) a record for each file
+    the folder scan skips."""
+    if folder is None:
+        return list(_subset_ids(set_name)), []
+    scan = scan_folder(folder)
+    ids = [f"{set_name}/{n}" for n in scan.meshes]
+    return ids, [BuildRecord(f"{set_name}/{n}", 0.0, False, r) for n, _f, r in scan.skipped]
+
+
+def _records_without_building(jobs: list[_Job]) -> tuple[dict[str, BuildRecord], list[_Job]]:
+    """The records of the jobs whose object is in the cache or was rejected before (no
+    process is started for them), and the jobs left to build."""
     records: dict[str, BuildRecord] = {}
-    jobs = []
-    for object_id in ids:
-        job = (object_id, root, folder, units, decomposition)
+    left = []
+    for job in jobs:
+        object_id = job[0]
         meta = _cached_meta(job)
         reason = None if meta is not None else _remembered_rejection(job)
         if meta is not None:  # no process is started for what is built
@@ -126,26 +152,29 @@ def build_object_set(
         elif reason is not None:  # ... nor for what was rejected before
             records[object_id] = BuildRecord(object_id, 0.0, False, reason)
         else:
-            jobs.append(job)
-    show = sys.stderr.isatty() if progress is None else progress
-    bar = _progress_bar(len(jobs), f"building {set_name}", show)
-    try:
-        if workers == 1 or len(jobs) <= 1:
-            for job in jobs:
-                records[job[0]] = _build_one(job)
-                bar.update(1)
-        else:
-            # spawn, not fork: the parent may hold torch / OpenMP threads that fork breaks.
-            with ProcessPoolExecutor(
-                max_workers=min(workers, len(jobs)), mp_context=get_context("spawn")
-            ) as pool:
-                futures = {pool.submit(_build_one, job): job[0] for job in jobs}
-                for future in as_completed(futures):
-                    records[futures[future]] = future.result()
-                    bar.update(1)
-    finally:
-        bar.close()
-    return [records[object_id] for object_id in ids] + unloaded
+            left.append(job)
+    return records, left
+
+
+def _build_jobs(jobs: list[_Job], workers: int, records: dict[str, BuildRecord], bar) -> None:
+    """Build each job here (one worker or one job) or in ``workers`` spawned processes, its
+    record into ``records`` and a tick of ``bar`` as each finishes."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    if workers == 1 or len(jobs) <= 1:
+        for job in jobs:
+            records[job[0]] = _build_one(job)
+            bar.update(1)
+        return
+    # spawn, not fork: the parent may hold torch / OpenMP threads that fork breaks.
+    with ProcessPoolExecutor(
+        max_workers=min(workers, len(jobs)), mp_context=get_context("spawn")
+    ) as pool:
+        futures = {pool.submit(_build_one, job): job[0] for job in jobs}
+        for future in as_completed(futures):
+            records[futures[future]] = future.result()
+            bar.update(1)
 
 
 class _NoBar:
@@ -174,7 +203,7 @@ def _subset_ids(set_name: str) -> list[str]:
     return [f"{parent}/{n}" for n in names]
 
 
-def _job_key(job: tuple[str, str, str | None, str, str]) -> str | None:
+def _job_key(job: _Job) -> str | None:
     """The cache key of a build job's object (None: unreadable, the build records why)."""
     from cotograsp_gym.objects.meshes import InvalidMeshError
 
@@ -188,7 +217,7 @@ def _job_key(job: tuple[str, str, str | None, str, str]) -> str | None:
         return None
 
 
-def _cached_meta(job: tuple[str, str, str | None, str, str]) -> dict[str, Any] | None:
+def _cached_meta(job: _Job) -> dict[str, Any] | None:
     """The metadata of a build job's entry if it is readable in the cache, else None."""
     from cotograsp_gym.objects import cache as object_cache
 
@@ -197,7 +226,7 @@ def _cached_meta(job: tuple[str, str, str | None, str, str]) -> dict[str, Any] |
     return None if entry is None else entry.meta
 
 
-def _remembered_rejection(job: tuple[str, str, str | None, str, str]) -> str | None:
+def _remembered_rejection(job: _Job) -> str | None:
     """Why a build job's mesh was rejected before (:mod:`.rejections`), else None."""
     from cotograsp_gym.objects.rejections import recalled_rejection
 
@@ -205,7 +234,7 @@ def _remembered_rejection(job: tuple[str, str, str | None, str, str]) -> str | N
     return None if key is None else recalled_rejection(job[1], key)
 
 
-def _build_one(job: tuple[str, str, str | None, str, str]) -> BuildRecord:
+def _build_one(job: _Job) -> BuildRecord:
     import time
 
     from cotograsp_gym.objects import cache as object_cache
