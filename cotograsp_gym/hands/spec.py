@@ -447,54 +447,17 @@ def load_hand(hand_id: str) -> HandSpec:
         UnknownHandError: listing the installed hands.
         HandDataError: if the folder's data is inconsistent.
     """
-    choices = available_hands()
-    if hand_id not in choices:
-        raise UnknownHandError(hand_id, choices)
-    folder = hands_dir() / hand_id
-    for name in REQUIRED_FILES:
-        if not (folder / name).is_file():
-            raise HandDataError(f"hand folder {folder} lacks {name}")
+    folder = _hand_folder(hand_id)
     meta = load_toml(folder / "hand.toml")
     zones_data = load_toml(folder / "zones.toml")
     library_data = load_toml(folder / "topologies.toml")["topology"]
     hand = meta["hand"]
     if hand["id"] != hand_id:
         raise HandDataError(f"{folder}/hand.toml says id {hand['id']!r}, folder is {hand_id!r}")
-
-    zones = tuple(
-        Zone(int(z["index"]), z["name"], z.get("description", "")) for z in zones_data["zone"]
-    )
-    if [z.index for z in zones] != list(range(1, len(zones) + 1)):
-        raise HandDataError(f"hand {hand_id}: zone indices must be 1..n in order")
-    zone_rules = _rules(zones_data["rule"], zoned=True, source=f"{hand_id}/zones.toml")
-    bad = sorted({r.zone for r in zone_rules} - {z.index for z in zones})
-    if bad:
-        raise HandDataError(f"hand {hand_id}: rules use undefined zones {bad}")
-
-    library: dict[str, tuple[int, ...]] = {}
-    library_index: dict[str, int] = {}
-    for topology_id, entry in library_data.items():
-        get_topology(topology_id)  # raises for ids outside the taxonomy
-        zones_of = tuple(sorted(int(z) for z in entry["zones"]))
-        missing = sorted(set(zones_of) - {z.index for z in zones})
-        if missing:
-            raise HandDataError(f"hand {hand_id}: template {topology_id} uses undefined zones {missing}")
-        library[topology_id] = zones_of
-        library_index[topology_id] = int(entry["index"])
-    if sorted(library_index.values()) != list(range(len(library))):
-        raise HandDataError(f"hand {hand_id}: template indices must be 0..{len(library) - 1}")
-
-    def unit(values: Sequence[float]) -> NDArray[np.float64]:
-        vector = np.asarray(values, dtype=np.float64)
-        return vector / np.linalg.norm(vector)
-
+    zones, zone_rules = _zones_and_rules(zones_data, hand_id)
+    library, library_index = _template_library(library_data, {z.index for z in zones}, hand_id)
     joint_names = tuple(meta["joints"]["order"])
-    poses = {name: MappingProxyType(dict(table)) for name, table in meta.get("poses", {}).items()}
-    for pose_name, table in poses.items():
-        if set(table) != set(joint_names):
-            raise HandDataError(
-                f"hand {hand_id}: pose {pose_name} must list exactly the joints of [joints] order"
-            )
+    poses = _pose_table(meta, joint_names, hand_id)
     closing = meta.get("squeeze", {}).get("closing_direction", {})
     if set(closing) != set(joint_names) or not set(closing.values()) <= {-1, 0, 1}:
         raise HandDataError(
@@ -507,11 +470,11 @@ def load_hand(hand_id: str) -> HandSpec:
         folder=folder,
         model=hand["model"],
         palm_body=hand["palm_body"],
-        palm_normal=unit(hand["palm_normal"]),
-        finger_axis=unit(hand["finger_axis"]),
+        palm_normal=_unit(hand["palm_normal"]),
+        finger_axis=_unit(hand["finger_axis"]),
         palm_contact_point_m=np.asarray(hand["palm_contact_point_m"], dtype=np.float64),
         joint_names=joint_names,
-        pose_table=MappingProxyType(poses),
+        pose_table=poses,
         zones=zones,
         zone_rules=zone_rules,
         palmar_filters=_rules(meta["palmar"], zoned=False, source=f"{hand_id}/hand.toml"),
@@ -521,3 +484,71 @@ def load_hand(hand_id: str) -> HandSpec:
         closing_direction=np.array([closing[j] for j in joint_names], dtype=np.float64),
         planning=_planning_facts(load_toml(folder / "planning.toml"), {z.index for z in zones}, f"{hand_id}/planning.toml"),
     )
+
+
+def _hand_folder(hand_id: str) -> Path:
+    """``hands/<hand_id>/``, checked to be installed and to hold :data:`REQUIRED_FILES`."""
+    choices = available_hands()
+    if hand_id not in choices:
+        raise UnknownHandError(hand_id, choices)
+    folder = hands_dir() / hand_id
+    for name in REQUIRED_FILES:
+        if not (folder / name).is_file():
+            raise HandDataError(f"hand folder {folder} lacks {name}")
+    return folder
+
+
+def _zones_and_rules(
+    zones_data: Mapping[str, Any], hand_id: str
+) -> tuple[tuple[Zone, ...], tuple[HalfSpaceRule, ...]]:
+    """The zones of ``zones.toml`` (indices 1..n in order) and its rules, which may use only
+    those zones."""
+    zones = tuple(
+        Zone(int(z["index"]), z["name"], z.get("description", "")) for z in zones_data["zone"]
+    )
+    if [z.index for z in zones] != list(range(1, len(zones) + 1)):
+        raise HandDataError(f"hand {hand_id}: zone indices must be 1..n in order")
+    zone_rules = _rules(zones_data["rule"], zoned=True, source=f"{hand_id}/zones.toml")
+    bad = sorted({r.zone for r in zone_rules} - {z.index for z in zones})
+    if bad:
+        raise HandDataError(f"hand {hand_id}: rules use undefined zones {bad}")
+    return zones, zone_rules
+
+
+def _template_library(
+    library_data: Mapping[str, Any], zone_indices: set[int], hand_id: str
+) -> tuple[dict[str, tuple[int, ...]], dict[str, int]]:
+    """The templates of ``topologies.toml``: topology id -> its sorted zones, and topology id
+    -> its index (0..n-1 over the library); ids must be in the taxonomy, zones defined."""
+    library: dict[str, tuple[int, ...]] = {}
+    library_index: dict[str, int] = {}
+    for topology_id, entry in library_data.items():
+        get_topology(topology_id)  # raises for ids outside the taxonomy
+        zones_of = tuple(sorted(int(z) for z in entry["zones"]))
+        missing = sorted(set(zones_of) - zone_indices)
+        if missing:
+            raise HandDataError(f"hand {hand_id}: template {topology_id} uses undefined zones {missing}")
+        library[topology_id] = zones_of
+        library_index[topology_id] = int(entry["index"])
+    if sorted(library_index.values()) != list(range(len(library))):
+        raise HandDataError(f"hand {hand_id}: template indices must be 0..{len(library) - 1}")
+    return library, library_index
+
+
+def _pose_table(
+    meta: Mapping[str, Any], joint_names: tuple[str, ...], hand_id: str
+) -> Mapping[str, Mapping[str, float]]:
+    """``hand.toml [poses]``, read-only: pose name -> {joint: rad}, each naming every joint."""
+    poses = {name: MappingProxyType(dict(table)) for name, table in meta.get("poses", {}).items()}
+    for pose_name, table in poses.items():
+        if set(table) != set(joint_names):
+            raise HandDataError(
+                f"hand {hand_id}: pose {pose_name} must list exactly the joints of [joints] order"
+            )
+    return MappingProxyType(poses)
+
+
+def _unit(values: Sequence[float]) -> NDArray[np.float64]:
+    """(3,) ``values`` scaled to unit length."""
+    vector = np.asarray(values, dtype=np.float64)
+    return vector / np.linalg.norm(vector)
