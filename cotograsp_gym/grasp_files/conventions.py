@@ -10,6 +10,9 @@
 * :func:`apply_limits` and :func:`coupling_notes`: what an importer does with joints beyond our
   limits and how it records the upstream distal coupling, per grasp.
 
+The other steps the importers take alike (options, the file's layout, a grasp's keys and scale,
+the start of each row's notes) are :mod:`cotograsp_gym.grasp_files.importing`.
+
 The conventions are written down in ``docs/conventions.md``.
 """
 
