@@ -28,23 +28,16 @@ the same number of grasps per object in total (attempts x topologies), with no t
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
-import os
-import platform
-import subprocess
 import sys
-import time
-import traceback
-import zlib
-from collections.abc import Iterable, Iterator
-from datetime import datetime, timezone
+from collections.abc import Iterable
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from cotograsp_gym.benchmarks.harness import run_folder
+from cotograsp_gym.benchmarks.harness import object_specs, run_folder
+from cotograsp_gym.benchmarks.harness.episodes import episode_seed, plan_episodes, plan_units
+from cotograsp_gym.benchmarks.harness.manifest import write_manifest
+from cotograsp_gym.benchmarks.harness.units import execute
 from cotograsp_gym.benchmarks.harness.run_folder import read_records  # importable from here, as before
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -70,328 +63,10 @@ QUICK_FULL = {
 }
 
 
-@dataclasses.dataclass(frozen=True)
-class Episode:
-    """One grasp to plan and score."""
-
-    key: str
-    planner: str
-    hand: str
-    object: str
-    topology: str | None  # None for unconditioned planners
-    attempt: int
-    seed: int
-
-
-def episode_seed(run_seed: int, key: str) -> int:
-    """Per-episode seed from (run seed, key): independent of workers and order."""
-    return int(np.random.SeedSequence([run_seed, zlib.crc32(key.encode())]).generate_state(1)[0])
-
-
-def plan_episodes(args: argparse.Namespace) -> list[Episode]:
-    """Every episode of the run, ordered by (planner, hand, object) so workers reuse scenes."""
-    from cotograsp_gym import planners
-    from cotograsp_gym.hands import load_hand
-
-    episodes = []
-    args.skipped_planner_hands = []
-    for planner_name in args.planner_names:
-        planner_class = planners.planner_class(planner_name)
-        conditioned = planner_class.conditioned
-        for hand_id in args.hand_ids:
-            if not planner_class.supports(hand_id):  # e.g. no trained checkpoint for this hand
-                args.skipped_planner_hands.append(f"{planner_name}|{hand_id}")
-                continue
-            library = load_hand(hand_id).topology_ids
-            topologies = [t for t in library if args.topology_ids is None or t in args.topology_ids]
-            for object_id in args.object_ids:
-                if conditioned:
-                    work = [(t, a) for t in topologies for a in range(args.attempts)]
-                else:
-                    work = [(None, a) for a in range(args.attempts * len(topologies))]
-                for topology, attempt in work:
-                    key = f"{planner_name}|{hand_id}|{object_id}|{topology or '-'}|{attempt}"
-                    episodes.append(
-                        Episode(key, planner_name, hand_id, object_id, topology, attempt,
-                                episode_seed(args.seed, key))
-                    )
-    return episodes
-
-
 # ------------------------------------------------------------------------- worker side
-
-_WORKER_CACHE: dict[tuple, Any] = {}
-
-
-def _worker_setup(protocol: str, objects_spec: str | None = None) -> None:
-    """Per-process set-up: one torch thread (processes are the parallelism), and the object
-    folder registered (``folder:NAME/...`` ids are per-process names). Only registered:
-    the main process has opened and judged every file, and a worker opens an object on
-    its first unit (opening the whole set here judged each rejected file again in every
-    worker)."""
-    _WORKER_CACHE["protocol"] = protocol
-    for item in _object_items(objects_spec or ""):
-        if _is_object_folder(item):
-            from cotograsp_gym.objects import register_object_folder
-
-            register_object_folder(item)
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
-
-
-def _env(episode: Episode):
-    from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
-
-    protocol = _WORKER_CACHE.get("protocol", "paper")
-    env_key = ("env", episode.hand, episode.object, protocol)
-    if env_key not in _WORKER_CACHE:
-        _WORKER_CACHE[env_key] = CoToGraspEnv(hand=episode.hand, objects=[episode.object], protocol=protocol)
-    return _WORKER_CACHE[env_key]
-
-
-def _planner(episode: Episode):
-    from cotograsp_gym import planners
-
-    planner_key = ("planner", episode.planner, episode.hand)
-    if planner_key not in _WORKER_CACHE:
-        _WORKER_CACHE[planner_key] = planners.make(episode.planner, hand=episode.hand)
-    return _WORKER_CACHE[planner_key]
-
-
-def _base_record(episode: Episode, protocol: str) -> dict[str, Any]:
-    from cotograsp_gym import planners
-    from cotograsp_gym.hands import load_hand
-    from cotograsp_gym.records import EpisodeRecord
-    from cotograsp_gym.sim.shake import get_protocol
-    from cotograsp_gym.taxonomy import get_topology
-
-    return EpisodeRecord(
-        episode_key=episode.key,
-        planner=episode.planner,
-        conditioned=bool(planners.planner_class(episode.planner).conditioned),
-        hand=episode.hand,
-        n_templates=len(load_hand(episode.hand).library),
-        object=episode.object,
-        requested_topology=episode.topology,
-        group=get_topology(episode.topology).group if episode.topology else None,
-        attempt=episode.attempt,
-        seed=episode.seed,
-        protocol=protocol,
-        squeeze_rule=get_protocol(protocol).squeeze.rule,
-    ).to_json_dict()
-
-
-def _scored_record(record: dict[str, Any], episode: Episode, info: dict[str, Any]) -> dict[str, Any]:
-    from cotograsp_gym.records import score_fields
-
-    record.update(score_fields(info, episode.topology))
-    return record
-
-
-def _failed(records: list[dict[str, Any]], stage: str, error: Exception) -> list[dict[str, Any]]:
-    for record in records:
-        if record["status"] == "ok":
-            record["status"] = stage
-            record["error"] = f"{type(error).__name__}: {error}"
-            record["traceback"] = traceback.format_exc(limit=4)
-    return records
-
-
-def run_unit(unit: tuple[list[Episode], frozenset[str]]) -> list[dict[str, Any]]:
-    """Plan and score one unit: every episode of one (planner, hand, object).
-
-    The planner answers all of the unit's requests in one ``plan_unit`` call and the grasps
-    are scored in one batch, so the grasps depend on the whole unit: a unit is always planned
-    complete (the same requests in the same order, whatever is already on file), and only its
-    episodes not in ``done`` are scored and returned. Never raises: errors become each
-    record's status. ``planner_time_s`` / ``sim_time_s`` are the unit's seconds divided by its
-    number of planned / scored episodes.
-
-    Args:
-        unit: (the unit's episodes in plan order, keys already on file).
-    """
-    from cotograsp_gym.records import finite_or_none
-    from cotograsp_gym.planners.base import PlanRequest, as_unit_plan
-
-    episodes, done = unit
-    protocol = _WORKER_CACHE.get("protocol", "paper")
-    records = [_base_record(e, protocol) for e in episodes]
-    stage = "object_error"
-    try:
-        env = _env(episodes[0])
-        requests, topologies = [], []
-        for episode, record in zip(episodes, records):
-            options = {"object": episode.object}
-            if episode.topology is not None:
-                options["topology"] = episode.topology
-            obs, reset_info = env.reset(seed=episode.seed, options=options)
-            requests.append(PlanRequest(obs, episode.seed, 1))
-            topologies.append(reset_info["requested_topology"])
-            record["object_convexity"] = finite_or_none(getattr(env.current_object, "convexity", 1.0))
-        stage = "planner_error"
-        planner = _planner(episodes[0])
-        start = time.perf_counter()
-        answers = as_unit_plan(planner.plan_unit(requests)).grasps  # built-in: UnitPlan; installed: lists
-        planner_s = (time.perf_counter() - start) / len(episodes)
-        if len(answers) != len(requests):
-            raise RuntimeError(f"planner {episodes[0].planner} answered {len(answers)} of {len(requests)} requests")
-    except Exception as error:  # recorded, the run goes on
-        return [r for r, e in zip(_failed(records, stage, error), episodes) if e.key not in done]
-    todo, grasps = [], []
-    for i, (episode, record, answer) in enumerate(zip(episodes, records, answers)):
-        record["planner_time_s"] = planner_s
-        record["planner_batch_size"] = len(episodes)
-        if episode.key in done:
-            continue
-        if not answer:
-            record["status"] = "planner_error"
-            record["error"] = f"RuntimeError: planner {episode.planner} returned no grasp"
-            continue
-        record["grasp"] = answer[0].to_record()
-        todo.append(i)
-        grasps.append(answer[0])
-    try:
-        start = time.perf_counter()
-        infos = env.unwrapped.score_grasps(grasps, [topologies[i] for i in todo]) if grasps else []
-        sim_s = (time.perf_counter() - start) / max(1, len(grasps))
-    except Exception as error:  # recorded, the run goes on
-        _failed([records[i] for i in todo], "sim_error", error)
-    else:
-        for i, info in zip(todo, infos):
-            records[i]["sim_time_s"] = sim_s
-            _scored_record(records[i], episodes[i], info)
-    return [r for r, e in zip(records, episodes) if e.key not in done]
-
-
-def plan_units(episodes: list[Episode], done: set[str]) -> list[tuple[list[Episode], frozenset[str]]]:
-    """The units (planner, hand, object) that still have an episode to run, each complete.
-
-    Args:
-        episodes: every episode of the run, in plan order.
-        done: keys of the episodes already on file.
-
-    Returns:
-        Per unit with missing episodes: (all its episodes in plan order, its keys on file).
-    """
-    units: dict[tuple[str, str, str], list[Episode]] = {}
-    for episode in episodes:
-        units.setdefault((episode.planner, episode.hand, episode.object), []).append(episode)
-    out = []
-    for members in units.values():
-        on_file = frozenset(e.key for e in members if e.key in done)
-        if len(on_file) < len(members):
-            out.append((members, on_file))
-    return out
 
 
 # ------------------------------------------------------------------------- parent side
-
-
-def _git_sha() -> str | None:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
-
-
-def _versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for name in ("cotograsp-gym", "mujoco", "numpy", "gymnasium", "torch", "stable-baselines3", "trimesh"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            out[name] = "absent"
-    return out
-
-
-def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None:
-    from cotograsp_gym.records import SCHEMA_VERSION
-    from cotograsp_gym.sim.shake import get_protocol
-
-    manifest_path = out / "manifest.json"
-    previous = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
-    sources = _planner_sources(getattr(args, "planner_names", []))  # score.py: no planners
-    for name, then in (previous.get("planner_sources") or {}).items():
-        if name in sources and sources[name] != then:  # e.g. another version of its package
-            raise run_folder.ResumeMismatchError(
-                f"cannot resume {out}: planner {name!r} was {then} for the records on file and "
-                f"is {sources[name]} now; install what made them or start a new run folder"
-            )
-    manifest = {
-        "args": {k: v for k, v in vars(args).items() if k not in ("out", "skipped_objects", "skipped_planner_hands")},
-        "protocol": dataclasses.asdict(get_protocol(args.protocol)),
-        "versions": _versions(),
-        "git_sha": _git_sha(),
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count()},
-        "n_episodes_planned": n_episodes,
-        "planner_sources": sources,
-        "record_schema_version": SCHEMA_VERSION,
-        "skipped_objects": args.skipped_objects,
-        # objects whose mesh units were guessed or given (id -> note): the 1/1000 of a
-        # millimetre scan is part of what the run measured
-        "object_units": _object_units(getattr(args, "object_ids", [])),
-        "skipped_planner_hands": getattr(args, "skipped_planner_hands", []),
-        "started_utc": previous.get("started_utc", datetime.now(timezone.utc).isoformat(timespec="seconds")),
-        "resumed_utc": previous.get("resumed_utc", []) + ([datetime.now(timezone.utc).isoformat(timespec="seconds")] if previous else []),
-    }
-    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
-
-
-def execute(
-    units: list[tuple[list[Episode], frozenset[str]]],
-    workers: int,
-    backend: str,
-    protocol: str,
-    objects_spec: str | None = None,
-) -> Iterator[list[dict[str, Any]]]:
-    """Records of each unit (:func:`plan_units`) as the units finish (any order)."""
-    if backend == "ray":
-        yield from _execute_ray(units, workers, protocol, objects_spec)
-        return
-    if workers <= 1:
-        _worker_setup(protocol, objects_spec)
-        for unit in units:
-            yield run_unit(unit)
-        return
-    import multiprocessing
-
-    context = multiprocessing.get_context("spawn")  # no forked MuJoCo/torch state
-    with context.Pool(workers, initializer=_worker_setup, initargs=(protocol, objects_spec)) as pool:
-        yield from pool.imap_unordered(run_unit, units, chunksize=1)
-
-
-def _execute_ray(
-    units: list[tuple[list[Episode], frozenset[str]]], workers: int, protocol: str, objects_spec: str | None
-) -> Iterator[list[dict[str, Any]]]:
-    try:
-        import ray
-    except ImportError as error:
-        raise SystemExit("--backend ray needs Ray: pip install 'cotograsp-gym[ray]'") from error
-    started_here = not ray.is_initialized()
-    if started_here:
-        ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False)
-
-    @ray.remote(num_cpus=1)
-    def remote_unit(unit) -> list[dict[str, Any]]:
-        if _WORKER_CACHE.get("protocol") != protocol:
-            _worker_setup(protocol, objects_spec)
-        return run_unit(unit)
-
-    try:
-        pending = [remote_unit.remote(u) for u in units]
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            yield ray.get(done[0])
-    finally:
-        if started_here:
-            ray.shutdown()
 
 
 def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
@@ -473,12 +148,12 @@ def _resolve_objects(parser: argparse.ArgumentParser, args: argparse.Namespace, 
     """``args.attempts``, ``args.object_ids`` (unique, at least one usable) and
     ``args.skipped_objects``, from the flags or the preset."""
     if args.objects is None:
-        args.objects = preset["objects"] if preset else _default_objects()
+        args.objects = preset["objects"] if preset else object_specs.default_objects()
     if args.attempts is None:
         args.attempts = preset["attempts"] if preset else DEFAULT_ATTEMPTS
     if args.attempts < 1:
         parser.error("--attempts must be >= 1")
-    args.object_ids, args.skipped_objects = _object_ids(args.objects, args.workers)
+    args.object_ids, args.skipped_objects = object_specs.object_ids(args.objects, args.workers)
     args.object_ids = run_folder.unique(args.object_ids, "--objects")  # one key per episode
     if not args.object_ids:
         skipped = f" ({len(args.skipped_objects)} skipped, see their reasons above)" if args.skipped_objects else ""
@@ -526,101 +201,6 @@ def _planner_names(spec: str) -> list[str]:
         elif item:
             names.append(item)
     return names
-
-
-def _planner_sources(names: Iterable[str]) -> dict[str, dict[str, str | None]]:
-    """Per planner of the run, where it comes from (built-in, entry point with its
-    distribution and version, or class spec), as the manifest records it."""
-    from cotograsp_gym import planners
-
-    return {name: planners.planner_source(name).to_json_dict() for name in names}
-
-
-def _default_objects() -> str:
-    from cotograsp_gym.objects import available_object_sets
-
-    return "default" if "default" in available_object_sets() else "primitives"
-
-
-def _is_object_folder(spec: str) -> bool:
-    from cotograsp_gym.objects import available_object_sets
-
-    return spec not in available_object_sets() and Path(spec).expanduser().is_dir()
-
-
-def _object_items(spec: str) -> list[str]:
-    """The items of ``--objects``: a set name or a folder as a whole (a folder path may hold
-    a comma), else its comma-separated items."""
-    if _is_object_set_or_folder(spec):
-        return [spec]
-    return [item.strip() for item in spec.split(",") if item.strip()]
-
-
-def _is_object_set_or_folder(spec: str) -> bool:
-    from cotograsp_gym.objects import available_object_sets
-
-    return spec in available_object_sets() or _is_object_folder(spec)
-
-
-def _object_ids(spec: str, workers: int = 1) -> tuple[list[str], list[dict[str, str]]]:
-    """(usable object ids, skipped objects with their reasons) of ``--objects``: a comma list
-    of set names, folders of meshes and object ids, in any mix.
-
-    A set name or a folder of meshes opens the whole set (bad meshes are skipped with a
-    reason, never stopping the run; objects not yet in the cache are built in ``workers``
-    processes); any other item is an object id.
-
-    Raises:
-        AssetNotFoundError: an item that is neither an id of a known set nor an existing
-            folder ("meshes/nope"): says the folder does not exist, not every id.
-        UnknownObjectError: a mistyped id of a known set (with a close match).
-    """
-    from cotograsp_gym.objects import get_object, load_object_set, open_object_set
-
-    ids: list[str] = []
-    skipped: list[dict[str, str]] = []
-    for item in _object_items(spec):
-        if _is_object_set_or_folder(item):
-            opened = open_object_set(item, workers=workers)
-            load_object_set(item)  # registers a folder's ids in this process
-            skipped += [{"id": s.id, "file": s.file, "reason": s.reason} for s in opened.skipped]
-            ids += [o.id for o in opened.objects]
-        else:
-            _refuse_missing_folder(item)
-            ids.append(get_object(item).id)
-    return ids, skipped
-
-
-def _refuse_missing_folder(item: str) -> None:
-    """An item whose set part names no object set and is close to none ("meshes/nope") is
-    a folder path that does not exist: say so, rather than list every object id."""
-    import difflib
-
-    from cotograsp_gym.errors import AssetNotFoundError
-    from cotograsp_gym.objects import available_object_sets
-
-    set_name = item.rpartition("/")[0]
-    sets = list(available_object_sets())
-    if not set_name or set_name in sets or set_name.startswith("folder:") or difflib.get_close_matches(set_name, sets, n=1):
-        return  # a bare name, an id of a known set, or a typo of one (the id error suggests it)
-    raise AssetNotFoundError(
-        f"--objects: {item!r} is neither an object id (there is no object set {set_name!r}; sets: "
-        f"{', '.join(sets)}) nor a folder ({Path(item).expanduser().resolve()} does not exist)"
-    )
-
-
-def _object_units(object_ids: list[str]) -> dict[str, str]:
-    """Object id -> its units note, for the mesh objects not read as metres (a millimetre
-    mesh scaled by 1/1000, a URDF's scale): the manifest records what the run assumed."""
-    from cotograsp_gym.objects import get_object
-
-    notes = {}
-    for object_id in object_ids:
-        meta = getattr(get_object(object_id), "meta", None) or {}
-        note = meta.get("units_warning") or str(meta.get("units_note", ""))
-        if note and not note.startswith("units: metres"):
-            notes[object_id] = note
-    return notes
 
 
 def headline(out: Path) -> str:

@@ -109,7 +109,8 @@ def main(argv: Iterable[str] | None = None) -> int:
 
 def _main(args: argparse.Namespace) -> int:
     from cotograsp_gym.benchmarks.harness import run_folder
-    from cotograsp_gym.benchmarks.run import report_and_headline, say_failures, write_manifest
+    from cotograsp_gym.benchmarks.harness.manifest import write_manifest
+    from cotograsp_gym.benchmarks.run import report_and_headline, say_failures
 
     from cotograsp_gym.grasp_files.formats import detect_format, read_grasps
 

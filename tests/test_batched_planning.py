@@ -124,20 +124,22 @@ def test_harness_replans_a_partly_done_unit_whole(monkeypatch):
     """A unit with some episodes on file is planned complete (same grasps as an untouched
     run) and returns only the missing episodes."""
     from cotograsp_gym.benchmarks import run as harness
+    from cotograsp_gym.benchmarks.harness.episodes import plan_episodes, plan_units
+    from cotograsp_gym.benchmarks.harness.units import run_unit, worker_setup
 
     args = harness.parse_args(["--planners", "random", "--hands", "allegro", "--objects", OBJECT,
                                "--topologies", "m3,m21", "--attempts", "3", "--out", "/nonexistent/x"])
-    episodes = harness.plan_episodes(args)
-    units = harness.plan_units(episodes, set())
+    episodes = plan_episodes(args)
+    units = plan_units(episodes, set())
     assert len(units) == 1 and len(units[0][0]) == 6
-    harness._worker_setup("paper")
-    full = {r["episode_key"]: r for r in harness.run_unit(units[0])}
+    worker_setup("paper")
+    full = {r["episode_key"]: r for r in run_unit(units[0])}
     done = {episodes[0].key, episodes[3].key}
-    (unit,) = harness.plan_units(episodes, done)
+    (unit,) = plan_units(episodes, done)
     assert unit[1] == frozenset(done) and len(unit[0]) == 6
-    rest = harness.run_unit(unit)
+    rest = run_unit(unit)
     assert sorted(r["episode_key"] for r in rest) == sorted(set(full) - done)
     for record in rest:
         assert record["grasp"] == full[record["episode_key"]]["grasp"]
         assert record["is_success"] == full[record["episode_key"]]["is_success"]
-    assert harness.plan_units(episodes, {e.key for e in episodes}) == []
+    assert plan_units(episodes, {e.key for e in episodes}) == []

@@ -159,8 +159,10 @@ ONE_EPISODE = ["--planners", "random", "--hands", "shadow", "--objects", "primit
 
 def test_exit_code_is_1_when_an_object_was_skipped(tmp_path, monkeypatch, harness):
     skipped = {"id": "folder:x/broken", "file": "broken.obj", "reason": "not watertight"}
-    real_object_ids = harness._object_ids
-    monkeypatch.setattr(harness, "_object_ids", lambda spec, workers=1: (real_object_ids(spec, workers)[0], [skipped]))
+    from cotograsp_gym.benchmarks.harness import object_specs
+
+    real_object_ids = object_specs.object_ids
+    monkeypatch.setattr(object_specs, "object_ids", lambda spec, workers=1: (real_object_ids(spec, workers)[0], [skipped]))
     out = tmp_path / "skipped"
     assert harness.main([*ONE_EPISODE, "--out", str(out)]) == 1
     rows = harness.read_records(out / "episodes.jsonl")

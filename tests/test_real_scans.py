@@ -256,7 +256,7 @@ def test_a_run_judges_and_reports_each_file_once_per_process(tmp_path, monkeypat
     """The harness opens its folder twice in the main process (``open_object_set`` then
     ``load_object_set``) and once more in every worker: the rejected file is judged once
     and its skip logged once; a worker only registers the folder."""
-    from cotograsp_gym.benchmarks import run as harness
+    from cotograsp_gym.benchmarks.harness import units
 
     monkeypatch.setattr(objects_module, "_OBJECT_MEMO", {})
     monkeypatch.setattr(objects_module, "_WARNED", set())
@@ -284,7 +284,7 @@ def test_a_run_judges_and_reports_each_file_once_per_process(tmp_path, monkeypat
 
     monkeypatch.setattr(objects_module, "_mesh_object", no_open)
     monkeypatch.setattr(objects_module, "_FOLDERS", {})
-    harness._worker_setup("paper", str(folder))
+    units.worker_setup("paper", str(folder))
     assert "folder:scans" in objects_module._FOLDERS
 
 

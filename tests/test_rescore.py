@@ -107,13 +107,14 @@ def test_q_s_star_rescored_is_the_planners_own(tmp_path):
     gives the Q_s* that ``cotograsp`` (which supplies it by default) would have attached."""
     import numpy as np
 
-    from cotograsp_gym.benchmarks import run
+    from cotograsp_gym.benchmarks.harness import units
+    from cotograsp_gym.benchmarks.harness.episodes import Episode
     from cotograsp_gym.grasp import Grasp
 
-    episodes = [run.Episode(f"cotograsp|allegro|primitives/can|{t}|0", "cotograsp", "allegro", "primitives/can", t, 0, seed)
+    episodes = [Episode(f"cotograsp|allegro|primitives/can|{t}|0", "cotograsp", "allegro", "primitives/can", t, 0, seed)
                 for t, seed in (("m4", 11), ("m3", 7))]  # plan order: library index, m3 first
     episodes.sort(key=lambda e: e.topology)
-    records = run.run_unit((episodes, frozenset()))
+    records = units.run_unit((episodes, frozenset()))
     assert all(r["status"] == "ok" for r in records)
     planned = [Grasp.from_record(r["grasp"]) for r in records]
     assert all(g.squeeze_joints_rad is not None for g in planned)

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cotograsp_gym.benchmarks.run import episode_seed
+from cotograsp_gym.benchmarks.harness.episodes import episode_seed
 
 LOST_AT = ("map", "optimiser", "physics", "kept")
 
@@ -205,7 +205,7 @@ def main(argv=None) -> int:
     import torch
 
     from cotograsp_gym import planners
-    from cotograsp_gym.benchmarks.run import _object_ids
+    from cotograsp_gym.benchmarks.harness.object_specs import object_ids as _object_ids
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
     from cotograsp_gym.hands import load_hand
 

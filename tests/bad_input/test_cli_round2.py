@@ -124,13 +124,13 @@ def test_item8_a_missing_relative_folder_says_it_is_missing(tmp_path, monkeypatc
 
 
 def test_item8_workers_register_every_folder_of_the_list(scans):
-    from cotograsp_gym.benchmarks import run
+    from cotograsp_gym.benchmarks.harness import units
     from cotograsp_gym.objects import sources
 
     saved = dict(sources._FOLDERS)
     sources._FOLDERS.clear()  # a fresh worker process knows no folder
     try:
-        run._worker_setup("paper", f"primitives/can,{scans}")
+        units.worker_setup("paper", f"primitives/can,{scans}")
         assert "folder:scans" in sources._FOLDERS
     finally:
         sources._FOLDERS.clear()
@@ -142,6 +142,7 @@ def test_item8_workers_register_every_folder_of_the_list(scans):
 
 def test_item14_a_millimetre_mesh_is_in_the_manifest(tmp_path, monkeypatch):
     from cotograsp_gym.benchmarks import run
+    from cotograsp_gym.benchmarks.harness.manifest import write_manifest
 
     monkeypatch.setenv("COTOGRASP_CACHE", str(tmp_path / "cache"))
     folder = tmp_path / "mm"
@@ -151,7 +152,7 @@ def test_item14_a_millimetre_mesh_is_in_the_manifest(tmp_path, monkeypatch):
     out = tmp_path / "run"
     args = run.parse_args([*ONE[:4], "--objects", str(folder), "--attempts", "1", "--out", str(out)])
     out.mkdir()
-    run.write_manifest(out, args, 0)
+    write_manifest(out, args, 0)
     manifest = json.loads((out / "manifest.json").read_text())
     assert set(manifest["object_units"]) == {"folder:mm/mug"}
     assert "millimetres assumed" in manifest["object_units"]["folder:mm/mug"]

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from cotograsp_gym.benchmarks.harness.episodes import episode_seed, plan_episodes
+
 BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 RUN = BENCHMARKS / "run.py"
 # one episode: the cheapest run that writes a record
@@ -162,10 +164,10 @@ def test_item5_workers_backend_and_report_may_change_on_resume(harness, one_run)
     run, run_folder = harness
     records = run_folder.read_records(one_run / "episodes.jsonl")  # the plain name finds the .gz
     args = run.parse_args([*ONE[:-1], "--out", str(one_run), "--resume", "--workers", "3", "--backend", "ray"])
-    run_folder.check_resume(one_run, vars(args), records, lambda key: run.episode_seed(args.seed, key))
+    run_folder.check_resume(one_run, vars(args), records, lambda key: episode_seed(args.seed, key))
     # spelled differently, resolved the same: `--planners template` vs the same list
     args = run.parse_args([*ONE, "--out", str(one_run), "--resume", "--hands", "shadow,"])
-    run_folder.check_resume(one_run, vars(args), records, lambda key: run.episode_seed(args.seed, key))
+    run_folder.check_resume(one_run, vars(args), records, lambda key: episode_seed(args.seed, key))
 
 
 # ------------------------------------------------------------------ item 8 and 12
@@ -205,7 +207,7 @@ def test_item10_an_object_given_twice_is_planned_once(harness, capsys):
     assert args.topology_ids == ["m3"]
     err = capsys.readouterr().err
     assert "--objects: 'primitives/can' is given more than once" in err
-    keys = [e.key for e in run.plan_episodes(args)]
+    keys = [e.key for e in plan_episodes(args)]
     assert len(keys) == len(set(keys)) == 2
 
 
