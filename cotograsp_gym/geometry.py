@@ -156,7 +156,7 @@ def farthest_point_sampling(points: NDArray[np.float64], k: int, start: int = 0)
 
     Args:
         points: (N, 3).
-        k: number to select; must be <= N (no repeats, unlike the reference code).
+        k: number to select; must be <= N (no repeats, unlike the authors' code).
         start: index of the first point.
 
     Returns:

@@ -16,7 +16,7 @@ The action of ``CoToGrasp-v1`` is a flat float32 vector in [-1, 1]^(3 + 6 + J), 
 
 - ``action[0:3]``: translation, t = a * translation_scale * extent_m (per axis);
 - ``action[3:9]``: rotation as the 6-D representation [first column, second column] of R
-  (docs/sources.md#ref-pose-vector), turned into R by Gram-Schmidt (the reference's pose samplers do
+  (docs/sources.md#ref-pose-vector), turned into R by Gram-Schmidt (the authors' code's pose samplers do
   the same; its symmetric orthogonalisation agrees only on orthonormal inputs);
 - ``action[9:]``: joints, Q = centre + a * half_range of the hand's joint limits.
 

@@ -24,7 +24,7 @@ Conventions (the same in every function):
 - **Entropies** are normalised Shannon entropies, ``-sum p ln p / ln M`` with M the hand's
   library size (``n_templates`` of the records; 21 Shadow, 20 Allegro), paper Sec. 4.2.
   ``"unknown"`` and ``"none"`` labels are counted apart (:func:`label_shares`) and excluded
-  from the entropy, whose other classes are all kept (the reference code's ``[:-2]`` slicing
+  from the entropy, whose other classes are all kept (the authors' code's ``[:-2]`` slicing
   drops m20 and m21 from the attempted-topology entropy; docs/sources.md#ref-entropy; not here).
 - Functions that mix hands refuse to (``ValueError``) where it would be meaningless
   (entropy with two library sizes, diversity with two joint counts); split by
@@ -34,12 +34,12 @@ Where the paper and the issue differ, both are available and clearly named:
 
 - ``H_SR`` / ``H_TC`` (:func:`h_sr`, :func:`h_tc`) are the entropies of the *requested* and of
   the *effective* (post-physics label, ties weighted 1/n) topologies among successful grasps,
-  as the reference code computes them (docs/sources.md#ref-entropy) and the issue asks. The paper's
+  as the authors' code computes them (docs/sources.md#ref-entropy) and the issue asks. The paper's
   formulas (Sec. 4.2) normalise the per-topology SR and TC instead: :func:`h_sr_paper`,
   :func:`h_tc_paper`. With equal attempts per topology ``h_sr == h_sr_paper``.
 - ``TC`` (:func:`topology_compliance`) is our headline: the mean of Effective_m / Attempt_m
   (type-compliant successes per attempt, the paper's Sec. 4.2 formula); ``TC_paper``
-  (:func:`tc_paper`) is the number the paper reports (17.18 %), as its reference code
+  (:func:`tc_paper`) is the number the paper reports (17.18 %), as its authors' code
   computes it: matched / successful per topology (a topology with no success counts 0;
   docs/sources.md#ref-tc), which ignores failed attempts.
 - ``TC_core`` (:func:`tc_core`) is the relaxed compliance the paper asks for (Supp. Mat. I,
@@ -103,7 +103,7 @@ from cotograsp_gym.record_frame import (  # noqa: F401  (re-exported: metrics is
     topology_sort_key,
 )
 
-STD_DDOF = 1  # torch.std's default (unbiased), as the reference and DRO-Grasp compute diversity
+STD_DDOF = 1  # torch.std's default (unbiased), as the authors' code and DRO-Grasp compute diversity
 
 CompatibilityScope = Literal["all", "planner"]
 
@@ -149,7 +149,7 @@ def rotation_spread_rad(rotations: np.ndarray, *, ddof: int = STD_DDOF) -> float
     not the spread of the distances: rotations at equal angles on both sides of the mean are
     spread, though their angles to the mean have std 0). For rotations about one axis by
     small angles it equals the ordinary std of those angles. Frame-invariant, unlike the std
-    of Euler angles the reference intended (docs/sources.md#ref-diversity). NaN for n <= ddof.
+    of Euler angles the authors' code intended (docs/sources.md#ref-diversity). NaN for n <= ddof.
     """
     rotations = np.asarray(rotations, dtype=float).reshape(-1, 3, 3)
     n = rotations.shape[0]
@@ -234,7 +234,7 @@ def compatible_pairs(
     planner is then judged on the same pairs, and a planner cannot raise its own SR by
     failing (fair comparison). ``scope="planner"``: each planner's own successes decide;
     keys are ``(planner, hand, object, topology)`` (the paper's per-method coverage of
-    80.14 % vs 81.05 %, Supp. Mat. H, suggests this reading; so does the reference code's
+    80.14 % vs 81.05 %, Supp. Mat. H, suggests this reading; so does the authors' code's
     per-template SR, docs/sources.md#ref-sr). Only conditioned records take part.
 
     ``judged_by`` (scope ``all`` only): only these planners' successes decide (e.g. the

@@ -169,8 +169,8 @@ def topology_compliance(records: Records, *, stage: Stage = "post") -> float:
 
 
 def tc_paper_per_topology(records: Records) -> pd.Series:
-    """The paper's reported TC per topology, as its reference code computes it (reference
-    section 8.1): matched / successful, where matched = successes whose post-physics label is
+    """The paper's reported TC per topology, as its authors' code computes it
+    (docs/sources.md#ref-tc): matched / successful, where matched = successes whose post-physics label is
     the requested topology. A topology with no success is 0 (not NaN), as there."""
     return _per_topology_series(counting.tc_paper_per_topology, records, "TC_paper")
 
@@ -258,7 +258,7 @@ def effective_distribution(records: Records, *, stage: Stage = "post") -> pd.Ser
 
     ``stage="post"``: the post-physics label of every successful grasp ("stable grasps"),
     a grasp tied between n templates (``topology_label`` plus ``topology_ties``) giving 1/n
-    to each, as the reference does (docs/sources.md#ref-tc). ``stage="pre"``: the pre-physics
+    to each, as the authors' code does (docs/sources.md#ref-tc). ``stage="pre"``: the pre-physics
     label of every ``"ok"`` record, successful or not (weight 1; the records carry no
     pre-physics ties). ``"unknown"`` and ``"none"`` are kept as their own entries (see
     :func:`label_shares`); entries are sorted m1..m21, then unknown, none. Works the same for

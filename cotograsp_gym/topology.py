@@ -9,21 +9,21 @@ zones its topology requires. The score of A against T is the Tversky index
 with alpha = 2.0 on zones touched but not required ("extra") and beta = 0.5 on zones
 required but not touched ("missing"): a grasp that collapses into a clumsier, larger contact
 set is punished more than one that misses a required zone (paper Supp. Mat. F; the
-reference code's ``retrieve_grasp_type_from_labels``, docs/sources.md#ref-tc). With
+authors' code's ``retrieve_grasp_type_from_labels``, docs/sources.md#ref-tc). With
 alpha = beta = 1 it is the Jaccard index, with alpha = beta = 0.5 the Dice coefficient.
 
 :func:`classify` returns the best template, or :data:`UNKNOWN` when even the best scores
 below 0.5, or :data:`NONE` when fewer than 2 zones touch the object. Ties (every template
 sharing the best score within 1e-12) are all reported, so that metrics can weigh them 1/n as
-the reference does; the label is the first of them in library order.
+the authors' code does; the label is the first of them in library order.
 
-Differences from the reference code (section 8.1), on purpose:
+Differences from the authors' code (docs/sources.md#ref-tc), on purpose:
 
 - the label for too few zones is ``"none"`` (lower case, like ``"unknown"``), not ``'None'``;
-- there is no rate threshold on the share of contacted points per zone (the reference's is
+- there is no rate threshold on the share of contacted points per zone (the authors' code's is
   0 %, i.e. off, and its loop removes list items while iterating, which would be wrong for
   any other value); zone extraction belongs to :mod:`cotograsp_gym.sim.contacts`;
-- batches are classified completely (the reference never evaluates its last partial batch).
+- batches are classified completely (the authors' code never evaluates its last partial batch).
 
 Pure numpy; no MuJoCo.
 """

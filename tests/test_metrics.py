@@ -213,7 +213,7 @@ def test_tc_both_definitions():
     assert tc.to_dict() == {"m1": 0.25, "m2": 0.0}
     assert M.topology_compliance(records) == pytest.approx(0.125)
     tcs = M.tc_paper_per_topology(records)
-    assert tcs.to_dict() == {"m1": 0.5, "m2": 0.0}  # no success counts 0, as the reference
+    assert tcs.to_dict() == {"m1": 0.5, "m2": 0.0}  # no success counts 0, as the authors' code
     assert M.tc_paper(records) == pytest.approx(0.25)
 
 

@@ -162,7 +162,7 @@ def test_a_link_to_a_missing_anchor_or_page_is_caught(tmp_path):
     "the reference protocol holds the planned joints",
     "committed in results/reference/full_default/ (episodes, manifest)",
     "python benchmarks/rescoring/rescore.py RUN --protocols reference --squeeze-rules none",
-    "the reference's pose samplers use Gram-Schmidt",
+    "the authors' code's pose samplers use Gram-Schmidt",
     "see https://github.com/JYChen18/BODex/issues/26",
     "an anchor of docs/sources.md, the assets of gymnasium-robotics",
     "paper Supp. Mat. D; Table 3",

@@ -118,7 +118,7 @@ def _rule_of(protocol: str, rule: str) -> str:
 
 
 # a pseudo-rule of this tool: the protocol's own squeeze rule for every grasp, the squeeze
-# targets a planner supplied dropped. The reference code never squeezes (use_controller=False:
+# targets a planner supplied dropped. The authors' code never squeezes (use_controller=False:
 # the targets stay at the planned q; docs/sources.md#isaac-protocol), so re-scoring a
 # squeeze-supplying planner under `reference` with this rule is that code's path; with `own`
 # the planner's Q_s* is ramped in over the settle and held by the 10,000 stiffness servos.

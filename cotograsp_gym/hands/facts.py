@@ -20,7 +20,7 @@ from cotograsp_gym.errors import (
 
 @dataclass(frozen=True, eq=False)
 class TypeTemplate:
-    """One annotated type template (Dexonomy's grasp-type representation, reference
+    """One annotated type template (Dexonomy's grasp-type representation, see
     docs/sources.md#dexonomy-templates) of one topology on one hand.
 
     Attributes:
@@ -68,7 +68,7 @@ class PlanningFacts:
     Attributes:
         palm_zones: Gonzalez's palm zones (the DFC "digits" candidates leave them out).
         palm_offset_m: how far outside the object's convex hull palm poses put the palm
-            reference point (docs/sources.md#ref-palm-pose-sampling).
+            anchor point (docs/sources.md#ref-palm-pose-sampling).
         distal_centre_m: (3,) centre of the ball truncating a distal sub-workspace, palm frame
             (docs/sources.md#ref-pose-sampling).
         distal_radius_m: that ball's radius.

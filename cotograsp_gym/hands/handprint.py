@@ -5,7 +5,7 @@ each. Points are sampled uniformly by area on the collision geoms MuJoCo collide
 surface the simulator actually touches), filtered to the palmar side by the hand folder's
 ``[[palmar]]`` rules and labelled by its ``zones.toml`` rules. Posing it for a joint vector
 is forward kinematics: points are rotated and translated, normals only rotated (the
-reference code translates normals too; we do not).
+authors' code translates normals too; we do not).
 
 Two sizes (docs/sources.md#ref-handprint): ``"dense"`` (every sampled point, >= 10k per hand, for contact
 classification) and ``"learning"`` (N_H = 2048 chosen by farthest point sampling at the open

@@ -8,7 +8,7 @@ The simulation model, by contrast, keeps the hand's own collision filtering (the
 model only lets selected finger pairs touch), so this check is the stricter one.
 
 Sampling is uniform inside the joint limits with rejection of self-colliding samples, as the
-reference data generation does (docs/sources.md#ref-pipeline), with a bounded number of attempts.
+the authors' data generation does (docs/sources.md#ref-pipeline), with a bounded number of attempts.
 """
 
 from __future__ import annotations

@@ -63,7 +63,7 @@ class HandSpec:
         palm_body: name of the palm body (the hand frame).
         palm_normal: (3,) unit vector out of the palm, palm frame.
         finger_axis: (3,) direction of the straight fingers, palm frame.
-        palm_contact_point_m: (3,) reference point on the palm, palm frame.
+        palm_contact_point_m: (3,) anchor point on the palm, palm frame.
         joint_names: MJCF joint names in the order of the joint vector Q.
         zones: the hand's zones, index 1..n_zones.
         zone_rules: labelling rules, applied in order (later ones overwrite).

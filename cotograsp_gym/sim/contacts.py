@@ -2,8 +2,8 @@
 
 Two modes:
 
-- **geometric** (the one scoring uses, as the reference does, docs/sources.md#ref-tc): dense
-  handprint points within ``contact_distance_m`` (5 mm, reference contact_threshold) of the
+- **geometric** (the one scoring uses, as the authors' code does, docs/sources.md#ref-tc): dense
+  handprint points within ``contact_distance_m`` (5 mm, the authors' contact_threshold) of the
   object surface, or inside it, give the achieved zones. The ``aligned`` variant replaces the
   distance by the aligned distance D = exp(gamma (1 - cos)) |d| (gamma = 2, docs/sources.md#ref-aligned-distance),
   with cos the cosine between the hand normal and the inward object normal, so a point
@@ -25,8 +25,8 @@ from cotograsp_gym.hands.handprint import Handprint
 from cotograsp_gym.objects.spec import ObjectSpec
 from cotograsp_gym.sim.scene import GraspScene
 
-CONTACT_DISTANCE_M = 0.005  # reference contact_threshold (topology_compliance.py), 5 mm
-ALIGNED_GAMMA = 2.0  # reference aligned distance gamma (custom_bps.py), paper eq. (1)
+CONTACT_DISTANCE_M = 0.005  # the authors' contact_threshold (topology_compliance.py), 5 mm
+ALIGNED_GAMMA = 2.0  # the authors' aligned distance gamma (custom_bps.py), paper eq. (1)
 
 
 @dataclass(frozen=True)
@@ -327,7 +327,7 @@ def max_hand_link_net_force_n(scene: GraspScene, data: mujoco.MjData) -> float:
 def held_zones(per_direction: list[frozenset[int]], min_share: float = 0.5) -> frozenset[int]:
     """Post-physics zones: those touching at the end of at least ``min_share`` of the directions.
 
-    The reference shakes one trajectory and reads the contacts at its end (docs/sources.md#ref-tc);
+    The authors' code shakes one trajectory and reads the contacts at its end (docs/sources.md#ref-tc);
     our six directions run in parallel from the same settled state, so the "end of the
     shake" is six states. A zone counts if it touches in at least half of them (a majority,
     so one direction that pulls a finger away does not erase it, and one that pushes a

@@ -122,7 +122,7 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         squeeze_s=0.4,
         hold_s=1.0,  # 60 steps at 60 Hz per direction (docs/sources.md#isaac-protocol)
         max_displacement_m=0.02,  # docs/sources.md#isaac-protocol
-        max_rotation_rad=None,  # the reference checks position only
+        max_rotation_rad=None,  # the authors' code checks position only
         max_contact_force_n=500.0,  # docs/sources.md#isaac-protocol: no link force above 500 N
         max_initial_penetration_m=DEXGRASPBENCH_MAX_PENETRATION_M,
         judge_over_trajectory=False,  # reference: start vs end displacement
@@ -160,7 +160,7 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         max_displacement_m=0.02,  # docs/sources.md#isaac-protocol: start-to-end displacement <= 2 cm
         max_rotation_rad=None,
         max_contact_force_n=500.0,  # docs/sources.md#isaac-protocol: no link net contact force > 500 N
-        # none: the reference has no penetration pre-filter (its 500 N rule is the guard)
+        # none: the authors' code has no penetration pre-filter (its 500 N rule is the guard)
         max_initial_penetration_m=None,
         judge_over_trajectory=False,
         displacement_from_initial=False,  # start = after the settle (docs/sources.md#isaac-protocol)

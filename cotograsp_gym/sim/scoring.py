@@ -193,7 +193,7 @@ class GraspScorer:
         mujoco_zones: frozenset[int] = frozenset()
         if result.settled_contacts is not None:
             mujoco_zones = contact_zones(result.settled_contacts, self.scene, self.handprint)
-        if self.protocol.sequential_directions:  # the reference reads the contacts at the end
+        if self.protocol.sequential_directions:  # the authors' code reads the contacts at the end
             held = per_direction[-1] if per_direction else frozenset()
         else:
             held = held_zones(list(per_direction))

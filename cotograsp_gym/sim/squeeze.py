@@ -141,7 +141,7 @@ class SqueezeRule:
             protocol's 1 N perturbation at mu 0.6).
         contact_distance_m: a hand body closer than this to the object at the planned grasp
             touches it (:data:`cotograsp_gym.sim.contacts.CONTACT_DISTANCE_M`, the
-            classifier's: the reference's contact threshold, docs/sources.md#ref-tc).
+            classifier's: the authors' code's contact threshold, docs/sources.md#ref-tc).
         contact_force_n: push per touching body of ``contact-normal`` at weight 1 (10 N:
             Dexonomy scales its QP forces, pressure <= 1, by 10, docs/sources.md#squeeze-rules-field; on the hand-made test grasps SR rose from 3 N to 10 N and no further at 30 N,
             where the actuators' force limits bind).

@@ -188,7 +188,7 @@ def judge(protocol: ShakeProtocol, shaken: Shaken, reader: StateReader) -> Shake
     else:
         displacement, rotation = moved[:, -1], turned[:, -1]
     final_states = shaken.states[:, -1].copy()
-    # sequential phases are judged start to end (the last phase's end), as the reference
+    # sequential phases are judged start to end (the last phase's end), as the authors' code
     judged = slice(-1, None) if protocol.sequential_directions else slice(None)
     force_n = float("nan")
     if protocol.max_contact_force_n is not None:

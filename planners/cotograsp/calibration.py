@@ -1,6 +1,6 @@
 """Calibrated decoding of the contact-map model's label maps (ours, not the paper's).
 
-The paper and reference decode hat Lambda as the per-W-point argmax over the zone classes
+The paper and the authors' code decode hat Lambda as the per-W-point argmax over the zone classes
 and background. With a model trained on a small budget that rule is heavily biased to the
 background: only ~5 % of the W points are contacts under a template, so wherever the model
 is unsure the background wins and whole zones go missing. Measured on the 100 held-out

@@ -17,9 +17,9 @@ rounds of:
    |U(Lambda_T) sym-diff U(hat Lambda)| <= 1 (at most one missing or extra zone).
 4. **Force-closure check** (``fc_check``): per-zone barycentres snapped to the object
    (<= 3 cm), mu = 0.3, 8 distinct friction-cone edges, the origin strictly inside the
-   wrench hull (the reference's multi-GPU script overwrote this mask with True: not here).
+   wrench hull (the authors' code's multi-GPU script overwrote this mask with True: not here).
 5. Candidates failing a check are resampled (new poses, new z) up to ``max_rounds`` = 20
-   (paper; the reference stops at 15).
+   (paper; the authors' code stops at 15).
 6. **Optimisation** of the accepted candidates' joints (pose fixed) with E_dist + E_pen +
    E_spen + E_joints + E_rep (paper weights), targets = the predicted W points of T's zones
    (reference: E_dist is masked to the template's active zones).
@@ -105,7 +105,7 @@ SUPPLY_SQUEEZE = "barycentre"
 
 
 def label_consistent(labels: np.ndarray, template_zones, tolerance: int = LABEL_TOLERANCE) -> bool:
-    """The label-consistency check (paper eq.; reference type_checker_vec)."""
+    """The label-consistency check (paper eq.; the authors' type_checker_vec)."""
     return label_mismatch(labels, template_zones) <= tolerance
 
 

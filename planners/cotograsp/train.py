@@ -12,7 +12,7 @@ template the minimum over its zones). The data set is handprints x templates (re
 5.1). Each step takes ``--batch`` handprints and ``--templates`` of their templates (0 = all
 of them): the DGCNN and kNN projection run once per handprint and the template-conditioned
 part (embedding, transformer, posterior, decoder) for all its templates in one batch
-(docs/sources.md#cpu-budget). Loss CE + beta KL with beta from the first epoch (the reference runs epoch 0
+(docs/sources.md#cpu-budget). Loss CE + beta KL with beta from the first epoch (the authors' code runs epoch 0
 with beta = 1e-8, a bug). The last ``--held-out`` configurations are never trained on; their
 accuracy (all templates) is reported after each epoch; at the end the label maps' decoding
 threshold is calibrated on them (``calibration.py``). Writes ``checkpoints/<hand>.pt`` +

@@ -14,7 +14,7 @@ DexGraspNet (docs/sources.md#dexgraspnet-annealing, "Initialisation"), with what
    [0, 2 pi)).
 4. The hand is backed off from p along that axis by d ~ U(distance_m) (DexGraspNet: the
    hand-root frame 0.2-0.3 m behind p). *Ours:* the distance is that of the palm's
-   reference point (``HandSpec.palm_contact_point_m``), and both distances are much shorter
+   anchor point (``HandSpec.palm_contact_point_m``), and both distances are much shorter
    (:data:`INFLATE_M`, :data:`DISTANCE_M`): DexGraspNet's root sits behind a forearm and it
    has 6000 iterations to travel; we have a few hundred (measurement below).
 5. Joints are drawn from a normal around the hand's ``canonical`` pose with

@@ -8,7 +8,7 @@ Aligned distance (docs/sources.md#ref-aligned-distance; GenDexGrasp): for a sour
 with gamma = 2: a point in front of the surface counts at its Euclidean distance, a lateral
 one e^2 = 7.4x farther and one behind e^4 = 55x farther.
 
-Memory: the reference builds dense (B, N, M, 3) tensors (6 GiB at 32 x 2048 x 8192). Here
+Memory: the authors' code builds dense (B, N, M, 3) tensors (6 GiB at 32 x 2048 x 8192). Here
 (y - x) . n_x = y . n_x - x . n_x is a matmul, so only (B, N, m) scalars exist at once, for a
 chunk of m query points (``chunk`` bounds m so that B * N * m <= ``MAX_ELEMENTS``).
 """

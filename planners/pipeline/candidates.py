@@ -45,7 +45,7 @@ from cotograsp_gym.planners.pipeline.pose_sampling import Poses, PoseSampler
 STAGES = ("pose_sampling", "network", "label_check", "force_closure", "optimisation", "verification")
 LABEL_TOLERANCE = 1  # paper / docs/sources.md#ref-checks: at most one missing or extra zone
 MIN_ZONES = 2  # ours: fewer than two contacts cannot be force closure
-MAX_ROUNDS = 20  # paper: at most 20 resampling rounds (the reference stops at 15)
+MAX_ROUNDS = 20  # paper: at most 20 resampling rounds (the authors' code stops at 15)
 # ours: poses per network call; cotograsp's predict_labels costs 14 / 16 / 24 ms per pose at
 # 4 / 32 / 128 poses per call (Shadow, 2 threads, measured), so larger calls cost more per pose
 NETWORK_CHUNK = 32

@@ -2,7 +2,7 @@
 
 Each contact i at b_i with inward unit normal n_i (into the object) gets a linearised
 friction cone of ``N_EDGES`` distinct edges f = normalise(mu cos(th) t1 + mu sin(th) t2 + n),
-th = 2 pi j / N_EDGES (the reference's linspace repeats its end point: 7 distinct edges of 8;
+th = 2 pi j / N_EDGES (the authors' code's linspace repeats its end point: 7 distinct edges of 8;
 we use 8 distinct ones). Wrenches (f, (b - c) x f / r_max) about the contact centroid c, with
 torque arms divided by the largest contact-to-centre distance. The grasp is force closure
 when the origin lies strictly inside the convex hull of all wrenches (Qhull); the epsilon
@@ -97,7 +97,7 @@ def label_contacts(
 
 def check_label_force_closure(workspace, labels, object_points, object_inward_normals, tree=None, mu: float = MU) -> tuple[bool, float, Contacts]:
     """Force closure of a predicted label map (contacts from :func:`label_contacts`, wrenches
-    about the object centre = mean of its points, as the reference does)."""
+    about the object centre = mean of its points, as the authors' code does)."""
     contacts = label_contacts(workspace, labels, object_points, object_inward_normals, tree)
     ok, epsilon = force_closure_quality(contacts.points, contacts.inward_normals, np.asarray(object_points).mean(axis=0), mu)
     return ok, epsilon, contacts

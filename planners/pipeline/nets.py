@@ -278,7 +278,7 @@ def kl_per_dim(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
 
 def kl_penalty(mu: torch.Tensor, logvar: torch.Tensor, free_bits_nats: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     """(penalised KL, raw KL): both the mean over latent dimensions of the batch-mean KL (the
-    reference's scale, so beta keeps its meaning). With ``free_bits_nats`` = lambda > 0 each
+    the authors' code's scale, so beta keeps its meaning). With ``free_bits_nats`` = lambda > 0 each
     dimension's term is max(KL_d, lambda): below the floor the KL has no gradient, so the
     encoder may put up to lambda nats per dimension into z for free (Kingma et al. 2016)."""
     per_dim = kl_per_dim(mu, logvar)

@@ -9,16 +9,16 @@ palm frame), Adam minimises per grasp
 - E_dist (l_d = 1): sum over target points p of min over handprint points h carrying p's
   zone of ||p - h||^2 (paper supp. D; zones absent from the optimiser's handprint are skipped).
 - E_pen (l_p = 0.5): sum of depths of the hand's collision spheres inside the object, from
-  the observed points and normals (cotograsp_gym.planners.common.hand_geometry, not the reference's
+  the observed points and normals (cotograsp_gym.planners.common.hand_geometry, not the authors' code's
   point-normal test on handprint points).
 - E_spen (l_s = 0.01): sum of overlaps between collision spheres of non-adjacent bodies.
 - E_joints (l_j = 1): sum of joint-limit violations.
 - E_rep (l_r = 0.01): sum over handprint points *not* on an active body (a body carrying a
-  target zone, the palm included when a palm zone is targeted: the reference always treats
+  target zone, the palm included when a palm zone is targeted: the authors' code always treats
   the palm as non-active) of relu(5 mm - signed distance to the object).
 
 E_spen and E_rep switch on after a third of the iterations (reference). Every grasp runs
-``clones`` copies, from the "opt_start" pose and from the "open" pose (the reference starts
+``clones`` copies, from the "opt_start" pose and from the "open" pose (the authors' code starts
 the second clone from the open pose for the first grasp only); the lower final energy wins.
 Returned joints are clamped to the limits. Vectorised over grasps x clones x points.
 """

@@ -7,7 +7,7 @@ point p at R^T (p - t) in the palm frame.
 - **Palm topologies** (:meth:`PoseSampler.palm`): a point p sampled by area on the object's
   convex hull with the outward face normal n; the palm normal faces -n (toward the object's
   interior), the finger axis is turned to a random tangent direction, and the palm
-  reference point sits the hand's ``planning.palm_offset_m`` (Shadow: 0.5 cm + 1 cm
+  anchor point sits the hand's ``planning.palm_offset_m`` (Shadow: 0.5 cm + 1 cm
   clearance) outside the hull.
 - **Distal / precision topologies** (:meth:`PoseSampler.distal`): the template's
   sub-workspace (every handprint point of the data set whose zone is in the template,

@@ -8,7 +8,7 @@ observation, the hand's :class:`~cotograsp_gym.hands.HandSpec` and
    half-extents along the object-frame axes) and its longest axis ``f``;
 2. turns the palm to face the object along ``-d`` (from a side of the object drawn from the
    seed), with the straight fingers along ``f`` (sign drawn from the seed);
-3. puts the palm's reference point over the centre of the observed points, just outside
+3. puts the palm's anchor point over the centre of the observed points, just outside
    their farthest point along ``d``: close for a requested topology whose template has a
    palm zone (a power grasp: the palm touches), farther out for a fingertip topology;
 4. closes every closing joint from the open pose a seeded fraction of the way to its
@@ -27,7 +27,7 @@ import numpy as np
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.planners.base import Planner
 
-# Palm reference point to the object's farthest surface point along the approach. Ours, by
+# Palm anchor point to the object's farthest surface point along the approach. Ours, by
 # design: 5 mm leaves the palm just off the surface for palm (power) templates, as the
 # squeeze closes the gap; 40 mm is about half a finger's length (Shadow and Allegro digits
 # are ~0.1 m), so only the curled fingers reach for fingertip templates.
