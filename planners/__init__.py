@@ -273,8 +273,8 @@ def make(name: str, hand: str = "shadow", **kwargs: Any):
     return planner_class(name)(hand, **kwargs)
 
 
-register("random", "cotograsp_gym.planners.random_planner:RandomPlanner")
-register("template", "cotograsp_gym.planners.template_planner:TemplatePlanner")
+register("random", "cotograsp_gym.planners.random_planner.planner:RandomPlanner")
+register("template", "cotograsp_gym.planners.template_planner.planner:TemplatePlanner")
 register("goag", "cotograsp_gym.planners.goag.planner:GOAGPlanner")
 register("dfc", "cotograsp_gym.planners.dfc.planner:DFCPlanner")
 register("cotograsp", "cotograsp_gym.planners.cotograsp.planner:CoToGraspPlanner")

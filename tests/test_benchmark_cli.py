@@ -130,7 +130,7 @@ def harness():
 def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch, harness):
 
     from cotograsp_gym import planners
-    from cotograsp_gym.planners.random_planner import RandomPlanner
+    from cotograsp_gym.planners.random_planner.planner import RandomPlanner
 
     class Broken(RandomPlanner):
         name = "broken"
@@ -138,8 +138,8 @@ def test_planner_errors_are_recorded_and_the_run_goes_on(tmp_path, monkeypatch, 
         def plan(self, obs, n=1, seed=None):
             raise RuntimeError("no grasp today")
 
-    monkeypatch.setattr(sys.modules["cotograsp_gym.planners.random_planner"], "Broken", Broken, raising=False)
-    planners.register("broken", "cotograsp_gym.planners.random_planner:Broken")
+    monkeypatch.setattr(sys.modules["cotograsp_gym.planners.random_planner.planner"], "Broken", Broken, raising=False)
+    planners.register("broken", "cotograsp_gym.planners.random_planner.planner:Broken")
     try:
         code = harness.main(["--planners", "broken,random", "--hands", "shadow", "--objects",
                              "primitives/can", "--topologies", "m3", "--attempts", "1",

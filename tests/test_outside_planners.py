@@ -208,6 +208,19 @@ def test_resume_refuses_another_version_of_an_installed_planner(installed, harne
         harness.main([*argv, "--resume"])
 
 
+def test_resume_accepts_a_built_in_planner_whose_module_moved(harness, tmp_path):
+    """A built-in planner's module path may change between our commits (the manifest's git
+    commit says which code made the records); its resume is not refused for it."""
+    out = tmp_path / "moved"
+    argv = ["--planners", "random", "--hands", "shadow", *ONE_OBJECT, "--topologies", "m3",
+            "--no-report", "--out", str(out)]
+    assert harness.main(argv) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["planner_sources"]["random"]["target"] = "cotograsp_gym.planners.old_place:RandomPlanner"
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    assert harness.main([*argv, "--resume"]) == 0
+
+
 # ------------------------------------------------------------------------- bad input
 
 
@@ -240,7 +253,7 @@ def test_a_broken_entry_point_names_its_package_and_entry_point(site, harness, t
     write_dist_info(site, "broken-planner-pkg", "2.0", {
         "missing-module": "no_such_module_xyz.planner:Planner",
         "raising": "raising_planner:Planner",
-        "missing-class": "cotograsp_gym.planners.random_planner:NoSuchPlanner",
+        "missing-class": "cotograsp_gym.planners.random_planner.planner:NoSuchPlanner",
         "not-a-planner": "cotograsp_gym.planners.base:deal",
         "no-class": "raising_planner",
     })
@@ -249,7 +262,7 @@ def test_a_broken_entry_point_names_its_package_and_entry_point(site, harness, t
     cases = {
         "missing-module": ("no_such_module_xyz.planner:Planner", "No module named 'no_such_module_xyz'"),
         "raising": ("raising_planner:Planner", "RuntimeError: planner import failed here"),
-        "missing-class": ("cotograsp_gym.planners.random_planner:NoSuchPlanner", "has no attribute 'NoSuchPlanner'"),
+        "missing-class": ("cotograsp_gym.planners.random_planner.planner:NoSuchPlanner", "has no attribute 'NoSuchPlanner'"),
         "not-a-planner": ("cotograsp_gym.planners.base:deal", "not a subclass of cotograsp_gym.planners.base.Planner"),
         "no-class": ("raising_planner", "is not of the form package.module:Class"),
     }
@@ -273,7 +286,7 @@ def test_a_broken_entry_point_names_its_package_and_entry_point(site, harness, t
         ("my-planner.planner:Class", planners.PlannerSpecError, r"'my-planner\.planner:Class' is not a valid planner spec"),
         ("a:b:c", planners.PlannerSpecError, r"'a:b:c' is not a valid planner spec"),
         ("no_such_package.module:Planner", planners.PlannerLoadError, r"'no_such_package\.module:Planner' \(a class spec, not installed\).*No module named 'no_such_package'.*on sys\.path"),
-        ("cotograsp_gym.planners.random_planner:Nope", planners.PlannerLoadError, r"has no attribute 'Nope'"),
+        ("cotograsp_gym.planners.random_planner.planner:Nope", planners.PlannerLoadError, r"has no attribute 'Nope'"),
         ("templat", planners.UnknownPlannerError, r"did you mean 'template'.*or a planner class as 'package\.module:Class'"),
     ],
 )

@@ -47,7 +47,7 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
     previous = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {}
     sources = _planner_sources(getattr(args, "planner_names", []))  # score.py: no planners
     for name, then in (previous.get("planner_sources") or {}).items():
-        if name in sources and sources[name] != then:  # e.g. another version of its package
+        if name in sources and _identity(sources[name]) != _identity(then):  # e.g. another version of its package
             raise run_folder.ResumeMismatchError(
                 f"cannot resume {out}: planner {name!r} was {then} for the records on file and "
                 f"is {sources[name]} now; install what made them or start a new run folder"
@@ -70,6 +70,15 @@ def write_manifest(out: Path, args: argparse.Namespace, n_episodes: int) -> None
         "resumed_utc": previous.get("resumed_utc", []) + ([datetime.now(timezone.utc).isoformat(timespec="seconds")] if previous else []),
     }
     manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def _identity(source: dict) -> dict:
+    """What must not change for a resume to go on: the whole source of an installed planner
+    or class spec; for a built-in one its kind only (the module it lives in may move
+    between commits of ours; the manifest's git commit says which code made the records)."""
+    if isinstance(source, dict) and source.get("kind") == "built-in":
+        return {"kind": "built-in"}
+    return source
 
 
 def _planner_sources(names: Iterable[str]) -> dict[str, dict[str, str | None]]:
