@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import re
 import subprocess
 import sys
@@ -65,6 +66,16 @@ def clean_planners(monkeypatch):
         del sys.modules[name]
 
 
+@pytest.fixture(scope="session")
+def example_source(tmp_path_factory) -> Path:
+    """The example's importable package alone, copied: what ``pip install examples/my_planner``
+    may leave in that folder (``build/``, a ``*.egg-info`` declaring its entry point) stays off
+    the tests' sys.path, so "not installed" means not installed."""
+    root = tmp_path_factory.mktemp("example_source")
+    shutil.copytree(EXAMPLE / "my_planner", root / "my_planner", ignore=shutil.ignore_patterns("__pycache__"))
+    return root
+
+
 @pytest.fixture
 def site(tmp_path, clean_planners) -> Path:
     """An empty site folder on sys.path."""
@@ -75,10 +86,10 @@ def site(tmp_path, clean_planners) -> Path:
 
 
 @pytest.fixture
-def installed(site, clean_planners) -> Path:
+def installed(site, clean_planners, example_source) -> Path:
     """The example package "installed": its metadata in ``site``, its source on sys.path."""
     example_dist_info(site)
-    clean_planners.syspath_prepend(str(EXAMPLE))
+    clean_planners.syspath_prepend(str(example_source))
     return site
 
 
@@ -146,12 +157,12 @@ def test_all_means_the_built_in_planners_and_installed_ones_are_named(installed,
 # ------------------------------------------------------------------------- the example
 
 
-def test_the_example_package_runs_through_the_harness_and_the_report(installed, tmp_path):
+def test_the_example_package_runs_through_the_harness_and_the_report(installed, tmp_path, example_source):
     """The installed planner and the same class as a spec, both hands, two topologies, in two
     worker processes (each rebuilds the planners from the entry point / the spec); then
     benchmarks/report.py on the run folder."""
     out = tmp_path / "run"
-    environment = {**os.environ, "PYTHONPATH": os.pathsep.join([str(installed), str(EXAMPLE)])}
+    environment = {**os.environ, "PYTHONPATH": os.pathsep.join([str(installed), str(example_source)])}
     result = subprocess.run(
         [sys.executable, str(RUN), "--planners", f"my-planner,{SPEC}", "--hands", "shadow,allegro",
          *ONE_OBJECT, "--topologies", "m3,m18", "--workers", "2", "--no-report", "--out", str(out)],
@@ -179,9 +190,9 @@ def test_the_example_package_runs_through_the_harness_and_the_report(installed, 
     assert len(headline) >= 2, summary  # a row per hand in the result tables
 
 
-def test_a_class_spec_runs_without_installing(clean_planners, harness, tmp_path):
+def test_a_class_spec_runs_without_installing(clean_planners, harness, tmp_path, example_source):
     """``--planners package.module:Class``: no metadata, only the module on sys.path."""
-    clean_planners.syspath_prepend(str(EXAMPLE))
+    clean_planners.syspath_prepend(str(example_source))
     assert not any(name == "my-planner" for name in planners.available())
     out = tmp_path / "spec"
     code = harness.main(["--planners", SPEC, "--hands", "shadow", *ONE_OBJECT,

@@ -393,6 +393,12 @@ def main() -> int:
         records = build_object_set(args.set, cache_dir=cache, workers=args.workers)
         scratch_s = time.perf_counter() - started
         objects = {o.id: o for o in load_object_set(args.set, cache_dir=cache)}
+        unbuilt = sorted(i for i, o in objects.items() if getattr(o, "meta", None) is None)
+        if unbuilt:  # analytic shapes (primitives): no mesh pipeline to measure
+            print(f"--set {args.set}: {len(unbuilt)} objects ({unbuilt[0]}, ...) are not built from meshes, "
+                  "so there is nothing to measure; give a mesh set (default, pybullet) or a folder of meshes",
+                  file=sys.stderr)
+            return 2
         _print_objects(records, objects)
         _print_build(records, objects, scratch_s, args.workers)
         _print_cache_load(args.set, cache)
