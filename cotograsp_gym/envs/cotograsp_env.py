@@ -24,7 +24,9 @@ from cotograsp_gym.objects.spec import SURFACE_POOL_POINTS, ObjectSpec
 from cotograsp_gym.outcome import GraspOutcome
 from cotograsp_gym.sim.contacts import ContactConfig
 from cotograsp_gym.sim.scoring import GraspScore, GraspScorer
-from cotograsp_gym.sim.shake import DIRECTION_NAMES, ShakeResult, ShakeTest, get_protocol
+from cotograsp_gym.sim.protocols import PROTOCOLS, LiftProtocol
+from cotograsp_gym.sim.shake import ShakeResult, ShakeTest, get_protocol
+from cotograsp_gym.sim.table import resting_placement
 from cotograsp_gym.sim.squeeze import SqueezeRule, check_squeeze_rule
 from cotograsp_gym.sim.verdict import judged_displacement_m, worst_rotation_rad
 from cotograsp_gym.topology import TopologyConfig, classify, tversky
@@ -189,10 +191,11 @@ class CoToGraspEnv(gym.Env, EzPickle):
         squeeze: bool | str = True,
         n_points: int = OBSERVED_POINTS,
         n_threads: int = 1,
+        observe_table: bool = False,
     ):
         EzPickle.__init__(
             self, hand, objects, protocol, topologies, reward_weights, max_attempts, render_mode,
-            contact_distance_m, contact_mode, squeeze, n_points, n_threads,
+            contact_distance_m, contact_mode, squeeze, n_points, n_threads, observe_table,
         )
         self.hand: HandSpec = load_hand(hand)
         if objects is None or isinstance(objects, (bytes, numbers.Number, Mapping)):
@@ -202,6 +205,13 @@ class CoToGraspEnv(gym.Env, EzPickle):
         self.objects: tuple[ObjectSpec, ...] = self._unique_objects(resolve_objects(objects))
         self._objects_by_id = {o.id: o for o in self.objects}
         self.protocol = get_protocol(protocol)
+        self.observe_table = validation.flag("observe_table", observe_table)
+        if self.observe_table and not isinstance(self.protocol, LiftProtocol):
+            lifts = sorted(name for name, p in PROTOCOLS.items() if isinstance(p, LiftProtocol))
+            raise validation.InvalidArgumentError(
+                f"observe_table=True needs a protocol with a table ({lifts}); protocol {self.protocol.name!r} "
+                f"scores grasps in free space"
+            )
         self.topology_ids = self._resolve_topologies(topologies)
         self.reward_weights = RewardWeights.from_mapping(reward_weights)
         self.max_attempts = validation.whole_number("max_attempts", max_attempts, minimum=1)
@@ -232,6 +242,9 @@ class CoToGraspEnv(gym.Env, EzPickle):
                 "extent": spaces.Box(0.0, POINT_BOUND_M, (3,), np.float32),
             }
         )
+        if self.observe_table:
+            self.observation_space["table_plane"] = spaces.Box(-POINT_BOUND_M, POINT_BOUND_M, (4,), np.float32)
+            self.observation_space["object_pose_on_table"] = spaces.Box(-POINT_BOUND_M, POINT_BOUND_M, (4, 4), np.float32)
         self._scorers: dict[str, GraspScorer] = {}
         self._object: ObjectSpec | None = None
         self._topology: str | None = None
@@ -330,7 +343,16 @@ class CoToGraspEnv(gym.Env, EzPickle):
             "topology_index": int(index),
             "topology_one_hot": one_hot,
             "extent": self._object.half_extent_m.astype(np.float32),
+            **(self._table_observation() if self.observe_table else {}),
         }
+
+    def _table_observation(self) -> dict[str, Any]:
+        """The table of the current object: ``table_plane`` (up_x, up_y, up_z, height_m), the
+        plane ``up . x = height_m`` in the object frame, and ``object_pose_on_table`` (4, 4),
+        the object frame's pose in the table frame (:mod:`cotograsp_gym.sim.table`)."""
+        placement = resting_placement(self._object)
+        return {"table_plane": placement.observation(),
+                "object_pose_on_table": placement.object_to_table_pose.astype(np.float32)}
 
     def _copy_observation(self) -> dict[str, Any]:
         return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._observation.items()}
@@ -498,7 +520,8 @@ class CoToGraspEnv(gym.Env, EzPickle):
             achieved_zones_pre=tuple(sorted(pre_zones)),
             achieved_zones_mujoco=tuple(sorted(score.zones_mujoco)) if score is not None else (),
             achieved_zones_per_direction={
-                name: tuple(sorted(per_direction[i])) if per_direction else () for i, name in enumerate(DIRECTION_NAMES)
+                name: tuple(sorted(per_direction[i])) if per_direction else ()
+                for i, name in enumerate(self.shake_test(self._object).PHASE_NAMES)
             },
             displacement_m=judged_displacement_m(self.protocol, result.displacement_m),
             rotation_rad=worst_rotation_rad(result.rotation_rad),

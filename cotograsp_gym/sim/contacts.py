@@ -275,16 +275,29 @@ def mujoco_contact_zones(
     return contact_zones(hand_object_contacts(scene, data), scene, handprint)
 
 
-def hand_object_penetration_m(scene: GraspScene, data: mujoco.MjData) -> float:
-    """Deepest hand-object penetration among MuJoCo's contacts at ``data`` (0 if none)."""
-    hand_geoms, object_geoms = set(scene.hand_geoms.tolist()), set(scene.object_geoms.tolist())
+def _deepest_penetration_m(data: mujoco.MjData, geoms_a: set[int], geoms_b: set[int]) -> float:
+    """Deepest penetration among MuJoCo's contacts at ``data`` between a geom of ``geoms_a``
+    and one of ``geoms_b`` (0 if none)."""
     depth = 0.0
     for c in range(data.ncon):
         contact = data.contact[c]
         g1, g2 = int(contact.geom1), int(contact.geom2)
-        if (g1 in hand_geoms and g2 in object_geoms) or (g2 in hand_geoms and g1 in object_geoms):
+        if (g1 in geoms_a and g2 in geoms_b) or (g2 in geoms_a and g1 in geoms_b):
             depth = max(depth, -float(contact.dist))
     return depth
+
+
+def hand_object_penetration_m(scene: GraspScene, data: mujoco.MjData) -> float:
+    """Deepest hand-object penetration among MuJoCo's contacts at ``data`` (0 if none)."""
+    return _deepest_penetration_m(data, set(scene.hand_geoms.tolist()), set(scene.object_geoms.tolist()))
+
+
+def hand_table_penetration_m(scene: GraspScene, data: mujoco.MjData) -> float:
+    """Deepest hand-table penetration among MuJoCo's contacts at ``data`` (0 if none or no
+    table)."""
+    if scene.table_geom is None:
+        return 0.0
+    return _deepest_penetration_m(data, set(scene.hand_geoms.tolist()), {scene.table_geom})
 
 
 def max_hand_object_force_n(scene: GraspScene, data: mujoco.MjData) -> float:

@@ -202,3 +202,74 @@ def get_protocol(protocol: str | ShakeProtocol) -> ShakeProtocol:
     if protocol not in PROTOCOLS:
         raise UnknownProtocolError(protocol, PROTOCOLS)
     return PROTOCOLS[protocol]
+
+
+@dataclass(frozen=True)
+class LiftProtocol(ShakeProtocol):
+    """A tabletop lift (:mod:`cotograsp_gym.sim.lift`): the object rests on a table, the
+    floating hand approaches from its pregrasp, closes and squeezes, lifts the object and
+    holds it under gravity. The inherited fields keep their meaning where the lift has the
+    stage (``close_s``, ``squeeze_s``, ``hold_s``, the penetration pre-filter, the squeeze
+    rule, ``object_density_kg_m3``); ``max_displacement_m`` is the slip limit: the object's
+    largest motion in the palm frame over the lift and the hold; ``force_n`` is unused (gravity
+    is the load).
+
+    Attributes:
+        approach_distance_m: the pregrasp palm sits this far back along the palm normal.
+        approach_speed_m_s: palm speed from the pregrasp to the grasp.
+        lift_height_m: how far the palm rises along the table's normal.
+        lift_speed_m_s: palm speed of the lift.
+        max_table_penetration_m: deepest allowed hand-table penetration at the planned grasp
+            and over the approach, close and squeeze.
+        table_friction: sliding friction of the table geom.
+    """
+
+    approach_distance_m: float = 0.10
+    approach_speed_m_s: float = 0.10
+    lift_height_m: float = 0.15
+    lift_speed_m_s: float = 0.10
+    max_table_penetration_m: float = 0.005
+    table_friction: float = 1.0
+
+    @property
+    def approach_s(self) -> float:
+        return self.approach_distance_m / self.approach_speed_m_s
+
+    @property
+    def lift_s(self) -> float:
+        return self.lift_height_m / self.lift_speed_m_s
+
+
+PROTOCOLS["lift"] = LiftProtocol(
+    name="lift",
+    # the paper protocol's simulator and contact material (docs/sources.md#isaac-settings)
+    physics=PhysicsOptions(timestep_s=0.004),
+    material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),
+    object_mass_kg=0.1,  # unused: density below
+    # the object's real mass: density 500 kg/m^3 x its volume, as the authors' Isaac
+    # validation weighs objects (docs/sources.md#isaac-settings)
+    object_density_kg_m3=500.0,
+    force_n=0.0,  # no perturbing force: gravity is the load
+    close_s=0.4,  # the paper protocol's close and squeeze (docs/sources.md#dexgraspbench-shake)
+    squeeze_s=0.4,
+    hold_s=3.0,  # docs/sources.md#paper-real-world: held still for 3 s
+    # slip limit in the palm frame: the paper protocol's 2 cm displacement limit
+    # (docs/sources.md#isaac-protocol)
+    max_displacement_m=0.02,
+    max_rotation_rad=None,
+    max_contact_force_n=None,  # a lift has no force rule (docs/sources.md#paper-real-world)
+    max_initial_penetration_m=DEXGRASPBENCH_MAX_PENETRATION_M,
+    judge_over_trajectory=True,  # the object must stay in the hand during the whole lift and hold
+    displacement_from_initial=False,
+    # grasps without a squeeze get the paper protocol's rule (cotograsp supplies its Q_s*,
+    # the squeeze of docs/sources.md#paper-real-world); "fully extended" fingers at the
+    # approach: every closing joint opened to its limit (pi rad is past every limit)
+    squeeze=SqueezeRule(rule="contact-chain", pregrasp_open_rad=float(np.pi)),
+    approach_distance_m=0.10,  # docs/sources.md#paper-real-world: 10 cm back along the palm normal
+    approach_speed_m_s=0.10,  # ours: the paper gives no speed; 1 s for the 10 cm
+    lift_height_m=0.15,  # docs/sources.md#paper-real-world: 15 cm above the tabletop
+    lift_speed_m_s=0.10,  # ours: the paper gives no speed; 1.5 s for the 15 cm
+    # ours: half the object's pre-filter; nothing plans to press into a rigid table
+    max_table_penetration_m=0.005,
+    table_friction=1.0,  # MuJoCo's default sliding friction
+)

@@ -149,6 +149,7 @@ class GraspScene:
         actuator_joint: (nu,) hand joint index driven by each actuator.
         hand_geoms: (G,) hand collision geom ids; object_geoms: (K,) object geom ids.
         hand_bodies: (n_bodies,) body ids of the handprint bodies (Handprint.body_names order).
+        table_geom: geom id of the table plane (None: no table, gravity off).
     """
 
     hand: HandSpec
@@ -163,9 +164,48 @@ class GraspScene:
     hand_geoms: np.ndarray
     object_geoms: np.ndarray
     hand_bodies: np.ndarray
+    table_geom: int | None = None
 
 
 OBJECT_BODY = "object"
+TABLE_GEOM = "table"
+
+
+@dataclass(frozen=True)
+class TablePlane:
+    """A table under the object, object frame (:mod:`cotograsp_gym.sim.table`).
+
+    Attributes:
+        up: (3,) unit normal toward the object, as a tuple (scene cache keys are hashed).
+        height_m: the plane is ``up . x = height_m``.
+        friction: the table geom's sliding friction (torsional and rolling: the material's).
+        gravity_m_s2: gravity along ``-up`` (the scene's only gravity).
+    """
+
+    up: tuple[float, float, float]
+    height_m: float
+    friction: float
+    gravity_m_s2: float
+
+
+def add_table(spec: mujoco.MjSpec, table: TablePlane, material: ContactMaterial) -> None:
+    """Add the table plane and turn gravity on along ``-up``."""
+    up = np.asarray(table.up, dtype=np.float64)
+    quat = np.zeros(4)
+    mujoco.mju_quatZ2Vec(quat, up)
+    spec.option.gravity = list(-table.gravity_m_s2 * up)
+    spec.worldbody.add_geom(
+        name=TABLE_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0.5, 0.5, 0.01],  # display only: a plane collides everywhere
+        pos=list(table.height_m * up),
+        quat=list(quat),
+        friction=[table.friction, material.friction[1], material.friction[2]],
+        condim=material.condim,
+        contype=1,
+        conaffinity=1,
+        rgba=[0.55, 0.45, 0.35, 1.0],
+    )
 
 
 SCENE_CACHE_SIZE = 64  # compiled scenes kept per process (~1-3 MB each; a benchmark's objects)
@@ -178,18 +218,19 @@ def build_grasp_scene(
     physics: PhysicsOptions,
     material: ContactMaterial,
     object_mass_kg: float,
+    table: TablePlane | None = None,
 ) -> GraspScene:
-    """A compiled hand + object scene, cached per (hand, object, physics, material, mass).
+    """A compiled hand + object scene, cached per (hand, object, physics, material, mass, table).
 
     The returned :class:`GraspScene` (and its ``MjModel``) is shared: callers make their own
     ``MjData``. See :func:`compile_grasp_scene` for what is built.
     """
-    key = (hand.id, obj.id, id(obj), physics, material, float(object_mass_kg))
+    key = (hand.id, obj.id, id(obj), physics, material, float(object_mass_kg), table)
     cached = _SCENE_CACHE.get(key)
     if cached is not None and cached[0] is obj:
         _SCENE_CACHE.move_to_end(key)
         return cached[1]
-    scene = compile_grasp_scene(hand, obj, physics, material, object_mass_kg)
+    scene = compile_grasp_scene(hand, obj, physics, material, object_mass_kg, table)
     _SCENE_CACHE[key] = (obj, scene)
     while len(_SCENE_CACHE) > SCENE_CACHE_SIZE:
         _SCENE_CACHE.popitem(last=False)
@@ -202,8 +243,10 @@ def compile_grasp_scene(
     physics: PhysicsOptions,
     material: ContactMaterial,
     object_mass_kg: float,
+    table: TablePlane | None = None,
 ) -> GraspScene:
-    """Compile a hand on its mocap weld plus a free object at the origin (gravity off).
+    """Compile a hand on its mocap weld plus a free object at the origin (gravity off, or
+    with a table: gravity along the table's ``-up``).
 
     Args:
         hand: the hand.
@@ -211,6 +254,7 @@ def compile_grasp_scene(
         physics: simulator options.
         material: contact parameters for all hand and object geoms.
         object_mass_kg: object mass (uniform density over its pieces).
+        table: where set, a table plane under the object (:func:`add_table`).
     """
     from cotograsp_gym.objects.bodies import add_object_body
 
@@ -235,6 +279,8 @@ def compile_grasp_scene(
                 actuator.biasprm[1] = -physics.hand_kp
             if physics.hand_kv is not None:
                 actuator.biasprm[2] = -physics.hand_kv
+    if table is not None:  # after the material loop: the table keeps its own friction
+        add_table(spec, table, material)
     for pair in spec.pairs:  # hand-hand pairs of the MJCF get the same material
         pair.friction = list(material.friction) + [material.friction[1], material.friction[2]]
     model = spec.compile()
@@ -262,4 +308,5 @@ def compile_grasp_scene(
         hand_geoms=hand_geoms,
         object_geoms=object_geoms,
         hand_bodies=np.array([model.body(hand.model_name(n)).id for n in hand_body_names(hand)]),
+        table_geom=None if table is None else int(model.geom(TABLE_GEOM).id),
     )

@@ -43,6 +43,8 @@ from cotograsp_gym.sim.contacts import (
     geometric_zones_batch,
     held_zones,
 )
+from cotograsp_gym.sim.lift import LiftTest
+from cotograsp_gym.sim.protocols import LiftProtocol
 from cotograsp_gym.sim.shake import ShakeProtocol, ShakeResult, ShakeTest, get_protocol
 from cotograsp_gym.sim.squeeze import SqueezeRule
 from cotograsp_gym.topology import TopologyConfig, TopologyResult, classify
@@ -130,9 +132,8 @@ class GraspScorer:
         self.protocol = get_protocol(protocol)
         self.contact = contact or ContactConfig()
         self.topology = topology or TopologyConfig()
-        self.shake = ShakeTest(
-            hand, obj, self.protocol, squeeze, n_threads=n_threads, early_stop=early_stop
-        )
+        test = LiftTest if isinstance(self.protocol, LiftProtocol) else ShakeTest
+        self.shake = test(hand, obj, self.protocol, squeeze, n_threads=n_threads, early_stop=early_stop)
         self.handprint = handprint if handprint is not None else load_handprint(hand, kind="dense")
 
     @property

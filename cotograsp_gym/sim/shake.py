@@ -51,7 +51,7 @@ from cotograsp_gym.sim.protocols import (  # noqa: F401  (re-exported: the shake
     get_protocol,
 )
 from cotograsp_gym.sim.readings import STATE_SPEC, StateReader
-from cotograsp_gym.sim.scene import GraspScene, build_grasp_scene
+from cotograsp_gym.sim.scene import GraspScene, TablePlane, build_grasp_scene
 from cotograsp_gym.sim.squeeze import SqueezeRule
 from cotograsp_gym.sim.verdict import (  # noqa: F401  (re-exported: the shake test's results)
     MAX_OBJECT_SPEED_M_S,
@@ -133,6 +133,7 @@ class ShakeTest:
     """
 
     STATE_SPEC = STATE_SPEC
+    PHASE_NAMES = DIRECTION_NAMES  # what each entry of a result's per-phase values belongs to
     _MOCAP = int(mujoco.mjtState.mjSTATE_MOCAP_POS) | int(mujoco.mjtState.mjSTATE_MOCAP_QUAT)
     # control rows: [ctrl (nu), (xfrc_applied (6 nbody),) mocap_pos (3), mocap_quat (4)]
     CONTROL_SPEC_CLOSE = int(mujoco.mjtState.mjSTATE_CTRL) | _MOCAP
@@ -145,7 +146,8 @@ class ShakeTest:
         self.protocol = get_protocol(protocol)
         self.squeeze = squeeze if squeeze is not None else self.protocol.squeeze
         self.scene: GraspScene = build_grasp_scene(
-            hand, obj, self.protocol.physics, self.protocol.material, self.protocol.object_mass_for(obj)
+            hand, obj, self.protocol.physics, self.protocol.material, self.protocol.object_mass_for(obj),
+            self._table_plane(),
         )
         model = self.scene.model
         # (n_joints,) stiffness of each joint's actuator in this scene (protocols may override
@@ -166,6 +168,10 @@ class ShakeTest:
         self._n_shake_control = mujoco.mj_stateSize(model, self.CONTROL_SPEC_SHAKE)
         # every reading of the states this test keeps (the verdict's forces, zone poses)
         self.reader = StateReader(self.scene)
+
+    def _table_plane(self) -> TablePlane | None:
+        """The table the scene gets (none: the shake tests the object in free space)."""
+        return None
 
     def _ctrl(self, joint_targets: NDArray[np.float64]) -> NDArray[np.float64]:
         """(..., n_joints) joint targets -> (..., nu) actuator controls."""
@@ -351,12 +357,18 @@ class ShakeTest:
             batch.settled = close_states[:, -1].copy()
             close_reset = self._reset_happened(close_states, batch.initial_states[:, 0])
             del close_states
-        for row, k in enumerate(active):
-            if verdict.unstable_close(batch.settled[row], close_reset[row]):
+        self._keep_settled(batch, close_reset)
+        batch.timings_s["close"] = time.perf_counter() - start
+
+    @staticmethod
+    def _keep_settled(batch: _Batch, reset: NDArray[np.bool_]) -> None:
+        """Fail the closed grasps the close left unstable (``reset``: (A,) per active grasp);
+        the others go on to be shaken."""
+        for row, k in enumerate(batch.active):
+            if verdict.unstable_close(batch.settled[row], reset[row]):
                 batch.results[k] = ShakeResult(False, "unstable_simulation", float(batch.penetration[k]))
             else:
                 batch.shaken.append((row, k))
-        batch.timings_s["close"] = time.perf_counter() - start
 
     def _shake_stage(self, batch: _Batch) -> list[Shaken]:
         """The six directions of every settled grasp (parallel, early-stopping or
@@ -402,6 +414,12 @@ class ShakeTest:
         start = time.perf_counter()
         for (_, k), one in zip(batch.shaken, shaken):
             batch.results[k] = verdict.judge(self.protocol, one, self.reader)
+        self._take_readings(batch)
+        batch.timings_s["post"] = time.perf_counter() - start
+
+    def _take_readings(self, batch: _Batch) -> None:
+        """What zone reading needs of every judged grasp: body poses at its planned state and
+        at the end of each phase, MuJoCo's contacts after the squeeze."""
         for k, result in enumerate(batch.results):
             states = batch.planned_states[k][None]
             if result.final_states is not None:
@@ -409,7 +427,6 @@ class ShakeTest:
             result.body_xpos_m, result.body_xmat = self.reader.body_poses(states, batch.mocaps[k])
             if result.settled_state is not None:
                 result.settled_contacts = self.reader.hand_contacts(result.settled_state, batch.mocaps[k])
-        batch.timings_s["post"] = time.perf_counter() - start
 
     def _finish(self, batch: _Batch) -> list[ShakeResult]:
         """Each result with its planned state, palm target, target sources and timings."""
