@@ -43,7 +43,12 @@ def _env(episode: Episode):
     protocol = _WORKER_CACHE.get("protocol", "paper")
     env_key = ("env", episode.hand, episode.object, protocol)
     if env_key not in _WORKER_CACHE:
-        _WORKER_CACHE[env_key] = CoToGraspEnv(hand=episode.hand, objects=[episode.object], protocol=protocol)
+        from cotograsp_gym.sim.protocols import LiftProtocol, get_protocol
+
+        # a protocol with a table shows it to the planners (those that use it say so in their README)
+        table = isinstance(get_protocol(protocol), LiftProtocol)
+        _WORKER_CACHE[env_key] = CoToGraspEnv(hand=episode.hand, objects=[episode.object], protocol=protocol,
+                                              observe_table=table)
     return _WORKER_CACHE[env_key]
 
 

@@ -138,7 +138,12 @@ class CoToGraspEnv(gym.Env, EzPickle):
     - ``objects``: a set name ("primitives"), an object id, or a list of ids (an id given
       twice is kept once, with a warning).
     - ``protocol``: "paper" (default), "reference" (the authors' Isaac protocol as MuJoCo
-      allows) or "bench" (DexGraspBench) (:mod:`cotograsp_gym.sim.shake`).
+      allows), "bench" (DexGraspBench) (:mod:`cotograsp_gym.sim.shake`) or "lift" (the
+      paper's tabletop lift, :mod:`cotograsp_gym.sim.lift`: one phase, ``"hold"``).
+    - ``observe_table``: with a protocol that has a table (``lift``), add ``table_plane``
+      (4,) (up, height_m: the plane ``up . x = height_m``, object frame) and
+      ``object_pose_on_table`` (4, 4) (the object frame in the table frame) to the
+      observation (default False).
     - ``topologies``: template ids to draw from (default: the hand's whole library).
     - ``reward_weights``: dict overriding :class:`RewardWeights`.
     - ``max_attempts``: grasps per episode.
@@ -173,6 +178,9 @@ class CoToGraspEnv(gym.Env, EzPickle):
       carry planner-supplied pregrasp / squeeze targets. Info gains ``squeeze_source`` and
       ``pregrasp_source``. ``gymnasium.make("CoToGrasp-v0")`` still gives v0's scores (the
       ``uniform`` rule on every protocol).
+    - v1, 2026-12-24 (the other protocols' scores unchanged): protocol ``lift`` and the
+      ``observe_table`` option; ``achieved_zones_per_direction`` is keyed by the protocol's
+      phases (the six directions, or ``"hold"``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

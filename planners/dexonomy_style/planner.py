@@ -28,6 +28,11 @@ observed surface points and normals), all requests of a unit batched in torch:
    bodies. ``squeeze_joints_rad = q + dq``; ``pregrasp_joints_rad`` opens the same chains along
    -dq by up to ``PREGRASP_OPEN_RAD``. The shake test uses these instead of its squeeze rule.
 
+**The table.** Where the env shows one (``observe_table=True``, the ``lift`` protocol), a
+candidate whose hand spheres reach into it (at the init's template joints; at the refined
+joints or the pregrasp) ranks after every other (:mod:`cotograsp_gym.planners.common.table_clearance`).
+Without a table observed nothing changes.
+
 Templates come from the hand folder (``hands/<id>/type_templates.json`` through
 :attr:`HandSpec.type_templates`). Every unit is planned from one seed (:func:`unit_seed`), so it
 is reproducible.
@@ -48,6 +53,7 @@ from cotograsp_gym.hands.kinematics import HandKinematics
 from cotograsp_gym.planners.base import Planner, PlanRequest, PlanResult, UnitPlan, unit_seed
 from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
 from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF, joint_limit_energy
+from cotograsp_gym.planners.common.table_clearance import into_table, table_plane
 from cotograsp_gym.planners.dexonomy_style.qp import solve_contact_forces
 from cotograsp_gym.planners.dexonomy_style.structure import hand_structure, pose_body_points
 from cotograsp_gym.sim.squeeze import PREGRASP_OPEN_RAD as SQUEEZE_RULE_PREGRASP_OPEN_RAD
@@ -101,6 +107,10 @@ NOT_QP_CHECKED_RANK = 1.0e4
 # measured, over every refined candidate: 111, results/reference/dexonomy_weights/), so the
 # hand-out order is (refine passed, init passed, energy)
 REFINE_FAILED_RANK = 1.0e6
+# ours: with a table observed, a candidate whose hand reaches into it ranks after every other
+# (after the init's and the refine's failures: the lift fails it for certain)
+TABLE_RANK = 1.0e5
+TABLE_REFINED_RANK = 1.0e7
 # ---- squeeze (Dexonomy: f = 10 x the QP wrenches, per-contact pressure <= 1)
 SQUEEZE_FORCE_N = 10.0  # Dexonomy's factor 10 on a solution whose largest contact force is 1
 PREGRASP_OPEN_RAD = SQUEEZE_RULE_PREGRASP_OPEN_RAD  # the env's squeeze-rule pregrasp opening
@@ -220,6 +230,7 @@ class DexonomyStylePlanner(Planner):
         self.kp = torch.as_tensor(self.hand.actuator_kp, dtype=self.dtype)
         self.lower = torch.as_tensor(self.hand.joint_lower_rad, dtype=self.dtype)
         self.upper = torch.as_tensor(self.hand.joint_upper_rad, dtype=self.dtype)
+        self._table: np.ndarray | None = None  # the observed table of the unit being planned
 
     # ------------------------------------------------------------------ templates
 
@@ -425,7 +436,7 @@ class DexonomyStylePlanner(Planner):
             ok = groups_ok & (penetration <= REFINE_MAX_PENETRATION_M) & (residual <= cfg.refine_residual)
         verdict = {
             "energy": e, "distance": distance, "groups_ok": groups_ok, "penetration": penetration,
-            "residual": residual, "ok": ok, "o": o, "on": on,
+            "residual": residual, "ok": ok, "o": o, "on": on, "into_table": self._into_table(R, t, q.detach()),
         }
         return q.detach(), verdict
 
@@ -495,11 +506,13 @@ class DexonomyStylePlanner(Planner):
         if not requests:
             return UnitPlan(())
         rng = np.random.default_rng(unit_seed(requests))
+        self._table = table_plane(requests[0].obs)  # None unless the env shows the table
         surface = self._observed_surface(requests[0].obs)
         request_rows, wanted = self._requested_rows(requests)
         rows, R, t, init_ok = self._init_candidates(wanted, surface, rng)  # stage 1
         q, verdict = self._refine(rows, R, t, surface)  # stage 2
         pregrasp, squeeze, _ = self.squeeze_targets(rows, R, q, verdict["distance"], verdict["o"], -verdict["on"])  # stage 3
+        verdict["into_table"] = verdict["into_table"] | self._into_table(R, t, pregrasp)
         pools = self._ranked_pools(rows, wanted, verdict, init_ok)
         def grasp(i: int) -> Grasp:
             return self._grasp(R[i], t[i], q[i], pregrasp[i], squeeze[i])
@@ -553,6 +566,7 @@ class DexonomyStylePlanner(Planner):
         per_topo = cfg.n_init_points * cfg.n_inplane
         rows_init = topo.repeat_interleave(per_topo)
         R, t, loss, init_ok, o, on = self._init(rows_init, R0, t0, surface)
+        loss = loss + TABLE_RANK * self._into_table(R, t, self.templates.joints[rows_init]).to(self.dtype)
         blocks = [(row, torch.arange(k * per_topo, (k + 1) * per_topo)) for k, row in enumerate(topo.tolist())]
         rank_key, init_ok, checked = self._qp_ranked(blocks, wanted, rows_init, loss, init_ok, o, on)
         return InitRanking(blocks, rows_init, R, t, surface_ids, rank_key, init_ok, checked)
@@ -588,11 +602,22 @@ class DexonomyStylePlanner(Planner):
         return rank_key, init_ok, ~not_qp
 
     def refine_score(self, verdict: Mapping[str, torch.Tensor], init_ok: torch.Tensor) -> torch.Tensor:
-        """(B,) hand-out keys of refined candidates, lower first: refine-passing before failing
+        """(B,) hand-out keys of refined candidates, lower first: out of the table before in it
+        (:data:`TABLE_REFINED_RANK`, where the table is observed), refine-passing before failing
         (:data:`REFINE_FAILED_RANK`), then init-passing before failing (:data:`INIT_FAILED_RANK`),
         then the refine energy."""
         return (verdict["energy"] + REFINE_FAILED_RANK * (~verdict["ok"]).to(self.dtype)
-                + INIT_FAILED_RANK * (~init_ok).to(self.dtype))
+                + INIT_FAILED_RANK * (~init_ok).to(self.dtype)
+                + TABLE_REFINED_RANK * verdict["into_table"].to(self.dtype))
+
+    def _into_table(self, R: torch.Tensor, t: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """(B,) whether the hand at palm poses (R (B, 3, 3), t (B, 3)) and joints q (B, J)
+        reaches into the observed table (all False when none is observed)."""
+        if self._table is None:
+            return torch.zeros(len(q), dtype=torch.bool)
+        with torch.no_grad():
+            centres = self.spheres.posed(q) @ R.transpose(1, 2) + t[:, None]
+        return into_table(centres, self.spheres.radii, self._table)
 
     def _ranked_pools(self, rows: torch.Tensor, wanted: Mapping[int, int], verdict, init_ok) -> dict[int, list[int]]:
         """Per requested row, its refined candidates (indices into ``rows``) in hand-out order."""
