@@ -4,7 +4,9 @@ Per request (a template's zones, or none for an unconditioned planner, and how m
 candidates it wants), at most ``max_rounds`` rounds of:
 
 1. **Pose sampling** (:meth:`ContactMapPlanner.sample_poses`, the planner's): ``2 x (still
-   needed)`` palm poses, at least ``candidates``, for every request still lacking candidates.
+   needed)`` palm poses, at least ``candidates``, for every request still lacking candidates;
+   where the env shows a table (``obs["table_plane"]``), poses whose open hand reaches into
+   it are dropped (:meth:`PoseSampler.off_table`).
 2. **Network** (:meth:`ContactMapPlanner.predict_labels`, the planner's): the object in each
    palm frame with its normals flipped inward (:func:`palm_frame_surface`), in chunks of
    ``network_chunk`` poses -> one or more label maps hat Lambda over W per pose.
@@ -37,6 +39,7 @@ from scipy.spatial import cKDTree
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands import HandSpec
 from cotograsp_gym.planners.base import Planner, PlanResult
+from cotograsp_gym.planners.common.table_clearance import table_plane
 from cotograsp_gym.planners.pipeline.force_closure import check_label_force_closure
 from cotograsp_gym.planners.pipeline.optimiser import JointOptimiser, OptimiserConfig
 from cotograsp_gym.planners.pipeline.pose_sampling import Poses, PoseSampler
@@ -189,6 +192,7 @@ class ContactMapPlanner(Planner):
         templates = [self.template_of(index) for index, _ in wanted]
         points = np.asarray(obs["points"], dtype=np.float64)
         normals = unit_normals(obs["normals"])
+        plane = table_plane(obs)  # None unless the env shows the table
         count = len(wanted)
         accepted: list[list] = [[] for _ in range(count)]
         fallback: list[list] = [[] for _ in range(count)]
@@ -203,6 +207,8 @@ class ContactMapPlanner(Planner):
                 rounds[r] += 1
                 need = wanted[r][1] - len(accepted[r])
                 poses = self.sample_poses(points, templates[r], max(self.candidates, 2 * need), rng)
+                if plane is not None:
+                    poses = self.sampler.off_table(poses, plane)
                 if len(poses):
                     parts.append(poses)
                     owners.append(np.full(len(poses), r))

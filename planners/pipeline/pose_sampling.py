@@ -34,6 +34,7 @@ from cotograsp_gym.hands import HandSpec, load_hand
 from cotograsp_gym.hands.handprint import load_handprint
 from cotograsp_gym.hands.kinematics import hand_kinematics
 from cotograsp_gym.planners.common.hand_geometry import HandSpheres
+from cotograsp_gym.planners.common.table_clearance import into_table
 from cotograsp_gym.planners.pipeline.handprint_data import generate_handprint_dataset
 
 PALM_CLEARANCE_M = 0.01  # paper supp. E: 1 cm between the object and the palm
@@ -163,6 +164,16 @@ class PoseSampler:
         for found in point_tree.query_ball_point(centres, reach):
             hits[found] = True
         return hits.reshape(k, m).any(axis=1)
+
+    def off_table(self, poses: Poses, plane: NDArray[np.float64]) -> Poses:
+        """The poses whose open hand stays out of the table ``plane`` (4,) (``obs["table_plane"]``;
+        :func:`~cotograsp_gym.planners.common.table_clearance.into_table`)."""
+        if len(poses) == 0:
+            return poses
+        centres, radii, _ = self._open_spheres
+        placed = np.einsum("kij,sj->ksi", poses.rotations, centres) + poses.translations[:, None]
+        keep = ~into_table(torch.as_tensor(placed), torch.as_tensor(radii), plane).numpy()
+        return Poses(poses.rotations[keep], poses.translations[keep])
 
     # ------------------------------------------------------------------ samplers
 
