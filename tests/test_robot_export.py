@@ -1,6 +1,6 @@
 """Robot export (``cotograsp_gym/grasp_files/robot_export.py``): the waypoints are what the lift
 runs, a file round trip replays to the same verdict on both hands, every kind of damage is
-refused naming its field."""
+refused naming its field, and the ``export`` command writes a file that reads back."""
 
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cotograsp_gym.__main__ import main as cli
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.grasp_files.robot_export import (
+    FORMAT_NAME,
     WAYPOINTS,
     RobotExportError,
     export_grasp,
@@ -273,3 +275,47 @@ def test_replay_refuses_waypoints_the_simulator_would_not_run(allegro_export):
         replay_export(loose)
     with pytest.raises(RobotExportError, match=r"'object.id': 'primitives/can' is not the object given"):
         replay_export(allegro_export, get_object("primitives/box_3cm"))
+
+
+# ---------------------------------------------------------------- the command
+
+
+def test_the_export_command_writes_a_file_that_reads_back(tmp_path, capsys):
+    entry, grasp = _case("allegro_can_power")
+    grasp_file = tmp_path / "grasp.json"
+    grasp_file.write_text(json.dumps(grasp.to_record()))
+    out = tmp_path / "export.json"
+    assert cli(["export", "--hand", "allegro", "--object", "primitives/can", "--grasp", str(grasp_file),
+                "--out", str(out)]) == 0
+    assert "failure under lift: table_collision" in capsys.readouterr().out
+    export = read_robot_export(out)
+    assert export["format"] == FORMAT_NAME and export["verdict"]["failure_reason"] == "table_collision"
+    assert replayed_grasp(export).allclose(Grasp(grasp.rotation, grasp.translation_m, grasp.joint_angles_rad,
+                                                 *(list(export["waypoints"][i]["joint_targets_rad"].values())
+                                                   for i in (0, 2))))
+
+
+def test_the_export_command_reads_a_run_folder_record(tmp_path, capsys):
+    _, grasp = _case("allegro_can_power")
+    record = {"episode_key": "handmade|allegro|primitives/can|m21|0", "planner": "handmade", "hand": "allegro",
+              "object": "primitives/can", "protocol": "paper", "is_success": True, "failure_reason": None,
+              "displacement_m": 0.0009, "status": "ok", "grasp": grasp.to_record()}
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "episodes.jsonl").write_text(json.dumps(record) + "\n")
+    out = tmp_path / "from_run.json"
+    assert cli(["export", "--run", str(run), "--episode-key", record["episode_key"], "--no-score",
+                "--out", str(out)]) == 0
+    assert "not scored" in capsys.readouterr().out
+    export = read_robot_export(out)
+    assert export["verdict"] is None
+    assert export["source"] == {"run": str(run), "episode_key": record["episode_key"], "planner": "handmade",
+                                "protocol": "paper", "success": True, "failure_reason": None,
+                                "displacement_m": 0.0009}
+    with pytest.raises(SystemExit, match=r"no record with episode_key 'handmade\|allegro\|primitives/can\|m21\|1'"
+                                         r" \(1 records\); close: 'handmade"):
+        cli(["export", "--run", str(run), "--episode-key", "handmade|allegro|primitives/can|m21|1",
+             "--out", str(out)])
+    with pytest.raises(SystemExit):  # argparse: one mode or the other
+        cli(["export", "--run", str(run), "--hand", "allegro", "--episode-key", "x", "--out", str(out)])
+    assert "goes with the other mode" in capsys.readouterr().err
