@@ -64,6 +64,7 @@ nav:
       - Scoring a grasp file: score_your_grasps.md
       - The grasp file format: grasp_format.md
       - Frames and joints against other formats: conventions.md
+      - Robot export (lift waypoints): robot_export.md
   - Objects:
       - The object sets: objects.md
       - Outside and pre-decomposed objects: objects_outside.md
