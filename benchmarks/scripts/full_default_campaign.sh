@@ -25,6 +25,11 @@
 #   bench            bench_<source>/                  the three planners with the highest SR
 #   report           report/                          python -m cotograsp_gym.benchmarks.reproduction
 #   additions        additions.md                     what our verification changes (full_default_additions.py)
+#   lift             lift_<run>/, lift_dexonomy-style_table/, lift_summary.md
+#                                                     the tabletop lift: attempt 0 of cotograsp,
+#                                                     the baselines, goag and dfc re-scored; dexonomy-style
+#                                                     planned with the table shown (1 attempt); the
+#                                                     summary (lift_summary.py). Not in the default steps.
 set -euo pipefail
 cd "$(dirname "$0")/../.."  # the repository root
 ROOT=results/reference/full_default
@@ -124,7 +129,16 @@ step() {
     report) local runs; shopt -s nullglob; runs=("$ROOT"/paper_* $(reference_runs) "$ROOT"/bench_*/bench__own); shopt -u nullglob
             python -m cotograsp_gym.benchmarks.reproduction "$ROOT/report" "${runs[@]}" --gallery --gallery-protocols paper ;;
     additions) python benchmarks/scripts/full_default_additions.py ;;
-    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report additions" >&2; exit 2 ;;
+    lift) local run out resume
+          for run in cotograsp baselines goag dfc; do out=$ROOT/lift_$run; resume=(); [[ -d $out ]] && resume=(--resume)
+            python benchmarks/rescoring/rescore.py --records "$ROOT/paper_$run" --protocols lift --squeeze-rules own \
+              --planners all --attempts 0 --workers 2 --out "$out" "${resume[@]}"
+          done
+          out=$ROOT/lift_dexonomy-style_table; resume=(); [[ -f $out/manifest.json ]] && resume=(--resume)
+          python benchmarks/run.py --planners dexonomy-style --hands shadow,allegro --objects default --attempts 1 \
+            --protocol lift --workers 2 --out "$out" "${resume[@]}"
+          python benchmarks/scripts/lift_summary.py ;;
+    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report additions lift" >&2; exit 2 ;;
   esac
 }
 
