@@ -44,7 +44,7 @@ _MODULES = {
         "CONTACT_DISTANCE_M", "ALIGNED_GAMMA", "ContactConfig", "handprint_in_object_frame",
         "geometric_zones", "geometric_zones_batch", "HandContacts", "hand_object_contacts",
         "contact_zones", "mujoco_contact_zones",
-        "hand_object_penetration_m", "max_hand_object_force_n", "max_hand_link_net_force_n",
+        "hand_object_penetration_m", "hand_object_geom_distances", "hand_object_within", "max_hand_object_force_n", "max_hand_link_net_force_n",
         "held_zones",
     ),
     "cotograsp_gym.sim.scoring": ("STAGES", "MAX_BATCH_GRASPS", "GraspScore", "ScoredBatch", "GraspScorer"),

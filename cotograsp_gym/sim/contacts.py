@@ -14,6 +14,7 @@ Two modes:
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -285,6 +286,39 @@ def hand_object_penetration_m(scene: GraspScene, data: mujoco.MjData) -> float:
         if (g1 in hand_geoms and g2 in object_geoms) or (g2 in hand_geoms and g1 in object_geoms):
             depth = max(depth, -float(contact.dist))
     return depth
+
+
+def hand_object_geom_distances(
+    scene: GraspScene, data: mujoco.MjData, distance_m: float
+) -> Iterator[tuple[int, int, float, NDArray[np.float64]]]:
+    """``mj_geomDistance`` of the hand-object geom pairs of ``data`` (after ``mj_kinematics``
+    or later) whose bounding spheres are within ``distance_m`` of each other.
+
+    ``mj_geomDistance`` caps a distance at ``distance_m``: a pair yielded with exactly that
+    distance (and a zero ``fromto``) is farther apart.
+
+    Yields:
+        (hand geom, object geom, signed distance in metres (negative: penetrating), (6,)
+        ``fromto``: the nearest point on the hand geom, then on the object geom).
+    """
+    model = scene.model
+    radius = model.geom_rbound
+    fromto = np.zeros(6)
+    for hand_geom in scene.hand_geoms:
+        hand_geom = int(hand_geom)
+        for object_geom in scene.object_geoms:
+            object_geom = int(object_geom)
+            gap = np.linalg.norm(data.geom_xpos[hand_geom] - data.geom_xpos[object_geom])
+            if gap - radius[hand_geom] - radius[object_geom] > distance_m:
+                continue
+            distance = mujoco.mj_geomDistance(model, data, hand_geom, object_geom, distance_m, fromto)
+            yield hand_geom, object_geom, float(distance), fromto.copy()
+
+
+def hand_object_within(scene: GraspScene, data: mujoco.MjData, distance_m: float) -> bool:
+    """Whether some hand geom is closer than ``distance_m`` (> 0) to the object at ``data``
+    (after ``mj_kinematics`` or later)."""
+    return any(distance < distance_m for _, _, distance, _ in hand_object_geom_distances(scene, data, distance_m))
 
 
 def max_hand_object_force_n(scene: GraspScene, data: mujoco.MjData) -> float:

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from cotograsp_gym.sim.contacts import hand_object_geom_distances
 from cotograsp_gym.sim.scene import GraspScene
 from cotograsp_gym.sim.squeeze import PlannedContacts
 
@@ -47,7 +48,6 @@ class PlannedContactReader:
                         self.chain[body, joint_index[j]] = True
                 walk = int(model.body_parentid[walk])
         self._jacp = np.zeros((3, model.nv))
-        self._fromto = np.zeros(6)
 
     def read(self, data: mujoco.MjData, distance_m: float) -> PlannedContacts:
         """The contacts of ``data`` (after ``mj_forward`` / ``mj_kinematics``).
@@ -61,28 +61,23 @@ class PlannedContactReader:
         """
         model, scene = self.model, self.scene
         best: dict[int, tuple[float, NDArray[np.float64], NDArray[np.float64]]] = {}
-        radius = model.geom_rbound
-        for hand_geom in scene.hand_geoms:
-            hand_geom = int(hand_geom)
-            for object_geom in scene.object_geoms:
-                object_geom = int(object_geom)
-                gap = np.linalg.norm(data.geom_xpos[hand_geom] - data.geom_xpos[object_geom])
-                if gap - radius[hand_geom] - radius[object_geom] > distance_m:
-                    continue
-                distance = mujoco.mj_geomDistance(model, data, hand_geom, object_geom, distance_m, self._fromto)
-                if distance > distance_m:
-                    continue
-                segment = self._fromto[3:] - self._fromto[:3]
-                length = np.linalg.norm(segment)
-                if length < 1e-9:  # touching exactly: toward the object geom's centre
-                    segment = data.geom_xpos[object_geom] - self._fromto[:3]
-                    length = max(np.linalg.norm(segment), 1e-12)
-                    normal = segment / length
-                else:  # the segment runs hand -> object, or object -> hand when penetrating
-                    normal = np.sign(distance) * segment / length if distance != 0 else segment / length
-                body = int(model.geom_bodyid[hand_geom])
-                if body not in best or distance < best[body][0]:
-                    best[body] = (float(distance), self._fromto[:3].copy(), normal)
+        for hand_geom, object_geom, distance, fromto in hand_object_geom_distances(scene, data, distance_m):
+            # A pair farther than distance_m comes back with distance_m itself and a zero
+            # fromto; "<=" keeps it, as every verdict scored so far did (its body then counts
+            # as touching at the origin). The dexgraspnet rule reads only distances below its own.
+            if distance > distance_m:
+                continue
+            segment = fromto[3:] - fromto[:3]
+            length = np.linalg.norm(segment)
+            if length < 1e-9:  # touching exactly: toward the object geom's centre
+                segment = data.geom_xpos[object_geom] - fromto[:3]
+                length = max(np.linalg.norm(segment), 1e-12)
+                normal = segment / length
+            else:  # the segment runs hand -> object, or object -> hand when penetrating
+                normal = np.sign(distance) * segment / length if distance != 0 else segment / length
+            body = int(model.geom_bodyid[hand_geom])
+            if body not in best or distance < best[body][0]:
+                best[body] = (float(distance), fromto[:3].copy(), normal)
         bodies = sorted(best)
         n_joints = self.chain.shape[1]
         jacobians = np.zeros((len(bodies), 3, n_joints))

@@ -4,7 +4,8 @@ The shake test (:mod:`cotograsp_gym.sim.shake`) keeps full-physics states of eac
 planned grasp, the settled squeeze, the end of each direction); everything read off those
 states afterwards goes through one :class:`StateReader` of the scene: the verdict's contact
 forces (:mod:`cotograsp_gym.sim.verdict`) and the body poses and contacts that zone reading
-needs (:mod:`cotograsp_gym.sim.scoring`). A state does not hold the mocap pose (the palm
+needs (:mod:`cotograsp_gym.sim.scoring`), and whether the hand still touches the object
+where a protocol requires it. A state does not hold the mocap pose (the palm
 target) nor the controls, so each read is given them.
 """
 
@@ -16,7 +17,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from cotograsp_gym.sim.contacts import HandContacts, hand_object_contacts
+from cotograsp_gym.sim.contacts import HandContacts, hand_object_contacts, hand_object_within
 from cotograsp_gym.sim.scene import GraspScene
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS  # what the shake test saves of a state
@@ -104,6 +105,14 @@ class StateReader:
         data.qacc_warmstart[:] = 0.0
         mujoco.mj_forward(self.model, data)
         return data
+
+    def hand_touches_object(self, state: NDArray[np.float64], mocap_pose: NDArray[np.float64],
+                            distance_m: float) -> bool:
+        """Whether a hand geom is closer than ``distance_m`` (> 0) to the object at ``state``
+        (:func:`~cotograsp_gym.sim.contacts.hand_object_within`)."""
+        data = self._put(state, mocap_pose)
+        mujoco.mj_kinematics(self.model, data)
+        return hand_object_within(self.scene, data, distance_m)
 
     def hand_contacts(self, state: NDArray[np.float64], mocap_pose: NDArray[np.float64]) -> HandContacts:
         """MuJoCo's hand-object contacts at ``state`` (:func:`hand_object_contacts`)."""
