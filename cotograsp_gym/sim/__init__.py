@@ -23,6 +23,7 @@ _MODULES = {
     ),
     "cotograsp_gym.sim.squeeze": (
         "SQUEEZE_RULES", "CONTACT_RULES", "BALANCE_REGULARISER", "MIN_CONTACT_SPREAD_M",
+        "DEXGRASPNET_PUSH_CONTACT_DISTANCE_M", "DEXGRASPNET_PUSH_DISTANCE_M", "PUSH_DAMPING_M",
         "UnknownSqueezeRuleError", "PlannedContacts", "check_squeeze_rule", "SqueezeRule",
     ),
     "cotograsp_gym.sim.planned_contacts": ("PlannedContactReader",),

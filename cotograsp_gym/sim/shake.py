@@ -248,7 +248,7 @@ class ShakeTest:
         grasp, after ``mj_forward``), within the squeeze rule's contact distance."""
         if self._contact_reader is None:
             self._contact_reader = PlannedContactReader(self.scene)
-        return self._contact_reader.read(data, self.squeeze.contact_distance_m)
+        return self._contact_reader.read(data, self.squeeze.contact_read_distance_m)
 
     def joint_targets(
         self, grasp: Grasp, data: mujoco.MjData | None = None

@@ -20,6 +20,22 @@ not agree on it (docs/sources.md#squeeze-rules-field), so it is a named rule:
   centroid near zero) while staying close to 1, in place of Dexonomy's contact-force QP; the
   joint step is ``J^T f / kp``, so only joints upstream of touching bodies move, each by what
   its contacts ask.
+- ``dexgraspnet``: DexGraspNet's pre-validation push (docs/sources.md#dexgraspnet-validation):
+  every hand body closer than ``push_contact_distance_m`` (1 mm) to the object is asked to
+  move ``push_distance_m`` (1 mm) along the object's inward normal n at its closest point,
+  and the joints take one damped least-squares step on those normal displacements,
+  ``dq = A^T (A A^T + lambda^2 I)^-1 d`` (A: one row n^T J per pushed body, J its point
+  Jacobian; d: 1 mm each; lambda = ``push_damping_m``); the motion across the normal is
+  left free, as in theirs. The pushed joints are the grasp *and* the squeeze target (and,
+  with ``pregrasp_open_rad`` 0, the start): DexGraspNet starts its simulation at the pushed
+  joints and holds them. Theirs is one gradient step (``q += 500 * grad`` of the squared
+  distances to the pushed points, i.e. ``dq = sum_b J_b^T n_b`` with J in m/rad). For pushed
+  bodies on separate fingers the two steps point the same way per finger and differ in size
+  only: theirs moves a point by ``n^T J J^T n``, which grows with the square of the lever
+  arms (2.5 mm for a point 5 cm from its only joint, about 1 cm for a fingertip on a Shadow
+  finger), where ours asks every body for 1 mm. Their closest point of a link is the deepest
+  of its share of 2,000 points sampled over the hand's surface; ours are MuJoCo's
+  geom-distance points. Ours is clipped to the joint limits.
 - ``none``: squeeze = grasp (the fingers hold the planned joints).
 
 Every rule opens the pregrasp the same way: every closing joint opened by
@@ -49,8 +65,18 @@ from cotograsp_gym.sim.contacts import CONTACT_DISTANCE_M
 # rule and the dexonomy-style planner's pregrasp
 PREGRASP_OPEN_RAD = 0.2
 
-SQUEEZE_RULES = ("uniform", "contact-chain", "contact-normal", "none")
-CONTACT_RULES = ("contact-chain", "contact-normal")
+SQUEEZE_RULES = ("uniform", "contact-chain", "contact-normal", "dexgraspnet", "none")
+CONTACT_RULES = ("contact-chain", "contact-normal", "dexgraspnet")
+# DexGraspNet's push (validate_grasps.py thres_cont and dis_move, docs/sources.md#dexgraspnet-validation):
+# a link whose closest point is within 1 mm of the object is pushed 1 mm along the normal
+DEXGRASPNET_PUSH_CONTACT_DISTANCE_M = 0.001
+DEXGRASPNET_PUSH_DISTANCE_M = 0.001
+# ours: damping of the push's least-squares step. A body whose joints move it along its
+# normal by s metres per radian (|n^T J| = s) moves by s^2 / (s^2 + lambda^2) of what is
+# asked (0.96 at s = 2.5 cm, a distal phalanx about its own joint; 0.5 at s = 5 mm), and its
+# step is at most push / (2 lambda) = 0.1 rad for the 1 mm push, where the joints barely
+# move it along the normal (a fingertip pushed along its own phalanx).
+PUSH_DAMPING_M = 0.005
 # ours: weight of "stay near w = 1" against "balance the wrench" in the contact-normal NNLS;
 # small, so balance wins where it can, large enough that a lone contact keeps a force.
 BALANCE_REGULARISER = 0.1
@@ -112,6 +138,19 @@ class PlannedContacts:
         weights, _ = nnls(matrix, target)
         return weights
 
+    def push_step_rad(self, contact_distance_m: float, push_m: float, damping_m: float) -> NDArray[np.float64]:
+        """(n_joints,) the ``dexgraspnet`` rule's joint step (see the module doc): the damped
+        least-squares step that moves each body closer than ``contact_distance_m`` (strictly)
+        by ``push_m`` along its normal, damping ``damping_m``."""
+        n_joints = self.chain_joints.shape[1]
+        near = self.distances_m < contact_distance_m
+        if not near.any():
+            return np.zeros(n_joints)
+        # (C, n_joints): how each joint moves each pushed point along its normal, m/rad
+        rows = np.einsum("ci,cij->cj", self.normals[near], self.point_jacobians[near])
+        gram = rows @ rows.T + damping_m**2 * np.eye(len(rows))
+        return rows.T @ np.linalg.solve(gram, np.full(len(rows), push_m))
+
     def pushing_torque_nm_per_n(self) -> NDArray[np.float64]:
         """(n_joints,) joint torques sum_b J_b^T (w_b n_b) of one newton per unit weight."""
         if not len(self):
@@ -145,6 +184,12 @@ class SqueezeRule:
         contact_force_n: push per touching body of ``contact-normal`` at weight 1 (10 N:
             Dexonomy scales its QP forces, pressure <= 1, by 10, docs/sources.md#squeeze-rules-field; on the hand-made test grasps SR rose from 3 N to 10 N and no further at 30 N,
             where the actuators' force limits bind).
+        push_contact_distance_m: ``dexgraspnet``: a body closer than this is pushed
+            (:data:`DEXGRASPNET_PUSH_CONTACT_DISTANCE_M`, 1 mm).
+        push_distance_m: ``dexgraspnet``: how far each such body is asked to move along the
+            inward normal (:data:`DEXGRASPNET_PUSH_DISTANCE_M`, 1 mm).
+        push_damping_m: ``dexgraspnet``: damping of the least-squares step
+            (:data:`PUSH_DAMPING_M`).
     """
 
     rule: str = "uniform"
@@ -152,10 +197,14 @@ class SqueezeRule:
     squeeze_torque_nm: float = 0.3
     contact_distance_m: float = CONTACT_DISTANCE_M
     contact_force_n: float = 10.0
+    push_contact_distance_m: float = DEXGRASPNET_PUSH_CONTACT_DISTANCE_M
+    push_distance_m: float = DEXGRASPNET_PUSH_DISTANCE_M
+    push_damping_m: float = PUSH_DAMPING_M
 
     def __post_init__(self) -> None:
         check_squeeze_rule(self.rule)
-        for name in ("pregrasp_open_rad", "squeeze_torque_nm", "contact_distance_m", "contact_force_n"):
+        for name in ("pregrasp_open_rad", "squeeze_torque_nm", "contact_distance_m", "contact_force_n",
+                     "push_contact_distance_m", "push_distance_m", "push_damping_m"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"SqueezeRule.{name} must be finite and >= 0, got {value!r}")
@@ -164,6 +213,14 @@ class SqueezeRule:
     def needs_contacts(self) -> bool:
         """Whether :meth:`targets` needs the planned contacts."""
         return self.rule in CONTACT_RULES
+
+    @property
+    def contact_read_distance_m(self) -> float:
+        """How far from the object the planned contacts must be read for this rule: the
+        touching distance, or for ``dexgraspnet`` the push's where that is farther."""
+        if self.rule == "dexgraspnet":
+            return max(self.contact_distance_m, self.push_contact_distance_m)
+        return self.contact_distance_m
 
     def targets(
         self,
@@ -182,13 +239,13 @@ class SqueezeRule:
             kp: (n_joints,) actuator stiffness of the scene, N m / rad (default: the hand's).
 
         Returns:
-            pregrasp, grasp, squeeze: each like ``joint_angles_rad``, within the joint limits.
+            pregrasp, grasp, squeeze: each like ``joint_angles_rad``, within the joint limits;
+            the grasp is the planned vector clipped, or for ``dexgraspnet`` the pushed one.
         """
         lower, upper = hand.joint_lower_rad, hand.joint_upper_rad
         q = np.clip(np.asarray(joint_angles_rad, dtype=np.float64), lower, upper)
         kp = hand.actuator_kp if kp is None else np.asarray(kp, dtype=np.float64)
         direction = hand.closing_direction
-        pregrasp = q - self.pregrasp_open_rad * direction
         if self.needs_contacts:
             if contacts is None:
                 raise ValueError(f"squeeze rule {self.rule!r} needs the planned grasp's contacts")
@@ -200,6 +257,11 @@ class SqueezeRule:
             squeeze = q + (self.squeeze_torque_nm / kp) * direction * contacts.touching_joints
         elif self.rule == "contact-normal":
             squeeze = q + self.contact_force_n * contacts.pushing_torque_nm_per_n() / kp
+        elif self.rule == "dexgraspnet":  # the pushed joints are the grasp, its start and its hold
+            q = np.clip(q + contacts.push_step_rad(self.push_contact_distance_m, self.push_distance_m,
+                                                   self.push_damping_m), lower, upper)
+            squeeze = q.copy()
         else:
             squeeze = q.copy()
+        pregrasp = q - self.pregrasp_open_rad * direction
         return np.clip(pregrasp, lower, upper), q, np.clip(squeeze, lower, upper)

@@ -59,7 +59,7 @@ def test_item9_whole_valued_counts_are_accepted():
 def test_an_unknown_squeeze_rule_names_the_valid_ones():
     from cotograsp_gym.sim.squeeze import UnknownSqueezeRuleError
 
-    with pytest.raises(UnknownSqueezeRuleError, match="unknown squeeze rule 'no'; valid choices: contact-chain, contact-normal, none, uniform"):
+    with pytest.raises(UnknownSqueezeRuleError, match="unknown squeeze rule 'no'; valid choices: contact-chain, contact-normal, dexgraspnet, none, uniform"):
         CoToGraspEnv(hand="shadow", objects=OBJECT, squeeze="no")
 
 
