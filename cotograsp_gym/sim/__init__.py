@@ -37,7 +37,7 @@ _MODULES = {
     "cotograsp_gym.sim.verdict": (
         "MAX_OBJECT_SPEED_M_S", "FORCE_READERS", "ShakeResult", "Shaken", "too_deep",
         "unstable_close", "quat_angle_rad", "displacement_origin", "object_motion",
-        "failed_during_hold", "failure_reason", "judge", "judged_displacement_m",
+        "failed_during_hold", "contact_kept", "failure_reason", "judge", "judged_displacement_m",
         "worst_rotation_rad",
     ),
     "cotograsp_gym.sim.readings": ("STATE_SPEC", "ObjectSlices", "StateReader"),

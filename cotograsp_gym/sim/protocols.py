@@ -25,6 +25,13 @@ CONTACT_FORCE_RULES = ("per_contact", "link_net")
 # ShakeProtocol.penetration_scale_m scales the env's penetration reward by it where a
 # protocol has none
 DEXGRASPBENCH_MAX_PENETRATION_M = 0.01
+# DexGraspNet's Isaac validation (docs/sources.md#dexgraspnet-validation): gravity 9.8 m/s^2
+# on the object only; a grasp whose penetration energy is 1 mm or more is not kept
+DEXGRASPNET_GRAVITY_M_S2 = 9.8
+DEXGRASPNET_MAX_PENETRATION_M = 0.001
+# PhysX makes a contact between two shapes closer than the sum of their contact offsets
+# (docs/sources.md#dexgraspnet-validation): 2 x 0.01 m in DexGraspNet's scene
+DEXGRASPNET_CONTACT_DISTANCE_M = 2 * 0.01
 
 
 class UnknownProtocolError(UnknownNameError):
@@ -40,10 +47,12 @@ class ShakeProtocol:
         physics: simulator options.
         material: friction, condim and hand solver parameters.
         object_mass_kg: object mass.
-        force_n: magnitude of the perturbing force.
+        force_n: magnitude of the perturbing force (unused where
+            ``force_acceleration_m_s2`` is set).
         close_s / squeeze_s: durations of the pregrasp -> grasp and grasp -> squeeze stages.
         hold_s: duration of each direction.
-        max_displacement_m: largest allowed object displacement per direction.
+        max_displacement_m: largest allowed object displacement per direction (None: not
+            checked).
         max_rotation_rad: largest allowed object rotation per direction (None: not checked).
         max_contact_force_n: largest allowed hand-object contact force (None: not checked).
         max_initial_penetration_m: deepest allowed penetration at the planned grasp (None:
@@ -59,6 +68,12 @@ class ShakeProtocol:
             (largest net contact force on one hand link, every contact of the link summed).
         object_density_kg_m3: where set, the object's mass is this density times its
             volume (``object_mass_kg`` is then unused).
+        force_acceleration_m_s2: where set, the perturbing force is the object's mass times
+            this (gravity of that size along each direction); ``force_n`` is then unused.
+        require_contact_kept: success also needs a hand-object contact at the end of every
+            direction (else failure ``"contact_lost"``), DexGraspNet's pass rule.
+        contact_kept_distance_m: a hand geom closer than this to the object is a contact
+            for ``require_contact_kept``.
     """
 
     name: str
@@ -69,7 +84,7 @@ class ShakeProtocol:
     close_s: float
     squeeze_s: float
     hold_s: float
-    max_displacement_m: float
+    max_displacement_m: float | None
     max_rotation_rad: float | None
     max_contact_force_n: float | None
     max_initial_penetration_m: float | None
@@ -79,12 +94,17 @@ class ShakeProtocol:
     sequential_directions: bool = False
     contact_force_rule: str = "per_contact"
     object_density_kg_m3: float | None = None
+    force_acceleration_m_s2: float | None = None
+    require_contact_kept: bool = False
+    contact_kept_distance_m: float = DEXGRASPNET_CONTACT_DISTANCE_M
 
     def __post_init__(self) -> None:
         if self.contact_force_rule not in CONTACT_FORCE_RULES:
             raise ValueError(
                 f"contact_force_rule {self.contact_force_rule!r} not in {list(CONTACT_FORCE_RULES)}"
             )
+        if not (np.isfinite(self.contact_kept_distance_m) and self.contact_kept_distance_m > 0):
+            raise ValueError(f"contact_kept_distance_m must be > 0, got {self.contact_kept_distance_m!r}")
 
     def steps(self, duration_s: float) -> int:
         """Simulation steps of a stage (at least one; none for a zero-length stage)."""
@@ -105,6 +125,12 @@ class ShakeProtocol:
         if self.object_density_kg_m3 is None:
             return self.object_mass_kg
         return float(self.object_density_kg_m3 * obj.volume_m3)
+
+    def force_for(self, object_mass_kg: float) -> float:
+        """The perturbing force on an object of this mass, N."""
+        if self.force_acceleration_m_s2 is None:
+            return self.force_n
+        return float(object_mass_kg * self.force_acceleration_m_s2)
 
 
 PROTOCOLS: dict[str, ShakeProtocol] = {

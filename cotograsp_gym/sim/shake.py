@@ -11,18 +11,21 @@ One grasp is scored in three phases, all on one compiled :class:`GraspScene`:
 2. **Close and squeeze** (one open-loop rollout): the hand starts at the pregrasp joints
    with the palm at the grasp pose, the joint targets move linearly pregrasp -> grasp over
    ``close_s`` and grasp -> squeeze over ``squeeze_s`` (two separate stages, as
-   DexGraspBench). With no pregrasp opening and no squeeze this is the authors' settle.
-3. **Shake**, targets held at the squeeze: a constant force ``force_n`` on the object along
+   DexGraspBench). With no pregrasp opening and no squeeze this is the authors' settle;
+   with both stages of zero length (``dexgraspnet``) the shake starts at the pregrasp state.
+3. **Shake**, targets held at the squeeze: a constant force ``force_n`` (or the object's
+   mass times ``force_acceleration_m_s2``) on the object along
    +x, +y, +z, -x, -y, -z (world = object frame) for ``hold_s`` each, either as six
    trajectories from the settled state in one batched ``mujoco.rollout`` or, where
    ``sequential_directions`` is set (the authors' Isaac protocol, docs/sources.md#isaac-protocol), as one
    trajectory with the six phases one after another and no reset.
 
-The success rules (penetration pre-filter, displacement, rotation, contact force, unstable
-simulation) are the protocol's verdict (:mod:`cotograsp_gym.sim.verdict`); after judging, the
-test reads what zone reading needs off the states it kept (body poses at the planned grasp and
-at the end of each direction, MuJoCo's contacts after the squeeze) through one
-:class:`~cotograsp_gym.sim.readings.StateReader`, so the scoring engine needs nothing more of it.
+The success rules (penetration pre-filter, displacement, rotation, contact force, contact
+kept, unstable simulation) are the protocol's verdict (:mod:`cotograsp_gym.sim.verdict`);
+after judging, the test reads what zone reading needs off the states it kept (body poses at
+the planned grasp and at the end of each direction, MuJoCo's contacts after the squeeze)
+through one :class:`~cotograsp_gym.sim.readings.StateReader`, so the scoring engine needs
+nothing more of it.
 
 Protocols are named presets (:mod:`cotograsp_gym.sim.protocols`), versioned with the env.
 """
@@ -144,8 +147,9 @@ class ShakeTest:
         self.obj = obj
         self.protocol = get_protocol(protocol)
         self.squeeze = squeeze if squeeze is not None else self.protocol.squeeze
+        self.object_mass_kg = self.protocol.object_mass_for(obj)
         self.scene: GraspScene = build_grasp_scene(
-            hand, obj, self.protocol.physics, self.protocol.material, self.protocol.object_mass_for(obj)
+            hand, obj, self.protocol.physics, self.protocol.material, self.object_mass_kg
         )
         model = self.scene.model
         # (n_joints,) stiffness of each joint's actuator in this scene (protocols may override
@@ -346,7 +350,10 @@ class ShakeTest:
             close_controls[row, :, self.model.nu :] = batch.mocaps[k]
         batch.settled = np.empty((0, self.nstate))
         close_reset = np.zeros(0, dtype=bool)
-        if active:
+        if active and n_close + n_squeeze == 0:  # no approach, no settle: the shake starts here
+            batch.settled = batch.initial_states.copy()
+            close_reset = np.zeros(len(active), dtype=bool)
+        elif active:
             close_states = self._rollout(batch.initial_states, close_controls, self.CONTROL_SPEC_CLOSE)
             batch.settled = close_states[:, -1].copy()
             close_reset = self._reset_happened(close_states, batch.initial_states[:, 0])
@@ -365,7 +372,7 @@ class ShakeTest:
         protocol, n_dir, shaken = self.protocol, len(DIRECTIONS), batch.shaken
         n_hold = protocol.steps(protocol.hold_s)
         xfrc = np.zeros((n_dir, self.model.nbody, 6))
-        xfrc[:, self.scene.object_body, :3] = protocol.force_n * DIRECTIONS
+        xfrc[:, self.scene.object_body, :3] = protocol.force_for(self.object_mass_kg) * DIRECTIONS
         xfrc = xfrc.reshape(n_dir, -1)
         shake_initial = np.empty((len(shaken) * n_dir, self.nstate))
         shake_controls = np.empty((len(shaken) * n_dir, 1, self._n_shake_control))

@@ -3,10 +3,12 @@
 The shake test (:mod:`cotograsp_gym.sim.shake`) only simulates; this module judges what it
 simulated under a protocol's limits (:class:`~cotograsp_gym.sim.protocols.ShakeProtocol`),
 as dm_control keeps the task's reward apart from the physics. A grasp succeeds if the object
-moved at most ``max_displacement_m`` (and rotated at most ``max_rotation_rad`` where set) and
-no contact force exceeds ``max_contact_force_n`` (where set): per direction for parallel
-directions; start to end (and at the last step) for sequential ones. A non-finite state, a
-simulator reset or a runaway object is a failure with reason ``"unstable_simulation"``.
+moved at most ``max_displacement_m`` and rotated at most ``max_rotation_rad`` (each where
+set), no contact force exceeds ``max_contact_force_n`` (where set) and, where the protocol
+requires it (``require_contact_kept``, DexGraspNet's rule), the hand still touches the object
+(failure ``"contact_lost"``): per direction for parallel directions; start to end (and at
+the last step) for sequential ones. A non-finite state, a simulator reset or a runaway
+object is a failure with reason ``"unstable_simulation"``.
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ class ShakeResult:
 
     Attributes:
         success: held in all six directions with no failure rule triggered.
-        failure_reason: None, "penetration", "displacement", "rotation", "contact_force" or
-            "unstable_simulation".
+        failure_reason: None, "penetration", "displacement", "rotation", "contact_force",
+            "contact_lost" or "unstable_simulation".
         penetration_m: deepest hand-object penetration at the planned grasp.
         displacement_m: (6,) object displacement per direction (judged value).
         rotation_rad: (6,) object rotation per direction.
@@ -136,7 +138,7 @@ def failed_during_hold(
     if not np.all(np.isfinite(states)):
         return True
     moved, turned = object_motion(states, origin, slices)
-    if moved.max() > protocol.max_displacement_m:
+    if protocol.max_displacement_m is not None and moved.max() > protocol.max_displacement_m:
         return True
     return protocol.max_rotation_rad is not None and bool(turned.max() > protocol.max_rotation_rad)
 
@@ -161,19 +163,33 @@ def _largest_force_n(protocol: ShakeProtocol, reader: StateReader, shaken: Shake
     return largest
 
 
+def contact_kept(reader: StateReader, shaken: Shaken, final_states: NDArray[np.float64],
+                 distance_m: float) -> NDArray[np.bool_]:
+    """(D,) whether the hand touches the object (a hand geom closer than ``distance_m``) at
+    each of the judged ends ``final_states`` (D, nstate)."""
+    return np.array([reader.hand_touches_object(final, shaken.mocap_pose, distance_m) for final in final_states])
+
+
 def failure_reason(
     protocol: ShakeProtocol,
     displacement_m: NDArray[np.float64],
     rotation_rad: NDArray[np.float64],
     largest_force_n: float,
+    touching: NDArray[np.bool_] | None = None,
 ) -> str | None:
-    """The first limit the judged values (each (D,)) pass, None if none."""
-    if np.any(displacement_m > protocol.max_displacement_m):
+    """The first limit the judged values (each (D,)) pass, None if none; ``touching`` (D,)
+    says where the hand still touches the object (read only where the protocol requires it)."""
+    if protocol.max_displacement_m is not None and np.any(displacement_m > protocol.max_displacement_m):
         return "displacement"
     if protocol.max_rotation_rad is not None and np.any(rotation_rad > protocol.max_rotation_rad):
         return "rotation"
     if protocol.max_contact_force_n is not None and largest_force_n > protocol.max_contact_force_n:
         return "contact_force"
+    if protocol.require_contact_kept:
+        if touching is None:
+            raise ValueError(f"protocol {protocol.name!r} requires the contacts kept: pass touching")
+        if not np.all(touching):
+            return "contact_lost"
     return None
 
 
@@ -193,7 +209,10 @@ def judge(protocol: ShakeProtocol, shaken: Shaken, reader: StateReader) -> Shake
     force_n = float("nan")
     if protocol.max_contact_force_n is not None:
         force_n = _largest_force_n(protocol, reader, shaken, final_states[judged])
-    reason = failure_reason(protocol, displacement[judged], rotation[judged], force_n)
+    touching = None
+    if protocol.require_contact_kept:
+        touching = contact_kept(reader, shaken, final_states[judged], protocol.contact_kept_distance_m)
+    reason = failure_reason(protocol, displacement[judged], rotation[judged], force_n, touching)
     return ShakeResult(
         success=reason is None,
         failure_reason=reason,
