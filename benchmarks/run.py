@@ -80,6 +80,7 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         parser.error(f"--seed must be >= 0, got {args.seed}")
     if args.workers < 1:
         parser.error(f"--workers must be >= 1, got {args.workers}")
+    _check_protocol(parser, args.protocol)
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         parser.error(f"--out {args.out} is a file; give a run folder (new, or existing with --resume)")
     _resolve_planners_and_hands(parser, args)
@@ -96,6 +97,7 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
 
 def _parser() -> argparse.ArgumentParser:
     from cotograsp_gym import planners
+    from cotograsp_gym.sim.protocols import PROTOCOLS
 
     parser = argparse.ArgumentParser(description="Run the cotograsp-gym benchmark.")
     parser.add_argument(
@@ -107,7 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--objects", default=None, help="comma list of object set names, folders of meshes and object ids")
     parser.add_argument("--topologies", default=None, help="'all' or a comma list (default all; --quick: 2, --quick-full: 6)")
     parser.add_argument("--attempts", type=int, default=None, help=f"grasps per (object, topology); default {DEFAULT_ATTEMPTS}")
-    parser.add_argument("--protocol", default="paper")
+    parser.add_argument("--protocol", default="paper", help=f"one of {', '.join(PROTOCOLS)}")
     parser.add_argument("--seed", type=int, default=0, help="run seed, >= 0")
     parser.add_argument("--workers", type=int, default=1, help=">= 1")
     parser.add_argument("--backend", choices=("local", "ray"), default="local")
@@ -118,6 +120,16 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=None, help="run folder (default results/<run-id>)")
     parser.add_argument("--no-report", action="store_true")
     return parser
+
+
+def _check_protocol(parser: argparse.ArgumentParser, protocol: str) -> None:
+    """Exit naming the valid protocols (and the closest) if ``protocol`` is none of them."""
+    from cotograsp_gym.sim.protocols import UnknownProtocolError, get_protocol
+
+    try:
+        get_protocol(protocol)
+    except UnknownProtocolError as error:
+        parser.error(f"--protocol: {error}")
 
 
 def _resolve_planners_and_hands(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
