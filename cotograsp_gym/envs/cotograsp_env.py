@@ -136,14 +136,16 @@ class CoToGraspEnv(gym.Env, EzPickle):
     - ``objects``: a set name ("primitives"), an object id, or a list of ids (an id given
       twice is kept once, with a warning).
     - ``protocol``: "paper" (default), "reference" (the authors' Isaac protocol as MuJoCo
-      allows) or "bench" (DexGraspBench) (:mod:`cotograsp_gym.sim.shake`).
+      allows), "bench" (DexGraspBench) or "dexgraspnet" (DexGraspNet's Isaac validation as
+      MuJoCo allows) (:mod:`cotograsp_gym.sim.shake`).
     - ``topologies``: template ids to draw from (default: the hand's whole library).
     - ``reward_weights``: dict overriding :class:`RewardWeights`.
     - ``max_attempts``: grasps per episode.
     - ``render_mode``: None or "rgb_array" (needs ``MUJOCO_GL=egl`` on a headless machine).
     - ``contact_distance_m``, ``contact_mode`` ("distance" | "aligned"): zone reading.
     - ``squeeze``: True (the protocol's squeeze rule), False (rule "none": targets stay at
-      the grasp) or a rule name: "uniform", "contact-chain", "contact-normal", "none"
+      the grasp) or a rule name: "uniform", "contact-chain", "contact-normal",
+      "dexgraspnet", "none"
       (:mod:`cotograsp_gym.sim.squeeze`). A grasp carrying its own ``squeeze_joints_rad`` /
       ``pregrasp_joints_rad`` is replayed with them; info says which (``squeeze_source``:
       "planner" or the rule, ``pregrasp_source``: "planner" or "rule").
@@ -171,6 +173,12 @@ class CoToGraspEnv(gym.Env, EzPickle):
       carry planner-supplied pregrasp / squeeze targets. Info gains ``squeeze_source`` and
       ``pregrasp_source``. ``gymnasium.make("CoToGrasp-v0")`` still gives v0's scores (the
       ``uniform`` rule on every protocol).
+    - v1, 2026-12-24 (scores unchanged): new protocol ``dexgraspnet``, DexGraspNet's Isaac
+      validation as MuJoCo allows (docs/sources.md#dexgraspnet-validation): density 500,
+      mu 3, kp 1000 / kv 0, dt 1/720 s (docs/sources.md#dexgraspnet-timestep), the
+      ``dexgraspnet`` squeeze rule (links within 1 mm pushed 1 mm), the object's weight
+      along the six axes for 100/60 s, pass = the hand within 2 cm of the object at all six
+      ends (new failure reason ``"contact_lost"``) and planned penetration under 1 mm.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

@@ -346,7 +346,7 @@ def score(grasps, hand: str | None = None, protocol: str = "paper", objects=None
             format :func:`~cotograsp_gym.grasp_files.formats.read_grasps` detects without a
             pickle), or a list of :class:`~cotograsp_gym.grasp.Grasp`.
         hand: the hand id (needed for a list of Grasp; checked against a table's or file's).
-        protocol: the shake-test protocol ("paper", "reference", "bench").
+        protocol: the shake-test protocol ("paper", "reference", "bench", "dexgraspnet").
         objects: for a list of Grasp: one object id, or one per grasp.
         workers: processes (1: this one).
         topologies: for a list of Grasp: None, one requested topology id, or one per grasp.

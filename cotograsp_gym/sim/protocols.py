@@ -4,7 +4,8 @@ A protocol fixes the simulator options, contact material, object mass, the stage
 of close / squeeze / shake, the perturbing force, the success rules and the squeeze rule
 (:mod:`cotograsp_gym.sim.squeeze`). The presets (:data:`PROTOCOLS`): ``paper`` (the method
 paper's numbers in MuJoCo), ``reference`` (the authors' Isaac validation as closely as MuJoCo
-allows) and ``bench`` (DexGraspBench's main protocol); every number names its source.
+allows), ``bench`` (DexGraspBench's main protocol) and ``dexgraspnet`` (DexGraspNet's Isaac
+validation as closely as MuJoCo allows); every number names its source.
 Protocols are versioned with the env (``CoToGraspEnv``'s Version History). Pure data: the
 shake test (:mod:`cotograsp_gym.sim.shake`) runs them.
 """
@@ -217,6 +218,47 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         max_initial_penetration_m=DEXGRASPBENCH_MAX_PENETRATION_M,
         judge_over_trajectory=True,  # DexGraspBench early-stops on failure during the hold
         displacement_from_initial=True,  # DexGraspBench: vs the initial object pose
+    ),
+    # DexGraspNet's Isaac validation as MuJoCo allows (docs/sources.md#dexgraspnet-validation):
+    # the hand starts at the pushed joints and holds them; each of six scene rotations is
+    # gravity along one axis of the object frame, here six parallel trajectories under
+    # m x 9.8 N; a grasp passes if the hand still touches the object at all six ends.
+    "dexgraspnet": ShakeProtocol(
+        name="dexgraspnet",
+        # Their drives: stiffness 1000, damping 0 (docs/sources.md#dexgraspnet-validation),
+        # kept; the hand models' force limits and passive joint damping stay (as reference).
+        # Their 1/60 s with 2 substeps would be dt 1/120 s, but PhysX drives are implicit and
+        # MuJoCo integrates the servo's stiffness explicitly: at 1/120 s and 1/240 s the
+        # fingers chatter to the end of the hold (16-27 rad/s) with any kv tried (0-10) and
+        # no test grasp holds. With kv 0 both free hands settle from dt 1/720 s (Shadow keeps
+        # a 9-13 mrad limit cycle at 1/480-1/600 s), and the 52 test grasps get the same
+        # verdicts at 1/480-1/1200 s (docs/sources.md#dexgraspnet-timestep). 1/720 s is 12
+        # steps per 1/60 s.
+        physics=PhysicsOptions(timestep_s=1 / 720, hand_kp=1000.0, hand_kv=0.0),
+        # friction 3 on hand and object (docs/sources.md#dexgraspnet-validation); torsional /
+        # rolling and condim 4 as the other presets (PhysX has no torsional coefficient)
+        material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),
+        object_mass_kg=0.1,  # unused: density below
+        object_density_kg_m3=500.0,  # docs/sources.md#dexgraspnet-validation: density 500, mass from the mesh
+        force_n=0.0,  # unused: the force is the object's weight (force_acceleration_m_s2)
+        force_acceleration_m_s2=DEXGRASPNET_GRAVITY_M_S2,  # gravity (0, -9.8, 0) on the object only
+        close_s=0.0,  # no approach: the simulation starts at the pushed joints
+        squeeze_s=0.0,  # no settle: gravity acts from the first step
+        hold_s=100 / 60,  # docs/sources.md#dexgraspnet-validation: 100 steps of 1/60 s
+        max_displacement_m=None,  # their rule has no displacement limit
+        max_rotation_rad=None,
+        max_contact_force_n=None,
+        # docs/sources.md#dexgraspnet-validation: penetration energy under 1 mm; ours is MuJoCo's
+        # deepest hand-object penetration at the planned (unpushed) grasp
+        max_initial_penetration_m=DEXGRASPNET_MAX_PENETRATION_M,
+        judge_over_trajectory=False,  # contacts read at each direction's end only
+        displacement_from_initial=True,  # (reported only) the start is the initial state
+        # the 1 mm push of every link within 1 mm (docs/sources.md#dexgraspnet-validation);
+        # no pregrasp: the pushed joints are the start state and the targets
+        squeeze=SqueezeRule(rule="dexgraspnet", pregrasp_open_rad=0.0),
+        sequential_directions=False,  # six scene copies, each from the start state
+        require_contact_kept=True,  # docs/sources.md#dexgraspnet-validation: contact in all six copies
+        contact_kept_distance_m=DEXGRASPNET_CONTACT_DISTANCE_M,
     ),
 }
 
