@@ -138,8 +138,9 @@ class CoToGraspEnv(gym.Env, EzPickle):
     - ``objects``: a set name ("primitives"), an object id, or a list of ids (an id given
       twice is kept once, with a warning).
     - ``protocol``: "paper" (default), "reference" (the authors' Isaac protocol as MuJoCo
-      allows), "bench" (DexGraspBench) (:mod:`cotograsp_gym.sim.shake`) or "lift" (the
-      paper's tabletop lift, :mod:`cotograsp_gym.sim.lift`: one phase, ``"hold"``).
+      allows), "bench" (DexGraspBench), "dexgraspnet" (DexGraspNet's Isaac validation as
+      MuJoCo allows) (:mod:`cotograsp_gym.sim.shake`) or "lift" (the paper's tabletop
+      lift, :mod:`cotograsp_gym.sim.lift`: one phase, ``"hold"``).
     - ``observe_table``: with a protocol that has a table (``lift``), add ``table_plane``
       (4,) (up, height_m: the plane ``up . x = height_m``, object frame) and
       ``object_pose_on_table`` (4, 4) (the object frame in the table frame) to the
@@ -150,7 +151,8 @@ class CoToGraspEnv(gym.Env, EzPickle):
     - ``render_mode``: None or "rgb_array" (needs ``MUJOCO_GL=egl`` on a headless machine).
     - ``contact_distance_m``, ``contact_mode`` ("distance" | "aligned"): zone reading.
     - ``squeeze``: True (the protocol's squeeze rule), False (rule "none": targets stay at
-      the grasp) or a rule name: "uniform", "contact-chain", "contact-normal", "none"
+      the grasp) or a rule name: "uniform", "contact-chain", "contact-normal",
+      "dexgraspnet", "none"
       (:mod:`cotograsp_gym.sim.squeeze`). A grasp carrying its own ``squeeze_joints_rad`` /
       ``pregrasp_joints_rad`` is replayed with them; info says which (``squeeze_source``:
       "planner" or the rule, ``pregrasp_source``: "planner" or "rule").
@@ -178,6 +180,12 @@ class CoToGraspEnv(gym.Env, EzPickle):
       carry planner-supplied pregrasp / squeeze targets. Info gains ``squeeze_source`` and
       ``pregrasp_source``. ``gymnasium.make("CoToGrasp-v0")`` still gives v0's scores (the
       ``uniform`` rule on every protocol).
+    - v1, 2026-12-24 (scores unchanged): new protocol ``dexgraspnet``, DexGraspNet's Isaac
+      validation as MuJoCo allows (docs/sources.md#dexgraspnet-validation): density 500,
+      mu 3, kp 1000 / kv 0, dt 1/720 s (docs/sources.md#dexgraspnet-timestep), the
+      ``dexgraspnet`` squeeze rule (links within 1 mm pushed 1 mm), the object's weight
+      along the six axes for 100/60 s, pass = the hand within 2 cm of the object at all six
+      ends (new failure reason ``"contact_lost"``) and planned penetration under 1 mm.
     - v1, 2026-12-24 (the other protocols' scores unchanged): protocol ``lift`` and the
       ``observe_table`` option; ``achieved_zones_per_direction`` is keyed by the protocol's
       phases (the six directions, or ``"hold"``).

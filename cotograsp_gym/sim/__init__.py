@@ -23,6 +23,7 @@ _MODULES = {
     ),
     "cotograsp_gym.sim.squeeze": (
         "SQUEEZE_RULES", "CONTACT_RULES", "BALANCE_REGULARISER", "MIN_CONTACT_SPREAD_M",
+        "DEXGRASPNET_PUSH_CONTACT_DISTANCE_M", "DEXGRASPNET_PUSH_DISTANCE_M", "PUSH_DAMPING_M",
         "UnknownSqueezeRuleError", "PlannedContacts", "check_squeeze_rule", "SqueezeRule",
     ),
     "cotograsp_gym.sim.planned_contacts": ("PlannedContactReader",),
@@ -36,7 +37,7 @@ _MODULES = {
     "cotograsp_gym.sim.verdict": (
         "MAX_OBJECT_SPEED_M_S", "FORCE_READERS", "ShakeResult", "Shaken", "too_deep",
         "unstable_close", "quat_angle_rad", "displacement_origin", "object_motion",
-        "failed_during_hold", "failure_reason", "judge", "judged_displacement_m",
+        "failed_during_hold", "contact_kept", "failure_reason", "judge", "judged_displacement_m",
         "worst_rotation_rad",
     ),
     "cotograsp_gym.sim.readings": ("STATE_SPEC", "ObjectSlices", "StateReader"),
@@ -44,7 +45,7 @@ _MODULES = {
         "CONTACT_DISTANCE_M", "ALIGNED_GAMMA", "ContactConfig", "handprint_in_object_frame",
         "geometric_zones", "geometric_zones_batch", "HandContacts", "hand_object_contacts",
         "contact_zones", "mujoco_contact_zones",
-        "hand_object_penetration_m", "max_hand_object_force_n", "max_hand_link_net_force_n",
+        "hand_object_penetration_m", "hand_object_geom_distances", "hand_object_within", "max_hand_object_force_n", "max_hand_link_net_force_n",
         "held_zones",
     ),
     "cotograsp_gym.sim.scoring": ("STAGES", "MAX_BATCH_GRASPS", "GraspScore", "ScoredBatch", "GraspScorer"),

@@ -4,7 +4,8 @@ A protocol fixes the simulator options, contact material, object mass, the stage
 of close / squeeze / shake, the perturbing force, the success rules and the squeeze rule
 (:mod:`cotograsp_gym.sim.squeeze`). The presets (:data:`PROTOCOLS`): ``paper`` (the method
 paper's numbers in MuJoCo), ``reference`` (the authors' Isaac validation as closely as MuJoCo
-allows) and ``bench`` (DexGraspBench's main protocol); every number names its source.
+allows), ``bench`` (DexGraspBench's main protocol) and ``dexgraspnet`` (DexGraspNet's Isaac
+validation as closely as MuJoCo allows); every number names its source.
 Protocols are versioned with the env (``CoToGraspEnv``'s Version History). Pure data: the
 shake test (:mod:`cotograsp_gym.sim.shake`) runs them.
 """
@@ -25,6 +26,13 @@ CONTACT_FORCE_RULES = ("per_contact", "link_net")
 # ShakeProtocol.penetration_scale_m scales the env's penetration reward by it where a
 # protocol has none
 DEXGRASPBENCH_MAX_PENETRATION_M = 0.01
+# DexGraspNet's Isaac validation (docs/sources.md#dexgraspnet-validation): gravity 9.8 m/s^2
+# on the object only; a grasp whose penetration energy is 1 mm or more is not kept
+DEXGRASPNET_GRAVITY_M_S2 = 9.8
+DEXGRASPNET_MAX_PENETRATION_M = 0.001
+# PhysX makes a contact between two shapes closer than the sum of their contact offsets
+# (docs/sources.md#dexgraspnet-validation): 2 x 0.01 m in DexGraspNet's scene
+DEXGRASPNET_CONTACT_DISTANCE_M = 2 * 0.01
 
 
 class UnknownProtocolError(UnknownNameError):
@@ -40,10 +48,12 @@ class ShakeProtocol:
         physics: simulator options.
         material: friction, condim and hand solver parameters.
         object_mass_kg: object mass.
-        force_n: magnitude of the perturbing force.
+        force_n: magnitude of the perturbing force (unused where
+            ``force_acceleration_m_s2`` is set).
         close_s / squeeze_s: durations of the pregrasp -> grasp and grasp -> squeeze stages.
         hold_s: duration of each direction.
-        max_displacement_m: largest allowed object displacement per direction.
+        max_displacement_m: largest allowed object displacement per direction (None: not
+            checked).
         max_rotation_rad: largest allowed object rotation per direction (None: not checked).
         max_contact_force_n: largest allowed hand-object contact force (None: not checked).
         max_initial_penetration_m: deepest allowed penetration at the planned grasp (None:
@@ -59,6 +69,12 @@ class ShakeProtocol:
             (largest net contact force on one hand link, every contact of the link summed).
         object_density_kg_m3: where set, the object's mass is this density times its
             volume (``object_mass_kg`` is then unused).
+        force_acceleration_m_s2: where set, the perturbing force is the object's mass times
+            this (gravity of that size along each direction); ``force_n`` is then unused.
+        require_contact_kept: success also needs a hand-object contact at the end of every
+            direction (else failure ``"contact_lost"``), DexGraspNet's pass rule.
+        contact_kept_distance_m: a hand geom closer than this to the object is a contact
+            for ``require_contact_kept``.
     """
 
     name: str
@@ -69,7 +85,7 @@ class ShakeProtocol:
     close_s: float
     squeeze_s: float
     hold_s: float
-    max_displacement_m: float
+    max_displacement_m: float | None
     max_rotation_rad: float | None
     max_contact_force_n: float | None
     max_initial_penetration_m: float | None
@@ -79,12 +95,17 @@ class ShakeProtocol:
     sequential_directions: bool = False
     contact_force_rule: str = "per_contact"
     object_density_kg_m3: float | None = None
+    force_acceleration_m_s2: float | None = None
+    require_contact_kept: bool = False
+    contact_kept_distance_m: float = DEXGRASPNET_CONTACT_DISTANCE_M
 
     def __post_init__(self) -> None:
         if self.contact_force_rule not in CONTACT_FORCE_RULES:
             raise ValueError(
                 f"contact_force_rule {self.contact_force_rule!r} not in {list(CONTACT_FORCE_RULES)}"
             )
+        if not (np.isfinite(self.contact_kept_distance_m) and self.contact_kept_distance_m > 0):
+            raise ValueError(f"contact_kept_distance_m must be > 0, got {self.contact_kept_distance_m!r}")
 
     def steps(self, duration_s: float) -> int:
         """Simulation steps of a stage (at least one; none for a zero-length stage)."""
@@ -105,6 +126,12 @@ class ShakeProtocol:
         if self.object_density_kg_m3 is None:
             return self.object_mass_kg
         return float(self.object_density_kg_m3 * obj.volume_m3)
+
+    def force_for(self, object_mass_kg: float) -> float:
+        """The perturbing force on an object of this mass, N."""
+        if self.force_acceleration_m_s2 is None:
+            return self.force_n
+        return float(object_mass_kg * self.force_acceleration_m_s2)
 
 
 PROTOCOLS: dict[str, ShakeProtocol] = {
@@ -191,6 +218,47 @@ PROTOCOLS: dict[str, ShakeProtocol] = {
         max_initial_penetration_m=DEXGRASPBENCH_MAX_PENETRATION_M,
         judge_over_trajectory=True,  # DexGraspBench early-stops on failure during the hold
         displacement_from_initial=True,  # DexGraspBench: vs the initial object pose
+    ),
+    # DexGraspNet's Isaac validation as MuJoCo allows (docs/sources.md#dexgraspnet-validation):
+    # the hand starts at the pushed joints and holds them; each of six scene rotations is
+    # gravity along one axis of the object frame, here six parallel trajectories under
+    # m x 9.8 N; a grasp passes if the hand still touches the object at all six ends.
+    "dexgraspnet": ShakeProtocol(
+        name="dexgraspnet",
+        # Their drives: stiffness 1000, damping 0 (docs/sources.md#dexgraspnet-validation),
+        # kept; the hand models' force limits and passive joint damping stay (as reference).
+        # Their 1/60 s with 2 substeps would be dt 1/120 s, but PhysX drives are implicit and
+        # MuJoCo integrates the servo's stiffness explicitly: at 1/120 s and 1/240 s the
+        # fingers chatter to the end of the hold (16-27 rad/s) with any kv tried (0-10) and
+        # no test grasp holds. With kv 0 both free hands settle from dt 1/720 s (Shadow keeps
+        # a 9-13 mrad limit cycle at 1/480-1/600 s), and the 52 test grasps get the same
+        # verdicts at 1/480-1/1200 s (docs/sources.md#dexgraspnet-timestep). 1/720 s is 12
+        # steps per 1/60 s.
+        physics=PhysicsOptions(timestep_s=1 / 720, hand_kp=1000.0, hand_kv=0.0),
+        # friction 3 on hand and object (docs/sources.md#dexgraspnet-validation); torsional /
+        # rolling and condim 4 as the other presets (PhysX has no torsional coefficient)
+        material=ContactMaterial(friction=(3.0, 0.005, 0.0001), condim=4),
+        object_mass_kg=0.1,  # unused: density below
+        object_density_kg_m3=500.0,  # docs/sources.md#dexgraspnet-validation: density 500, mass from the mesh
+        force_n=0.0,  # unused: the force is the object's weight (force_acceleration_m_s2)
+        force_acceleration_m_s2=DEXGRASPNET_GRAVITY_M_S2,  # gravity (0, -9.8, 0) on the object only
+        close_s=0.0,  # no approach: the simulation starts at the pushed joints
+        squeeze_s=0.0,  # no settle: gravity acts from the first step
+        hold_s=100 / 60,  # docs/sources.md#dexgraspnet-validation: 100 steps of 1/60 s
+        max_displacement_m=None,  # their rule has no displacement limit
+        max_rotation_rad=None,
+        max_contact_force_n=None,
+        # docs/sources.md#dexgraspnet-validation: penetration energy under 1 mm; ours is MuJoCo's
+        # deepest hand-object penetration at the planned (unpushed) grasp
+        max_initial_penetration_m=DEXGRASPNET_MAX_PENETRATION_M,
+        judge_over_trajectory=False,  # contacts read at each direction's end only
+        displacement_from_initial=True,  # (reported only) the start is the initial state
+        # the 1 mm push of every link within 1 mm (docs/sources.md#dexgraspnet-validation);
+        # no pregrasp: the pushed joints are the start state and the targets
+        squeeze=SqueezeRule(rule="dexgraspnet", pregrasp_open_rad=0.0),
+        sequential_directions=False,  # six scene copies, each from the start state
+        require_contact_kept=True,  # docs/sources.md#dexgraspnet-validation: contact in all six copies
+        contact_kept_distance_m=DEXGRASPNET_CONTACT_DISTANCE_M,
     ),
 }
 
