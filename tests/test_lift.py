@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from cotograsp_gym.geometry import quat_to_matrix
 from cotograsp_gym.grasp import Grasp
 from cotograsp_gym.hands.spec import load_hand
 from cotograsp_gym.objects.sets import resolve_objects
@@ -183,8 +184,25 @@ def test_env_checker_passes_with_lift_and_the_table_observed():
     plane = obs["table_plane"]
     points = obs["points"]
     assert np.all(points @ plane[:3] - plane[3] >= -1e-4)  # every observed point is above the table
+    pose = obs["object_pose_on_table"]  # the resting pose: the table's normal is the table frame's z
+    rotation = quat_to_matrix(pose[3:].astype(np.float64))
+    np.testing.assert_allclose(rotation @ plane[:3], [0.0, 0.0, 1.0], atol=1e-5)
     _, _, _, _, info = env.step(env.action_space.sample())
     assert list(info["achieved_zones_per_direction"]) == ["hold"]
+
+
+def test_sb3_checker_flags_only_the_point_arrays_with_the_table_observed():
+    import warnings
+
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make("CoToGrasp-v1", hand="shadow", objects=["primitives/marker"], protocol="lift", observe_table=True,
+                   n_points=64)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(env.unwrapped)
+    flagged = {key for w in caught for key in env.unwrapped.observation_space if f" {key} " in str(w.message)}
+    assert flagged == {"points", "normals"}
 
 
 def test_observe_table_needs_a_protocol_with_a_table():

@@ -25,7 +25,7 @@ from cotograsp_gym.outcome import GraspOutcome
 from cotograsp_gym.sim.contacts import ContactConfig
 from cotograsp_gym.sim.scoring import GraspScore, GraspScorer
 from cotograsp_gym.sim.protocols import PROTOCOLS, LiftProtocol
-from cotograsp_gym.sim.shake import ShakeResult, ShakeTest, get_protocol
+from cotograsp_gym.sim.shake import ShakeResult, ShakeTest, get_protocol, rotation_to_quat
 from cotograsp_gym.sim.table import resting_placement
 from cotograsp_gym.sim.squeeze import SqueezeRule, check_squeeze_rule
 from cotograsp_gym.sim.verdict import judged_displacement_m, worst_rotation_rad
@@ -143,7 +143,8 @@ class CoToGraspEnv(gym.Env, EzPickle):
       lift, :mod:`cotograsp_gym.sim.lift`: one phase, ``"hold"``).
     - ``observe_table``: with a protocol that has a table (``lift``), add ``table_plane``
       (4,) (up, height_m: the plane ``up . x = height_m``, object frame) and
-      ``object_pose_on_table`` (4, 4) (the object frame in the table frame) to the
+      ``object_pose_on_table`` (7,) (the object frame in the table frame: position in
+      metres, then quaternion w, x, y, z) to the
       observation (default False).
     - ``topologies``: template ids to draw from (default: the hand's whole library).
     - ``reward_weights``: dict overriding :class:`RewardWeights`.
@@ -260,7 +261,7 @@ class CoToGraspEnv(gym.Env, EzPickle):
         )
         if self.observe_table:
             self.observation_space["table_plane"] = spaces.Box(-POINT_BOUND_M, POINT_BOUND_M, (4,), np.float32)
-            self.observation_space["object_pose_on_table"] = spaces.Box(-POINT_BOUND_M, POINT_BOUND_M, (4, 4), np.float32)
+            self.observation_space["object_pose_on_table"] = spaces.Box(-POINT_BOUND_M, POINT_BOUND_M, (7,), np.float32)
         self._scorers: dict[str, GraspScorer] = {}
         self._object: ObjectSpec | None = None
         self._topology: str | None = None
@@ -364,11 +365,13 @@ class CoToGraspEnv(gym.Env, EzPickle):
 
     def _table_observation(self) -> dict[str, Any]:
         """The table of the current object: ``table_plane`` (up_x, up_y, up_z, height_m), the
-        plane ``up . x = height_m`` in the object frame, and ``object_pose_on_table`` (4, 4),
-        the object frame's pose in the table frame (:mod:`cotograsp_gym.sim.table`)."""
+        plane ``up . x = height_m`` in the object frame, and ``object_pose_on_table`` (7,),
+        the object frame's pose in the table frame as position (m) and quaternion (w, x, y, z)
+        (:mod:`cotograsp_gym.sim.table`; flat, as Stable-Baselines3 wants its inputs)."""
         placement = resting_placement(self._object)
+        pose = placement.object_to_table_pose
         return {"table_plane": placement.observation(),
-                "object_pose_on_table": placement.object_to_table_pose.astype(np.float32)}
+                "object_pose_on_table": np.concatenate([pose[:3, 3], rotation_to_quat(pose[:3, :3])]).astype(np.float32)}
 
     def _copy_observation(self) -> dict[str, Any]:
         return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._observation.items()}
