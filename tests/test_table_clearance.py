@@ -48,3 +48,17 @@ def _clear_share(observe_table: bool) -> float:
 def test_dexonomy_style_keeps_the_hand_out_of_an_observed_table():
     assert _clear_share(observe_table=True) > _clear_share(observe_table=False)
     assert _clear_share(observe_table=True) == 1.0
+
+
+def test_cotograsp_answers_when_every_open_hand_pose_is_in_the_table():
+    """A thin frame lying flat: every sampled open Allegro hand reaches into the table, and
+    the planner still returns a grasp for each request (it measured 15 of 656 unanswered
+    requests on the default subset before)."""
+    env = gym.make("CoToGrasp-v1", hand="allegro", objects=["default/frame_01"], protocol="lift",
+                   observe_table=True, n_points=2048).unwrapped
+    planner = planners.make("cotograsp", hand="allegro")
+    requests = []
+    for topology in ("m1", "m9"):
+        obs, _ = env.reset(seed=0, options={"object": "default/frame_01", "topology": topology})
+        requests.append(PlanRequest(obs, 0, 1))
+    assert [len(g) for g in planner.plan_unit(requests).grasps] == [1, 1]

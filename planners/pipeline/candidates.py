@@ -6,7 +6,7 @@ candidates it wants), at most ``max_rounds`` rounds of:
 1. **Pose sampling** (:meth:`ContactMapPlanner.sample_poses`, the planner's): ``2 x (still
    needed)`` palm poses, at least ``candidates``, for every request still lacking candidates;
    where the env shows a table (``obs["table_plane"]``), poses whose open hand reaches into
-   it are dropped (:meth:`PoseSampler.off_table`).
+   it are dropped (:meth:`PoseSampler.off_table`), unless that leaves a request none.
 2. **Network** (:meth:`ContactMapPlanner.predict_labels`, the planner's): the object in each
    palm frame with its normals flipped inward (:func:`palm_frame_surface`), in chunks of
    ``network_chunk`` poses -> one or more label maps hat Lambda over W per pose.
@@ -208,7 +208,10 @@ class ContactMapPlanner(Planner):
                 need = wanted[r][1] - len(accepted[r])
                 poses = self.sample_poses(points, templates[r], max(self.candidates, 2 * need), rng)
                 if plane is not None:
-                    poses = self.sampler.off_table(poses, plane)
+                    clear = self.sampler.off_table(poses, plane)
+                    # a request is always answered: a round whose every pose is into the table
+                    # (a thin object lying flat under the open hand) keeps them
+                    poses = clear if len(clear) else poses
                 if len(poses):
                     parts.append(poses)
                     owners.append(np.full(len(poses), r))
