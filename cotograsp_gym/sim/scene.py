@@ -3,7 +3,9 @@
 The palm body gets a free joint and is welded to a mocap body (as DexGraspBench does,
 docs/sources.md#dexgraspbench-scene): moving the mocap moves the hand, softly, and the palm frame is
 the mocap frame, so a grasp's (R, t) is the palm pose in the object (= world) frame.
-Gravity is off: forces on the object are applied explicitly by the shake test.
+Gravity is off: forces on the object are applied explicitly by the shake test. A scene with
+a table (:class:`TablePlane`, the ``lift`` protocol) gets a plane under the object and gravity
+along its normal, on hand and object.
 """
 
 from __future__ import annotations

@@ -3,7 +3,9 @@
 Everything between a decoded grasp and the env's ``info`` happens here, and only here is
 MuJoCo touched (the env, the refinement env and every evaluation call this):
 
-1. **Physics** (:meth:`ShakeTest.run_batch`): penetration check at each planned grasp, then
+1. **Physics** (:meth:`ShakeTest.run_batch`; for a :class:`~cotograsp_gym.sim.protocols.LiftProtocol`,
+   :meth:`~cotograsp_gym.sim.lift.LiftTest.run_batch`: approach, close, squeeze, then lift and hold,
+   one phase ``"hold"`` in place of the six directions): penetration check at each planned grasp, then
    the close + squeeze of the K grasps that passed as one ``mujoco.rollout`` call, then their
    6 K shake trajectories as one more; the protocol's verdict (:mod:`.verdict`); and the
    readings zones need, taken off the kept states once (:mod:`.readings`: body poses at the
