@@ -113,7 +113,8 @@ def judge_lift(
     Args:
         protocol: the lift protocol.
         lifted: what was simulated.
-        obj / palm: where the object's and the palm's free joints sit in a state.
+        obj: where the object's free joint sits in a state.
+        palm: where the palm's free joint sits in a state.
         up: (3,) the table normal, object (= world) frame.
 
     Returns:
