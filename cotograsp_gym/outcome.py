@@ -73,7 +73,8 @@ class GraspOutcome:
     Attributes:
         is_success: the shake test held the object.
         failure_reason: None, or why it failed ("penetration", "displacement", "rotation",
-            "contact_force", "contact_lost", "unstable_simulation", "invalid_rotation",
+            "contact_force", "contact_lost", "unstable_simulation", the lift's
+            "table_penetration", "table_collision", "slip", "not_lifted", "invalid_rotation",
             "targets_beyond_limits").
         object: the object id.
         requested_topology: the requested template id.

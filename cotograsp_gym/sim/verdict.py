@@ -36,7 +36,9 @@ class ShakeResult:
     Attributes:
         success: held in all six directions with no failure rule triggered.
         failure_reason: None, "penetration", "displacement", "rotation", "contact_force",
-            "contact_lost" or "unstable_simulation".
+            "contact_lost" or "unstable_simulation"; the lift test's own
+            (:mod:`cotograsp_gym.sim.lift_verdict`): "table_penetration", "table_collision",
+            "slip", "not_lifted".
         penetration_m: deepest hand-object penetration at the planned grasp.
         displacement_m: (6,) object displacement per direction (judged value).
         rotation_rad: (6,) object rotation per direction.
