@@ -213,3 +213,30 @@ def test_observe_table_needs_a_protocol_with_a_table():
 def test_lift_is_a_named_preset():
     assert isinstance(PROTOCOLS["lift"], LiftProtocol)
     assert PROTOCOLS["lift"].object_density_kg_m3 == 500.0
+
+
+# ---------------------------------------------------------------- the harness
+
+
+def test_harness_runs_lift_and_shows_the_planner_the_table(tmp_path, monkeypatch):
+    """``benchmarks/run.py --protocol lift``: the manifest names the protocol, the records carry
+    the lift's verdicts, and the planner's observation holds the table."""
+    from cotograsp_gym.benchmarks import run as harness
+    from cotograsp_gym.benchmarks.harness.run_folder import read_records
+    from cotograsp_gym.planners.template_planner.planner import TemplatePlanner
+
+    seen = []
+    plan = TemplatePlanner.plan
+    monkeypatch.setattr(TemplatePlanner, "plan", lambda self, obs, *a, **k: seen.append("table_plane" in obs) or plan(self, obs, *a, **k))
+    out = tmp_path / "lift"
+    code = harness.main(["--planners", "template", "--hands", "shadow", "--objects", "primitives/can",
+                         "--topologies", "m1,m21", "--attempts", "1", "--protocol", "lift", "--no-report",
+                         "--out", str(out)])
+    assert code == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["protocol"]["name"] == "lift" and manifest["protocol"]["lift_height_m"] == 0.15
+    rows = read_records(out)
+    assert len(rows) == 2 and all(r["protocol"] == "lift" for r in rows)
+    lift_reasons = {None, "penetration", "table_penetration", "table_collision", "slip", "not_lifted"}
+    assert {r["failure_reason"] for r in rows} <= lift_reasons
+    assert seen and all(seen)
