@@ -3,9 +3,8 @@
     python benchmarks/measurements/bench_lift_table_depth.py [--runs cotograsp,baselines,goag,dfc]
         [--out results/reference/full_default/lift_table_depth.md]
 
-For each planned grasp of the ``full_default/paper_<run>/`` folders (attempt 0 of the
-conditioned planners, every grasp of the unconditioned ones: the grasps ``lift_<run>/``
-re-scored), the hand's deepest penetration of the table at the planned grasp, as the lift
+For each planned grasp of the ``full_default/paper_<run>/`` folders that ``lift_<run>/``
+re-scored, the hand's deepest penetration of the table at the planned grasp, as the lift
 test's ``table_penetration`` rule reads it (MuJoCo's hand-table contacts with the hand at the
 planned grasp; no simulation). Writes, per planner and hand, the share of grasps deeper than
 each of 1, 2, 5, 10 and 20 mm: how many grasps the rule's 5 mm limit

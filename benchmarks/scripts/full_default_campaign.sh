@@ -25,11 +25,13 @@
 #   bench            bench_<source>/                  the three planners with the highest SR
 #   report           report/                          python -m cotograsp_gym.benchmarks.reproduction
 #   additions        additions.md                     what our verification changes (full_default_additions.py)
-#   lift             lift_<run>/, lift_dexonomy-style_table/, lift_summary.md
-#                                                     the tabletop lift: attempt 0 of cotograsp,
+#   lift             lift_<run>/, lift_dexonomy-style_table/, lift_summary.md, report_lift/
+#                                                     the tabletop lift: every grasp of cotograsp,
 #                                                     the baselines, goag and dfc re-scored; dexonomy-style
-#                                                     planned with the table shown (1 attempt); the
-#                                                     summary (lift_summary.py). Not in the default steps.
+#                                                     and cotograsp planned with the table shown (1 attempt); the
+#                                                     summary (lift_summary.py); the reproduction report
+#                                                     of the four paper runs beside their lift
+#                                                     re-scorings (report_lift/). Not in the default steps.
 set -euo pipefail
 cd "$(dirname "$0")/../.."  # the repository root
 ROOT=results/reference/full_default
@@ -132,12 +134,15 @@ step() {
     lift) local run out resume
           for run in cotograsp baselines goag dfc; do out=$ROOT/lift_$run; resume=(); [[ -d $out ]] && resume=(--resume)
             python benchmarks/rescoring/rescore.py --records "$ROOT/paper_$run" --protocols lift --squeeze-rules own \
-              --planners all --attempts 0 --workers 2 --out "$out" "${resume[@]}"
+              --planners all --workers 2 --out "$out" "${resume[@]}"
           done
-          out=$ROOT/lift_dexonomy-style_table; resume=(); [[ -f $out/manifest.json ]] && resume=(--resume)
-          python benchmarks/run.py --planners dexonomy-style --hands shadow,allegro --objects default --attempts 1 \
-            --protocol lift --workers 2 --out "$out" "${resume[@]}"
-          python benchmarks/scripts/lift_summary.py ;;
+          for run in dexonomy-style cotograsp; do out=$ROOT/lift_${run}_table; resume=(); [[ -f $out/manifest.json ]] && resume=(--resume)
+            python benchmarks/run.py --planners "$run" --hands shadow,allegro --objects default --attempts 1 \
+              --protocol lift --workers 2 --out "$out" "${resume[@]}"
+          done
+          python benchmarks/scripts/lift_summary.py
+          python -m cotograsp_gym.benchmarks.reproduction "$ROOT/report_lift" "$ROOT"/paper_{cotograsp,baselines,goag,dfc} \
+            "$ROOT"/lift_{cotograsp,baselines,goag,dfc}/lift__own ;;
     *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report additions lift" >&2; exit 2 ;;
   esac
 }

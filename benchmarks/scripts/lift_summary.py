@@ -4,8 +4,9 @@
 
 Reads the ``lift_<run>/lift__own`` re-scorings (the paper-protocol grasps of each planner,
 planned without a table, scored again under ``lift``: ``rescore.py --protocols lift``) and the
-``lift_dexonomy-style_table`` run (``dexonomy-style`` planned with the table observed), and
-writes, per planner and hand: the grasps, SR under ``paper`` (the same grasps) and under
+harness runs under ``lift`` (``lift_*/manifest.json``: planners shown the table, e.g.
+``dexonomy-style`` and ``cotograsp`` on the whole set; each beside the
+re-scored grasps of the same units), and writes, per planner and hand: the grasps, SR under ``paper`` (the same grasps) and under
 ``lift``, TC per attempt under ``lift``, and what the lift's failures were, the share lost to
 the table (``table_penetration`` + ``table_collision``) first.
 """
@@ -49,23 +50,30 @@ def main() -> int:
         "# The campaign's grasps under the tabletop lift",
         "",
         "Written by `python benchmarks/scripts/lift_summary.py`. The protocol: docs/environment.md#lift. "
-        "\"re-scored\": the paper-protocol run's grasps (attempt 0 of the conditioned planners; every "
-        "grasp of the unconditioned `dfc` and `goag`), planned in free space, scored again under `lift` "
+        "\"re-scored\": every grasp of the paper-protocol run (2 attempts per object and topology, or "
+        "42 unconditioned grasps per object), planned in free space, scored again under `lift` "
         "(`rescore.py --protocols lift --squeeze-rules own`; each folder's `command.txt`). "
-        "\"planned with the table\": `dexonomy-style` run under `--protocol lift`, which shows it the table "
-        "(`lift_dexonomy-style_table/manifest.json`). SR paper: the same grasps under `paper`. "
+        "\"planned with the table\": a harness run under `--protocol lift`, which shows the planner the table "
+        "(each folder's `manifest.json`), beside the re-scored grasps of the same units (planner, hand, "
+        "object, topology, attempt). SR paper: the same grasps under `paper`. "
         "Failure shares are of all grasps.",
         "",
         header,
         "| " + " | ".join(["---"] * (8 + len(REASONS))) + " |",
     ]
+    rescored: list[dict] = []
     for folder in sorted(HERE.glob("lift_*/lift__own")):
         source = HERE / f"paper_{folder.parent.name.removeprefix('lift_')}"
         paper = {r["episode_key"]: r for r in run_folder.read_records(source)}
-        lines += _rows(run_folder.read_records(folder), paper, "re-scored")
-    planned = HERE / "lift_dexonomy-style_table"
-    if planned.is_dir():
-        lines += _rows(run_folder.read_records(planned), None, "planned with the table")
+        records = run_folder.read_records(folder)
+        rescored += records
+        lines += _rows(records, paper, "re-scored")
+    for planned in sorted(p.parent for p in HERE.glob("lift_*/manifest.json")):  # harness runs under lift
+        records = run_folder.read_records(planned)
+        lines += _rows(records, None, f"planned with the table (`{planned.name}`)")
+        units = {(r["planner"], r["hand"], r["object"], r["requested_topology"], r["attempt"]) for r in records}
+        same = [r for r in rescored if (r["planner"], r["hand"], r["object"], r["requested_topology"], r["attempt"]) in units]
+        lines += _rows(same, None, f"re-scored, the units of `{planned.name}`")
     out = HERE / "lift_summary.md"
     out.write_text("\n".join(lines) + "\n")
     print(out)
