@@ -338,8 +338,9 @@ PROTOCOLS["lift"] = LiftProtocol(
     lift_height_m=0.15,  # docs/sources.md#paper-real-world: 15 cm above the tabletop
     lift_speed_m_s=0.10,  # ours: the paper gives no speed; 1.5 s for the 15 cm
     # ours: half the object's pre-filter; nothing plans to press into a rigid table. The
-    # limit hardly matters: of the campaign's planned grasps 85-95 % reach deeper than 1 mm
-    # and 83-94 % deeper than 1 cm (results/reference/full_default/lift_table_depth.md)
+    # limit hardly matters: of cotograsp's, dexonomy-style's, goag's and dfc's planned grasps
+    # 87-96 % reach deeper than 1 mm and 82-94 % deeper than 1 cm
+    # (results/reference/full_default/lift_table_depth.md)
     max_table_penetration_m=0.005,
     table_friction=1.0,  # MuJoCo's default sliding friction
 )
