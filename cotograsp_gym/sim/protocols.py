@@ -292,6 +292,7 @@ class LiftProtocol(ShakeProtocol):
         table_friction: sliding friction of the table geom.
     """
 
+    # the defaults are the "lift" preset's numbers below, where each names its source
     approach_distance_m: float = 0.10
     approach_speed_m_s: float = 0.10
     lift_height_m: float = 0.15
