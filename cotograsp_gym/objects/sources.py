@@ -55,7 +55,7 @@ def _primitive_set(set_name: str) -> dict[str, ObjectSpec]:
 
 
 _SETS = {"primitives": _primitive_set}  # analytic sets: built in memory, no cache
-GENERATED_SET_FILES = {"default": "default.toml"}  # generated sets: name -> objects/ file
+GENERATED_SET_FILES = {"default": "default.toml", "training": "training.toml"}  # generated sets: name -> objects/ file
 
 
 @cache
