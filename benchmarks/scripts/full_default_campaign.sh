@@ -14,6 +14,8 @@
 #   no-check         paper_cotograsp-no-check/
 #   goag             paper_goag/                      the unconditioned planners, one folder each
 #   dfc              paper_dfc/                       (so each one's claim-(a) rows land on their own)
+#   gendexgrasp      paper_gendexgrasp-style/         the two learned baselines (trained on the
+#   dro              paper_dro-style/                 training set's dfc grasps, planners/grasp_dataset)
 #   no-label-check   paper_cotograsp-no-label-check/  the ablations, one folder each (so each
 #   no-fc            paper_cotograsp-no-fc/           lands whole, and claim (c) can compare
 #   no-verify        paper_cotograsp-no-verify/       the first ones to land while the rest run);
@@ -116,6 +118,8 @@ step() {
     no-check) paper_run cotograsp-no-check paper_cotograsp-no-check ;;
     goag) paper_run goag paper_goag ;;
     dfc) paper_run dfc paper_dfc ;;
+    gendexgrasp) paper_run gendexgrasp-style paper_gendexgrasp-style ;;
+    dro) paper_run dro-style paper_dro-style ;;
     no-label-check|no-fc|no-verify|rl) paper_run "cotograsp-$1" "paper_cotograsp-$1" ;;
     ablations) for a in no-label-check no-fc no-verify rl; do step "$a"; done ;;
     reference-rest) local f here; shopt -s nullglob  # every paper run that exists (a partial one re-scores what it has)
@@ -143,10 +147,10 @@ step() {
           python benchmarks/scripts/lift_summary.py
           python -m cotograsp_gym.benchmarks.reproduction "$ROOT/report_lift" "$ROOT"/paper_{cotograsp,baselines,goag,dfc} \
             "$ROOT"/lift_{cotograsp,baselines,goag,dfc}/lift__own ;;
-    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc no-label-check no-fc no-verify rl ablations reference-rest bench report additions lift" >&2; exit 2 ;;
+    *) echo "unknown step $1; steps: cotograsp baselines reference no-check goag dfc gendexgrasp dro no-label-check no-fc no-verify rl ablations reference-rest bench report additions lift" >&2; exit 2 ;;
   esac
 }
 
 steps=("$@")
-[[ ${#steps[@]} -eq 0 ]] && steps=(cotograsp baselines reference no-check goag dfc ablations reference-rest bench report additions)
+[[ ${#steps[@]} -eq 0 ]] && steps=(cotograsp baselines reference no-check goag dfc gendexgrasp dro ablations reference-rest bench report additions)
 for s in "${steps[@]}"; do step "$s"; done
