@@ -13,8 +13,8 @@ Pose vector [t (3), r6 (6), q (J)] (the dfc planner's layout). Energy per partic
   :class:`~cotograsp_gym.planners.common.grid_sdf.GridPointCloudSDF`), weight 100: GenDexGrasp's
   term is the mean depth of hand surface points behind the nearest object point's normal,
   weight 100, so a mean keeps its scale. (The sum, as dfc's DexGraspNet term, with weight
-  100 is 140x stronger: on default/cube_01 its gradient threw every particle out of the
-  initial penetration and Adam's second moment kept them 6 cm away; README.)
+  100 is 142x (Shadow) stronger: on default/cube_01 its gradient threw the particles out of
+  the initial penetration and they ended 6 cm away; README, "Choosing the defaults".)
 - ``E_spen``: sphere-pair overlaps of non-adjacent links (GenDexGrasp has none; DexGraspNet's
   term and weight, as the dfc planner);
 - ``E_joints``: joint-limit violations (GenDexGrasp ``z_norm``, weight 1).

@@ -38,11 +38,12 @@ from cotograsp_gym.planners.gendexgrasp_style.checkpoint import checkpoint_path,
 from cotograsp_gym.planners.gendexgrasp_style.fitting import FitConfig, MapFitEnergy, fit_to_maps
 from cotograsp_gym.planners.gendexgrasp_style.hand_surface import HAND_POINTS, hand_surface
 
-# ours, by planner time and SR on default-quick (README, "Choosing the defaults"): particles
-# fitted per grasp requested, the best 1 in PARTICLES_PER_GRASP kept. GenDexGrasp fits 32
-# particles per map (run_grasp_gen.py --num_particles) and samples 16 maps per unseen object
-# (inf_cvae.py --num_per_unseen_object).
-PARTICLES_PER_GRASP = 4
+# ours: particles fitted per grasp requested (the best third kept). Default-quick, 1 attempt,
+# shipped checkpoint: 4 gave SR 67.3 % Shadow / 28.7 % Allegro, 3 gave 69.0 / 32.5 % (equal
+# within the +-3.6 % of 168 grasps) at 3/4 of the time (README, "Measured"). GenDexGrasp fits
+# 32 particles per map (run_grasp_gen.py --num_particles) and samples 16 maps per unseen
+# object (inf_cvae.py --num_per_unseen_object).
+PARTICLES_PER_GRASP = 3
 MAPS_PER_UNIT = 16  # GenDexGrasp inf_cvae.py --num_per_unseen_object default
 PLAN_PARTICLES = 32  # plan(): at least GenDexGrasp's 32 particles for one observation
 CHUNK_ROWS = 64  # ours: particles per optimisation call (memory: 64 x 512 x 512 floats per step)
