@@ -284,3 +284,4 @@ register("cotograsp-no-check", "cotograsp_gym.planners.cotograsp.planner:CoToGra
 register("cotograsp-no-verify", "cotograsp_gym.planners.cotograsp.planner:CoToGraspNoVerify")
 register("cotograsp-rl", "cotograsp_gym.planners.rl.planner:RLPlanner")
 register("dexonomy-style", "cotograsp_gym.planners.dexonomy_style.planner:DexonomyStylePlanner")
+register("dro-style", "cotograsp_gym.planners.dro_style.planner:DROStylePlanner")
