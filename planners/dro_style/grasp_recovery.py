@@ -41,6 +41,7 @@ IK_LR = (0.004, 0.02, 0.04)
 PENETRATION_WEIGHT = 0.2
 SURFACE_WEIGHT = 20.0
 SURFACE_BAND_M = 0.02  # ours (README "Recovery")
+PENETRATION_MARGIN_M = 0.0  # ours: sphere depth the penetration term tolerates (README "Recovery")
 CONTACT_BAND_M = 0.005  # ours: a robot point this close to the observed surface counts as touching
 
 
@@ -137,7 +138,7 @@ def fit_grasps(cloud: RobotCloud, targets: torch.Tensor, initial_joints: torch.T
                lr: tuple[float, float, float] = IK_LR, spheres: HandSpheres | None = None, sdf=None,
                penetration_weight: float = PENETRATION_WEIGHT, surface_m: torch.Tensor | None = None,
                surface_weight: float = SURFACE_WEIGHT, surface_band_m: float = SURFACE_BAND_M,
-               touch: bool = False) -> Recovered:
+               touch: bool = False, penetration_margin_m: float = PENETRATION_MARGIN_M) -> Recovered:
     """IK: palm pose + joints whose robot points match ``targets``.
 
     Args:
@@ -151,6 +152,7 @@ def fit_grasps(cloud: RobotCloud, targets: torch.Tensor, initial_joints: torch.T
         surface_band_m: points predicted closer than this enter the surface term.
         touch: the surface term pulls those points onto the surface (distance 0) instead of
             to their predicted distance.
+        penetration_margin_m: sphere depth below which the penetration term is 0.
     """
     hand = cloud.hand
     lower = torch.as_tensor(hand.joint_lower_rad, dtype=torch.float32)
@@ -175,7 +177,8 @@ def fit_grasps(cloud: RobotCloud, targets: torch.Tensor, initial_joints: torch.T
         loss = ((posed - targets) ** 2).sum(-1).mean(-1)
         if use_penetration:
             centres = spheres.posed(q) @ rotation.transpose(1, 2) + t[:, None, :]
-            loss = loss + penetration_weight * spheres.object_penetration(centres, sdf)
+            depth = torch.relu(spheres.radii - penetration_margin_m - sdf(centres))
+            loss = loss + penetration_weight * depth.sum(dim=1)
         if use_surface:
             loss = loss + surface_weight * (near * (sdf(posed) - wanted) ** 2).sum(dim=1)
         loss.sum().backward()

@@ -33,6 +33,7 @@ from cotograsp_gym.planners.common.grid_sdf import GridPointCloudSDF
 from cotograsp_gym.planners.common.hand_geometry import HandSpheres, PointCloudSDF
 from cotograsp_gym.planners.dro_style.grasp_recovery import (
     IK_STEPS,
+    PENETRATION_MARGIN_M,
     PENETRATION_WEIGHT,
     SURFACE_BAND_M,
     SURFACE_WEIGHT,
@@ -65,6 +66,7 @@ class DROStylePlanner(Planner):
         penetration_score_weight: score cost per metre of penetration depth sum.
         surface_band_m: robot points predicted closer than this enter the surface term.
         touch: the surface term pulls them onto the surface (else to their predicted distance).
+        penetration_margin_m: sphere depth the IK's penetration term tolerates.
         threads: torch threads (None leaves the process setting).
     """
 
@@ -75,7 +77,7 @@ class DROStylePlanner(Planner):
                  penetration_weight: float = PENETRATION_WEIGHT, surface_weight: float = SURFACE_WEIGHT,
                  contact_score_weight: float = CONTACT_SCORE_WEIGHT,
                  penetration_score_weight: float = PENETRATION_SCORE_WEIGHT, surface_band_m: float = SURFACE_BAND_M,
-                 touch: bool = TOUCH, threads: int | None = None):
+                 touch: bool = TOUCH, penetration_margin_m: float = PENETRATION_MARGIN_M, threads: int | None = None):
         super().__init__(hand)
         if threads:
             torch.set_num_threads(int(threads))
@@ -95,6 +97,7 @@ class DROStylePlanner(Planner):
         self.penetration_score_weight = float(penetration_score_weight)
         self.surface_band_m = float(surface_band_m)
         self.touch = bool(touch)
+        self.penetration_margin_m = float(penetration_margin_m)
 
     @classmethod
     def supports(cls, hand_id: str) -> bool:
@@ -136,7 +139,7 @@ class DROStylePlanner(Planner):
         recovered = fit_grasps(self.cloud, targets, q0, self.ik_steps, spheres=self.spheres, sdf=sdf,
                                penetration_weight=self.penetration_weight, surface_m=surface_m,
                                surface_weight=self.surface_weight, surface_band_m=self.surface_band_m,
-                               touch=self.touch)
+                               touch=self.touch, penetration_margin_m=self.penetration_margin_m)
         score = (recovered.residual_m + self.penetration_score_weight * recovered.penetration_m
                  - self.contact_score_weight * recovered.contact_share).double().numpy()
         score = np.where(np.isfinite(score), score, np.inf)

@@ -4,7 +4,8 @@
 
 Steps: load the dataset (``--dataset``, default the shipped one), hold out ``--held-out``
 training objects (seeded choice), pose every grasp's robot cloud, then ``--steps`` Adam steps
-on batches of ``--batch`` grasps: L1 on D(R, O) + beta x (sqrt(1 + KL^2) - 1) (DRO-Grasp
+on batches of ``--batch`` grasps (learning rate cosine-decayed to 10 %): L1 on D(R, O)
++ beta x (sqrt(1 + KL^2) - 1) (DRO-Grasp
 ``model/module.py``), gradients clipped to norm 0.1 (DRO ``train.py`` gradient_clip_val).
 Every ``--eval-every`` steps and at the end the held-out grasps are scored with prior samples
 (z ~ N(0, I), as the planner draws them). Writes ``checkpoints/<hand>.pt`` + ``<hand>.json``
@@ -34,7 +35,7 @@ from cotograsp_gym.planners.grasp_dataset.dataset import GraspDataset, load_gras
 LEARNING_RATE = 1e-3  # ours: DRO-Grasp configs/train.yaml lr 1e-4 over 200 epochs; 10x for a ~12 min budget
 KL_WEIGHT = 0.01  # DRO-Grasp configs/train.yaml loss_kl_weight
 GRADIENT_CLIP = 0.1  # DRO-Grasp train.py gradient_clip_val
-BATCH = 16  # ours: DRO-Grasp trains batches of 16 per GPU [cmap_dataset.yaml not read]; sized for one CPU thread
+BATCH = 16  # ours: DRO-Grasp configs/dataset/cmap_dataset.yaml batch_size 8 per GPU on 8 GPUs; 16 on one CPU thread
 STEPS = 3000  # ours: ~12 min per hand at 0.22 s a step on one loaded thread (README "Training")
 FINAL_LR_SHARE = 0.1  # ours: cosine decay of the learning rate to 10 % at the last step
 HELD_OUT_OBJECTS = 8  # ours (the learned-baseline brief): ~8 training objects held out
