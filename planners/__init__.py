@@ -285,3 +285,4 @@ register("cotograsp-no-verify", "cotograsp_gym.planners.cotograsp.planner:CoToGr
 register("cotograsp-rl", "cotograsp_gym.planners.rl.planner:RLPlanner")
 register("dexonomy-style", "cotograsp_gym.planners.dexonomy_style.planner:DexonomyStylePlanner")
 register("gendexgrasp-style", "cotograsp_gym.planners.gendexgrasp_style.planner:GenDexGraspStylePlanner")
+register("dro-style", "cotograsp_gym.planners.dro_style.planner:DROStylePlanner")
