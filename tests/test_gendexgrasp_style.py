@@ -264,7 +264,7 @@ def test_training_cli_writes_a_checkpoint_with_its_metadata(tmp_path):
     assert train_module.main(args) == 0
     model, metadata = load_checkpoint(out)
     assert metadata["command"].startswith("python -m cotograsp_gym.planners.gendexgrasp_style.train --seed 0")
-    assert metadata["seed"] == 0 and metadata["hands"] == ["shadow", "allegro"]
+    assert metadata["seed"] == 0 and sorted(metadata["hands"]) == ["allegro", "shadow"]
     assert metadata["n_train"] + metadata["n_held_out"] == 8 and len(metadata["held_out_objects"]) == 1
     for hand in ("shadow", "allegro"):
         assert len(metadata["datasets"][hand]["arrays_sha256"]) == 64

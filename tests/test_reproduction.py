@@ -118,7 +118,7 @@ def test_paper_numbers_load_with_references_and_planners():
     cotograsp_tc = paper_numbers.lookup("CoToGrasp", "TC_paper", "table3")
     assert cotograsp_tc.label == "tab:tax_aware_results" and cotograsp_tc.planner == "cotograsp"
     assert math.isclose(cotograsp_tc.fraction, 0.1718)
-    assert paper_numbers.lookup("DRO-Grasp", "SR").planner is None
+    assert paper_numbers.lookup("DRO-Grasp", "SR").planner == "dro-style"
     bound = paper_numbers.lookup("DFC", "speed_s")
     assert bound.value is None and bound.lower_bound == 1800 and bound.printed == ">1800"
     assert paper_numbers.lookup("DRO-Grasp", "SR").printed == "63.30"  # as printed
@@ -199,7 +199,8 @@ def test_a_missing_planner_makes_a_claim_not_testable():
     assert found["d"].verdict != "not testable"  # cotograsp alone is enough for (d)
     without_dfc = {c.id: c for c in evaluate(run_records(attempts=6, drop=("dfc",)))}
     assert without_dfc["a"].verdict == "holds"  # tested on goag alone ...
-    assert without_dfc["a"].missing == ["dfc"] and without_dfc["e"].missing == ["dfc"]  # ... saying so
+    # ... saying so (the synthetic run has no learned baselines either)
+    assert without_dfc["a"].missing == ["dfc", "gendexgrasp-style", "dro-style"] and without_dfc["e"].missing == ["dfc"]
     assert "dfc" in without_dfc["b"].missing
     assert "Not in the run: dfc." in claims.claims_markdown(list(without_dfc.values()))
     only_cotograsp_missing = {c.id: c for c in evaluate(run_records(drop=("cotograsp",)))}
@@ -260,7 +261,7 @@ def test_report_is_deterministic_and_complete(tmp_path):
     ours = metrics.tc_paper(frame[frame["planner"] == "cotograsp"])
     assert math.isclose(float(row["ours"]), ours, abs_tol=1e-6)
     assert float(row["ours_low"]) <= ours <= float(row["ours_high"])
-    assert set(table.loc[table["paper_method"] == "GenDexGrasp", "status"]) == {"no such planner here"}
+    assert set(table.loc[table["paper_method"] == "GenDexGrasp", "status"]) == {"not run"}  # ours exists, not in this run
     headline = (out / "headline.md").read_text()
     cotograsp_paper = next(line for line in headline.splitlines() if line.startswith("| paper | CoToGrasp |"))
     assert f"17.18 / {100 * ours:.2f} [" in cotograsp_paper and "(Table 3)" in cotograsp_paper

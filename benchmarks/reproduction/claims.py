@@ -50,7 +50,7 @@ from cotograsp_gym import intervals
 
 COTOGRASP = "cotograsp"
 PAPER_PIPELINE = "cotograsp-no-verify"  # the paper's pipeline: cotograsp without our verification
-UNCONDITIONED = ("dfc", "goag")  # claim (a): the paper's unconditioned baselines we have
+UNCONDITIONED = ("dfc", "gendexgrasp-style", "dro-style", "goag")  # claim (a): the paper's four unconditioned baselines (Table 2)
 DEXONOMY = "dexonomy-style"
 ABLATIONS = ("cotograsp-no-check", "cotograsp-no-label-check", "cotograsp-no-fc")
 CONVEXITY_BASELINES = ("dexonomy-style", "goag", "dfc")  # claim (e): Supp. Mat. I + prose
@@ -299,7 +299,7 @@ def evaluate_claims(
 def _claim_a(tester: _Tester, method: str, where: tuple[str, str]) -> Claim:
     """(a) paper Table 2 (no filter): unconditioned planners collapse to power grasps."""
     planners = tester.planners
-    a = Claim("a", "Unconditioned planners (dfc, goag) collapse to power grasps: lower H_TC "
+    a = Claim("a", f"Unconditioned planners ({', '.join(UNCONDITIONED)}) collapse to power grasps: lower H_TC "
               f"and a higher Power share than {method}", *where, "none", method)
     present = _present(UNCONDITIONED, planners)
     a.absent = [p for p in UNCONDITIONED if p not in planners]

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from cotograsp_gym.hands import available_hands
 from cotograsp_gym.file_integrity import read_json_object
 from cotograsp_gym.planners.gendexgrasp_style.checkpoint import CHECKPOINT_DIR, CHECKPOINT_NAME, save_checkpoint
 from cotograsp_gym.planners.gendexgrasp_style.model import (
@@ -46,7 +47,6 @@ from cotograsp_gym.planners.gendexgrasp_style.training_data import (
 )
 from cotograsp_gym.planners.grasp_dataset.dataset import load_grasp_dataset, shipped_dataset_path
 
-HANDS = ("shadow", "allegro")  # the benchmark's hands; the model is trained on both pooled
 HELD_OUT_OBJECTS = 8  # ours: training objects held out for validation (of 64)
 PRIOR_SAMPLES = 8  # ours: prior maps per held-out grasp for the best-of-k error
 CONFIGS = {"small": SMALL_CPU_CONFIG, "paper": PAPER_CONFIG}
@@ -168,7 +168,7 @@ def dataset_record(hand: str, path: Path | None) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--hands", nargs="+", default=list(HANDS))
+    parser.add_argument("--hands", nargs="+", default=None, help="hands whose datasets are pooled (default: every installed hand)")
     parser.add_argument("--dataset", action="append", metavar="[HAND=]PATH",
                         help="a grasp dataset (.npz) to use instead of the shipped one of its hand")
     parser.add_argument("--size", choices=sorted(CONFIGS), default="small")
@@ -183,6 +183,8 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)  # docs/sources.md#torch-threads: reproducible weights on CPU
     torch.manual_seed(args.seed)
     started = time.perf_counter()
+    if args.hands is None:
+        args.hands = list(available_hands())  # the model is hand-agnostic: every hand pooled
     paths = parse_datasets(args.dataset, args.hands)
     datasets = [load_grasp_dataset(hand, paths[hand]) for hand in args.hands]
     config: CVAEConfig = CONFIGS[args.size]
