@@ -46,8 +46,10 @@ class DatasetError(CoToGraspError, FileNotFoundError):
 
 
 def remake_command(hand_id: str) -> str:
-    """The command that makes the shipped dataset of ``hand_id`` (see its README)."""
-    return f"python -m cotograsp_gym.planners.grasp_dataset.generate --hand {hand_id}"
+    """The command that makes a dataset of ``hand_id`` (the shipped files' own settings are in
+    ``planners/grasp_dataset/README.md`` and in each file's ``.json``)."""
+    return (f"python -m cotograsp_gym.planners.grasp_dataset.generate --hand {hand_id} "
+            "(the shipped files' settings: planners/grasp_dataset/README.md)")
 
 
 @dataclass(frozen=True)
