@@ -13,8 +13,11 @@ each number (docs/results.md, "How large the repository may grow"):
   does not fit, a compact one (2-6 MB) is a decision to make by lowering something else or
   raising the budget here with the reason. The lift campaign (2026-12-24: two compact
   planned runs of the default set, 1.5 and 1.7 MB, four lift re-scorings, 0.8 MB, and their
-  reproduction report, 0.9 MB) made it 83,498,571 bytes; the budget is that plus the same
-  ~3.5 MB of headroom.
+  reproduction report, 0.9 MB) made it 83,498,571 bytes. The learned baselines (2026-12-25:
+  two compact planned runs of the default set, 2.2 and 2.0 MB, their reference re-scorings,
+  0.3 MB, their checkpoints, 2.5 MB, the two grasp datasets, 0.3 MB, and the report's new
+  plots, 2.1 MB) made it 92,941,709 bytes; the budget is that plus the same ~3.5 MB of
+  headroom.
 - :data:`FILE_LIMIT_BYTES`: 8 MB. The largest run on file, ``paper_baselines`` (3 planners x
   5,248 grasps), is 27.8 MB plain and 6.2 MB compact, so every compact record file fits,
   while a plain-layout run of the default set (8-28 MB) does not.
@@ -31,7 +34,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-TREE_BUDGET_BYTES = 87_000_000  # 83,498,571 measured after the lift campaign + ~3.5 MB (docstring)
+TREE_BUDGET_BYTES = 96_500_000  # 92,941,709 measured after the learned baselines + ~3.5 MB (docstring)
 FILE_LIMIT_BYTES = 8_000_000  # a compact record file of the default set fits, a plain run does not
 
 
