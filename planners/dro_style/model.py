@@ -21,7 +21,6 @@ The checkpoint is weights only (``<hand>.pt``, ``torch.load(weights_only=True)``
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -30,7 +29,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from cotograsp_gym.file_integrity import DamagedFileError, load_torch_weights, read_json_object, sha256_of_file, verify_sha256
+from cotograsp_gym.planners.common.weights_checkpoint import load_weights, save_weights
+from cotograsp_gym.planners.pipeline.checkpoint import CheckpointError  # noqa: F401 - what load_checkpoint raises
 from cotograsp_gym.planners.pipeline.nets import MAB, LatentEncoder, StaticGraphDGCNN
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
@@ -193,41 +193,13 @@ def train_command(hand_id: str) -> str:
     return f"python -m cotograsp_gym.planners.dro_style.train --hand {hand_id} --seed 0"
 
 
-class CheckpointError(FileNotFoundError):
-    """A missing checkpoint file (the message names it and the command that trains one)."""
-
-
 def save_checkpoint(model: DRONetwork, path: str | Path, metadata: dict[str, Any]) -> None:
     """Write ``<path>.pt`` (weights) and ``<path>.json`` (metadata + config + weights sha256)."""
-    path = Path(path).with_suffix(".pt")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, path)
-    meta = dict(metadata)
-    meta["config"] = model.config.to_dict()
-    meta["weights_sha256"] = sha256_of_file(path)
-    path.with_suffix(".json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+    save_weights(model, model.config.to_dict(), path, metadata)
 
 
 def load_checkpoint(path: str | Path, command: str) -> tuple[DRONetwork, dict[str, Any]]:
-    """(model in eval mode, metadata) of ``<path>.pt`` + ``<path>.json``.
-
-    Raises:
-        CheckpointError: a file is missing (naming it and ``command``).
-        DamagedFileError: unparsable metadata, a weights file that does not match its
-            recorded sha256, or weights of another config (naming the file and ``command``).
-    """
-    weights = Path(path).with_suffix(".pt")
-    meta_path = weights.with_suffix(".json")
-    for file in (weights, meta_path):
-        if not file.is_file():
-            raise CheckpointError(f"dro-style checkpoint file {file} is missing; train one with: {command}")
-    remedy = f"retrain with: {command}"
-    metadata = read_json_object(meta_path, remedy, required=("config", "weights_sha256"))
-    verify_sha256(weights, metadata["weights_sha256"], meta_path, remedy)
-    state = load_torch_weights(weights, remedy)
-    try:
-        model = DRONetwork(DROConfig.from_dict(metadata["config"]))
-        model.load_state_dict(state)
-    except (KeyError, TypeError, ValueError, RuntimeError) as error:
-        raise DamagedFileError(f"{weights} does not fit the config in {meta_path} ({str(error)[:160]}); {remedy}") from None
-    return model.eval(), metadata
+    """(model in eval mode, metadata) of ``<path>.pt`` + ``<path>.json``
+    (:func:`~cotograsp_gym.planners.common.weights_checkpoint.load_weights`: a missing file
+    names itself and ``command``; a damaged one or weights of another config are refused)."""
+    return load_weights(path, lambda config: DRONetwork(DROConfig.from_dict(config)), command, "dro-style checkpoint")
