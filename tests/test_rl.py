@@ -1,5 +1,5 @@
 """RL fine-tuning of the optimiser step (cotograsp_gym.planners.rl): env API, vectorisation, a tiny PPO run,
-the weights-only policy round trip and the cotograsp-rl planner. Tiny budgets throughout."""
+the weights-only policy round trip and the cotograsp-rl-step planner. Tiny budgets throughout."""
 
 from __future__ import annotations
 
@@ -157,7 +157,7 @@ def test_train_smoke_and_planner(tmp_path):
                        "--n-steps", "16", "--out", str(out)]) == 0
     metadata = json.loads((out / "metadata.json").read_text())
     assert metadata["timesteps"] >= 16 and metadata["algo"] == "ppo" and (out / "model.zip").exists()
-    planner = planners.make("cotograsp-rl", hand="shadow", policy=out / "policy.pt")
+    planner = planners.make("cotograsp-rl-step", hand="shadow", policy=out / "policy.pt")
     e = gym.make("CoToGrasp-v1", **SMALL)
     obs, _ = e.reset(seed=0)
     first = planner.plan(obs, n=2, seed=1).grasps
@@ -165,13 +165,13 @@ def test_train_smoke_and_planner(tmp_path):
     assert len(first) == 2
     np.testing.assert_array_equal(first[0].joint_angles_rad, again[0].joint_angles_rad)
     assert metadata["env_kwargs"]["press"] is True and metadata["action_dim"] == N_ACTION_PRESS
-    plain = planners.make("cotograsp-rl", hand="shadow", policy="plain").plan(obs, n=1, seed=1).grasps
+    plain = planners.make("cotograsp-rl-step", hand="shadow", policy="plain").plan(obs, n=1, seed=1).grasps
     assert plain[0].joint_angles_rad.shape == (22,)
     assert e.unwrapped.step_grasp(first[0])[4]["object"] == "primitives/box_5cm"
 
 
 def test_registered():
-    assert "cotograsp-rl" in planners.available()
+    assert {"cotograsp-rl", "cotograsp-rl-step"} <= set(planners.available())
     assert ENV_ID == "cotograsp_gym.planners.rl:CoToGraspRefine-v0" and "CoToGraspRefine-v0" in gym.registry
 
 

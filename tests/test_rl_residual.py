@@ -239,7 +239,7 @@ def test_vec_env_rows_do_not_interact():
 @pytest.mark.slow
 def test_batched_residual_training_and_reload(tmp_path):
     """PPO on the batched VecEnv with the residual action (one batch of 4 rows), then the
-    weights-only reload through cotograsp-rl plans residual grasps."""
+    weights-only reload through cotograsp-rl-step plans residual grasps."""
     import json
 
     from cotograsp_gym import planners
@@ -251,7 +251,7 @@ def test_batched_residual_training_and_reload(tmp_path):
     metadata = json.loads((out / "metadata.json").read_text())
     assert metadata["env_kwargs"]["residual"] is True and metadata["action_dim"] == n_residual_action(5)
     assert metadata["curve"]["episodes"] == 4  # VecMonitor wrote the 4 rows' episodes
-    planner = planners.make("cotograsp-rl", hand="shadow", policy=out / "policy.pt")
+    planner = planners.make("cotograsp-rl-step", hand="shadow", policy=out / "policy.pt")
     from cotograsp_gym.envs.cotograsp_env import CoToGraspEnv
 
     env = CoToGraspEnv(hand="shadow", **SMALL)

@@ -7,8 +7,11 @@
 - :mod:`cotograsp_gym.planners.rl.refine_env`: ``CoToGraspRefine-v0``, registered with Gymnasium when this
   package is imported (an entry-point string: the env module and torch load only on
   ``gymnasium.make``), so ``gymnasium.make("cotograsp_gym.planners.rl:CoToGraspRefine-v0")`` imports it.
-- :mod:`cotograsp_gym.planners.rl.train`: SB3 training; :mod:`cotograsp_gym.planners.rl.planner`: the ``cotograsp-rl``
-  planner.
+- :mod:`cotograsp_gym.planners.rl.train`: SB3 training; :mod:`cotograsp_gym.planners.rl.planner`: the ``cotograsp-rl-step``
+  planner (the optimiser-step policy on template proposals).
+- :mod:`cotograsp_gym.planners.rl.final_residual`, :mod:`cotograsp_gym.planners.rl.final_train`,
+  :mod:`cotograsp_gym.planners.rl.final_planner`: ``cotograsp-rl``, CoToGrasp followed by a PPO policy that
+  corrects each planned grasp once (palm pose, per-digit closing and squeeze).
 - :mod:`cotograsp_gym.planners.rl.cases`: the episode runner of the evaluations,
   :mod:`cotograsp_gym.planners.rl.evaluate` (fine-tuned vs plain optimiser) and :mod:`cotograsp_gym.planners.rl.headroom`
   (constant actions, their oracle, a jitter control).

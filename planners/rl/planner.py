@@ -1,4 +1,4 @@
-"""The ``cotograsp-rl`` planner: proposals refined by the joint optimiser whose step
+"""The ``cotograsp-rl-step`` planner (the first RL planner; ``cotograsp-rl`` is now :mod:`cotograsp_gym.planners.rl.final_planner`): proposals refined by the joint optimiser whose step
 parameters a trained policy chooses (``CoToGraspRefine-v0``, :mod:`cotograsp_gym.planners.rl.train`).
 
 Per call: ``n`` proposals from the proposal source (default: the one the policy was trained
@@ -149,7 +149,7 @@ class RLPlanner(Planner):
             was trained on; :class:`TemplateProposals` for ``"plain"``).
     """
 
-    name = "cotograsp-rl"
+    name = "cotograsp-rl-step"
     conditioned = True
 
     @classmethod

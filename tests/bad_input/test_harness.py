@@ -181,7 +181,7 @@ def test_item5_workers_backend_and_report_may_change_on_resume(harness, one_run)
         (["--planners", ","], "--planners ',' names no planner; valid: all, "),
         (["--hands", ","], "--hands ',' names no hand; valid: "),
         (["--objects", ","], "--objects ',' gives no usable object"),
-        (["--planners", "cotograsp-rl", "--hands", "allegro"], "no planner of --planners cotograsp-rl supports --hands allegro"),
+        (["--planners", "cotograsp-rl-step", "--hands", "allegro"], "no planner of --planners cotograsp-rl-step supports --hands allegro"),
     ],
 )
 def test_item8_runs_that_plan_nothing_are_refused(harness, capsys, argv, said):
