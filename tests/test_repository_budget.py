@@ -16,8 +16,11 @@ each number (docs/results.md, "How large the repository may grow"):
   reproduction report, 0.9 MB) made it 83,498,571 bytes. The learned baselines (2026-12-25:
   two compact planned runs of the default set, 2.2 and 2.0 MB, their reference re-scorings,
   0.3 MB, their checkpoints, 2.5 MB, the two grasp datasets, 0.3 MB, and the report's new
-  plots, 2.1 MB) made it 92,941,709 bytes; the budget is that plus the same ~3.5 MB of
-  headroom.
+  plots, 2.1 MB) made it 92,941,709 bytes. The new ``cotograsp-rl`` (2026-12-25: its
+  whole-default run of both hands, 2.8 MB, in place of the old Shadow-only 1.2 MB, its
+  reference re-scoring, its training starts, 0.7 MB, six policies with their curves, 0.5 MB,
+  and the report's plots) made it 97,362,767 bytes; the budget is that plus the same ~3.5 MB
+  of headroom.
 - :data:`FILE_LIMIT_BYTES`: 8 MB. The largest run on file, ``paper_baselines`` (3 planners x
   5,248 grasps), is 27.8 MB plain and 6.2 MB compact, so every compact record file fits,
   while a plain-layout run of the default set (8-28 MB) does not.
@@ -34,7 +37,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-TREE_BUDGET_BYTES = 96_500_000  # 92,941,709 measured after the learned baselines + ~3.5 MB (docstring)
+TREE_BUDGET_BYTES = 100_900_000  # 97,362,767 measured after the new cotograsp-rl + ~3.5 MB (docstring)
 FILE_LIMIT_BYTES = 8_000_000  # a compact record file of the default set fits, a plain run does not
 
 

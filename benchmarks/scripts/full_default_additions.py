@@ -2,10 +2,10 @@
 
     python benchmarks/scripts/full_default_additions.py   # writes results/reference/full_default/additions.md
 
-The addition: verification of the optimised grasp (``cotograsp``, the best of 3 candidates
-per grasp) against the paper's pipeline (``cotograsp-no-verify``). (``cotograsp-rl`` is not
-compared here: the shipped Shadow policy refines template proposals, not the CVAE's, so it
-is no ablation of ``cotograsp``.)
+The additions: verification of the optimised grasp (``cotograsp``, the best of 3 candidates
+per grasp) against the paper's pipeline (``cotograsp-no-verify``), and the final-residual RL
+policy (``cotograsp-rl``: cotograsp's grasps corrected once by the shipped PPO policy,
+``planners/rl/final_planner.py``) against ``cotograsp``.
 
 Each row is ``statistic(with) - statistic(without)`` with the claims' bootstrap interval and
 outcome (:func:`cotograsp_gym.benchmarks.reproduction.claims.compare`: "supported" = the addition raises it), on the
@@ -24,6 +24,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 HERE = REPO_ROOT / "results" / "reference" / "full_default"  # the campaign's run folders
 ADDITIONS = (  # (with, without, what the addition is)
     ("cotograsp", "cotograsp-no-verify", "verification of 3 candidates"),
+    ("cotograsp-rl", "cotograsp", "the final-residual RL policy"),
 )
 STATISTICS = (("SR", "none"), ("SR_avg_topo", "compatible"), ("TC_paper", "compatible"), ("TC", "compatible"), ("H_TC", "none"))
 

@@ -19,7 +19,12 @@
 #   no-label-check   paper_cotograsp-no-label-check/  the ablations, one folder each (so each
 #   no-fc            paper_cotograsp-no-fc/           lands whole, and claim (c) can compare
 #   no-verify        paper_cotograsp-no-verify/       the first ones to land while the rest run);
-#   rl               paper_cotograsp-rl/              `ablations` runs all four in this order
+#   rl               paper_cotograsp-rl/              `ablations` runs all four in this order; rl is
+#                                                     paper_cotograsp's grasps corrected by the shipped
+#                                                     final-residual policies (seed 0) and re-scored
+#                                                     (benchmarks/rescoring/final_residual.py), then
+#                                                     the three seeds against cotograsp (rl_seeds/summary.md;
+#                                                     seeds 1 and 2 keep only their summaries)
 #   reference-rest   reference_<rest>/                every other paper run re-scored, and every
 #                    reference-protocol-only_<run>/   run's squeeze-supplying planners re-scored
 #                                                     with that squeeze dropped (the reference
@@ -37,6 +42,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."  # the repository root
 ROOT=results/reference/full_default
+RL_POLICIES=planners/rl/checkpoints/final_residual
 COMMON=(--hands shadow,allegro --objects default --topologies all --attempts 2 --protocol paper --workers 2)
 
 paper_run() {  # planners folder
@@ -120,7 +126,17 @@ step() {
     dfc) paper_run dfc paper_dfc ;;
     gendexgrasp) paper_run gendexgrasp-style paper_gendexgrasp-style ;;
     dro) paper_run dro-style paper_dro-style ;;
-    no-label-check|no-fc|no-verify|rl) paper_run "cotograsp-$1" "paper_cotograsp-$1" ;;
+    no-label-check|no-fc|no-verify) paper_run "cotograsp-$1" "paper_cotograsp-$1" ;;
+    rl) local seed out resume policies seed_runs=()
+        for seed in 0 1 2; do
+          out=$ROOT/paper_cotograsp-rl; [[ $seed != 0 ]] && out=$ROOT/rl_seeds/seed$seed  # only seed 0's records are kept
+          resume=(); [[ -d $out ]] && resume=(--resume)
+          policies=(--policy "shadow=$RL_POLICIES/shadow/seed$seed/policy.pt" --policy "allegro=$RL_POLICIES/allegro/seed$seed/policy.pt")
+          python benchmarks/rescoring/final_residual.py --records "$ROOT/paper_cotograsp" "${policies[@]}" --workers 2 \
+            --out "$out" "${resume[@]}"
+          seed_runs+=(--seed-run "$seed=$out")
+        done
+        python benchmarks/scripts/rl_seeds.py "${seed_runs[@]}" --out "$ROOT/rl_seeds/summary" ;;
     ablations) for a in no-label-check no-fc no-verify rl; do step "$a"; done ;;
     reference-rest) local f here; shopt -s nullglob  # every paper run that exists (a partial one re-scores what it has)
                     for f in "$ROOT"/paper_*; do f=${f##*/}; rescore_run "$f" reference "reference_${f#paper_}"
