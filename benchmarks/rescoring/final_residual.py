@@ -27,7 +27,6 @@ killed run resumes (``--resume``). Writes the run folder's report (``benchmarks/
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import sys
 import time
 from collections.abc import Iterable
@@ -35,10 +34,11 @@ from pathlib import Path
 from typing import Any
 
 from cotograsp_gym.benchmarks.harness import run_folder
-from cotograsp_gym.records import RECORDED, score_fields
+from cotograsp_gym.benchmarks.rescoring import unit_runner
+from cotograsp_gym.benchmarks.rescoring.unit_runner import SCORE_KEYS, new_key
+from cotograsp_gym.records import score_fields
 
 SOURCE_PLANNER = "cotograsp"
-SCORE_KEYS = frozenset(recorded.key for _, recorded in RECORDED)  # replaced, never carried over from the source
 
 _WORKER: dict[str, Any] = {}
 
@@ -68,13 +68,6 @@ def parse_args(argv: Iterable[str] | None = None) -> argparse.Namespace:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     return args
 
-
-def new_key(record: dict[str, Any], name: str) -> str:
-    """The episode key of the corrected record: the source key with the planner's name replaced."""
-    planner, sep, rest = record["episode_key"].partition("|")
-    if planner != record["planner"] or not sep:
-        raise ValueError(f"episode key {record['episode_key']!r} does not start with its planner {record['planner']!r}")
-    return f"{name}|{rest}"
 
 
 def correct_unit(unit: tuple[str, str, str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
@@ -152,31 +145,13 @@ def main(argv: Iterable[str] | None = None) -> int:
     if not any(r.get("planner") == SOURCE_PLANNER for r in source.records):
         raise SystemExit(f"{args.records} holds no {SOURCE_PLANNER!r} records; planners there: "
                          f"{sorted({r.get('planner') for r in source.records})}")
-    out = run_folder.open_out(args.out, args.resume)
-    path = run_folder.writer_path(out)
-    found = run_folder.read_episode_file(path) if path.is_file() else None
-    if found is not None:
-        run_folder.tidy_for_resume(path, found)
-    done = {r["episode_key"] for r in (found.records if found else [])}
+    out, path, done = unit_runner.open_resumable(args.out, args.resume)
     units = plan_units(source.records, args, done)
     write_policies(out, args.policies)
-    with open(out / "command.txt", "a", encoding="utf-8") as log:  # every command that added to the folder, in order
-        log.write(" ".join(["python", "benchmarks/rescoring/final_residual.py", *argv]) + "\n")
+    unit_runner.log_command(out, "benchmarks/rescoring/final_residual.py", argv)
     print(f"{sum(len(u[3]) for u in units)} grasps to correct and score in {len(units)} units ({len(done)} on file)")
-    start, n = time.perf_counter(), 0
-    from cotograsp_gym.benchmarks.rescoring.rescore import _Inline  # the one-process stand-in for a Pool
-
-    context = multiprocessing.get_context("spawn")
-    with context.Pool(args.workers) if args.workers > 1 else _Inline() as pool:
-        for scored in pool.imap_unordered(correct_unit, units):
-            run_folder.append_unit(path, scored, sort_keys=False)
-            n += len(scored)
-            print(f"\r{n} scored ({n / max(time.perf_counter() - start, 1e-9):.1f}/s)", end="", flush=True)
-    print()
-    from cotograsp_gym.benchmarks.report import write_report
-
-    write_report(out, plots=False)
-    print((out / "summary.md").read_text()[:3000])
+    unit_runner.work_units(path, units, correct_unit, args.workers, done, "scored")
+    unit_runner.write_summary(out)
     return 0
 
 

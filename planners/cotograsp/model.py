@@ -28,10 +28,13 @@ checkpoint_path = FAMILY.checkpoint_path
 train_command = FAMILY.train_command
 
 
-def projected_features(model: ContactMapCVAE, surface: torch.Tensor) -> torch.Tensor:
-    """Template-independent tokens (B, N_W, feature_dim): DGCNN -> kNN projection onto W."""
+def projected_features(model: ContactMapCVAE, surface: torch.Tensor, graph: torch.Tensor | None = None) -> torch.Tensor:
+    """Template-independent tokens (B, N_W, feature_dim): DGCNN -> kNN projection onto W.
+
+    ``graph``: the DGCNN's (1 or B, N_P, k) neighbour indices when the caller has them (one
+    point subset under many poses has one graph: ``StaticGraphDGCNN.graph``)."""
     cfg = model.config
-    point_features = model.encoder(surface)
+    point_features = model.encoder(surface, graph)
     return knn_project(surface[..., :3], surface[..., 3:], point_features, model.workspace, cfg.knn_k, scale_m=cfg.knn_scale_m)
 
 

@@ -80,7 +80,7 @@ from cotograsp_gym.planners.pipeline.checkpoint import load_checkpoint
 from cotograsp_gym.planners.pipeline.decoding import background_threshold as calibrated_threshold
 from cotograsp_gym.planners.pipeline.decoding import decode_labels
 from cotograsp_gym.planners.pipeline.optimiser import OptimiserConfig
-from cotograsp_gym.planners.pipeline.pose_sampling import Poses
+from cotograsp_gym.planners.pipeline.pose_sampling import PALM_ANCHORS, Poses
 
 CANDIDATES = 4  # ours: at least this many poses per round (reference: 2 x still needed)
 Z_SAMPLES = 4  # ours: latents per pose per round (decoder only; Phi is computed once per pose)
@@ -102,6 +102,16 @@ VERIFY_CANDIDATES = 3
 # a position squeeze becomes the actuators' full force (results/reference/protocols/);
 # False scores the planned joints alone.
 SUPPLY_SQUEEZE = "barycentre"
+# ours: rounds after which a template with no candidate passing the checks stops
+# resampling; None = every round up to MAX_ROUNDS (the paper). 4 measured on every 4th default
+# object, paired (results/reference/cotograsp_variants/): Shadow TC per attempt -2.4 [-5.4,
+# +0.6], TC paper -9.5 [-16.9, -2.5]; Allegro saves almost no time. Hence off
+GIVE_UP_ROUNDS = None
+# the palm point a palm template's poses put over the hull point: "hand" (the hand's
+# palm_contact_point_m, the paper's sampler) or "template" (ours: the template's palm zones'
+# centroid). "template" measured as above: Shadow H_TC +0.055 [+0.004, +0.105], SR +4.2, TC
+# per attempt +1.2 [-1.9, +4.6]; the paper's until the whole-default runs are re-made with it
+PALM_ANCHOR = "hand"
 
 
 def label_consistent(labels: np.ndarray, template_zones, tolerance: int = LABEL_TOLERANCE) -> bool:
@@ -151,6 +161,12 @@ class CoToGraspPlanner(ContactMapPlanner):
             lower energy. 1 is the paper's pipeline (``cotograsp-no-verify``). Costs k x the
             optimisation and more rounds to find the candidates (measured 1.8x / 2.5x the
             planning time at k = 3, Shadow / Allegro).
+        palm_anchor: "hand" or "template" (:meth:`PoseSampler.sample`); the default is
+            :data:`PALM_ANCHOR` (see there for the measurement).
+        give_up_rounds: a template none of whose candidates has passed the checks after
+            this many rounds stops resampling and takes the closest-to-passing candidates
+            (``ContactMapPlanner``); None = always up to ``max_rounds`` (the paper). The
+            default is :data:`GIVE_UP_ROUNDS` (see there for the measurement).
     """
 
     name = "cotograsp"
@@ -160,7 +176,8 @@ class CoToGraspPlanner(ContactMapPlanner):
                  candidates: int = CANDIDATES, z_samples: int = Z_SAMPLES, max_rounds: int = MAX_ROUNDS,
                  optimiser: OptimiserConfig | None = None, threads: int | None = None, model=None,
                  background_threshold: float | str | None = "calibrated", supply_squeeze: bool | str = SUPPLY_SQUEEZE,
-                 verify_candidates: int = VERIFY_CANDIDATES):
+                 verify_candidates: int = VERIFY_CANDIDATES, give_up_rounds: int | None = GIVE_UP_ROUNDS,
+                 palm_anchor: str = PALM_ANCHOR):
         if threads:
             torch.set_num_threads(threads)
         hand = self.resolve_hand(hand)
@@ -171,7 +188,7 @@ class CoToGraspPlanner(ContactMapPlanner):
         if model.config.n_topologies != len(hand.topology_ids):
             raise ValueError(f"model has {model.config.n_topologies} topologies; hand {hand.id} has {len(hand.topology_ids)}")
         super().__init__(hand, model, metadata, label_check=label_check, fc_check=fc_check, candidates=candidates,
-                         max_rounds=max_rounds, optimiser=optimiser)
+                         max_rounds=max_rounds, optimiser=optimiser, give_up_rounds=give_up_rounds)
         if background_threshold == "calibrated":
             background_threshold = calibrated_threshold(self.metadata)
         self.background_threshold = None if background_threshold is None else float(background_threshold)
@@ -180,6 +197,9 @@ class CoToGraspPlanner(ContactMapPlanner):
         if isinstance(verify_candidates, bool) or not isinstance(verify_candidates, (int, np.integer)) or verify_candidates < 1:
             raise ValueError(f"verify_candidates must be an integer >= 1, got {verify_candidates!r}")
         self.verify_candidates = int(verify_candidates)
+        if palm_anchor not in PALM_ANCHORS:
+            raise ValueError(f"palm_anchor must be one of {', '.join(PALM_ANCHORS)}; got {palm_anchor!r}")
+        self.palm_anchor = palm_anchor
 
     def _supplied(self, grasps: list[Grasp], topology_index: int, obs: Mapping[str, Any]) -> list[Grasp]:
         """``grasps`` with Q_s* attached when ``supply_squeeze`` is on (the object's centre
@@ -200,22 +220,27 @@ class CoToGraspPlanner(ContactMapPlanner):
     # ------------------------------------------------------------------ pipeline parts
 
     def sample_poses(self, points, template_zones, k, rng) -> Poses:
-        """Palm poses for a template with a palm zone, else distal poses (``PoseSampler.sample``)."""
-        return self.sampler.sample(points, template_zones, k, rng)
+        """Palm poses for a template with a palm zone, else distal poses (``PoseSampler.sample``,
+        the palm anchored as ``palm_anchor`` says)."""
+        return self.sampler.sample(points, template_zones, k, rng, palm_anchor=self.palm_anchor)
 
     @torch.inference_mode()
-    def predict_labels(self, surface: np.ndarray, topology_index, generator: torch.Generator) -> np.ndarray:
+    def predict_labels(self, surface: np.ndarray, topology_index, generator: torch.Generator,
+                       same_points: bool = False) -> np.ndarray:
         """(K, N_P, 6) palm-frame surfaces -> (K, z_samples, N_W) label maps: Phi once per
         surface, ``z_samples`` latents z ~ N(0, I) through the decoder.
 
-        ``topology_index``: one template index for all K, or (K,) one per surface."""
+        ``topology_index``: one template index for all K, or (K,) one per surface.
+        ``same_points``: the K surfaces are one point subset under K rigid motions (the
+        candidate pipeline's input), so the DGCNN graph, the same in every palm frame
+        (``StaticGraphDGCNN.graph``), is built once from the first."""
         x = torch.as_tensor(surface, dtype=torch.float32)
         k = len(x)
         topology = torch.as_tensor(np.broadcast_to(np.asarray(topology_index, dtype=np.int64), (k,)).copy())
-        phi = conditioned_features(self.model, projected_features(self.model, x), topology)
-        phi = phi.repeat_interleave(self.z_samples, dim=0)
+        graph = self.model.encoder.graph(x[:1]) if same_points and k else None
+        phi = conditioned_features(self.model, projected_features(self.model, x, graph), topology)
         z = torch.randn(k * self.z_samples, self.model.config.latent_dim, generator=generator)
-        logits = self.model.decoder(phi, z)
+        logits = self.model.decoder.forward_repeated(phi, z)
         return decode_labels(logits, self.background_threshold).reshape(k, self.z_samples, -1).numpy()
 
     # ------------------------------------------------------------------ a whole unit
@@ -275,6 +300,7 @@ class CoToGraspPlanner(ContactMapPlanner):
             "tried": int(sum(st["tried"] for st in stats)),
             "accepted": int(sum(st["accepted"] for st in stats)),
             "fallback": int(sum(st["fallback"] for st in stats)),
+            "gave_up": int(sum(st["gave_up"] for st in stats)),
             "requests": len(requests),
             "per_topology": {self.hand.topology_ids[t]: st for (t, _), st in zip(wanted, stats)},
         }
@@ -289,8 +315,8 @@ class CoToGraspPlanner(ContactMapPlanner):
         if result is None:
             return []
         points = np.asarray(obs["points"], dtype=np.float64)
-        zones = self.optimiser.contact_zones(result.joint_angles_rad, np.stack([c[0] for _, c in rows]),
-                                             np.stack([c[1] for _, c in rows]), points, unit_normals(obs["normals"]))
+        zones = self.optimiser.contact_zones(result.joint_angles_rad, np.stack([g.rotation for g in result.grasps]),
+                                             np.stack([g.translation_m for g in result.grasps]), points, unit_normals(obs["normals"]))
         weights = self.optimiser.config.weights
         energy = sum(weights[t] * result.final[t] for t in weights)
         library, config = self.hand.library, TopologyConfig()

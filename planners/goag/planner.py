@@ -75,9 +75,12 @@ class GOAGPlanner(ContactMapPlanner):
         return Poses.concat([self.sampler.palm(points, n_palm, rng), self.sampler.distal(points, self.sampler.finger_zones, k - n_palm, rng)])
 
     @torch.inference_mode()
-    def predict_labels(self, surface, topology_index, generator) -> np.ndarray:
+    def predict_labels(self, surface, topology_index, generator, same_points: bool = False) -> np.ndarray:
         """(K, N_P, 6) -> (K, 1, N_W): one prior sample z ~ N(0, I) per pose, decoded with
-        ``background_threshold``."""
-        phi = self.model.features(torch.as_tensor(surface, dtype=torch.float32))
+        ``background_threshold`` (``same_points``: one DGCNN graph for all K, as in
+        ``ContactMapPlanner.predict_labels``)."""
+        x = torch.as_tensor(surface, dtype=torch.float32)
+        graph = self.model.encoder.graph(x[:1]) if same_points and len(x) else None
+        phi = self.model.features(x, graph=graph)
         z = torch.randn(phi.shape[0], self.model.config.latent_dim, generator=generator, dtype=phi.dtype)
         return decode_labels(self.model.decoder(phi, z), self.background_threshold).numpy()[:, None]

@@ -14,9 +14,12 @@ candidates it wants), at most ``max_rounds`` rounds of:
    (|U(Lambda_T) sym-diff U(hat Lambda)| <= ``LABEL_TOLERANCE``; only for a template) and
    force closure of the per-zone barycentres snapped to the object (at least
    ``MIN_ZONES`` zones). A pose's first label map that passes is its candidate.
-4. If a request has too few candidates after ``max_rounds``, the closest to passing
+4. A request that has no candidate passing after ``give_up_rounds`` rounds (None: never)
+   is not resampled any more: on this object the template is taken as one that cannot
+   pass, and the rounds it would take are saved.
+5. If a request has too few candidates after ``max_rounds``, the closest to passing
    (smallest mismatch, then most zones) fill it, so the planner always answers.
-5. **Optimisation** of every chosen candidate's joints (pose fixed) toward the W points of
+6. **Optimisation** of every chosen candidate's joints (pose fixed) toward the W points of
    its predicted contacts (the template's zones where it has one).
 
 ``plan`` returns a :class:`~cotograsp_gym.planners.base.PlanResult`: the grasps, the call's
@@ -107,16 +110,22 @@ class ContactMapPlanner(Planner):
         max_rounds: bound on resampling rounds.
         optimiser: optimiser settings.
         network_chunk: poses per network call.
+        give_up_rounds: a request none of whose candidates has passed after this many
+            rounds stops resampling (step 4); None = never (the paper: ``max_rounds`` always).
     """
 
     def __init__(self, hand: HandSpec, model: torch.nn.Module, metadata: Mapping[str, Any], label_check: bool,
                  fc_check: bool, candidates: int, max_rounds: int = MAX_ROUNDS, optimiser: OptimiserConfig | None = None,
-                 network_chunk: int = NETWORK_CHUNK):
+                 network_chunk: int = NETWORK_CHUNK, give_up_rounds: int | None = None):
         super().__init__(hand)
         self.model, self.metadata = model, dict(metadata)
         self.workspace = self.model.workspace.numpy().astype(np.float64)
         self.label_check, self.fc_check = bool(label_check), bool(fc_check)
         self.candidates, self.max_rounds, self.network_chunk = int(candidates), int(max_rounds), int(network_chunk)
+        if give_up_rounds is not None and (isinstance(give_up_rounds, bool) or not isinstance(give_up_rounds, (int, np.integer))
+                                           or give_up_rounds < 1):
+            raise ValueError(f"give_up_rounds must be None or an integer >= 1, got {give_up_rounds!r}")
+        self.give_up_rounds = None if give_up_rounds is None else int(give_up_rounds)
         self.sampler = PoseSampler(self.hand)
         self.optimiser = JointOptimiser(self.hand, optimiser)
 
@@ -128,11 +137,14 @@ class ContactMapPlanner(Planner):
         """Up to ``k`` palm poses for one request (``template_zones`` None: unconditioned)."""
 
     @abstractmethod
-    def predict_labels(self, surface: np.ndarray, topology_index, generator: torch.Generator) -> np.ndarray:
+    def predict_labels(self, surface: np.ndarray, topology_index, generator: torch.Generator,
+                       same_points: bool = False) -> np.ndarray:
         """(K, N_P, 6) palm-frame surfaces -> (K, Z, N_W) label maps (Z per pose).
 
         ``topology_index``: (K,) the template index of each surface's request (None entries
-        for an unconditioned planner)."""
+        for an unconditioned planner). ``same_points``: the K surfaces are one point subset
+        under K rigid motions (as :meth:`propose_many` calls it), so whatever depends only
+        on the distances between the points (the DGCNN graph) may be computed once."""
 
     # ------------------------------------------------------------------ shared steps
 
@@ -186,7 +198,7 @@ class ContactMapPlanner(Planner):
 
         Returns:
             Per request: its chosen candidates [(R, t, labels)] and its counts (rounds,
-            tried, accepted, fallback).
+            tried, accepted, fallback, gave_up: stopped by ``give_up_rounds``).
         """
         timing = timing if timing is not None else dict.fromkeys(STAGES, 0.0)
         templates = [self.template_of(index) for index, _ in wanted]
@@ -197,8 +209,10 @@ class ContactMapPlanner(Planner):
         accepted: list[list] = [[] for _ in range(count)]
         fallback: list[list] = [[] for _ in range(count)]
         rounds, tried = [0] * count, [0] * count
+        give_up = self.give_up_rounds
         for _ in range(self.max_rounds):
-            pending = [r for r in range(count) if len(accepted[r]) < wanted[r][1]]
+            pending = [r for r in range(count) if len(accepted[r]) < wanted[r][1]
+                       and not (give_up is not None and rounds[r] >= give_up and not accepted[r])]
             if not pending:
                 break
             t0 = time.perf_counter()
@@ -225,7 +239,7 @@ class ContactMapPlanner(Planner):
             topology_rows = [wanted[r][0] for r in owner]
             chunk = self.network_chunk
             labels = np.concatenate([
-                self.predict_labels(surface[c : c + chunk], topology_rows[c : c + chunk], generator)
+                self.predict_labels(surface[c : c + chunk], topology_rows[c : c + chunk], generator, same_points=True)
                 for c in range(0, len(surface), chunk)
             ])
             timing["network"] += time.perf_counter() - t1
@@ -252,7 +266,9 @@ class ContactMapPlanner(Planner):
                 n_fallback = len(extra)
                 chosen += extra
             chosen_all.append(chosen)
-            stats_all.append({"rounds": rounds[r], "tried": tried[r], "accepted": len(accepted[r]), "fallback": n_fallback})
+            gave_up = give_up is not None and not accepted[r] and rounds[r] < self.max_rounds and n > 0
+            stats_all.append({"rounds": rounds[r], "tried": tried[r], "accepted": len(accepted[r]), "fallback": n_fallback,
+                              "gave_up": bool(gave_up)})
         return chosen_all, stats_all
 
     def contact_targets(self, labels: np.ndarray, template_zones) -> tuple[np.ndarray, np.ndarray]:

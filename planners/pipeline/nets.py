@@ -118,15 +118,37 @@ class StaticGraphDGCNN(nn.Module):
         shape = x.shape
         return bn(x.reshape(-1, shape[-1])).reshape(shape)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        batch, n, c = x.shape
+    def graph(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, N, 6) -> (B, N, k) indices of each point's k nearest neighbours in the 6-D input.
+
+        The distance between two (point, normal) rows is unchanged by a rigid motion of
+        both (points rotated and shifted, normals rotated, or all normals flipped), so the
+        graph of an object surface is the same in every palm frame: a caller that feeds
+        one point subset under many poses computes it once (:meth:`forward`'s ``index``)."""
         with torch.no_grad():
-            index = torch.cdist(x, x).topk(min(self.k, n), dim=-1, largest=False).indices  # (B, N, k)
-        neighbours = torch.gather(x, 1, index.reshape(batch, -1, 1).expand(-1, -1, c)).reshape(batch, n, -1, c)
-        h = torch.cat([neighbours, x[:, :, None].expand_as(neighbours)], dim=-1)  # (B, N, k, 2c)
+            return torch.cdist(x, x).topk(min(self.k, x.shape[1]), dim=-1, largest=False).indices
+
+    def forward(self, x: torch.Tensor, index: torch.Tensor | None = None) -> torch.Tensor:
+        """``index``: (B, N, k) or (1, N, k) (shared by the batch) neighbour indices from
+        :meth:`graph`; None builds them from ``x``.
+
+        The first layer acts on concat(neighbour, centre), so it is linear in each half:
+        W [x_j; x_i] = W_a x_j + W_b x_i. Both halves are applied per point and only the
+        neighbour half gathered per edge (k times fewer multiplications than applying W to
+        every edge; the same numbers up to float rounding)."""
+        batch, n, c = x.shape
+        index = self.graph(x) if index is None else index.expand(batch, -1, -1)
+        k = index.shape[-1]
+        first = self.layers[0]["lin"].weight  # (width, 2c): neighbour columns, then centre columns
+        neighbour_part = x @ first[:, :c].T  # (B, N, width)
+        centre_part = x @ first[:, c:].T
+        gathered = torch.gather(neighbour_part, 1, index.reshape(batch, -1, 1).expand(-1, -1, neighbour_part.shape[-1]))
+        h = gathered.reshape(batch, n, k, -1) + centre_part[:, :, None]
         per_point = []
-        for layer in self.layers:
-            h = F.leaky_relu(self._bn(layer["bn"], layer["lin"](h)), 0.2)
+        for i, layer in enumerate(self.layers):
+            if i:
+                h = layer["lin"](h)
+            h = F.leaky_relu(self._bn(layer["bn"], h), 0.2)
             per_point.append(h.max(dim=2).values)
         global_feature = per_point[-1].mean(dim=1, keepdim=True).expand(-1, n, -1)
         fused = self.fuse(torch.cat(per_point + [global_feature], dim=-1))
@@ -327,6 +349,17 @@ class AdaLNDecoder(nn.Module):
         gamma, beta = self.modulation(z)[:, None].chunk(2, dim=-1)
         return self.head(self.norm(phi) * (1.0 + gamma) + beta)
 
+    def forward_repeated(self, phi: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Several latents per Phi: phi (B, M, d), z (B r, latent) -> logits (B r, M, classes),
+        rows i r .. i r + r - 1 decoding phi[i]; the same as ``forward(phi.repeat_interleave(r, 0), z)``
+        with the LayerNorm of each Phi computed once."""
+        r = z.shape[0] // phi.shape[0]
+        if r * phi.shape[0] != z.shape[0]:
+            raise ValueError(f"z has {z.shape[0]} rows, not a multiple of phi's {phi.shape[0]}")
+        gamma, beta = self.modulation(z)[:, None].chunk(2, dim=-1)
+        normed = self.norm(phi).repeat_interleave(r, dim=0)
+        return self.head(torch.addcmul(beta, normed, 1.0 + gamma))
+
 
 class ContactMapCVAE(nn.Module):
     """Contact-map CVAE over a fixed workspace W (see the module docstring).
@@ -357,9 +390,11 @@ class ContactMapCVAE(nn.Module):
         self.decoder = AdaLNDecoder(d, config.latent_dim, config.decoder_hidden, config.n_classes)
 
     # surface: (B, N, 6) xyz + unit normals pointing out of the surface into free space
-    def features(self, surface: torch.Tensor, topology: torch.Tensor | None = None) -> torch.Tensor:
-        """Phi (B, N_W, token_dim)."""
-        point_features = self.encoder(surface)
+    def features(self, surface: torch.Tensor, topology: torch.Tensor | None = None,
+                 graph: torch.Tensor | None = None) -> torch.Tensor:
+        """Phi (B, N_W, token_dim); ``graph``: the DGCNN's neighbour indices if known
+        (:meth:`StaticGraphDGCNN.forward`)."""
+        point_features = self.encoder(surface, graph)
         tokens = knn_project(
             surface[..., :3], surface[..., 3:], point_features, self.workspace, self.config.knn_k,
             scale_m=self.config.knn_scale_m,

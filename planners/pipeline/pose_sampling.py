@@ -41,6 +41,7 @@ PALM_CLEARANCE_M = 0.01  # paper supp. E: 1 cm between the object and the palm
 VOXEL_M = 0.005  # docs/sources.md#ref-pose-sampling: sub-workspace voxel size
 MAX_ATTEMPTS_PER_POSE = 50  # ours: bound on rejection sampling
 N_WORKSPACE_CONFIGS = 400  # ours: configurations whose handprints make the sub-workspaces
+PALM_ANCHORS = ("hand", "template")  # PoseSampler.sample's palm_anchor choices
 # The palm offset and the authors' distal filter (docs/sources.md#ref-pose-sampling)s are hand facts: HandSpec.planning
 # (hands/<id>/planning.toml).
 
@@ -108,6 +109,11 @@ class PoseSampler:
         self.max_attempts_per_pose = int(max_attempts_per_pose)
         handprint = load_handprint(self.hand, "learning")
         self.palm_zones = frozenset(int(z) for z in np.unique(handprint.zone[handprint.body_index == 0]) if z > 0)
+        on_palm = handprint.body_index == 0
+        # (3,) palm-frame centroid of each palm zone's learning-handprint points (the palm
+        # body is the palm frame: these points do not move with the joints)
+        self.palm_zone_centroids_m = {z: handprint.points_body_m[on_palm & (handprint.zone == z)].mean(axis=0)
+                                      for z in sorted(self.palm_zones)}
 
     # ------------------------------------------------------------------ geometry caches
 
@@ -180,8 +186,13 @@ class PoseSampler:
     def _rotation_facing(self, outward: NDArray[np.float64], rng: np.random.Generator) -> NDArray[np.float64]:
         return rotation_facing(self.hand, outward, rng)
 
-    def palm(self, object_points: NDArray[np.float64], n: int, rng: np.random.Generator) -> Poses:
-        """``n`` palm poses on the convex hull, palm facing the object's interior."""
+    def palm(self, object_points: NDArray[np.float64], n: int, rng: np.random.Generator,
+             anchor_m: NDArray[np.float64] | None = None, offset_m: float | None = None) -> Poses:
+        """``n`` palm poses on the convex hull, palm facing the object's interior.
+
+        ``anchor_m``: the (3,) palm-frame point placed over the sampled hull point (default
+        the hand's ``palm_contact_point_m``); ``offset_m``: its distance outside the hull
+        along the face normal (default ``planning.palm_offset_m``)."""
         points = np.asarray(object_points, dtype=np.float64)
         hull = ConvexHull(points)
         triangles = points[hull.simplices]  # (F, 3, 3)
@@ -194,8 +205,9 @@ class PoseSampler:
         p = tri[:, 0] + u[:, None] * (tri[:, 1] - tri[:, 0]) + v[:, None] * (tri[:, 2] - tri[:, 0])
         outward = hull.equations[face, :3]
         rotations = np.stack([self._rotation_facing(o, rng) for o in outward])
-        palm_point = self.hand.palm_contact_point_m
-        translations = p + self.hand.planning.palm_offset_m * outward - rotations @ palm_point
+        palm_point = self.hand.palm_contact_point_m if anchor_m is None else np.asarray(anchor_m, dtype=np.float64)
+        offset = self.hand.planning.palm_offset_m if offset_m is None else float(offset_m)
+        translations = p + offset * outward - rotations @ palm_point
         return Poses(rotations, translations)
 
     def distal(self, object_points: NDArray[np.float64], zones, n: int, rng: np.random.Generator) -> Poses:
@@ -222,10 +234,24 @@ class PoseSampler:
         poses = Poses.concat(found)
         return Poses(poses.rotations[:n], poses.translations[:n])
 
-    def sample(self, object_points, zones, n: int, rng: np.random.Generator) -> Poses:
-        """Palm sampler if the template touches the palm, else the distal sampler."""
+    def template_anchor_m(self, zones) -> NDArray[np.float64] | None:
+        """The (3,) palm-frame mean of the centroids of ``zones``' palm zones (None: no palm zone)."""
+        mine = sorted(self.palm_zones & set(int(z) for z in zones))
+        if not mine:
+            return None
+        return np.mean([self.palm_zone_centroids_m[z] for z in mine], axis=0)
+
+    def sample(self, object_points, zones, n: int, rng: np.random.Generator, palm_anchor: str = "hand") -> Poses:
+        """Palm sampler if the template touches the palm, else the distal sampler.
+
+        ``palm_anchor``: the palm point put over the sampled hull point, "hand" (the hand's
+        ``palm_contact_point_m``, the paper's sampler) or "template" (the template's own palm
+        zones' centroid, :meth:`template_anchor_m`)."""
+        if palm_anchor not in PALM_ANCHORS:
+            raise ValueError(f"palm_anchor must be one of {', '.join(PALM_ANCHORS)}; got {palm_anchor!r}")
         if self.palm_zones & set(int(z) for z in zones):
-            return self.palm(object_points, n, rng)
+            anchor = self.template_anchor_m(zones) if palm_anchor == "template" else None
+            return self.palm(object_points, n, rng, anchor_m=anchor)
         return self.distal(object_points, zones, n, rng)
 
     @cached_property
