@@ -11,7 +11,8 @@ the run it is compared with: an unpaired comparison. Here every (hand, object) u
 order (the hand's library order of topologies, then attempts), each observation made by
 ``env.reset`` from the record's seed, one ``PlanRequest(obs, seed, 1)`` each, all in one
 ``plan_unit`` call of ``planners.make(--planner, hand, **--options)``, and the grasps scored
-under the record's protocol. With ``--options '{}'`` this re-plans the source run itself (a
+under the record's protocol (a protocol with a table shows it to the planner, as the harness
+does). With ``--options '{}'`` this re-plans the source run itself (a
 check that the code still plans what was recorded). The variant and the source then face the
 same requests and the same unit seeds; their difference is paired.
 
@@ -99,7 +100,11 @@ def replan_unit(unit: tuple[str, str, dict, str, list[dict[str, Any]]]) -> list[
     planner = _WORKER["planner"]
     stage = "planner_error"
     try:
-        env = gym.make("CoToGrasp-v1", hand=hand_id, objects=[obj], protocol=protocol).unwrapped
+        from cotograsp_gym.sim.protocols import LiftProtocol, get_protocol
+
+        # as the harness: a protocol with a table shows it to the planner
+        table = isinstance(get_protocol(protocol), LiftProtocol)
+        env = gym.make("CoToGrasp-v1", hand=hand_id, objects=[obj], protocol=protocol, observe_table=table).unwrapped
         requests = []
         for r in records:
             obs, _ = env.reset(seed=int(r["seed"]), options={"object": obj, "topology": r["requested_topology"]})
